@@ -1,0 +1,15 @@
+"""advantage: reinforcement learning from the lecture notes, correct, fast and safe.
+
+    from advantage import PPO
+    model = PPO("CartPole-v1", seed=0).learn(50_000)
+    action = model.predict(obs, deterministic=True)
+    model.save("ppo.safetensors"); model = PPO.load("ppo.safetensors")
+
+Underneath, each algorithm is a plain function: ``advantage.algos.ppo.train(config)``.
+"""
+
+from advantage.api import PPO
+from advantage.errors import TrainingError, UsageError
+
+__version__ = "0.1.0"
+__all__ = ["PPO", "TrainingError", "UsageError", "__version__"]

@@ -1,0 +1,24 @@
+"""The algorithms, by the name the CLI and configs use. Each module provides:
+
+``Config`` (a dataclass), ``build(cfg) -> learner``, ``train(cfg, run=None, learner=None)``,
+``restore(learner, tensors, meta)``, ``checkpoint(learner) -> (tensors, meta)`` and
+``load_agent(cfg, tensors) -> agent`` (an object with ``predict(obs, deterministic)``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from advantage.errors import UsageError
+
+ALGOS = {
+    "ppo": ("advantage.algos.ppo", "Proximal Policy Optimization: clipped or adaptive-KL surrogate"),
+}
+
+
+def get(name: str) -> ModuleType:
+    """The module of algorithm ``name``; UsageError listing the known ones otherwise."""
+    if name not in ALGOS:
+        raise UsageError(f"unknown algorithm '{name}'; choose one of: {', '.join(sorted(ALGOS))}")
+    return importlib.import_module(ALGOS[name][0])

@@ -1,0 +1,189 @@
+"""What the on-policy actor-critic methods share: the agent's parts, built and saved alike.
+
+:class:`Agent` bundles the policy network with the observation normalizer and the
+action-space plumbing; it is what a checkpoint restores for evaluation and what
+``predict`` runs. :class:`Learner` adds what training needs on top (envs, optimizer,
+generator, counters). These are containers; the algorithms are functions over them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import Tensor
+
+from advantage.core.normalize import ObsNormalizer, RewardScaler
+from advantage.core.optim import FlatAdam
+from advantage.envs.make import env_factory
+from advantage.envs.vec import VecEnv
+from advantage.errors import UsageError
+from advantage.nets.actor_critic import ActorCritic
+from advantage.nets.distributions import distribution_for
+from advantage.run.checkpoint import restore_rng, rng_state
+
+LARGE_NETWORK = 1_000_000  # parameters; from here on a GPU beats the CPU's per-op overhead
+
+
+@dataclass
+class Agent:
+    """Policy network + observation normalizer + how actions reach the env."""
+
+    net: ActorCritic
+    obs_norm: ObsNormalizer | None
+    obs_shape: tuple[int, ...]
+    action_space: gym.Space
+    device: torch.device
+
+    def observe(self, obs: np.ndarray) -> Tensor:
+        """Raw env observations → the network's input tensor (normalized, frozen stats)."""
+        if self.obs_norm is not None:
+            obs = self.obs_norm(obs)
+        return torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+
+    def to_env(self, actions: Tensor) -> np.ndarray:
+        """Sampled actions → what the env takes: Box actions clipped to the bounds."""
+        a = actions.cpu().numpy()
+        if isinstance(self.action_space, gym.spaces.Box):
+            return np.clip(a, self.action_space.low, self.action_space.high)
+        return a
+
+    @torch.inference_mode()
+    def predict(self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None):
+        """Actions for a batch ``[B, *obs_shape]`` or a single observation."""
+        obs = np.asarray(obs)
+        single = obs.shape == self.obs_shape
+        batch = obs[None] if single else obs
+        actions, _, _, _ = self.net.act(self.observe(batch), generator, deterministic)
+        out = self.to_env(actions)
+        return out[0] if single else out
+
+    def state_dict(self) -> dict[str, Tensor]:
+        tensors = {f"agent.{k}": v for k, v in self.net.state_dict().items()}
+        if self.obs_norm is not None:
+            tensors |= self.obs_norm.stats.state_dict("obs_norm")
+        return tensors
+
+    def load_state_dict(self, tensors: dict[str, Tensor]) -> None:
+        own = {k[len("agent.") :]: v for k, v in tensors.items() if k.startswith("agent.")}
+        with torch.no_grad():
+            for name, param in self.net.state_dict().items():
+                if name not in own or own[name].shape != param.shape:
+                    raise UsageError(
+                        f"checkpoint does not match this network at '{name}'; "
+                        "load it with the config it was trained with"
+                    )
+                param.copy_(own[name])
+        if self.obs_norm is not None:
+            self.obs_norm.stats.load_state_dict(tensors, "obs_norm")
+
+
+def resolve_device(name: str, num_params: int) -> torch.device:
+    if name == "auto":
+        use_cuda = torch.cuda.is_available() and num_params >= LARGE_NETWORK
+        return torch.device("cuda" if use_cuda else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise UsageError("--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto")
+    if name not in ("cpu", "cuda") and not name.startswith("cuda:"):
+        raise UsageError(f"device must be auto, cpu or cuda, got '{name}'")
+    return torch.device(name)
+
+
+def build_agent(cfg: Any, algo: str, observation_space: gym.Space, action_space: gym.Space) -> Agent:
+    """The agent for ``cfg`` with freshly initialized weights (seeded by ``cfg.seed``)."""
+    if not isinstance(observation_space, gym.spaces.Box):
+        raise UsageError(
+            f"{algo} needs Box observations; this env has {observation_space}. "
+            "Wrap it to produce a Box (e.g. one-hot a Discrete state)"
+        )
+    dist = distribution_for(action_space, algo, getattr(cfg, "log_std_init", 0.0))
+    torch.manual_seed(cfg.seed)
+    obs_dim = int(np.prod(observation_space.shape))
+    net = ActorCritic(obs_dim, dist, tuple(cfg.hidden_sizes), cfg.activation, cfg.ortho_init)
+    device = resolve_device(cfg.device, sum(p.numel() for p in net.parameters()))
+    net.to(device)
+    obs_norm = ObsNormalizer(observation_space.shape) if cfg.norm_obs else None
+    return Agent(net, obs_norm, tuple(observation_space.shape), action_space, device)
+
+
+@dataclass
+class Learner:
+    """Everything a training run carries from one iteration to the next."""
+
+    cfg: Any
+    agent: Agent
+    optim: FlatAdam
+    envs: VecEnv
+    obs: np.ndarray  # raw observations to continue from
+    reward_scale: RewardScaler | None
+    generator: torch.Generator
+    step: int = 0
+    iteration: int = 0
+    extra: dict = dataclasses.field(default_factory=dict)  # algorithm-specific scalars (e.g. KL β)
+
+
+def build_learner(cfg: Any, algo: str) -> Learner:
+    """Envs, agent, optimizer and generator for a fresh run; bad input raises UsageError."""
+    torch.set_num_threads(cfg.torch_threads)
+    make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
+    envs = VecEnv(make, cfg.num_envs, cfg.seed)
+    try:
+        agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space)
+    except UsageError:
+        envs.close()
+        raise
+    optim = FlatAdam(agent.net, cfg.learning_rate, eps=cfg.adam_eps)
+    generator = torch.Generator(device=agent.device).manual_seed(cfg.seed)
+    obs = envs.reset()
+    if agent.obs_norm is not None:
+        agent.obs_norm.stats.update(obs)
+    reward_scale = RewardScaler(cfg.num_envs, cfg.gamma) if cfg.norm_reward else None
+    return Learner(cfg, agent, optim, envs, obs, reward_scale, generator)
+
+
+def learner_checkpoint(learner: Learner, algo: str) -> tuple[dict[str, Tensor], dict[str, Any]]:
+    """(tensors, meta) of the whole training state, for an exact resume."""
+    tensors = learner.agent.state_dict() | learner.optim.state_dict("optim")
+    if learner.reward_scale is not None:
+        tensors |= learner.reward_scale.state_dict("reward_scale")
+    rng_tensors, rng_meta = rng_state(learner.generator)
+    tensors |= rng_tensors
+    meta = {
+        "algo": algo,
+        "config": dataclasses.asdict(learner.cfg),
+        "step": learner.step,
+        "iteration": learner.iteration,
+        "extra": learner.extra,
+        "env_state": learner.envs.state(),
+        "rng": rng_meta,
+    }
+    return tensors, meta
+
+
+def restore_learner(learner: Learner, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
+    """Put a freshly built learner into the saved state (weights, optimizer, RNGs, envs)."""
+    learner.agent.load_state_dict(tensors)
+    learner.optim.load_state_dict(tensors, "optim")
+    if learner.reward_scale is not None:
+        learner.reward_scale.load_state_dict(tensors, "reward_scale")
+    restore_rng(learner.generator, tensors, meta["rng"])
+    learner.step = int(meta["step"])
+    learner.iteration = int(meta["iteration"])
+    learner.extra = dict(meta["extra"])
+    learner.obs = learner.envs.restore(meta["env_state"])
+
+
+def load_agent(cfg: Any, tensors: dict[str, Tensor], algo: str) -> Agent:
+    """The trained agent of a checkpoint, for evaluation and prediction (no optimizer, no envs)."""
+    env = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)()
+    try:
+        agent = build_agent(cfg, algo, env.observation_space, env.action_space)
+    finally:
+        env.close()
+    agent.load_state_dict(tensors)
+    agent.net.eval()
+    return agent

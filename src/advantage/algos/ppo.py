@@ -1,0 +1,234 @@
+"""Proximal Policy Optimization (Schulman et al. 2017, arXiv:1707.06347).
+
+Both variants of the lecture notes ("PPO in 1 hour"; "PPO with adaptive KL penalty"):
+
+- ``objective: clip`` (PPO v2):  L^CLIP(θ) = Ê_t[min(r_t(θ) Â_t, clip(r_t(θ), 1−ε, 1+ε) Â_t)],
+  r_t(θ) = π_θ(a_t|s_t) / π_θold(a_t|s_t)   (paper eq. 7)
+- ``objective: kl`` (PPO v1):    L^KLPEN(θ) = Ê_t[r_t(θ) Â_t − β KL[π_θold(·|s_t), π_θ(·|s_t)]],
+  then d = Ê_t[KL]: β ← 2β if d > 1.5 d_targ; β ← β/2 if d < d_targ/1.5   (eq. 8)
+
+Pseudocode (paper Algorithm 1)::
+
+    for iteration = 1, 2, ...
+        run π_θold in N envs for T steps                       # COLLECT
+        compute advantage estimates Â_1..Â_T (GAE)             # ADVANTAGE
+        optimize the surrogate wrt θ, K epochs, minibatch M    # UPDATE
+        θold ← θ
+
+with the implementation details that make PPO work (Engstrom et al. 2020; Andrychowicz
+et al. 2020): GAE(λ), per-minibatch advantage normalization, optionally clipped value
+loss, entropy bonus, orthogonal init, global gradient-norm clipping, linear learning-rate
+(and clip-range) annealing, target-KL early stopping, observation normalization and
+reward scaling.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import partial
+import torch
+from torch import Tensor
+
+from advantage.algos import onpolicy
+from advantage.algos.onpolicy import Learner, build_learner, learner_checkpoint, restore_learner
+from advantage.core.returns import explained_variance, gae
+from advantage.core.rollout import Rollout, collect
+from advantage.errors import TrainingError, UsageError
+from advantage.run.config import RunConfig, hp
+from advantage.run.run import Run
+
+ALGO = "ppo"
+
+
+@dataclass
+class PPOConfig(RunConfig):
+    """PPO hyperparameters. Defaults are the paper's MuJoCo settings (as in SB3)."""
+
+    num_envs: int = hp(1, "N: parallel envs; the batch per iteration is num_envs × num_steps")
+    num_steps: int = hp(2048, "T: steps per env per rollout (the horizon of each advantage estimate)")
+    batch_size: int = hp(64, "M: minibatch size of each SGD step")
+    epochs: int = hp(10, "K: passes over each rollout; more reuse, but the ratio drifts further")
+    learning_rate: float = hp(3e-4, "Adam step size; annealed linearly to 0 if anneal_lr")
+    anneal_lr: bool = hp(True, "decay the learning rate linearly over the run")
+    adam_eps: float = hp(1e-5, "Adam ε; 1e-5 rather than 1e-8 as in the PPO reference code")
+    gamma: float = hp(0.99, "γ: discount; the effective horizon is ~1/(1−γ) steps")
+    gae_lambda: float = hp(0.95, "λ of GAE: 0 is one-step TD (low variance), 1 Monte Carlo (unbiased)")
+    objective: str = hp("clip", "clip: L^CLIP (PPO v2) | kl: adaptive KL penalty L^KLPEN (PPO v1)")
+    clip_range: float = hp(0.2, "ε in L^CLIP: how far the ratio may move per update; usually 0.1–0.3")
+    anneal_clip: bool = hp(False, "decay ε linearly over the run, like the learning rate")
+    kl_target: float = hp(0.01, "d_targ of the adaptive KL penalty (objective: kl)")
+    kl_beta: float = hp(1.0, "initial β of the KL penalty; adapted each iteration, its start matters little")
+    clip_range_vf: float | None = hp(None, "clip V around its old value by this much (None: no value clipping)")
+    norm_adv: bool = hp(True, "normalize advantages per minibatch to mean 0, std 1")
+    ent_coef: float = hp(0.0, "weight of the entropy bonus; >0 keeps exploring longer")
+    vf_coef: float = hp(0.5, "weight of the value loss (mean squared error) in the total loss")
+    max_grad_norm: float = hp(0.5, "clip the global gradient norm to this")
+    target_kl: float | None = hp(None, "stop an iteration's epochs once approx. KL > 1.5 × this (None: never)")
+    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
+    activation: str = hp("tanh", "tanh | relu")
+    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
+    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
+    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
+    norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
+
+    def __post_init__(self) -> None:
+        for name in ("total_steps", "num_envs", "num_steps", "batch_size", "epochs"):
+            if getattr(self, name) <= 0:
+                raise UsageError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.objective not in ("clip", "kl"):
+            raise UsageError(f"objective must be clip or kl, got '{self.objective}'")
+        if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
+            raise UsageError("gamma and gae_lambda must lie in [0, 1]")
+        if self.learning_rate <= 0 or self.clip_range <= 0 or self.kl_target <= 0:
+            raise UsageError("learning_rate, clip_range and kl_target must be positive")
+
+    @property
+    def rollout_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def num_iterations(self) -> int:
+        return math.ceil(self.total_steps / self.rollout_size)
+
+
+def train(cfg: PPOConfig, run: Run | None = None, learner: Learner | None = None) -> Learner:
+    """Train PPO as configured; continues ``learner`` (a resumed run) if given."""
+    learner = learner or build_learner(cfg, ALGO)
+    learner.extra.setdefault("beta", cfg.kl_beta)
+    run = run or Run.silent()
+    agent, dist = learner.agent, learner.agent.net.dist
+    rollout = Rollout.empty(
+        cfg.num_steps, cfg.num_envs, agent.obs_shape, dist.action_shape, dist.action_dtype,
+        dist.param_dim, agent.device,
+    )
+    act = lambda obs: agent.net.act(obs, learner.generator)  # noqa: E731
+
+    with run.progress(learner.step, cfg.total_steps):
+        while learner.step < cfg.total_steps and not run.stop_requested:
+            learner.iteration += 1
+            remaining = 1.0 - (learner.iteration - 1) / cfg.num_iterations
+            learner.optim.lr = cfg.learning_rate * (remaining if cfg.anneal_lr else 1.0)
+            clip_range = cfg.clip_range * (remaining if cfg.anneal_clip else 1.0)
+
+            # COLLECT: run π_θold for T steps in N envs
+            with torch.inference_mode():
+                learner.obs, episodes = collect(
+                    learner.envs, act, agent.net.value, rollout, learner.obs,
+                    agent.to_env, agent.obs_norm, learner.reward_scale,
+                )
+            learner.step += cfg.rollout_size
+
+            # ADVANTAGE: GAE(γ, λ), truncation bootstrapped, termination not
+            with torch.no_grad():
+                advantages, returns = gae(
+                    rollout.rewards, rollout.values, rollout.next_values,
+                    rollout.terminated, rollout.truncated, cfg.gamma, cfg.gae_lambda,
+                )
+
+            # UPDATE: K epochs of minibatch SGD on the surrogate
+            stats = update(learner, rollout, advantages, returns, clip_range)
+            stats["explained_variance"] = explained_variance(rollout.values.flatten(), returns.flatten())
+            stats["learning_rate"] = learner.optim.lr
+            stats["clip_range"] = clip_range
+            if cfg.objective == "kl":
+                stats["beta"] = learner.extra["beta"]
+            if not all(math.isfinite(v) for k, v in stats.items() if k != "explained_variance"):
+                raise TrainingError(
+                    f"non-finite loss at iteration {learner.iteration} (step {learner.step}); "
+                    "lower learning_rate or turn on norm_obs / norm_reward"
+                )
+            run.log(learner.step, stats, episodes)
+            run.maybe_checkpoint(learner.step, lambda: learner_checkpoint(learner, ALGO))
+    run.finish(learner.step, lambda: learner_checkpoint(learner, ALGO))
+    return learner
+
+
+def update(
+    learner: Learner, rollout: Rollout, advantages: Tensor, returns: Tensor, clip_range: float
+) -> dict[str, float]:
+    """K epochs over the rollout in shuffled minibatches; returns the iteration's statistics."""
+    cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
+    dist = net.dist
+    n = rollout.num_steps * rollout.obs.shape[1]
+    obs = rollout.obs.reshape(n, *rollout.obs.shape[2:])
+    actions = rollout.actions.reshape(n, *rollout.actions.shape[2:])
+    log_prob_old = rollout.log_probs.reshape(n)
+    values_old = rollout.values.reshape(n)
+    params_old = rollout.params.reshape(n, -1)
+    advantages, returns = advantages.reshape(n), returns.reshape(n)
+    beta = learner.extra["beta"]
+
+    policy_losses, value_losses, log_ratios = [], [], []
+    stopped_early = False
+    for _epoch in range(cfg.epochs):
+        for idx in torch.randperm(n, generator=learner.generator, device=obs.device).split(cfg.batch_size):
+            out, values = net(obs[idx])
+            params = dist.params(out)
+            log_ratio = dist.log_prob(params, actions[idx]) - log_prob_old[idx]
+            ratio = log_ratio.exp()
+            adv = advantages[idx]
+            if cfg.norm_adv and len(idx) > 1:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+
+            if cfg.objective == "clip":
+                policy_loss = -torch.min(ratio * adv, ratio.clamp(1 - clip_range, 1 + clip_range) * adv).mean()
+            else:
+                policy_loss = -(ratio * adv).mean() + beta * dist.kl(params_old[idx], params).mean()
+
+            if cfg.clip_range_vf is None:
+                value_loss = (values - returns[idx]).square().mean()
+            else:
+                old = values_old[idx]
+                clipped = old + (values - old).clamp(-cfg.clip_range_vf, cfg.clip_range_vf)
+                value_loss = torch.max((values - returns[idx]).square(), (clipped - returns[idx]).square()).mean()
+
+            loss = policy_loss + cfg.vf_coef * value_loss
+            if cfg.ent_coef != 0.0:
+                loss = loss - cfg.ent_coef * dist.entropy(params).mean()
+
+            optim.zero_grad()
+            loss.backward()
+            optim.clip_grad_norm(cfg.max_grad_norm)
+            optim.step()
+
+            policy_losses.append(policy_loss.detach())
+            value_losses.append(value_loss.detach())
+            log_ratios.append(log_ratio.detach())
+            if cfg.target_kl is not None and _approx_kl(log_ratio.detach()) > 1.5 * cfg.target_kl:
+                stopped_early = True
+                break
+        if stopped_early:
+            break
+
+    with torch.no_grad():
+        log_ratio = torch.cat(log_ratios)
+        params_new = dist.params(net(obs)[0])
+        kl = float(dist.kl(params_old, params_new).mean())
+        stats = {
+            "policy_loss": float(torch.stack(policy_losses).mean()),
+            "value_loss": float(torch.stack(value_losses).mean()),
+            "entropy": float(dist.entropy(params_new).mean()),
+            "approx_kl": _approx_kl(log_ratio),
+            "kl": kl,
+            "clip_fraction": float(((log_ratio.exp() - 1).abs() > clip_range).float().mean()),
+            "epochs_run": _epoch + 1,
+        }
+    if cfg.objective == "kl":  # paper eq. 8, with the thresholds of the notes' pseudocode
+        if kl > 1.5 * cfg.kl_target:
+            learner.extra["beta"] = beta * 2
+        elif kl < cfg.kl_target / 1.5:
+            learner.extra["beta"] = beta / 2
+    return stats
+
+
+def _approx_kl(log_ratio: Tensor) -> float:
+    """KL[π_old‖π_new] ≈ E[(r − 1) − log r]: unbiased and ≥ 0 (Schulman, "Approximating KL")."""
+    return float(((log_ratio.exp() - 1) - log_ratio).mean())
+
+
+Config = PPOConfig
+build = partial(build_learner, algo=ALGO)
+checkpoint = partial(learner_checkpoint, algo=ALGO)
+load_agent = partial(onpolicy.load_agent, algo=ALGO)
+restore = restore_learner

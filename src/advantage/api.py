@@ -1,0 +1,98 @@
+"""The object API: ``PPO("CartPole-v1").learn(n)``, ``predict``, ``save``, ``load``.
+
+A thin handle over the plain functions of an algorithm module (``advantage.algos.ppo``):
+it holds a config and the learner state that ``train`` returns, nothing more.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from advantage import algos
+from advantage.run.checkpoint import load_checkpoint, save_checkpoint
+from advantage.run.config import apply_overrides, config_from_json, presets
+
+
+class Model:
+    """One algorithm on one environment. Subclasses only name the algorithm."""
+
+    algo: str = ""
+
+    def __init__(self, env: str = "CartPole-v1", seed: int = 0, preset: bool = True, run_dir: str | Path | None = None,
+                 **overrides: Any):
+        """``overrides`` are hyperparameters (see ``advantage train ALGO --help``); ``preset``
+        applies the tuned preset for ``env`` first; ``run_dir`` logs and checkpoints there."""
+        self._module = algos.get(self.algo)
+        values = (presets(self.algo).get(env, {}) if preset else {}) | overrides | {"env": env, "seed": seed}
+        self.config = apply_overrides(self._module.Config(), values, f"{type(self).__name__}(...)")
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        self.learner = None
+
+    def learn(self, total_steps: int, progress: bool = False) -> Model:
+        """Train for ``total_steps`` more environment steps; returns self."""
+        from advantage.run.run import Run
+
+        done = self.learner.step if self.learner is not None else 0
+        self.config = apply_overrides(self.config, {"total_steps": done + total_steps}, "learn()")
+        if self.learner is None:
+            self.learner = self._module.build(self.config)
+        else:
+            self.learner.cfg = self.config
+        run = Run(self.run_dir, self.config.checkpoint_every, show_progress=progress, description=self.algo)
+        if self.run_dir is not None:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            run.write_config(self.algo, dataclasses.asdict(self.config))
+        self.learner = self._module.train(self.config, run, self.learner)
+        return self
+
+    @property
+    def agent(self) -> Any:
+        if self.learner is None:
+            raise RuntimeError("the model has not been trained or loaded yet; call learn() first")
+        return self.learner.agent
+
+    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
+        """Action(s) for one observation or a batch, as the env takes them."""
+        return self.agent.predict(obs, deterministic=deterministic)
+
+    def save(self, path: str | Path) -> None:
+        """Save a checkpoint (safetensors + JSON, atomic) that :meth:`load` and ``advantage eval`` read."""
+        if self.learner is None:
+            raise RuntimeError("nothing to save yet; call learn() first")
+        tensors, meta = self._module.checkpoint(self.learner)
+        meta["run"] = None
+        save_checkpoint(path, tensors, meta)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Model:
+        """Load a checkpoint file (or a run folder's latest); training can continue with learn()."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / "checkpoints" / "latest.safetensors"
+        tensors, meta = load_checkpoint(path)
+        module = algos.get(meta["algo"])
+        target = cls if cls.algo == meta["algo"] else _class_for(meta["algo"])
+        model = target.__new__(target)
+        model._module = module
+        model.config = config_from_json(module.Config, meta["config"])
+        model.run_dir = None
+        model.learner = module.build(model.config)
+        module.restore(model.learner, tensors, meta)
+        return model
+
+
+class PPO(Model):
+    """Proximal Policy Optimization (``advantage.algos.ppo``)."""
+
+    algo = "ppo"
+
+
+def _class_for(algo: str) -> type[Model]:
+    for cls in Model.__subclasses__():
+        if cls.algo == algo:
+            return cls
+    raise ValueError(f"no model class for algorithm '{algo}'")

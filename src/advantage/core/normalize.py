@@ -1,0 +1,87 @@
+"""Running observation normalization and reward scaling (the "PPO-M" details).
+
+Engstrom et al. 2020 ("Implementation matters in deep policy gradients") single these out
+among the code-level choices that make PPO work on MuJoCo. Their statistics are part of
+the agent: they are saved in every checkpoint and applied, frozen, at evaluation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+class RunningMeanStd:
+    """Mean and variance of a stream of batches (Chan et al. parallel update), float64."""
+
+    def __init__(self, shape: tuple[int, ...] = ()):
+        self.mean = np.zeros(shape, dtype=np.float64)
+        self.var = np.ones(shape, dtype=np.float64)
+        self.count = 1e-4  # a tiny prior count keeps the first update well defined
+
+    def update(self, batch: np.ndarray) -> None:
+        """Fold in ``batch`` of shape ``[B, *shape]``."""
+        batch_mean = batch.mean(axis=0)
+        batch_var = batch.var(axis=0)
+        n = batch.shape[0]
+        delta = batch_mean - self.mean
+        total = self.count + n
+        self.mean = self.mean + delta * (n / total)
+        m2 = self.var * self.count + batch_var * n + delta**2 * (self.count * n / total)
+        self.var = m2 / total
+        self.count = total
+
+    def state_dict(self, prefix: str) -> dict[str, torch.Tensor]:
+        return {
+            f"{prefix}.mean": torch.from_numpy(self.mean.copy()),
+            f"{prefix}.var": torch.from_numpy(self.var.copy()),
+            f"{prefix}.count": torch.tensor([self.count], dtype=torch.float64),
+        }
+
+    def load_state_dict(self, tensors: dict[str, torch.Tensor], prefix: str) -> None:
+        self.mean = tensors[f"{prefix}.mean"].numpy().astype(np.float64)
+        self.var = tensors[f"{prefix}.var"].numpy().astype(np.float64)
+        self.count = float(tensors[f"{prefix}.count"][0])
+
+
+class ObsNormalizer:
+    """o ↦ clip((o − μ) / sqrt(σ² + ε), ±clip), with μ, σ² running over all observations seen."""
+
+    def __init__(self, shape: tuple[int, ...], clip: float = 10.0, eps: float = 1e-8):
+        self.stats = RunningMeanStd(shape)
+        self.clip = clip
+        self.eps = eps
+
+    def __call__(self, obs: np.ndarray, update: bool = False) -> np.ndarray:
+        if update:
+            self.stats.update(obs)
+        scaled = (obs - self.stats.mean) / np.sqrt(self.stats.var + self.eps)
+        return np.clip(scaled, -self.clip, self.clip).astype(np.float32)
+
+
+class RewardScaler:
+    """Divide rewards by the running std of the discounted return (not by the reward's std).
+
+    The return R ← γR + r is tracked per env and reset at every episode end; the scaled
+    reward r / sqrt(Var[R] + ε) keeps value targets O(1) without changing the optimal policy.
+    """
+
+    def __init__(self, num_envs: int, gamma: float, clip: float = 10.0, eps: float = 1e-8):
+        self.stats = RunningMeanStd(())
+        self.returns = np.zeros(num_envs, dtype=np.float64)
+        self.gamma = gamma
+        self.clip = clip
+        self.eps = eps
+
+    def __call__(self, rewards: np.ndarray, done: np.ndarray) -> np.ndarray:
+        self.returns = self.returns * self.gamma + rewards
+        self.stats.update(self.returns)
+        self.returns[done] = 0.0
+        return np.clip(rewards / np.sqrt(self.stats.var + self.eps), -self.clip, self.clip)
+
+    def state_dict(self, prefix: str) -> dict[str, torch.Tensor]:
+        return self.stats.state_dict(prefix) | {f"{prefix}.returns": torch.from_numpy(self.returns.copy())}
+
+    def load_state_dict(self, tensors: dict[str, torch.Tensor], prefix: str) -> None:
+        self.stats.load_state_dict(tensors, prefix)
+        self.returns = tensors[f"{prefix}.returns"].numpy().astype(np.float64)

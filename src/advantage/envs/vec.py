@@ -1,0 +1,187 @@
+"""N copies of one environment stepped in lockstep: the one place episode ends are handled.
+
+Gymnasium 1.x vector envs reset a finished env on the *next* call to ``step``, which
+then returns a reset observation with reward 0 that is no transition at all. This
+vector env resets in the same call instead and hands the real final observation back
+explicitly, so every row it returns is a true transition (s, a, r, s') and the caller
+can bootstrap a truncated episode from V(final observation):
+
+    obs, rewards, terminated, truncated, final_obs = envs.step(actions)
+    # obs[i] starts a new episode wherever terminated[i] | truncated[i];
+    # final_obs[i] is then the observation the ended episode really finished in.
+
+Every episode is reset with its own seed, derived from (seed, env index, episode
+index). So the state of a running episode is just (its seed, the actions taken since
+its reset), which :meth:`VecEnv.state` saves as JSON and :meth:`VecEnv.restore` replays:
+a resumed run sees exactly the environment states it would have seen uninterrupted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from advantage.errors import TrainingError
+
+
+def episode_seed(seed: int, env_index: int, episode: int) -> int:
+    """A well-mixed 31-bit seed for episode ``episode`` of env ``env_index``."""
+    return int(np.random.SeedSequence([seed, env_index, episode]).generate_state(1)[0] >> 1)
+
+
+@dataclass
+class EpisodeStats:
+    """Finished episodes of one ``step`` call: raw (unscaled) returns and lengths."""
+
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+
+
+class VecEnv:
+    """Synchronous vector env with same-step autoreset and exact, replayable state."""
+
+    def __init__(self, make_env: Callable[[], gym.Env], num_envs: int, seed: int):
+        if num_envs < 1:
+            raise ValueError("num_envs must be at least 1")
+        self.envs = [make_env() for _ in range(num_envs)]
+        self.num_envs = num_envs
+        self.seed = seed
+        self.single_observation_space = self.envs[0].observation_space
+        self.single_action_space = self.envs[0].action_space
+        self.episode_index = [0] * num_envs
+        self.episode_return = np.zeros(num_envs, dtype=np.float64)
+        self.episode_length = np.zeros(num_envs, dtype=np.int64)
+        # Actions since the oldest running episode started: self._actions[k] is the
+        # action vector of global step self._first_step + k.
+        self._actions: list[np.ndarray] = []
+        self._first_step = 0
+        self._step = 0
+        self._episode_start = [0] * num_envs
+        self._obs: np.ndarray | None = None
+        self.exact = True  # False after a restore whose replay did not reproduce the obs
+
+    def reset(self) -> np.ndarray:
+        """Start a fresh episode in every env; returns observations ``[N, *obs_shape]``."""
+        first = [self._reset_one(i) for i in range(self.num_envs)]
+        self._obs = np.stack(first)
+        return self._obs.copy()
+
+    def _reset_one(self, i: int) -> np.ndarray:
+        obs, _ = self.envs[i].reset(seed=episode_seed(self.seed, i, self.episode_index[i]))
+        self._episode_start[i] = self._step
+        self.episode_return[i] = 0.0
+        self.episode_length[i] = 0
+        return obs
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, EpisodeStats]:
+        """Step every env; reset the ones that ended.
+
+        Returns ``(obs, rewards, terminated, truncated, final_obs, finished)``: ``final_obs``
+        is None when no episode ended, else an array whose rows are valid where
+        ``terminated | truncated``; ``finished`` holds those episodes' returns and lengths.
+        """
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        n = self.num_envs
+        obs = self._obs
+        rewards = np.empty(n, dtype=np.float64)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        self._actions.append(np.array(actions, copy=True))
+        self._step += 1
+        final_obs = None
+        finished = EpisodeStats()
+        for i, env in enumerate(self.envs):
+            o, r, term, trunc, _ = env.step(actions[i])
+            rewards[i] = r
+            self.episode_return[i] += r
+            self.episode_length[i] += 1
+            if term or trunc:
+                terminated[i], truncated[i] = term, trunc and not term
+                if final_obs is None:
+                    final_obs = np.zeros_like(obs)
+                final_obs[i] = o
+                finished.returns.append(float(self.episode_return[i]))
+                finished.lengths.append(int(self.episode_length[i]))
+                self.episode_index[i] += 1
+                o = self._reset_one(i)
+            obs[i] = o
+        self._forget_finished_actions()
+        return obs.copy(), rewards, terminated, truncated, final_obs, finished
+
+    def _forget_finished_actions(self) -> None:
+        oldest = min(self._episode_start)
+        if oldest > self._first_step:
+            del self._actions[: oldest - self._first_step]
+            self._first_step = oldest
+
+    def state(self) -> dict[str, Any]:
+        """JSON-serializable state: per env, its episode index and the actions since reset."""
+        running = []
+        for i in range(self.num_envs):
+            start = self._episode_start[i] - self._first_step
+            running.append(
+                {
+                    "episode": self.episode_index[i],
+                    "actions": [a[i].tolist() for a in self._actions[start:]],
+                }
+            )
+        return {"seed": self.seed, "envs": running, "obs_checksum": self._checksum()}
+
+    def restore(self, state: dict[str, Any]) -> np.ndarray:
+        """Rebuild the saved episodes by reset-with-seed and replay; returns the observations.
+
+        Raises TrainingError if the replay ends an episode early (the env is not
+        deterministic under its seed); sets ``self.exact`` to False if the replayed
+        observations differ from the saved ones (resumed, but not bit-for-bit).
+        """
+        if len(state["envs"]) != self.num_envs:
+            raise TrainingError(
+                f"checkpoint has {len(state['envs'])} envs but this run has {self.num_envs}; "
+                "resume with the run's own num_envs"
+            )
+        self.seed = int(state["seed"])
+        self._actions, self._first_step, self._step = [], 0, 0
+        dtype = self.single_action_space.dtype
+        obs = []
+        for i, saved in enumerate(state["envs"]):
+            self.episode_index[i] = int(saved["episode"])
+            o = self._reset_one(i)
+            self._episode_start[i] = 0
+            for a in saved["actions"]:
+                o, r, term, trunc, _ = self.envs[i].step(np.asarray(a, dtype=dtype))
+                self.episode_return[i] += r
+                self.episode_length[i] += 1
+                if term or trunc:
+                    raise TrainingError(
+                        f"replaying env {i} ended its episode early: the environment is not "
+                        "deterministic under its seed, so this run cannot be resumed exactly"
+                    )
+            obs.append(o)
+        # Rebuild the shared action log, aligned so that every env's history ends now.
+        longest = max(len(s["actions"]) for s in state["envs"])
+        self._step = longest
+        for i, saved in enumerate(state["envs"]):
+            self._episode_start[i] = longest - len(saved["actions"])
+        blank = np.zeros((self.num_envs, *self.single_action_space.shape), dtype=dtype)
+        self._actions = [blank.copy() for _ in range(longest)]
+        for i, saved in enumerate(state["envs"]):
+            for k, a in enumerate(saved["actions"]):
+                self._actions[self._episode_start[i] + k][i] = np.asarray(a, dtype=dtype)
+        self._obs = np.stack(obs)
+        self.exact = self._checksum() == state.get("obs_checksum")
+        return self._obs.copy()
+
+    def _checksum(self) -> str:
+        return hashlib.sha256(np.ascontiguousarray(self._obs).tobytes()).hexdigest()[:16]
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()

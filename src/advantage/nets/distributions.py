@@ -1,0 +1,175 @@
+"""Action distributions for Discrete, MultiDiscrete and Box spaces, over flat parameters.
+
+Each distribution works on a *parameter tensor* ``params [B, P]`` that the policy network
+produces (logits, or Gaussian mean and log-std side by side), so a rollout can store the
+old policy's parameters and compute exact KL divergences later (adaptive-KL PPO, TRPO).
+
+=================  ======================  ===================  =====================
+space              params [B, P]           actions [B, ...]     stored action dtype
+=================  ======================  ===================  =====================
+Discrete(n)        logits, P = n           [B] int64            int64
+MultiDiscrete(v)   logits, P = sum(v)      [B, len(v)] int64    int64
+Box(d)             mean ‖ log_std, P = 2d  [B, d] float32       float32 (unclipped)
+=================  ======================  ===================  =====================
+
+Box actions are stored and scored unclipped; only the copy sent to the environment is
+clipped to the bounds, so log-probabilities stay those of the actions really sampled.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from advantage.errors import UsageError
+
+_LOG_2PI = math.log(2 * math.pi)
+
+
+class Categorical(nn.Module):
+    """π(a|s) = softmax(logits)_a over n actions."""
+
+    def __init__(self, n: int):
+        super().__init__()
+        self.n = n
+        self.out_dim = n  # network outputs per state
+        self.param_dim = n  # distribution parameters per state
+        self.action_shape: tuple[int, ...] = ()
+        self.action_dtype = torch.int64
+
+    def params(self, out: Tensor) -> Tensor:
+        return out
+
+    def log_prob(self, params: Tensor, actions: Tensor) -> Tensor:
+        return torch.log_softmax(params, -1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+
+    def entropy(self, params: Tensor) -> Tensor:
+        log_p = torch.log_softmax(params, -1)
+        return -(log_p.exp() * log_p).sum(-1)
+
+    def sample(self, params: Tensor, generator: torch.Generator | None) -> Tensor:
+        probs = torch.softmax(params, -1)
+        return torch.multinomial(probs, 1, generator=generator).squeeze(-1)
+
+    def mode(self, params: Tensor) -> Tensor:
+        return params.argmax(-1)
+
+    def kl(self, old: Tensor, new: Tensor) -> Tensor:
+        """KL(π_old ‖ π_new) per state."""
+        log_old, log_new = torch.log_softmax(old, -1), torch.log_softmax(new, -1)
+        return (log_old.exp() * (log_old - log_new)).sum(-1)
+
+
+class MultiCategorical(nn.Module):
+    """Independent categoricals, one per action component; log-probs and entropies add."""
+
+    def __init__(self, nvec: list[int]):
+        super().__init__()
+        self.nvec = [int(n) for n in nvec]
+        self.out_dim = sum(self.nvec)
+        self.param_dim = self.out_dim
+        self.action_shape = (len(self.nvec),)
+        self.action_dtype = torch.int64
+
+    def params(self, out: Tensor) -> Tensor:
+        return out
+
+    def _split(self, params: Tensor) -> tuple[Tensor, ...]:
+        return torch.split(params, self.nvec, dim=-1)
+
+    def log_prob(self, params: Tensor, actions: Tensor) -> Tensor:
+        parts = [
+            torch.log_softmax(logits, -1).gather(-1, actions[..., k : k + 1].long()).squeeze(-1)
+            for k, logits in enumerate(self._split(params))
+        ]
+        return torch.stack(parts, -1).sum(-1)
+
+    def entropy(self, params: Tensor) -> Tensor:
+        parts = []
+        for logits in self._split(params):
+            log_p = torch.log_softmax(logits, -1)
+            parts.append(-(log_p.exp() * log_p).sum(-1))
+        return torch.stack(parts, -1).sum(-1)
+
+    def sample(self, params: Tensor, generator: torch.Generator | None) -> Tensor:
+        picks = [
+            torch.multinomial(torch.softmax(logits, -1), 1, generator=generator)
+            for logits in self._split(params)
+        ]
+        return torch.cat(picks, -1)
+
+    def mode(self, params: Tensor) -> Tensor:
+        return torch.stack([logits.argmax(-1) for logits in self._split(params)], -1)
+
+    def kl(self, old: Tensor, new: Tensor) -> Tensor:
+        total = 0.0
+        for o, n in zip(self._split(old), self._split(new), strict=True):
+            log_o, log_n = torch.log_softmax(o, -1), torch.log_softmax(n, -1)
+            total = total + (log_o.exp() * (log_o - log_n)).sum(-1)
+        return total
+
+
+class DiagGaussian(nn.Module):
+    """N(μ_θ(s), diag σ²) with a state-independent, learned log σ (Schulman et al. 2015)."""
+
+    def __init__(self, dim: int, log_std_init: float = 0.0):
+        super().__init__()
+        self.dim = dim
+        self.out_dim = dim
+        self.param_dim = 2 * dim
+        self.action_shape = (dim,)
+        self.action_dtype = torch.float32
+        self.log_std = nn.Parameter(torch.full((dim,), float(log_std_init)))
+
+    def params(self, out: Tensor) -> Tensor:
+        return torch.cat((out, self.log_std.expand_as(out)), -1)
+
+    def log_prob(self, params: Tensor, actions: Tensor) -> Tensor:
+        mean, log_std = params.chunk(2, -1)
+        z = (actions - mean) * torch.exp(-log_std)
+        return -(0.5 * z.square() + log_std).sum(-1) - 0.5 * self.dim * _LOG_2PI
+
+    def entropy(self, params: Tensor) -> Tensor:
+        log_std = params[..., self.dim :]
+        return log_std.sum(-1) + self.dim * 0.5 * (1.0 + _LOG_2PI)
+
+    def sample(self, params: Tensor, generator: torch.Generator | None) -> Tensor:
+        mean, log_std = params.chunk(2, -1)
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        return mean + noise * log_std.exp()
+
+    def mode(self, params: Tensor) -> Tensor:
+        return params[..., : self.dim]
+
+    def kl(self, old: Tensor, new: Tensor) -> Tensor:
+        mu0, ls0 = old.chunk(2, -1)
+        mu1, ls1 = new.chunk(2, -1)
+        var_ratio = torch.exp(2 * (ls0 - ls1))
+        return (0.5 * (var_ratio + (mu1 - mu0).square() * torch.exp(-2 * ls1) - 1) + ls1 - ls0).sum(-1)
+
+
+Distribution = Categorical | MultiCategorical | DiagGaussian
+
+
+def distribution_for(space: gym.Space, algo: str, log_std_init: float = 0.0) -> Distribution:
+    """The distribution for an action space, or a UsageError naming what is supported."""
+    if isinstance(space, gym.spaces.Discrete):
+        if space.start != 0:
+            raise UsageError(f"{algo} needs Discrete actions starting at 0, got start={space.start}")
+        return Categorical(int(space.n))
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        if space.nvec.ndim != 1 or np.any(space.start != 0):
+            raise UsageError(f"{algo} supports 1-D MultiDiscrete actions starting at 0, got {space}")
+        return MultiCategorical(space.nvec.tolist())
+    if isinstance(space, gym.spaces.Box):
+        if len(space.shape) != 1:
+            raise UsageError(f"{algo} needs 1-D Box actions, got shape {space.shape}; flatten the action space")
+        return DiagGaussian(space.shape[0], log_std_init)
+    raise UsageError(
+        f"{algo} cannot handle {type(space).__name__} actions ({space}); "
+        "it supports Discrete, MultiDiscrete and Box"
+    )

@@ -1,0 +1,302 @@
+"""The ``advantage`` command line: train, eval, list.
+
+Bad input is reported as one line naming the problem and the fix, with exit status 2,
+and is caught before a run folder is created, so no half-made run is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from advantage import algos
+from advantage.errors import TrainingError, UsageError
+from advantage.run.checkpoint import atomic_write_bytes, load_checkpoint
+from advantage.run.config import (
+    apply_overrides,
+    config_fields,
+    config_from_json,
+    load_yaml_file,
+    parse_set,
+    presets,
+)
+
+CHECKPOINT_NAMES = ("latest", "best")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{message} (see `{self.prog} --help`)")
+
+
+def _parser() -> _Parser:
+    parser = _Parser(prog="advantage", description="Reinforcement learning from the lecture notes.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    train = sub.add_parser("train", help="train an agent", add_help=False)
+    train.add_argument("algo", nargs="?", help="algorithm (`advantage list`)")
+    train.add_argument("env", nargs="?", help="Gymnasium id, or package.module:ClassName of an Env")
+    train.add_argument("-h", "--help", action="store_true", help="show this help and the hyperparameters")
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a hyperparameter")
+    train.add_argument("--config", metavar="FILE", help="YAML file of hyperparameters (applied before --set)")
+    train.add_argument("--seed", type=int, help="random seed (default 0)")
+    train.add_argument("--total-steps", type=int, help="environment steps to train for")
+    train.add_argument("--run-dir", type=Path, help="run folder (default runs/ALGO-ENV-sSEED-TIME)")
+    train.add_argument("--checkpoint-every", type=int, metavar="STEPS", help="steps between checkpoints")
+    train.add_argument("--device", help="auto | cpu | cuda")
+    train.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    train.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue a stopped run from its checkpoint")
+
+    ev = sub.add_parser("eval", help="evaluate a trained run")
+    ev.add_argument("run_dir", type=Path, help="a run folder or a checkpoint file")
+    ev.add_argument("--episodes", type=int, default=10, help="episodes to run (default 10)")
+    mode = ev.add_mutually_exclusive_group()
+    mode.add_argument("--deterministic", action="store_true", default=True, help="greedy actions (default)")
+    mode.add_argument("--stochastic", action="store_true", help="sample actions from the policy")
+    ev.add_argument("--video", type=Path, metavar="OUT.mp4", help="record one episode to this file")
+    ev.add_argument("--checkpoint", default="latest", help="latest | best (default latest)")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+
+    ls = sub.add_parser("list", help="algorithms and their tuned presets")
+    ls.add_argument("--envs", action="store_true", help="also list the registered Gymnasium ids")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = _parser().parse_args(argv)
+        if args.command == "train":
+            return cmd_train(args)
+        if args.command == "eval":
+            return cmd_eval(args)
+        return cmd_list(args)
+    except UsageError as exc:
+        print(f"advantage: error: {exc}", file=sys.stderr)
+        return 2
+    except TrainingError as exc:
+        print(f"advantage: training stopped: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("advantage: interrupted", file=sys.stderr)
+        return 130
+
+
+# --------------------------------------------------------------------------- train
+def cmd_train(args: argparse.Namespace) -> int:
+    if args.help:
+        print(train_help(args.algo))
+        return 0
+    if args.resume is not None:
+        return _resume(args)
+    if args.algo is None:
+        raise UsageError("name an algorithm, e.g. `advantage train ppo CartPole-v1` (`advantage list`)")
+    module = algos.get(args.algo)
+    if args.env is None:
+        raise UsageError(f"name an environment, e.g. `advantage train {args.algo} CartPole-v1`")
+    cfg = resolve_config(module, args.algo, args.env, args)
+    learner = module.build(cfg)  # validates env, spaces and config before anything touches disk
+    folder = args.run_dir or Path("runs") / f"{args.algo}-{_slug(cfg.env)}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if folder.exists() and any(folder.iterdir()):
+        learner.envs.close()
+        raise UsageError(f"run folder {folder} already exists; choose another --run-dir or --resume {folder}")
+    folder.mkdir(parents=True, exist_ok=True)
+    run = _make_run(folder, cfg, args)
+    run.write_config(args.algo, dataclasses.asdict(cfg))
+    return _train_and_report(module, args.algo, cfg, run, learner, args)
+
+
+def resolve_config(module: Any, algo: str, env: str, args: argparse.Namespace) -> Any:
+    """Defaults ← preset for the env ← --config file ← --set ← dedicated flags."""
+    cfg = module.Config()
+    preset = presets(algo).get(env, {})
+    cfg = apply_overrides(cfg, {"env": env} | preset, f"the {algo} preset for {env}")
+    if args.config:
+        cfg = apply_overrides(cfg, load_yaml_file(args.config), args.config)
+    cfg = apply_overrides(cfg, parse_set(args.set), "--set")
+    flags = {
+        "seed": args.seed,
+        "total_steps": args.total_steps,
+        "checkpoint_every": args.checkpoint_every,
+        "device": args.device,
+    }
+    return apply_overrides(cfg, {k: v for k, v in flags.items() if v is not None}, "the command line")
+
+
+def _resume(args: argparse.Namespace) -> int:
+    folder: Path = args.resume
+    ckpt = folder / "checkpoints" / "latest.safetensors"
+    if not (folder / "config.json").is_file() or not ckpt.is_file():
+        raise UsageError(
+            f"{folder} is not a run folder with a checkpoint (needs config.json and checkpoints/latest.safetensors); "
+            "pass the folder a `advantage train` run wrote"
+        )
+    if args.set or args.config:
+        raise UsageError("a resumed run keeps its config; drop --set/--config, or start a new run")
+    tensors, meta = load_checkpoint(ckpt)
+    algo = meta["algo"]
+    if args.algo not in (None, algo):
+        raise UsageError(f"{folder} is a {algo} run, not {args.algo}; drop the algorithm or name {algo}")
+    module = algos.get(algo)
+    saved = meta["config"]
+    if args.env not in (None, saved["env"]):
+        raise UsageError(f"{folder} trains {saved['env']}, not {args.env}")
+    changes = {"total_steps": args.total_steps} if args.total_steps else {}
+    if args.device:
+        changes["device"] = args.device
+    cfg = apply_overrides(config_from_json(module.Config, saved), changes, "the command line")
+    learner = module.build(cfg)
+    module.restore(learner, tensors, meta)
+    if not learner.envs.exact:
+        print("advantage: warning: the environment did not replay identically; the resumed run "
+              "continues but will not match an uninterrupted one bit for bit", file=sys.stderr)
+    run = _make_run(folder, cfg, args)
+    run.restore(meta)
+    if cfg.total_steps != saved["total_steps"]:
+        run.write_config(algo, dataclasses.asdict(cfg))
+    return _train_and_report(module, algo, cfg, run, learner, args)
+
+
+def _make_run(folder: Path, cfg: Any, args: argparse.Namespace):
+    from advantage.run.run import Run
+
+    interactive = sys.stdout.isatty() and not args.quiet
+    return Run(folder, cfg.checkpoint_every, show_progress=interactive, description=f"{_algo_name(args)} {cfg.env}")
+
+
+def _algo_name(args: argparse.Namespace) -> str:
+    return args.algo or "resumed"
+
+
+def _train_and_report(module: Any, algo: str, cfg: Any, run: Any, learner: Any, args: argparse.Namespace) -> int:
+    from advantage.envs.make import env_factory
+    from advantage.run.evaluate import evaluate
+
+    start = time.perf_counter()
+    try:
+        learner = module.train(cfg, run, learner)
+    except TrainingError as exc:
+        raise TrainingError(f"{exc}; the last good checkpoint is in {run.checkpoints}") from None
+    finally:
+        learner.envs.close()
+    seconds = time.perf_counter() - start
+    if run.stop_requested:
+        print(f"stopped at step {learner.step:,}; continue with `advantage train --resume {run.folder}`")
+        return 0
+    summary = {"steps": learner.step, "train_seconds": round(seconds, 3)}
+    if cfg.eval_episodes > 0:
+        returns = evaluate(
+            lambda o: learner.agent.predict(o, deterministic=True),
+            env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps),
+            cfg.eval_episodes,
+            cfg.seed,
+        )
+        summary |= {"mean": float(returns.mean()), "std": float(returns.std()), "returns": returns.tolist()}
+        atomic_write_bytes(run.folder / "eval.json", (json.dumps(summary, indent=2) + "\n").encode())
+    if not args.quiet:
+        line = f"trained {algo} on {cfg.env}: {learner.step:,} steps in {seconds:.1f} s"
+        if "mean" in summary:
+            line += f"; evaluation return {summary['mean']:.1f} ± {summary['std']:.1f} over {cfg.eval_episodes} episodes"
+        print(line)
+        print(f"run folder: {run.folder}")
+    return 0
+
+
+def _slug(env: str) -> str:
+    return env.replace(":", "-").replace("/", "-").replace(".", "-")
+
+
+def train_help(algo: str | None) -> str:
+    lines = [
+        "usage: advantage train ALGO ENV [--set KEY=VALUE]... [--config FILE] [--seed N] [--total-steps N]",
+        "                       [--run-dir DIR] [--checkpoint-every STEPS] [--device auto|cpu|cuda] [--quiet]",
+        "       advantage train --resume RUN_DIR [--total-steps N]",
+        "",
+        "ENV is a registered Gymnasium id (CartPole-v1) or package.module:ClassName of a gymnasium.Env.",
+        "Hyperparameters come from the defaults, then the algorithm's tuned preset for ENV, then",
+        "--config, then --set, then --seed/--total-steps/--checkpoint-every/--device.",
+    ]
+    if algo is None:
+        lines += ["", "algorithms: " + ", ".join(sorted(algos.ALGOS)), "`advantage train ALGO --help` lists its hyperparameters"]
+        return "\n".join(lines)
+    module = algos.get(algo)
+    lines += ["", f"{algo} hyperparameters (--set KEY=VALUE):"]
+    rows = [(name, _show(default), text) for name, _, default, text in config_fields(module.Config)]
+    width = max(len(n) for n, _, _ in rows)
+    dwidth = max(len(d) for _, d, _ in rows)
+    lines += [f"  {n:<{width}}  {d:<{dwidth}}  {t}" for n, d, t in rows]
+    return "\n".join(lines)
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, tuple):
+        return "[" + ", ".join(map(str, value)) + "]"
+    if isinstance(value, dict):
+        return "{}" if not value else json.dumps(value)
+    return "None" if value is None else str(value)
+
+
+# ---------------------------------------------------------------------------- eval
+def cmd_eval(args: argparse.Namespace) -> int:
+    from advantage.envs.make import env_factory
+    from advantage.run.evaluate import evaluate, record_video
+
+    if args.episodes <= 0:
+        raise UsageError("--episodes must be positive")
+    path = _checkpoint_path(args.run_dir, args.checkpoint)
+    tensors, meta = load_checkpoint(path)
+    module = algos.get(meta["algo"])
+    cfg = config_from_json(module.Config, meta["config"])
+    agent = module.load_agent(cfg, tensors)
+    import torch
+
+    generator = torch.Generator(device=agent.device).manual_seed(args.seed)
+    deterministic = not args.stochastic
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return agent.predict(obs, deterministic=deterministic, generator=generator)
+
+    returns = evaluate(policy, env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), args.episodes, args.seed)
+    kind = "deterministic" if deterministic else "stochastic"
+    print(f"{meta['algo']} on {cfg.env} at step {meta['step']:,} ({path.name}): "
+          f"return {returns.mean():.2f} ± {returns.std():.2f} over {args.episodes} {kind} episodes")
+    if args.video is not None:
+        make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, render_mode="rgb_array")
+        total = record_video(policy, make, args.video, args.seed)
+        print(f"video of one episode (return {total:.2f}) written to {args.video}")
+    return 0
+
+
+def _checkpoint_path(target: Path, name: str) -> Path:
+    if target.is_file():
+        return target
+    if not target.is_dir():
+        raise UsageError(f"{target} does not exist; pass a run folder or a checkpoint file")
+    if name not in CHECKPOINT_NAMES:
+        raise UsageError(f"--checkpoint must be latest or best, got '{name}'")
+    path = target / "checkpoints" / f"{name}.safetensors"
+    if not path.is_file():
+        raise UsageError(f"{target} has no {name} checkpoint (no {path}); is it a run folder?")
+    return path
+
+
+# ---------------------------------------------------------------------------- list
+def cmd_list(args: argparse.Namespace) -> int:
+    print("algorithms:")
+    for name, (_, text) in sorted(algos.ALGOS.items()):
+        envs = sorted(presets(name))
+        print(f"  {name:<10} {text}")
+        print(f"  {'':<10} tuned presets: {', '.join(envs) if envs else '(none)'}")
+    if args.envs:
+        import gymnasium as gym
+
+        print("registered Gymnasium environments:")
+        for env_id in sorted(gym.registry):
+            print(f"  {env_id}")
+    return 0

@@ -1,0 +1,159 @@
+"""Configs: one dataclass per algorithm, presets from YAML files, typed ``--set`` overrides.
+
+Every field is declared with :func:`hp`, which carries its one-line explanation; the
+CLI's ``--help`` and ``advantage list`` read them from there, so docs and code agree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import types
+import typing
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from advantage.errors import UsageError
+
+
+def hp(default: Any, help: str) -> Any:
+    """A config field with its default and its one-line explanation."""
+    if isinstance(default, list | dict):
+        return dataclasses.field(default_factory=lambda: type(default)(default), metadata={"help": help})
+    return dataclasses.field(default=default, metadata={"help": help})
+
+
+@dataclass
+class RunConfig:
+    """What every algorithm's config has: the task, the budget and the bookkeeping."""
+
+    env: str = hp("CartPole-v1", "Gymnasium id, or package.module:ClassName of a gymnasium.Env")
+    env_kwargs: dict = hp({}, "keyword arguments for the env constructor, e.g. {map_name: 8x8}")
+    max_episode_steps: int | None = hp(None, "time limit added on top of the env's own (truncation)")
+    seed: int = hp(0, "seeds network init, action sampling and every env episode")
+    total_steps: int = hp(100_000, "environment steps to train for (summed over parallel envs)")
+    device: str = hp("auto", "auto | cpu | cuda; auto keeps small MLPs on the CPU, where they are fastest")
+    eval_episodes: int = hp(10, "deterministic evaluation episodes at the end of training (0: none)")
+    checkpoint_every: int = hp(0, "env steps between checkpoints; 0 means 10 per run")
+    torch_threads: int = hp(1, "torch CPU threads; 1 is fastest for small networks")
+
+
+def config_fields(cls: type) -> list[tuple[str, Any, Any, str]]:
+    """(name, type, default, help) for each field of a config dataclass."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in fields(cls):
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        out.append((f.name, hints[f.name], default, f.metadata.get("help", "")))
+    return out
+
+
+def _type_name(tp: Any) -> str:
+    if isinstance(tp, type):
+        return tp.__name__
+    return str(tp).replace("typing.", "")
+
+
+def coerce(name: str, tp: Any, value: Any) -> Any:
+    """Check ``value`` against the annotation ``tp``; ints are accepted for floats, lists for tuples."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return coerce(name, arg, value)
+            except UsageError:
+                pass
+        raise UsageError(f"{name} must be {_type_name(tp)}, got {value!r}")
+    if origin is tuple or tp is tuple:
+        if not isinstance(value, list | tuple):
+            raise UsageError(f"{name} must be a list such as [64, 64], got {value!r}")
+        (item,) = typing.get_args(tp)[:1] or (Any,)
+        return tuple(coerce(name, item, v) for v in value)
+    if tp is Any:
+        return value
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    elif tp is dict or origin is dict:
+        if isinstance(value, dict):
+            return value
+    raise UsageError(f"{name} must be {_type_name(tp)}, got {value!r}")
+
+
+def apply_overrides(config: Any, overrides: dict[str, Any], source: str) -> Any:
+    """A copy of ``config`` with ``overrides`` checked and applied; ``source`` names them in errors."""
+    known = {name: tp for name, tp, _, _ in config_fields(type(config))}
+    changes = {}
+    for key, value in overrides.items():
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise UsageError(
+                f"unknown hyperparameter '{key}' in {source}{hint}; `advantage train ALGO --help` lists them"
+            )
+        changes[key] = coerce(key, known[key], value)
+    return dataclasses.replace(config, **changes)
+
+
+def config_from_json(config_cls: type, saved: dict[str, Any]) -> Any:
+    """Rebuild a config saved as JSON (which turned tuples into lists), checking every value."""
+    types = {name: tp for name, tp, _, _ in config_fields(config_cls)}
+    unknown = set(saved) - set(types)
+    if unknown:
+        raise UsageError(f"saved config has fields this version does not know: {', '.join(sorted(unknown))}")
+    return config_cls(**{k: coerce(k, types[k], v) for k, v in saved.items()})
+
+
+def parse_set(items: list[str]) -> dict[str, Any]:
+    """``["clip_range=0.1", "hidden_sizes=[128,128]"]`` → typed values (YAML syntax)."""
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--set takes KEY=VALUE, got '{item}'; e.g. --set clip_range=0.1")
+        try:
+            out[key.strip()] = yaml.safe_load(text) if text.strip() else None
+        except yaml.YAMLError:
+            raise UsageError(f"cannot parse the value in --set {item}; write it in YAML, e.g. [64, 64]") from None
+    return out
+
+
+def load_yaml_file(path: str) -> dict[str, Any]:
+    p = Path(path)
+    if not p.is_file():
+        raise UsageError(f"config file {path} does not exist")
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise UsageError(f"config file {path} is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise UsageError(f"config file {path} must be a mapping of hyperparameter: value")
+    return data
+
+
+def presets(algo: str) -> dict[str, dict[str, Any]]:
+    """Tuned presets of an algorithm: {env id: {hyperparameter: value}} from presets/ALGO.yaml."""
+    file = resources.files("advantage") / "presets" / f"{algo}.yaml"
+    if not file.is_file():
+        return {}
+    return yaml.safe_load(file.read_text()) or {}

@@ -1,0 +1,245 @@
+"""A training run's bookkeeping, wrapped around an algorithm's loop.
+
+An algorithm calls ``run.log`` once per iteration and ``run.maybe_checkpoint`` after it;
+everything else lives here: the run folder (``config.json``, ``progress.csv``, a
+TensorBoard event file, ``checkpoints/latest.safetensors`` and ``best.safetensors``,
+``learning_curve.png``), the live progress bar, the window of recent episode returns,
+and Ctrl-C handling (the first Ctrl-C finishes the iteration, checkpoints and stops;
+a second one stops at once).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import signal
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from advantage.envs.vec import EpisodeStats
+from advantage.run.checkpoint import atomic_write_bytes, save_checkpoint
+from advantage.run.tensorboard import EventWriter
+
+Payload = Callable[[], tuple[dict[str, torch.Tensor], dict[str, Any]]]
+WINDOW = 100  # episodes in the "recent return" statistics
+EPISODE_COLUMNS = ["ep_return_mean", "ep_return_std", "ep_return_min", "ep_return_max", "ep_length_mean"]
+
+
+class Run:
+    """Logging, checkpoints and progress for one run; ``folder=None`` keeps nothing on disk."""
+
+    def __init__(
+        self,
+        folder: Path | None,
+        checkpoint_every: int = 0,
+        show_progress: bool = False,
+        description: str = "training",
+    ):
+        self.folder = folder
+        self.checkpoint_every = checkpoint_every
+        self.show_progress = show_progress
+        self.description = description
+        self.returns: deque[float] = deque(maxlen=WINDOW)
+        self.lengths: deque[int] = deque(maxlen=WINDOW)
+        self.episodes = 0
+        self.best_return = -math.inf
+        self.elapsed_before = 0.0  # wall time of earlier sessions of a resumed run
+        self.stop_requested = False
+        self.last_checkpoint_step = 0
+        self._csv_file = None
+        self._csv: csv.DictWriter | None = None
+        self._tb: EventWriter | None = None
+        self._bar = None
+        self._task = None
+
+    @classmethod
+    def silent(cls) -> Run:
+        return cls(None)
+
+    # ----------------------------------------------------------------- lifecycle
+    @property
+    def checkpoints(self) -> Path | None:
+        return self.folder / "checkpoints" if self.folder else None
+
+    def write_config(self, algo: str, config: dict[str, Any]) -> None:
+        assert self.folder is not None
+        text = json.dumps({"algo": algo, "config": config}, indent=2, sort_keys=True) + "\n"
+        atomic_write_bytes(self.folder / "config.json", text.encode())
+
+    def restore(self, meta: dict[str, Any]) -> None:
+        """Take over the bookkeeping saved in a checkpoint (resume)."""
+        saved = meta["run"]
+        self.returns.extend(saved["returns"])
+        self.lengths.extend(saved["lengths"])
+        self.episodes = saved["episodes"]
+        self.best_return = saved["best_return"] if saved["best_return"] is not None else -math.inf
+        self.elapsed_before = saved["elapsed_s"]
+        self.last_checkpoint_step = meta["step"]
+        if self.folder is not None:
+            _truncate_csv(self.folder / "progress.csv", meta["step"])
+
+    @contextmanager
+    def progress(self, start_step: int, total_steps: int) -> Iterator[None]:
+        """Open the logs and the progress bar for the training loop; install the Ctrl-C handler."""
+        self.start_step, self.total_steps = start_step, total_steps
+        if not self.checkpoint_every:
+            self.checkpoint_every = max(1, total_steps // 10)
+        self._t0 = time.perf_counter()
+        if self.folder is not None:
+            path = self.folder / "progress.csv"
+            self._csv_file = path.open("a", newline="")
+            self._csv_has_header = path.stat().st_size > 0
+            self._tb = EventWriter(self.folder)
+        previous = signal.getsignal(signal.SIGINT)
+        is_main = _in_main_thread()
+        if is_main:
+            signal.signal(signal.SIGINT, self._on_interrupt)
+        if self.show_progress:
+            self._start_bar(start_step, total_steps)
+        try:
+            yield
+        finally:
+            if is_main:
+                signal.signal(signal.SIGINT, previous)
+            if self._bar is not None:
+                self._bar.stop()
+            if self._csv_file is not None:
+                self._csv_file.close()
+            if self._tb is not None:
+                self._tb.close()
+
+    def _on_interrupt(self, signum: int, frame: Any) -> None:
+        if self.stop_requested:
+            raise KeyboardInterrupt
+        self.stop_requested = True
+        if self.show_progress:
+            print("\nstopping after this iteration (Ctrl-C again to stop at once)", file=sys.stderr)
+
+    @property
+    def elapsed(self) -> float:
+        return self.elapsed_before + time.perf_counter() - self._t0
+
+    # ------------------------------------------------------------------- logging
+    def log(self, step: int, stats: dict[str, float], finished: EpisodeStats) -> None:
+        """Record one iteration: episode statistics, the algorithm's ``stats``, progress."""
+        self.returns.extend(finished.returns)
+        self.lengths.extend(finished.lengths)
+        self.episodes += len(finished.returns)
+        elapsed = self.elapsed
+        fps = (step - self.start_step) / max(time.perf_counter() - self._t0, 1e-9)
+        row: dict[str, Any] = {"step": step, "time_s": round(elapsed, 3), "fps": round(fps, 1)}
+        row["episodes"] = self.episodes
+        row |= self.episode_summary()
+        row |= stats
+        if self._csv_file is not None:
+            if self._csv is None:
+                self._csv = csv.DictWriter(self._csv_file, fieldnames=list(row), extrasaction="ignore")
+                if not self._csv_has_header:
+                    self._csv.writeheader()
+            self._csv.writerow({k: _fmt(v) for k, v in row.items()})
+            self._csv_file.flush()
+        if self._tb is not None:
+            self._tb.add_scalars(step, {k: v for k, v in row.items() if k != "step"})
+        if self._bar is not None:
+            ret = row["ep_return_mean"]
+            self._bar.update(
+                self._task, completed=step, sps=f"{fps:,.0f}", ret="—" if ret is None else f"{ret:.1f}"
+            )
+
+    def episode_summary(self) -> dict[str, float | None]:
+        if not self.returns:
+            return dict.fromkeys(EPISODE_COLUMNS)
+        r = np.asarray(self.returns)
+        return {
+            "ep_return_mean": float(r.mean()),
+            "ep_return_std": float(r.std()),
+            "ep_return_min": float(r.min()),
+            "ep_return_max": float(r.max()),
+            "ep_length_mean": float(np.mean(self.lengths)),
+        }
+
+    def _start_bar(self, start_step: int, total_steps: int) -> None:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self._bar = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed:,}/{task.total:,} steps"),
+            TextColumn("{task.fields[sps]} steps/s"),
+            TextColumn("return {task.fields[ret]}"),
+            TimeRemainingColumn(),
+            refresh_per_second=4,
+            transient=False,
+        )
+        self._task = self._bar.add_task(self.description, total=total_steps, completed=start_step, sps="—", ret="—")
+        self._bar.start()
+
+    # --------------------------------------------------------------- checkpoints
+    def maybe_checkpoint(self, step: int, payload: Payload) -> None:
+        if self.folder is None:
+            return
+        if self.stop_requested or step - self.last_checkpoint_step >= self.checkpoint_every:
+            self.checkpoint(step, payload)
+
+    def checkpoint(self, step: int, payload: Payload) -> None:
+        """Write ``latest`` (and ``best`` if the recent mean return improved)."""
+        if self.folder is None:
+            return
+        tensors, meta = payload()
+        recent = self.episode_summary()["ep_return_mean"]
+        improved = recent is not None and recent > self.best_return
+        if improved:
+            self.best_return = recent
+        meta["run"] = {
+            "returns": list(self.returns),
+            "lengths": list(self.lengths),
+            "episodes": self.episodes,
+            "best_return": None if self.best_return == -math.inf else self.best_return,
+            "elapsed_s": self.elapsed,
+        }
+        save_checkpoint(self.checkpoints / "latest.safetensors", tensors, meta)
+        if improved:
+            save_checkpoint(self.checkpoints / "best.safetensors", tensors, meta)
+        self.last_checkpoint_step = step
+
+    def finish(self, step: int, payload: Payload) -> None:
+        """Final checkpoint and learning curve (also after a Ctrl-C stop)."""
+        if self.folder is None:
+            return
+        if step != self.last_checkpoint_step or not (self.checkpoints / "latest.safetensors").exists():
+            self.checkpoint(step, payload)
+        from advantage.run.plot import plot_learning_curve
+
+        plot_learning_curve(self.folder / "progress.csv", self.folder / "learning_curve.png", self.description)
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return "" if v is None else v
+
+
+def _truncate_csv(path: Path, step: int) -> None:
+    """Drop rows after ``step``: a resumed run recomputes them exactly."""
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    if not lines:
+        return
+    kept = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(ln.split(",", 1)[0]) <= step]
+    atomic_write_bytes(path, "".join(kept).encode())
+
+
+def _in_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
