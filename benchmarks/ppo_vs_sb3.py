@@ -16,7 +16,8 @@ Benchmarks (the same hyperparameters in both libraries, from one :class:`Setting
   process (Python start-up, imports, the tuned preset's training, evaluation and run-folder
   writing) against SB3's training time on cartpole-zoo for the same seed (reused from
   ``cartpole-zoo`` when it ran in the same invocation). Its eval return is read from the run
-  folder's ``eval.json``; a failing command shows as "failed".
+  folder's ``eval.json``; a failing command shows as "failed". Its steps/s is the preset's
+  ``total_steps`` over the whole process time. ``--quick`` passes ``--total-steps`` (a tenth).
 - ``hopper``: Hopper-v5 with SB3's PPO defaults (1 env, n_steps 2048, batch 64, 10 epochs,
   constant learning rate 3e-4, γ 0.99, GAE λ 0.95, clip 0.2), 20k steps; steps/s, 5 evaluation
   episodes.
@@ -195,7 +196,18 @@ def run_job(lib: str, bench: str, seed: int, quick: bool) -> dict[str, Any]:
     return {"lib": lib, "seed": seed, "ok": True, **out}
 
 
-def run_cli(seed: int) -> dict[str, Any]:
+def cli_quick_steps() -> int:
+    """--quick for the CLI: a tenth of the tuned preset's step budget (``--total-steps``)."""
+    try:
+        from advantage.run.config import presets
+
+        total = int(presets("ppo")["CartPole-v1"]["total_steps"])
+    except Exception:  # no preset (yet): the SB3 side's budget
+        total = SETTINGS["cartpole-zoo"].total_steps
+    return total // QUICK_DIVISOR
+
+
+def run_cli(seed: int, quick: bool) -> dict[str, Any]:
     """Wall clock of the whole ``advantage train ppo CartPole-v1 --quiet`` process for ``seed``."""
     print(f"  {'adv-cli':9s} cartpole-cli seed {seed} ...", end="", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory(prefix="ppo_vs_sb3_") as tmp:
@@ -204,6 +216,8 @@ def run_cli(seed: int) -> dict[str, Any]:
             sys.executable, "-m", "advantage", "train", "ppo", "CartPole-v1", "--quiet",
             "--seed", str(seed), "--run-dir", str(run_dir),
         ]
+        if quick:
+            cmd += ["--total-steps", str(cli_quick_steps())]
         t0 = time.perf_counter()
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=JOB_TIMEOUT_S)
@@ -254,6 +268,10 @@ def _fmt(value: float | None, spec: str) -> str:
     return "—" if value is None else format(value, spec)
 
 
+def _fmt_ratio(value: float | None) -> str:
+    return "—" if value is None else f"{value:.2f}×"
+
+
 def summarize(rows: list[dict[str, Any]], libs: tuple[str, str]) -> dict[str, Any]:
     """Median wall time, steps/s and eval return per library, and the ratios first / second."""
     out: dict[str, Any] = {}
@@ -300,9 +318,9 @@ def markdown_table(
             f"| **{LABELS[lib]}** | median | {_fmt(m['median_wall_s'], '.2f')} | "
             f"{_fmt(m['median_steps_per_s'], ',.0f')} | {_fmt(m['median_eval_return'], '.1f')} |"
         )
-    wall_ratio = _fmt(summary["ratio_median_wall_s"], ".2f")
-    sps_ratio = _fmt(summary["ratio_median_steps_per_s"], ".2f")
-    lines.append(f"| **{LABELS[libs[0]]} / {LABELS[libs[1]]}** | ratio | {wall_ratio}× | {sps_ratio}× | |")
+    wall_ratio = _fmt_ratio(summary["ratio_median_wall_s"])
+    sps_ratio = _fmt_ratio(summary["ratio_median_steps_per_s"])
+    lines.append(f"| **{LABELS[libs[0]]} / {LABELS[libs[1]]}** | ratio | {wall_ratio} | {sps_ratio} | |")
     failures = [r for r in rows if not r["ok"]]
     if failures:
         lines.append("")
@@ -349,7 +367,7 @@ def run_benchmark(
     rows: list[dict[str, Any]] = []
     if bench == "cartpole-cli":
         for seed in seeds:
-            rows.append(run_cli(seed))
+            rows.append(run_cli(seed, quick))
             sb3 = zoo_sb3.get(seed) or run_job("sb3", "cartpole-zoo", seed, quick)
             rows.append(sb3)
         return rows, ("advantage-cli", "sb3")

@@ -33,8 +33,8 @@ class RunningMeanStd:
 
     def state_dict(self, prefix: str) -> dict[str, torch.Tensor]:
         return {
-            f"{prefix}.mean": torch.from_numpy(self.mean.copy()),
-            f"{prefix}.var": torch.from_numpy(self.var.copy()),
+            f"{prefix}.mean": torch.from_numpy(np.array(self.mean, dtype=np.float64)),
+            f"{prefix}.var": torch.from_numpy(np.array(self.var, dtype=np.float64)),
             f"{prefix}.count": torch.tensor([self.count], dtype=torch.float64),
         }
 

@@ -39,7 +39,7 @@ def _digest(tensors: dict[str, torch.Tensor], meta_json: str) -> str:
     for name in sorted(tensors):
         t = tensors[name]
         h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
-        h.update(t.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
+        h.update(t.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
     h.update(meta_json.encode())
     return h.hexdigest()
 

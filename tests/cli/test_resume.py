@@ -1,0 +1,96 @@
+"""A run killed (SIGKILL) or stopped (Ctrl-C) and resumed ends bit-identical to an uninterrupted one."""
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from advantage.run.checkpoint import load_checkpoint
+from advantage.run.cli import main
+
+ARGS = ["ppo", "CartPole-v1", "--total-steps", "16384", "--checkpoint-every", "2048", "--quiet",
+        "--set", "num_envs=4", "--set", "num_steps=128", "--set", "batch_size=128", "--set", "epochs=4",
+        "--set", "eval_episodes=0", "--set", "norm_obs=true", "--set", "norm_reward=true"]
+
+
+def final_state(run_dir: Path):
+    tensors, meta = load_checkpoint(run_dir / "checkpoints" / "latest.safetensors")
+    return tensors, meta
+
+
+def start(run_dir: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "advantage", "train", *ARGS, "--run-dir", str(run_dir)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_checkpoint(proc: subprocess.Popen, run_dir: Path, timeout: float = 120) -> None:
+    ckpt = run_dir / "checkpoints" / "latest.safetensors"
+    deadline = time.monotonic() + timeout
+    while not ckpt.exists():
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("full") / "run"
+    assert main(["train", *ARGS, "--run-dir", str(run_dir)]) == 0
+    return final_state(run_dir)
+
+
+def assert_same(a, b):
+    ta, ma = a
+    tb, mb = b
+    assert ma["step"] == mb["step"] == 16384
+    assert set(ta) == set(tb)
+    for name in ta:
+        assert torch.equal(ta[name], tb[name]), name
+    assert ma["env_state"] == mb["env_state"]
+    assert ma["run"]["returns"] == mb["run"]["returns"]
+
+
+def test_sigkill_then_resume_is_bit_identical(tmp_path, uninterrupted):
+    run_dir = tmp_path / "run"
+    proc = start(run_dir)
+    wait_for_checkpoint(proc, run_dir)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    _, meta = final_state(run_dir)
+    assert meta["step"] < 16384  # really interrupted
+    rows_before = (run_dir / "progress.csv").read_text().count("\n")
+    assert main(["train", "--resume", str(run_dir), "--quiet"]) == 0
+    assert_same(final_state(run_dir), uninterrupted)
+    lines = (run_dir / "progress.csv").read_text().splitlines()
+    steps = [int(line.split(",")[0]) for line in lines[1:]]
+    assert steps == sorted(set(steps)) and steps[-1] == 16384  # no row lost or doubled
+    assert rows_before >= 1
+
+
+def test_ctrl_c_checkpoints_and_resume_is_bit_identical(tmp_path, uninterrupted):
+    run_dir = tmp_path / "run"
+    proc = start(run_dir)
+    wait_for_checkpoint(proc, run_dir)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "advantage train --resume" in out
+    assert main(["train", "--resume", str(run_dir), "--quiet"]) == 0
+    assert_same(final_state(run_dir), uninterrupted)
+
+
+def test_resume_refuses_config_changes(tmp_path, uninterrupted, capsys):
+    run_dir = tmp_path / "run"
+    assert main(["train", *ARGS[:2], "--total-steps", "512", "--quiet", "--set", "num_steps=64",
+                 "--set", "eval_episodes=0", "--run-dir", str(run_dir)]) == 0
+    assert main(["train", "--resume", str(run_dir), "--set", "clip_range=0.3"]) == 2
+    assert "keeps its config" in capsys.readouterr().err
+    assert main(["train", "dqn", "--resume", str(run_dir)]) == 2
+    # a longer budget is allowed: the run continues to the new total
+    assert main(["train", "--resume", str(run_dir), "--total-steps", "1024", "--quiet"]) == 0
+    assert final_state(run_dir)[1]["step"] == 1024
+
