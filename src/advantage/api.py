@@ -22,8 +22,14 @@ class Model:
 
     algo: str = ""
 
-    def __init__(self, env: str = "CartPole-v1", seed: int = 0, preset: bool = True, run_dir: str | Path | None = None,
-                 **overrides: Any):
+    def __init__(
+        self,
+        env: str = "CartPole-v1",
+        seed: int = 0,
+        preset: bool = True,
+        run_dir: str | Path | None = None,
+        **overrides: Any,
+    ):
         """``overrides`` are hyperparameters (see ``advantage train ALGO --help``); ``preset``
         applies the tuned preset for ``env`` first; ``run_dir`` logs and checkpoints there."""
         self._module = algos.get(self.algo)

@@ -28,7 +28,9 @@ def test_cartpole_preset_learns_to_the_maximum():
 
 
 def test_same_seed_gives_bit_identical_parameters():
-    cfg = ppo.PPOConfig(env="CartPole-v1", num_envs=4, num_steps=64, batch_size=64, epochs=2, total_steps=2048)
+    cfg = ppo.PPOConfig(
+        env="CartPole-v1", num_envs=4, num_steps=64, batch_size=64, epochs=2, total_steps=2048
+    )
     a, b = ppo.train(cfg), ppo.train(cfg)
     assert torch.equal(params_of(a), params_of(b))
     c = ppo.train(ppo.PPOConfig(**{**cfg.__dict__, "seed": 1}))
@@ -37,8 +39,18 @@ def test_same_seed_gives_bit_identical_parameters():
 
 @pytest.mark.parametrize("objective", ["clip", "kl"])
 def test_both_objectives_improve_cartpole(objective):
-    cfg = ppo.PPOConfig(env="CartPole-v1", num_envs=8, num_steps=32, batch_size=256, epochs=10,
-                        learning_rate=1e-3, gamma=0.98, gae_lambda=0.8, objective=objective, total_steps=16384)
+    cfg = ppo.PPOConfig(
+        env="CartPole-v1",
+        num_envs=8,
+        num_steps=32,
+        batch_size=256,
+        epochs=10,
+        learning_rate=1e-3,
+        gamma=0.98,
+        gae_lambda=0.8,
+        objective=objective,
+        total_steps=16384,
+    )
     run = Run.silent()
     run.returns.clear()
     learner = ppo.train(cfg, run)
@@ -49,8 +61,17 @@ def test_both_objectives_improve_cartpole(objective):
 
 def test_adaptive_kl_beta_rule():
     # β doubles above 1.5·d_targ and halves below d_targ/1.5 (notes: "PPO with adaptive KL penalty")
-    cfg = ppo.PPOConfig(env="CartPole-v1", num_envs=2, num_steps=32, batch_size=64, epochs=1,
-                        objective="kl", kl_target=1e-9, learning_rate=1e-2, total_steps=64)
+    cfg = ppo.PPOConfig(
+        env="CartPole-v1",
+        num_envs=2,
+        num_steps=32,
+        batch_size=64,
+        epochs=1,
+        objective="kl",
+        kl_target=1e-9,
+        learning_rate=1e-2,
+        total_steps=64,
+    )
     learner = ppo.train(cfg)
     assert learner.extra["beta"] == 2.0  # any real step exceeds a KL target of 1e-9
     cfg = ppo.PPOConfig(**{**cfg.__dict__, "kl_target": 1e3})
@@ -59,8 +80,19 @@ def test_adaptive_kl_beta_rule():
 
 @pytest.mark.parametrize("env", ["toy_envs:TargetEnv", "Pendulum-v1"])
 def test_multidiscrete_and_box_actions_train(env):
-    cfg = ppo.PPOConfig(env=env, num_envs=2, num_steps=64, batch_size=32, epochs=2, total_steps=512,
-                        norm_obs=True, norm_reward=True, clip_range_vf=0.2, ent_coef=0.01, target_kl=0.05)
+    cfg = ppo.PPOConfig(
+        env=env,
+        num_envs=2,
+        num_steps=64,
+        batch_size=32,
+        epochs=2,
+        total_steps=512,
+        norm_obs=True,
+        norm_reward=True,
+        clip_range_vf=0.2,
+        ent_coef=0.01,
+        target_kl=0.05,
+    )
     learner = ppo.train(cfg)
     assert torch.isfinite(learner.optim.params).all()
     obs = learner.envs.reset()
@@ -70,24 +102,41 @@ def test_multidiscrete_and_box_actions_train(env):
 
 
 def test_box_log_probs_are_of_the_unclipped_actions():
-    cfg = ppo.PPOConfig(env="Pendulum-v1", num_envs=1, num_steps=16, batch_size=16, epochs=1,
-                        total_steps=16, log_std_init=1.0)
+    cfg = ppo.PPOConfig(
+        env="Pendulum-v1", num_envs=1, num_steps=16, batch_size=16, epochs=1, total_steps=16, log_std_init=1.0
+    )
     learner = ppo.build(cfg)
     from advantage.core.rollout import Rollout, collect
 
     dist = learner.agent.net.dist
-    rollout = Rollout.empty(16, 1, (3,), dist.action_shape, dist.action_dtype, dist.param_dim, torch.device("cpu"))
+    rollout = Rollout.empty(
+        16, 1, (3,), dist.action_shape, dist.action_dtype, dist.param_dim, torch.device("cpu")
+    )
     with torch.inference_mode():
-        collect(learner.envs, lambda o: learner.agent.net.act(o, learner.generator), learner.agent.net.value,
-                rollout, learner.obs, learner.agent.to_env)
+        collect(
+            learner.envs,
+            lambda o: learner.agent.net.act(o, learner.generator),
+            learner.agent.net.value,
+            rollout,
+            learner.obs,
+            learner.agent.to_env,
+        )
     assert (rollout.actions.abs() > 2).any()  # σ = e: some samples fall outside [−2, 2]
     recomputed = dist.log_prob(rollout.params.reshape(16, -1), rollout.actions.reshape(16, -1))
     torch.testing.assert_close(recomputed, rollout.log_probs.reshape(16))
 
 
 def test_nan_stops_the_run_naming_the_iteration_and_keeps_the_last_checkpoint(tmp_path):
-    cfg = ppo.PPOConfig(env="toy_envs:NanRewardEnv", env_kwargs={"after": 3000}, num_envs=2, num_steps=256,
-                        batch_size=128, epochs=1, total_steps=20_000, checkpoint_every=512)
+    cfg = ppo.PPOConfig(
+        env="toy_envs:NanRewardEnv",
+        env_kwargs={"after": 3000},
+        num_envs=2,
+        num_steps=256,
+        batch_size=128,
+        epochs=1,
+        total_steps=20_000,
+        checkpoint_every=512,
+    )
     import toy_envs
 
     toy_envs.NanRewardEnv.steps = 0
@@ -120,15 +169,29 @@ def test_python_api_save_load_predict(tmp_path):
 
 
 def test_run_folder_contents(tmp_path):
-    cfg = ppo.PPOConfig(env="CartPole-v1", num_envs=2, num_steps=128, batch_size=128, epochs=1, total_steps=2048)
+    cfg = ppo.PPOConfig(
+        env="CartPole-v1", num_envs=2, num_steps=128, batch_size=128, epochs=1, total_steps=2048
+    )
     run = Run(tmp_path, checkpoint_every=1024)
     run.write_config("ppo", cfg.__dict__ | {"hidden_sizes": list(cfg.hidden_sizes)})
     ppo.train(cfg, run)
     assert json.loads((tmp_path / "config.json").read_text())["config"]["clip_range"] == 0.2
     rows = (tmp_path / "progress.csv").read_text().splitlines()
     header = rows[0].split(",")
-    for column in ["step", "time_s", "ep_return_mean", "ep_return_std", "ep_length_mean", "policy_loss",
-                   "value_loss", "approx_kl", "clip_fraction", "entropy", "explained_variance", "learning_rate"]:
+    for column in [
+        "step",
+        "time_s",
+        "ep_return_mean",
+        "ep_return_std",
+        "ep_length_mean",
+        "policy_loss",
+        "value_loss",
+        "approx_kl",
+        "clip_fraction",
+        "entropy",
+        "explained_variance",
+        "learning_rate",
+    ]:
         assert column in header
     assert len(rows) == 1 + 8  # one row per iteration
     assert (tmp_path / "checkpoints" / "latest.safetensors").is_file()
@@ -141,8 +204,17 @@ def test_run_folder_contents(tmp_path):
 
 @pytest.mark.slow
 def test_pendulum_learns():
-    cfg = ppo.PPOConfig(env="Pendulum-v1", num_envs=4, num_steps=1024, batch_size=64, epochs=10, gamma=0.9,
-                        gae_lambda=0.95, learning_rate=1e-3, total_steps=200_000)
+    cfg = ppo.PPOConfig(
+        env="Pendulum-v1",
+        num_envs=4,
+        num_steps=1024,
+        batch_size=64,
+        epochs=10,
+        gamma=0.9,
+        gae_lambda=0.95,
+        learning_rate=1e-3,
+        total_steps=200_000,
+    )
     learner = ppo.train(cfg)
     returns = evaluate(lambda o: learner.agent.predict(o), env_factory("Pendulum-v1"), 10, seed=0)
     assert returns.mean() > -400  # random: about −1200

@@ -17,7 +17,10 @@ CASES = [
     (["train", "ppo", "no_such_module:Env"], "cannot import module 'no_such_module'"),
     (["train", "ppo", "toy_envs:DictObsEnv"], "ppo needs Box observations"),
     (["train", "ppo", "toy_envs:TupleActionEnv"], "ppo cannot handle Tuple actions"),
-    (["train", "ppo", "CartPole-v1", "--set", "clip_rnage=0.1"], "unknown hyperparameter 'clip_rnage' in --set (did you mean clip_range?)"),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "clip_rnage=0.1"],
+        "unknown hyperparameter 'clip_rnage' in --set (did you mean clip_range?)",
+    ),
     (["train", "ppo", "CartPole-v1", "--set", "num_envs=abc"], "num_envs must be int, got 'abc'"),
     (["train", "ppo", "CartPole-v1", "--set", "hidden_sizes=64"], "hidden_sizes must be a list"),
     (["train", "ppo", "CartPole-v1", "--set", "clip_range"], "--set takes KEY=VALUE"),
@@ -61,15 +64,40 @@ def test_an_existing_run_folder_is_not_overwritten(tmp_path, capsys):
 
 def test_a_bad_config_file_value(tmp_path, capsys):
     (tmp_path / "c.yaml").write_text("clip_range: wide\n")
-    assert main(["train", "ppo", "CartPole-v1", "--config", str(tmp_path / "c.yaml"), "--run-dir", str(tmp_path / "r")]) == 2
-    assert f"clip_range must be float, got 'wide'" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "train",
+                "ppo",
+                "CartPole-v1",
+                "--config",
+                str(tmp_path / "c.yaml"),
+                "--run-dir",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 2
+    )
+    assert "clip_range must be float, got 'wide'" in capsys.readouterr().err
 
 
 def test_the_installed_command_exits_2_without_a_traceback(tmp_path):
     env = dict(os.environ, PYTHONPATH=TOY_ENVS)
     proc = subprocess.run(
-        [sys.executable, "-m", "advantage", "train", "ppo", "toy_envs:DictObsEnv", "--run-dir", str(tmp_path / "r")],
-        capture_output=True, text=True, env=env, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "advantage",
+            "train",
+            "ppo",
+            "toy_envs:DictObsEnv",
+            "--run-dir",
+            str(tmp_path / "r"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
     )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr

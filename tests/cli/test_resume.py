@@ -12,9 +12,29 @@ import torch
 from advantage.run.checkpoint import load_checkpoint
 from advantage.run.cli import main
 
-ARGS = ["ppo", "CartPole-v1", "--total-steps", "16384", "--checkpoint-every", "2048", "--quiet",
-        "--set", "num_envs=4", "--set", "num_steps=128", "--set", "batch_size=128", "--set", "epochs=4",
-        "--set", "eval_episodes=0", "--set", "norm_obs=true", "--set", "norm_reward=true"]
+ARGS = [
+    "ppo",
+    "CartPole-v1",
+    "--total-steps",
+    "16384",
+    "--checkpoint-every",
+    "2048",
+    "--quiet",
+    "--set",
+    "num_envs=4",
+    "--set",
+    "num_steps=128",
+    "--set",
+    "batch_size=128",
+    "--set",
+    "epochs=4",
+    "--set",
+    "eval_episodes=0",
+    "--set",
+    "norm_obs=true",
+    "--set",
+    "norm_reward=true",
+]
 
 
 def final_state(run_dir: Path):
@@ -23,8 +43,12 @@ def final_state(run_dir: Path):
 
 
 def start(run_dir: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "advantage", "train", *ARGS, "--run-dir", str(run_dir)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "advantage", "train", *ARGS, "--run-dir", str(run_dir)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def wait_for_checkpoint(proc: subprocess.Popen, run_dir: Path, timeout: float = 120) -> None:
@@ -85,12 +109,27 @@ def test_ctrl_c_checkpoints_and_resume_is_bit_identical(tmp_path, uninterrupted)
 
 def test_resume_refuses_config_changes(tmp_path, uninterrupted, capsys):
     run_dir = tmp_path / "run"
-    assert main(["train", *ARGS[:2], "--total-steps", "512", "--quiet", "--set", "num_steps=64",
-                 "--set", "eval_episodes=0", "--run-dir", str(run_dir)]) == 0
+    assert (
+        main(
+            [
+                "train",
+                *ARGS[:2],
+                "--total-steps",
+                "512",
+                "--quiet",
+                "--set",
+                "num_steps=64",
+                "--set",
+                "eval_episodes=0",
+                "--run-dir",
+                str(run_dir),
+            ]
+        )
+        == 0
+    )
     assert main(["train", "--resume", str(run_dir), "--set", "clip_range=0.3"]) == 2
     assert "keeps its config" in capsys.readouterr().err
     assert main(["train", "dqn", "--resume", str(run_dir)]) == 2
     # a longer budget is allowed: the run continues to the new total
     assert main(["train", "--resume", str(run_dir), "--total-steps", "1024", "--quiet"]) == 0
     assert final_state(run_dir)[1]["step"] == 1024
-

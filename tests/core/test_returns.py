@@ -257,7 +257,9 @@ def test_discounted_returns_truncation_uses_next_value_not_next_return():
 
 
 @pytest.mark.parametrize("seed", range(6))
-@pytest.mark.parametrize(("p_term", "p_trunc"), [(0.0, 0.0), (0.15, 0.0), (0.0, 0.15), (0.2, 0.2), (0.5, 0.5)])
+@pytest.mark.parametrize(
+    ("p_term", "p_trunc"), [(0.0, 0.0), (0.15, 0.0), (0.0, 0.15), (0.2, 0.2), (0.5, 0.5)]
+)
 def test_discounted_returns_matches_naive_and_gae_lambda_one(seed, p_term, p_trunc):
     # GAE(λ=1) telescopes to the bootstrapped return only where next_values[t] = values[t+1]
     # inside an episode, which is what a collector produces: build the data that way.
@@ -277,7 +279,9 @@ def test_discounted_returns_both_flags_terminated_wins():
     both = torch.rand(17, 5, generator=g) < 0.3
     no = torch.zeros_like(both)
     got = discounted_returns(rewards, next_values, both, both, 0.9)
-    torch.testing.assert_close(got, discounted_returns(rewards, next_values, both, no, 0.9), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        got, discounted_returns(rewards, next_values, both, no, 0.9), atol=1e-12, rtol=0
+    )
     torch.testing.assert_close(
         got, naive_discounted_returns(rewards, next_values, both, both, 0.9), atol=1e-10, rtol=0
     )
@@ -295,7 +299,9 @@ def test_reward_to_go_hand_worked():
     #          episode B: G_4 = 5, G_3 = 4 + 2.5 = 6.5, G_2 = 3 + 3.25 = 6.25
     rewards = torch.tensor([[1.0], [2.0], [3.0], [4.0], [5.0]])
     ends = torch.tensor([[False], [True], [False], [False], [True]])
-    torch.testing.assert_close(reward_to_go(rewards, ends), torch.tensor([[3.0], [2.0], [12.0], [9.0], [5.0]]))
+    torch.testing.assert_close(
+        reward_to_go(rewards, ends), torch.tensor([[3.0], [2.0], [12.0], [9.0], [5.0]])
+    )
     torch.testing.assert_close(
         reward_to_go(rewards, ends, gamma=0.5), torch.tensor([[2.0], [2.0], [6.25], [6.5], [5.0]])
     )
@@ -316,7 +322,9 @@ def test_reward_to_go_default_gamma_is_one():
     rewards = torch.arange(6.0).reshape(3, 2)
     ends = torch.zeros(3, 2, dtype=torch.bool)
     # Undiscounted sums from the end: column 0 = [0, 2, 4] → [6, 6, 4]; column 1 = [1, 3, 5] → [9, 8, 5].
-    torch.testing.assert_close(reward_to_go(rewards, ends), torch.tensor([[6.0, 9.0], [6.0, 8.0], [4.0, 5.0]]))
+    torch.testing.assert_close(
+        reward_to_go(rewards, ends), torch.tensor([[6.0, 9.0], [6.0, 8.0], [4.0, 5.0]])
+    )
 
 
 # ---------------------------------------------------------------------------------------

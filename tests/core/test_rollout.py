@@ -49,8 +49,9 @@ def test_truncated_episode_bootstraps_from_the_real_final_observation():
     expected = [15.625, 29.25, 54.5, 27.5, 53.0]
     args = (rollout.rewards, rollout.next_values, rollout.terminated, rollout.truncated, 0.5)
     assert discounted_returns(*args)[:, 0].tolist() == expected
-    _, returns = gae(rollout.rewards, rollout.values, rollout.next_values, rollout.terminated,
-                     rollout.truncated, 0.5, 1.0)
+    _, returns = gae(
+        rollout.rewards, rollout.values, rollout.next_values, rollout.terminated, rollout.truncated, 0.5, 1.0
+    )
     assert returns[:, 0].tolist() == pytest.approx(expected)
 
 
@@ -59,11 +60,14 @@ def test_terminated_episode_is_not_bootstrapped():
     assert rollout.terminated[:, 0].tolist() == [False, False, True, False, False]
     assert rollout.next_values[2, 0] == 0.0
     # G_2 = 3;  G_1 = 2 + 0.5·3 = 3.5;  G_0 = 1 + 0.5·3.5 = 2.75  (nothing after the terminal state)
-    returns = discounted_returns(rollout.rewards, rollout.next_values, rollout.terminated, rollout.truncated, 0.5)
+    returns = discounted_returns(
+        rollout.rewards, rollout.next_values, rollout.terminated, rollout.truncated, 0.5
+    )
     assert returns[:3, 0].tolist() == [2.75, 3.5, 3.0]
     # One-step advantage at the terminal step: r − V(s) = 3 − 102
-    adv, _ = gae(rollout.rewards, rollout.values, rollout.next_values, rollout.terminated,
-                 rollout.truncated, 0.5, 0.0)
+    adv, _ = gae(
+        rollout.rewards, rollout.values, rollout.next_values, rollout.terminated, rollout.truncated, 0.5, 0.0
+    )
     assert adv[2, 0] == pytest.approx(3 - 102)
 
 

@@ -8,8 +8,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from torch.distributions import Independent, Normal, kl_divergence
 from torch.distributions import Categorical as TorchCategorical
+from torch.distributions import Independent, Normal, kl_divergence
 
 from advantage.errors import UsageError
 from advantage.nets.distributions import Categorical, DiagGaussian, MultiCategorical, distribution_for

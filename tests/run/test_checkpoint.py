@@ -12,7 +12,11 @@ from advantage.run.checkpoint import CheckpointError, load_checkpoint, save_chec
 
 
 def sample():
-    tensors = {"agent.w": torch.randn(3, 4), "optim.steps": torch.tensor([7]), "rng.g": torch.ByteTensor([1, 2, 3])}
+    tensors = {
+        "agent.w": torch.randn(3, 4),
+        "optim.steps": torch.tensor([7]),
+        "rng.g": torch.ByteTensor([1, 2, 3]),
+    }
     meta = {"algo": "ppo", "step": 123, "config": {"lr": 3e-4, "hidden": [64, 64]}, "big": 2**80}
     return tensors, meta
 

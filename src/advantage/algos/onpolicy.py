@@ -87,7 +87,9 @@ def resolve_device(name: str, num_params: int) -> torch.device:
         use_cuda = torch.cuda.is_available() and num_params >= LARGE_NETWORK
         return torch.device("cuda" if use_cuda else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise UsageError("--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto")
+        raise UsageError(
+            "--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto"
+        )
     if name not in ("cpu", "cuda") and not name.startswith("cuda:"):
         raise UsageError(f"device must be auto, cpu or cuda, got '{name}'")
     return torch.device(name)
@@ -129,6 +131,10 @@ class Learner:
 def build_learner(cfg: Any, algo: str) -> Learner:
     """Envs, agent, optimizer and generator for a fresh run; bad input raises UsageError."""
     torch.set_num_threads(cfg.torch_threads)
+    # Flush denormal floats to zero: Adam's second moments of tiny gradients decay into the
+    # denormal range, where every CPU op on them runs tens of times slower. Results stay exact
+    # and deterministic; nothing a policy computes depends on values below 1e-38.
+    torch.set_flush_denormal(True)
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     envs = VecEnv(make, cfg.num_envs, cfg.seed)
     try:

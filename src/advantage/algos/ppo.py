@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import partial
+
 import torch
 from torch import Tensor
 
@@ -35,6 +36,7 @@ from advantage.algos.onpolicy import Learner, build_learner, learner_checkpoint,
 from advantage.core.returns import explained_variance, gae
 from advantage.core.rollout import Rollout, collect
 from advantage.errors import TrainingError, UsageError
+from advantage.nets.actor_critic import ActorCritic
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
 
@@ -59,12 +61,16 @@ class PPOConfig(RunConfig):
     anneal_clip: bool = hp(False, "decay ε linearly over the run, like the learning rate")
     kl_target: float = hp(0.01, "d_targ of the adaptive KL penalty (objective: kl)")
     kl_beta: float = hp(1.0, "initial β of the KL penalty; adapted each iteration, its start matters little")
-    clip_range_vf: float | None = hp(None, "clip V around its old value by this much (None: no value clipping)")
+    clip_range_vf: float | None = hp(
+        None, "clip V around its old value by this much (None: no value clipping)"
+    )
     norm_adv: bool = hp(True, "normalize advantages per minibatch to mean 0, std 1")
     ent_coef: float = hp(0.0, "weight of the entropy bonus; >0 keeps exploring longer")
     vf_coef: float = hp(0.5, "weight of the value loss (mean squared error) in the total loss")
     max_grad_norm: float = hp(0.5, "clip the global gradient norm to this")
-    target_kl: float | None = hp(None, "stop an iteration's epochs once approx. KL > 1.5 × this (None: never)")
+    target_kl: float | None = hp(
+        None, "stop an iteration's epochs once approx. KL > 1.5 × this (None: never)"
+    )
     hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
     activation: str = hp("tanh", "tanh | relu")
     ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
@@ -99,8 +105,13 @@ def train(cfg: PPOConfig, run: Run | None = None, learner: Learner | None = None
     run = run or Run.silent()
     agent, dist = learner.agent, learner.agent.net.dist
     rollout = Rollout.empty(
-        cfg.num_steps, cfg.num_envs, agent.obs_shape, dist.action_shape, dist.action_dtype,
-        dist.param_dim, agent.device,
+        cfg.num_steps,
+        cfg.num_envs,
+        agent.obs_shape,
+        dist.action_shape,
+        dist.action_dtype,
+        dist.param_dim,
+        agent.device,
     )
     act = lambda obs: agent.net.act(obs, learner.generator)  # noqa: E731
 
@@ -114,16 +125,27 @@ def train(cfg: PPOConfig, run: Run | None = None, learner: Learner | None = None
             # COLLECT: run π_θold for T steps in N envs
             with torch.inference_mode():
                 learner.obs, episodes = collect(
-                    learner.envs, act, agent.net.value, rollout, learner.obs,
-                    agent.to_env, agent.obs_norm, learner.reward_scale,
+                    learner.envs,
+                    act,
+                    agent.net.value,
+                    rollout,
+                    learner.obs,
+                    agent.to_env,
+                    agent.obs_norm,
+                    learner.reward_scale,
                 )
             learner.step += cfg.rollout_size
 
             # ADVANTAGE: GAE(γ, λ), truncation bootstrapped, termination not
             with torch.no_grad():
                 advantages, returns = gae(
-                    rollout.rewards, rollout.values, rollout.next_values,
-                    rollout.terminated, rollout.truncated, cfg.gamma, cfg.gae_lambda,
+                    rollout.rewards,
+                    rollout.values,
+                    rollout.next_values,
+                    rollout.terminated,
+                    rollout.truncated,
+                    cfg.gamma,
+                    cfg.gae_lambda,
                 )
 
             # UPDATE: K epochs of minibatch SGD on the surrogate
@@ -151,51 +173,33 @@ def update(
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
     dist = net.dist
     n = rollout.num_steps * rollout.obs.shape[1]
-    obs = rollout.obs.reshape(n, *rollout.obs.shape[2:])
-    actions = rollout.actions.reshape(n, *rollout.actions.shape[2:])
-    log_prob_old = rollout.log_probs.reshape(n)
-    values_old = rollout.values.reshape(n)
-    params_old = rollout.params.reshape(n, -1)
-    advantages, returns = advantages.reshape(n), returns.reshape(n)
+    batch = Batch(
+        obs=rollout.obs.reshape(n, *rollout.obs.shape[2:]),
+        actions=rollout.actions.reshape(n, *rollout.actions.shape[2:]),
+        log_prob_old=rollout.log_probs.reshape(n),
+        values_old=rollout.values.reshape(n),
+        params_old=rollout.params.reshape(n, -1),
+        advantages=advantages.reshape(n),
+        returns=returns.reshape(n),
+    )
     beta = learner.extra["beta"]
 
     policy_losses, value_losses, log_ratios = [], [], []
     stopped_early = False
     for _epoch in range(cfg.epochs):
-        for idx in torch.randperm(n, generator=learner.generator, device=obs.device).split(cfg.batch_size):
-            out, values = net(obs[idx])
-            params = dist.params(out)
-            log_ratio = dist.log_prob(params, actions[idx]) - log_prob_old[idx]
-            ratio = log_ratio.exp()
-            adv = advantages[idx]
-            if cfg.norm_adv and len(idx) > 1:
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-
-            if cfg.objective == "clip":
-                policy_loss = -torch.min(ratio * adv, ratio.clamp(1 - clip_range, 1 + clip_range) * adv).mean()
-            else:
-                policy_loss = -(ratio * adv).mean() + beta * dist.kl(params_old[idx], params).mean()
-
-            if cfg.clip_range_vf is None:
-                value_loss = (values - returns[idx]).square().mean()
-            else:
-                old = values_old[idx]
-                clipped = old + (values - old).clamp(-cfg.clip_range_vf, cfg.clip_range_vf)
-                value_loss = torch.max((values - returns[idx]).square(), (clipped - returns[idx]).square()).mean()
-
-            loss = policy_loss + cfg.vf_coef * value_loss
-            if cfg.ent_coef != 0.0:
-                loss = loss - cfg.ent_coef * dist.entropy(params).mean()
-
+        for idx in torch.randperm(n, generator=learner.generator, device=batch.obs.device).split(
+            cfg.batch_size
+        ):
             optim.zero_grad()
-            loss.backward()
+            policy_loss, value_loss, log_ratio = loss_and_gradient(
+                net, batch.select(idx), cfg, clip_range, beta
+            )
             optim.clip_grad_norm(cfg.max_grad_norm)
             optim.step()
-
-            policy_losses.append(policy_loss.detach())
-            value_losses.append(value_loss.detach())
-            log_ratios.append(log_ratio.detach())
-            if cfg.target_kl is not None and _approx_kl(log_ratio.detach()) > 1.5 * cfg.target_kl:
+            policy_losses.append(policy_loss)
+            value_losses.append(value_loss)
+            log_ratios.append(log_ratio)
+            if cfg.target_kl is not None and _approx_kl(log_ratio) > 1.5 * cfg.target_kl:
                 stopped_early = True
                 break
         if stopped_early:
@@ -203,8 +207,8 @@ def update(
 
     with torch.no_grad():
         log_ratio = torch.cat(log_ratios)
-        params_new = dist.params(net(obs)[0])
-        kl = float(dist.kl(params_old, params_new).mean())
+        params_new = dist.params(net(batch.obs)[0])
+        kl = float(dist.kl(batch.params_old, params_new).mean())
         stats = {
             "policy_loss": float(torch.stack(policy_losses).mean()),
             "value_loss": float(torch.stack(value_losses).mean()),
@@ -220,6 +224,81 @@ def update(
         elif kl < cfg.kl_target / 1.5:
             learner.extra["beta"] = beta / 2
     return stats
+
+
+@dataclass
+class Batch:
+    """A flat view of the rollout, ``[B, ...]``, and the old policy's numbers for it."""
+
+    obs: Tensor
+    actions: Tensor
+    log_prob_old: Tensor
+    values_old: Tensor
+    params_old: Tensor
+    advantages: Tensor
+    returns: Tensor
+
+    def select(self, idx: Tensor) -> Batch:
+        return Batch(*(t[idx] for t in vars(self).values()))
+
+
+@torch.no_grad()
+def loss_and_gradient(
+    net: ActorCritic, mb: Batch, cfg: PPOConfig, clip_range: float, beta: float
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The PPO loss on one minibatch; its gradient is accumulated into the parameters' ``.grad``.
+
+    loss = −L^CLIP (or −L^KLPEN) + c_vf · L^VF − c_ent · H[π], with
+
+    - L^CLIP = mean(min(r Â, clip(r, 1−ε, 1+ε) Â)),  r = exp(log π − log π_old);
+    - L^KLPEN = mean(r Â) − β mean(KL[π_old ‖ π]);
+    - L^VF = mean((V − R)²), or with clipping mean(max((V − R)², (V_clip − R)²)),
+      V_clip = V_old + clip(V − V_old, −ε_vf, ε_vf).
+
+    The derivative w.r.t. the distribution parameters is taken in closed form (∂r/∂log π
+    = r; ∂(min(rÂ, clip(r)Â))/∂r = Â where the unclipped term is the minimum, else 0) and
+    back-propagated by :meth:`ActorCritic.backward`; ``tests/algos/test_ppo_gradient.py``
+    checks it against autograd on this formula. Returns (policy loss, value loss, log r).
+    """
+    dist = net.dist
+    m = mb.obs.shape[0]
+    out, values, inputs = net.forward_keep(mb.obs)
+    params = dist.params(out)
+    log_prob, d_log_prob = dist.log_prob_grad(params, mb.actions)
+    log_ratio = log_prob - mb.log_prob_old
+    ratio = log_ratio.exp()
+    adv = mb.advantages
+    if cfg.norm_adv and m > 1:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+
+    surrogate = ratio * adv
+    if cfg.objective == "clip":
+        clipped = ratio.clamp(1 - clip_range, 1 + clip_range) * adv
+        policy_loss = -torch.min(surrogate, clipped).mean()
+        d_params = torch.where(surrogate <= clipped, surrogate, 0.0).mul_(-1.0 / m).unsqueeze(-1) * d_log_prob
+    else:
+        kl, d_kl = dist.kl_grad(mb.params_old, params)
+        policy_loss = -surrogate.mean() + beta * kl.mean()
+        d_params = (surrogate * (-1.0 / m)).unsqueeze(-1) * d_log_prob + (beta / m) * d_kl
+
+    error = values - mb.returns
+    if cfg.clip_range_vf is None:
+        value_loss = error.square().mean()
+        d_error = error
+    else:
+        delta = values - mb.values_old
+        clipped_error = mb.values_old + delta.clamp(-cfg.clip_range_vf, cfg.clip_range_vf) - mb.returns
+        value_loss = torch.max(error.square(), clipped_error.square()).mean()
+        use_clipped = clipped_error.square() > error.square()
+        d_error = torch.where(use_clipped, clipped_error * (delta.abs() < cfg.clip_range_vf), error)
+    d_values = d_error * (2.0 * cfg.vf_coef / m)
+
+    if cfg.ent_coef != 0.0:
+        _, d_entropy = dist.entropy_grad(params)
+        d_params -= (cfg.ent_coef / m) * d_entropy
+
+    net.backward(inputs, dist.backward_params(params, d_params), d_values)
+    return policy_loss, value_loss, log_ratio
 
 
 def _approx_kl(log_ratio: Tensor) -> float:

@@ -22,7 +22,9 @@ class FlatAdam:
     ``.grad`` are views into :attr:`grads`; backward accumulates into them in place.
     """
 
-    def __init__(self, module: nn.Module, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8):
+    def __init__(
+        self, module: nn.Module, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
+    ):
         parameters = [p for p in module.parameters() if p.requires_grad]
         total = sum(p.numel() for p in parameters)
         device, dtype = parameters[0].device, parameters[0].dtype

@@ -89,12 +89,16 @@ def collect(
     to continue from and the episodes that finished. Call under ``torch.inference_mode()``.
     """
     device = rollout.obs.device
+
+    def as_obs(x: np.ndarray) -> Tensor:
+        return torch.as_tensor(x, dtype=rollout.obs.dtype, device=device)
+
     finished = EpisodeStats()
     done_at = torch.zeros_like(rollout.terminated)
     final_values = torch.zeros_like(rollout.values)
     seen = obs_norm(obs) if obs_norm is not None else obs  # stats already hold these
     for t in range(rollout.num_steps):
-        obs_t = torch.as_tensor(seen, device=device)
+        obs_t = as_obs(seen)
         actions, log_probs, values, params = act(obs_t)
         rollout.obs[t] = obs_t
         rollout.actions[t] = actions
@@ -117,12 +121,12 @@ def collect(
                 idx = np.flatnonzero(truncated)
                 last = final_obs[idx]
                 last = obs_norm(last) if obs_norm is not None else last
-                final_values[t, torch.as_tensor(idx, device=device)] = value(torch.as_tensor(last, device=device))
+                final_values[t, torch.as_tensor(idx, device=device)] = value(as_obs(last))
         seen = obs_norm(obs, update=True) if obs_norm is not None else obs
 
     # V(s_{t+1}): the next row's value inside an episode, the real final observation's
     # value where one ended (0 if terminal), and one more forward pass after the last step.
     rollout.next_values[:-1] = rollout.values[1:]
-    rollout.next_values[-1] = value(torch.as_tensor(seen, device=device))
+    rollout.next_values[-1] = value(as_obs(seen))
     torch.where(done_at, final_values, rollout.next_values, out=rollout.next_values)
     return obs, finished

@@ -30,6 +30,11 @@ from torch import Tensor, nn
 from advantage.nets.distributions import Distribution
 
 ACTIVATIONS = {"tanh": torch.tanh, "relu": torch.relu}
+# ∂act/∂x expressed through the activation's output y, as the hand-written backward needs it
+ACTIVATION_GRADS = {
+    "tanh": torch.ops.aten.tanh_backward,  # grad · (1 − y²)
+    "relu": lambda grad, y: torch.ops.aten.threshold_backward(grad, y, 0.0),  # grad · [y > 0]
+}
 
 
 class ActorCritic(nn.Module):
@@ -46,9 +51,11 @@ class ActorCritic(nn.Module):
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         self.dist = dist
         self.activation = ACTIVATIONS[activation]
+        self.activation_grad = ACTIVATION_GRADS[activation]
         sizes = [obs_dim, *hidden_sizes, dist.out_dim]
         self.weights = nn.ParameterList(
-            nn.Parameter(torch.empty(2, n_in, n_out)) for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True)
+            nn.Parameter(torch.empty(2, n_in, n_out))
+            for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True)
         )
         self.biases = nn.ParameterList(nn.Parameter(torch.zeros(2, 1, n_out)) for n_out in sizes[1:])
         self._init(ortho_init)
@@ -90,6 +97,38 @@ class ActorCritic(nn.Module):
             h = self.activation(torch.baddbmm(b, h, w))
         h = torch.baddbmm(b_out, h, w_out)
         return h[0], h[1, :, 0]
+
+    def forward_keep(self, obs: Tensor) -> tuple[Tensor, Tensor, list[Tensor]]:
+        """:meth:`forward` without autograd, keeping each layer's input for :meth:`backward`."""
+        x = obs.reshape(obs.shape[0], -1)
+        h = x.expand(2, *x.shape)
+        *hidden, (w_out, b_out) = self._layers
+        inputs = []
+        for w, b in hidden:
+            inputs.append(h)
+            h = self.activation(torch.baddbmm(b, h, w))
+        inputs.append(h)
+        h = torch.baddbmm(b_out, h, w_out)
+        return h[0], h[1, :, 0], inputs
+
+    def backward(self, inputs: list[Tensor], d_out: Tensor, d_value: Tensor) -> None:
+        """Accumulate ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[B, K]`` and ∂L/∂value ``[B]``.
+
+        Backpropagation written out for the twin towers (one ``bmm`` per layer and
+        gradient, as in the forward pass): autograd records and replays ~10 graph nodes
+        per layer, which on a CPU costs more than the arithmetic of a 64-wide network.
+        ``tests/nets/test_actor_critic.py`` checks it against autograd.
+        """
+        d = torch.zeros(2, d_out.shape[0], d_out.shape[1], dtype=d_out.dtype, device=d_out.device)
+        d[0] = d_out
+        d[1, :, 0] = d_value
+        for layer in range(len(self._layers) - 1, -1, -1):
+            w, b = self._layers[layer]
+            h_in = inputs[layer]
+            w.grad.baddbmm_(h_in.transpose(1, 2), d)
+            b.grad.add_(d.sum(1, keepdim=True))
+            if layer > 0:
+                d = self.activation_grad(torch.bmm(d, w.transpose(1, 2)), h_in)
 
     def value(self, obs: Tensor) -> Tensor:
         return self.forward(obs)[1]

@@ -44,7 +44,9 @@ def _parser() -> _Parser:
     train.add_argument("algo", nargs="?", help="algorithm (`advantage list`)")
     train.add_argument("env", nargs="?", help="Gymnasium id, or package.module:ClassName of an Env")
     train.add_argument("-h", "--help", action="store_true", help="show this help and the hyperparameters")
-    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a hyperparameter")
+    train.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a hyperparameter"
+    )
     train.add_argument("--config", metavar="FILE", help="YAML file of hyperparameters (applied before --set)")
     train.add_argument("--seed", type=int, help="random seed (default 0)")
     train.add_argument("--total-steps", type=int, help="environment steps to train for")
@@ -52,7 +54,9 @@ def _parser() -> _Parser:
     train.add_argument("--checkpoint-every", type=int, metavar="STEPS", help="steps between checkpoints")
     train.add_argument("--device", help="auto | cpu | cuda")
     train.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
-    train.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue a stopped run from its checkpoint")
+    train.add_argument(
+        "--resume", type=Path, metavar="RUN_DIR", help="continue a stopped run from its checkpoint"
+    )
 
     ev = sub.add_parser("eval", help="evaluate a trained run")
     ev.add_argument("run_dir", type=Path, help="a run folder or a checkpoint file")
@@ -102,7 +106,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise UsageError(f"name an environment, e.g. `advantage train {args.algo} CartPole-v1`")
     cfg = resolve_config(module, args.algo, args.env, args)
     learner = module.build(cfg)  # validates env, spaces and config before anything touches disk
-    folder = args.run_dir or Path("runs") / f"{args.algo}-{_slug(cfg.env)}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    folder = (
+        args.run_dir
+        or Path("runs") / f"{args.algo}-{_slug(cfg.env)}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    )
     if folder.exists() and any(folder.iterdir()):
         learner.envs.close()
         raise UsageError(f"run folder {folder} already exists; choose another --run-dir or --resume {folder}")
@@ -134,8 +141,8 @@ def _resume(args: argparse.Namespace) -> int:
     ckpt = folder / "checkpoints" / "latest.safetensors"
     if not (folder / "config.json").is_file() or not ckpt.is_file():
         raise UsageError(
-            f"{folder} is not a run folder with a checkpoint (needs config.json and checkpoints/latest.safetensors); "
-            "pass the folder a `advantage train` run wrote"
+            f"{folder} is not a run folder with a checkpoint (it needs config.json and "
+            "checkpoints/latest.safetensors); pass the folder an `advantage train` run wrote"
         )
     if args.set or args.config:
         raise UsageError("a resumed run keeps its config; drop --set/--config, or start a new run")
@@ -154,8 +161,11 @@ def _resume(args: argparse.Namespace) -> int:
     learner = module.build(cfg)
     module.restore(learner, tensors, meta)
     if not learner.envs.exact:
-        print("advantage: warning: the environment did not replay identically; the resumed run "
-              "continues but will not match an uninterrupted one bit for bit", file=sys.stderr)
+        print(
+            "advantage: warning: the environment did not replay identically; the resumed run "
+            "continues but will not match an uninterrupted one bit for bit",
+            file=sys.stderr,
+        )
     run = _make_run(folder, cfg, args)
     run.restore(meta)
     if cfg.total_steps != saved["total_steps"]:
@@ -167,14 +177,18 @@ def _make_run(folder: Path, cfg: Any, args: argparse.Namespace):
     from advantage.run.run import Run
 
     interactive = sys.stdout.isatty() and not args.quiet
-    return Run(folder, cfg.checkpoint_every, show_progress=interactive, description=f"{_algo_name(args)} {cfg.env}")
+    return Run(
+        folder, cfg.checkpoint_every, show_progress=interactive, description=f"{_algo_name(args)} {cfg.env}"
+    )
 
 
 def _algo_name(args: argparse.Namespace) -> str:
     return args.algo or "resumed"
 
 
-def _train_and_report(module: Any, algo: str, cfg: Any, run: Any, learner: Any, args: argparse.Namespace) -> int:
+def _train_and_report(
+    module: Any, algo: str, cfg: Any, run: Any, learner: Any, args: argparse.Namespace
+) -> int:
     from advantage.envs.make import env_factory
     from advantage.run.evaluate import evaluate
 
@@ -202,7 +216,8 @@ def _train_and_report(module: Any, algo: str, cfg: Any, run: Any, learner: Any, 
     if not args.quiet:
         line = f"trained {algo} on {cfg.env}: {learner.step:,} steps in {seconds:.1f} s"
         if "mean" in summary:
-            line += f"; evaluation return {summary['mean']:.1f} ± {summary['std']:.1f} over {cfg.eval_episodes} episodes"
+            stats = f"{summary['mean']:.1f} ± {summary['std']:.1f} over {cfg.eval_episodes} episodes"
+            line += f"; evaluation return {stats}"
         print(line)
         print(f"run folder: {run.folder}")
     return 0
@@ -215,7 +230,8 @@ def _slug(env: str) -> str:
 def train_help(algo: str | None) -> str:
     lines = [
         "usage: advantage train ALGO ENV [--set KEY=VALUE]... [--config FILE] [--seed N] [--total-steps N]",
-        "                       [--run-dir DIR] [--checkpoint-every STEPS] [--device auto|cpu|cuda] [--quiet]",
+        "                       [--run-dir DIR] [--checkpoint-every STEPS] [--device auto|cpu|cuda]",
+        "                       [--quiet]",
         "       advantage train --resume RUN_DIR [--total-steps N]",
         "",
         "ENV is a registered Gymnasium id (CartPole-v1) or package.module:ClassName of a gymnasium.Env.",
@@ -223,7 +239,11 @@ def train_help(algo: str | None) -> str:
         "--config, then --set, then --seed/--total-steps/--checkpoint-every/--device.",
     ]
     if algo is None:
-        lines += ["", "algorithms: " + ", ".join(sorted(algos.ALGOS)), "`advantage train ALGO --help` lists its hyperparameters"]
+        lines += [
+            "",
+            "algorithms: " + ", ".join(sorted(algos.ALGOS)),
+            "`advantage train ALGO --help` lists its hyperparameters",
+        ]
         return "\n".join(lines)
     module = algos.get(algo)
     lines += ["", f"{algo} hyperparameters (--set KEY=VALUE):"]
@@ -262,10 +282,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     def policy(obs: np.ndarray) -> np.ndarray:
         return agent.predict(obs, deterministic=deterministic, generator=generator)
 
-    returns = evaluate(policy, env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), args.episodes, args.seed)
+    returns = evaluate(
+        policy, env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), args.episodes, args.seed
+    )
     kind = "deterministic" if deterministic else "stochastic"
-    print(f"{meta['algo']} on {cfg.env} at step {meta['step']:,} ({path.name}): "
-          f"return {returns.mean():.2f} ± {returns.std():.2f} over {args.episodes} {kind} episodes")
+    print(
+        f"{meta['algo']} on {cfg.env} at step {meta['step']:,} ({path.name}): "
+        f"return {returns.mean():.2f} ± {returns.std():.2f} over {args.episodes} {kind} episodes"
+    )
     if args.video is not None:
         make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, render_mode="rgb_array")
         total = record_video(policy, make, args.video, args.seed)

@@ -134,7 +134,9 @@ def parse_set(items: list[str]) -> dict[str, Any]:
         try:
             out[key.strip()] = yaml.safe_load(text) if text.strip() else None
         except yaml.YAMLError:
-            raise UsageError(f"cannot parse the value in --set {item}; write it in YAML, e.g. [64, 64]") from None
+            raise UsageError(
+                f"cannot parse the value in --set {item}; write it in YAML, e.g. [64, 64]"
+            ) from None
     return out
 
 

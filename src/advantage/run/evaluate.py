@@ -34,7 +34,9 @@ def evaluate(policy: Policy, make_env: Callable[[], gym.Env], episodes: int, see
     return returns
 
 
-def record_video(policy: Policy, make_env: Callable[[], gym.Env], path: Path, seed: int, fps: int | None = None) -> float:
+def record_video(
+    policy: Policy, make_env: Callable[[], gym.Env], path: Path, seed: int, fps: int | None = None
+) -> float:
     """Render one episode to ``path`` (H.264 MP4 via ffmpeg); returns its return."""
     import imageio_ffmpeg
 

@@ -180,7 +180,9 @@ class Run:
             refresh_per_second=4,
             transient=False,
         )
-        self._task = self._bar.add_task(self.description, total=total_steps, completed=start_step, sps="—", ret="—")
+        self._task = self._bar.add_task(
+            self.description, total=total_steps, completed=start_step, sps="—", ret="—"
+        )
         self._bar.start()
 
     # --------------------------------------------------------------- checkpoints
@@ -219,7 +221,9 @@ class Run:
             self.checkpoint(step, payload)
         from advantage.run.plot import plot_learning_curve
 
-        plot_learning_curve(self.folder / "progress.csv", self.folder / "learning_curve.png", self.description)
+        plot_learning_curve(
+            self.folder / "progress.csv", self.folder / "learning_curve.png", self.description
+        )
 
 
 def _fmt(v: Any) -> Any:
