@@ -114,7 +114,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         learner.envs.close()
         raise UsageError(f"run folder {folder} already exists; choose another --run-dir or --resume {folder}")
     folder.mkdir(parents=True, exist_ok=True)
-    run = _make_run(folder, cfg, args)
+    run = _make_run(folder, args.algo, cfg, args)
     run.write_config(args.algo, dataclasses.asdict(cfg))
     return _train_and_report(module, args.algo, cfg, run, learner, args)
 
@@ -166,24 +166,18 @@ def _resume(args: argparse.Namespace) -> int:
             "continues but will not match an uninterrupted one bit for bit",
             file=sys.stderr,
         )
-    run = _make_run(folder, cfg, args)
+    run = _make_run(folder, algo, cfg, args)
     run.restore(meta)
     if cfg.total_steps != saved["total_steps"]:
         run.write_config(algo, dataclasses.asdict(cfg))
     return _train_and_report(module, algo, cfg, run, learner, args)
 
 
-def _make_run(folder: Path, cfg: Any, args: argparse.Namespace):
+def _make_run(folder: Path, algo: str, cfg: Any, args: argparse.Namespace):
     from advantage.run.run import Run
 
     interactive = sys.stdout.isatty() and not args.quiet
-    return Run(
-        folder, cfg.checkpoint_every, show_progress=interactive, description=f"{_algo_name(args)} {cfg.env}"
-    )
-
-
-def _algo_name(args: argparse.Namespace) -> str:
-    return args.algo or "resumed"
+    return Run(folder, cfg.checkpoint_every, show_progress=interactive, description=f"{algo} {cfg.env}")
 
 
 def _train_and_report(

@@ -15,6 +15,7 @@ import json
 import math
 import signal
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -244,6 +245,4 @@ def _truncate_csv(path: Path, step: int) -> None:
 
 
 def _in_main_thread() -> bool:
-    import threading
-
     return threading.current_thread() is threading.main_thread()
