@@ -203,18 +203,8 @@ def test_run_folder_contents(tmp_path):
 
 
 @pytest.mark.slow
-def test_pendulum_learns():
-    cfg = ppo.PPOConfig(
-        env="Pendulum-v1",
-        num_envs=4,
-        num_steps=1024,
-        batch_size=64,
-        epochs=10,
-        gamma=0.9,
-        gae_lambda=0.95,
-        learning_rate=1e-3,
-        total_steps=200_000,
-    )
-    learner = ppo.train(cfg)
-    returns = evaluate(lambda o: learner.agent.predict(o), env_factory("Pendulum-v1"), 10, seed=0)
-    assert returns.mean() > -400  # random: about −1200
+def test_pendulum_preset_learns():
+    model = PPO("Pendulum-v1", seed=0)  # the tuned preset: 200k steps
+    model.learn(model.config.total_steps)
+    returns = evaluate(lambda o: model.predict(o), env_factory("Pendulum-v1"), 10, seed=0)
+    assert returns.mean() > -400  # a random policy scores about −1200
