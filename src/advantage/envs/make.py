@@ -73,7 +73,10 @@ def env_factory(
     except gym.error.VersionNotFound as exc:
         raise UsageError(f"{exc}; `advantage list --envs` shows the registered ids") from None
     except gym.error.DependencyNotInstalled as exc:
-        raise UsageError(f"environment '{name}' needs an extra package: {exc}") from None
+        raise UsageError(
+            f"environment '{name}' needs an extra package ({exc}); "
+            "for MuJoCo tasks: pip install 'advantage[mujoco]'"
+        ) from None
     except TypeError as exc:
         raise UsageError(f"environment '{name}' rejected its arguments ({exc}); fix env_kwargs") from None
     return make

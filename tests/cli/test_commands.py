@@ -1,0 +1,80 @@
+"""The happy paths of the CLI: train, eval (with video), list, help."""
+
+import json
+
+from advantage.algos.ppo import PPOConfig
+from advantage.run.cli import main
+from advantage.run.config import config_fields
+
+SHORT = [
+    "--total-steps",
+    "1024",
+    "--quiet",
+    "--set",
+    "num_envs=2",
+    "--set",
+    "num_steps=128",
+    "--set",
+    "batch_size=128",
+    "--set",
+    "epochs=1",
+    "--set",
+    "eval_episodes=3",
+]
+
+
+def test_train_then_eval_with_video(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "ppo", "CartPole-v1", *SHORT, "--run-dir", str(run)]) == 0
+    config = json.loads((run / "config.json").read_text())
+    assert config["algo"] == "ppo" and config["config"]["num_envs"] == 2 and config["config"]["gamma"] == 0.98
+    summary = json.loads((run / "eval.json").read_text())
+    assert len(summary["returns"]) == 3 and summary["steps"] == 1024
+    capsys.readouterr()
+
+    video = tmp_path / "out" / "cartpole.mp4"
+    assert main(["eval", str(run), "--episodes", "4", "--video", str(video), "--stochastic"]) == 0
+    out = capsys.readouterr().out
+    assert "over 4 stochastic episodes" in out and "video of one episode" in out
+    assert video.read_bytes()[4:8] == b"ftyp"  # an MP4 container
+    assert main(["eval", str(run / "checkpoints" / "best.safetensors")]) == 0
+    assert "deterministic" in capsys.readouterr().out
+
+
+def test_train_summary_and_env_class(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args = [
+        "train",
+        "ppo",
+        "toy_envs:TargetEnv",
+        "--total-steps",
+        "256",
+        "--set",
+        "num_steps=128",
+        "--set",
+        "batch_size=64",
+        "--set",
+        "eval_episodes=2",
+        "--set",
+        "env_kwargs={continuous: true}",
+    ]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "trained ppo on toy_envs:TargetEnv: 256 steps" in out and "evaluation return" in out
+    (folder,) = (tmp_path / "runs").iterdir()
+    assert folder.name.startswith("ppo-toy_envs-TargetEnv-s0-")
+
+
+def test_help_lists_every_hyperparameter(capsys):
+    assert main(["train", "ppo", "--help"]) == 0
+    out = capsys.readouterr().out
+    for name, _, _, text in config_fields(PPOConfig):
+        line = next(line for line in out.splitlines() if line.strip().startswith(name + " "))
+        assert text in line
+    assert "clip_range" in out and "0.2" in out
+
+
+def test_list_shows_algorithms_and_presets(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "ppo" in out and "CartPole-v1" in out and "Pendulum-v1" in out
