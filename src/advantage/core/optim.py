@@ -9,6 +9,7 @@ into a second one, so zeroing, clipping and the Adam update are a few ops in tot
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 from torch import Tensor, nn
@@ -74,3 +75,92 @@ class FlatAdam:
         self.exp_avg.copy_(tensors[f"{prefix}.exp_avg"])
         self.exp_avg_sq.copy_(tensors[f"{prefix}.exp_avg_sq"])
         self.steps = int(tensors[f"{prefix}.steps"][0])
+
+
+# --------------------------------------------------------------------------------------
+# Natural-gradient primitives, shared by NPG and TRPO (notes: "Natural Policy Gradient";
+# Schulman et al. 2015, "Trust Region Policy Optimization", appendix C).
+
+
+def conjugate_gradient(
+    fvp: Callable[[Tensor], Tensor], b: Tensor, iters: int = 10, tol: float = 1e-10
+) -> Tensor:
+    """Solve F x = b for symmetric positive-definite F given only products v ↦ F v.
+
+    Hestenes & Stiefel (1952). Exact in dim(b) iterations in exact arithmetic; TRPO uses
+    ~10, enough for the leading directions of the Fisher matrix, without ever forming it.
+    """
+    x = torch.zeros_like(b)
+    r = b.clone()  # residual b − F x
+    p = r.clone()
+    rr = r @ r
+    for _ in range(iters):
+        if rr <= tol:
+            break
+        fp = fvp(p)
+        alpha = rr / (p @ fp)
+        x += alpha * p
+        r -= alpha * fp
+        rr_new = r @ r
+        p = r + (rr_new / rr) * p
+        rr = rr_new
+    return x
+
+
+def fisher_vector_product(
+    mean_kl: Callable[[], Tensor], params: list[Tensor], damping: float
+) -> Callable[[Tensor], Tensor]:
+    """v ↦ (F + damping·I) v, with F = ∇²_θ E_s[KL(π_old(·|s) ‖ π_θ(·|s))] at θ = θ_old.
+
+    At θ_old the Hessian of the mean KL equals the Fisher information matrix
+    E[∇ log π ∇ log πᵀ]; its product with v is ∇_θ((∇_θ KL) · v), two backward passes and
+    no explicit matrix. ``mean_kl`` recomputes the KL of the current parameters ``params``
+    (which must equal θ_old, so that the KL is 0 and its gradient vanishes).
+    """
+
+    def product(v: Tensor) -> Tensor:
+        kl = mean_kl()
+        grads = torch.autograd.grad(kl, params, create_graph=True)
+        flat_grad = torch.cat([g.reshape(-1) for g in grads])
+        hvp = torch.autograd.grad(flat_grad @ v, params)
+        return torch.cat([h.reshape(-1) for h in hvp]).detach() + damping * v
+
+    return product
+
+
+def natural_gradient_direction(
+    g: Tensor, fvp: Callable[[Tensor], Tensor], max_kl: float, cg_iters: int = 10
+) -> tuple[Tensor, Tensor]:
+    """The natural-gradient step Δ = sqrt(2δ / gᵀF⁻¹g) · F⁻¹g of the notes.
+
+    The largest step along F⁻¹g whose quadratic KL model ½ ΔᵀFΔ equals δ. Returns
+    ``(step, expected_improvement)`` with expected improvement gᵀΔ, the first-order gain
+    of the surrogate that TRPO's line search compares against.
+    """
+    direction = conjugate_gradient(fvp, g, cg_iters)  # ≈ F⁻¹ g
+    quadratic = direction @ fvp(direction)  # gᵀF⁻¹g, measured with the damped F
+    scale = torch.sqrt(2 * max_kl / quadratic.clamp_min(1e-12))
+    step = scale * direction
+    return step, g @ step
+
+
+def backtracking_line_search(
+    try_step: Callable[[float], tuple[float, float]],
+    max_kl: float,
+    decay: float = 0.8,
+    max_backtracks: int = 10,
+) -> tuple[float, int]:
+    """TRPO's line search over fractions decay^j of a proposed step, j = 0 … L−1.
+
+    ``try_step(fraction)`` applies θ_old + fraction·Δ and returns (surrogate improvement,
+    mean KL). The first fraction that improves the surrogate while keeping KL ≤ δ is
+    accepted. Returns ``(fraction, tries)``; fraction 0.0 means the search failed and the
+    caller must restore θ_old.
+    """
+    fraction = 1.0
+    for tries in range(1, max_backtracks + 1):
+        improvement, kl = try_step(fraction)
+        if improvement > 0 and kl <= max_kl:
+            return fraction, tries
+        fraction *= decay
+    return 0.0, max_backtracks
