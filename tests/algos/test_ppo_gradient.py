@@ -3,7 +3,8 @@
 import pytest
 import torch
 
-from advantage.algos.ppo import Batch, PPOConfig, loss_and_gradient
+from advantage.algos.onpolicy import Batch
+from advantage.algos.ppo import PPOConfig, loss_and_gradient
 from advantage.core.optim import FlatAdam
 from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.distributions import Categorical, DiagGaussian, MultiCategorical

@@ -9,6 +9,7 @@ generator, counters). These are containers; the algorithms are functions over th
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,12 +20,15 @@ from torch import Tensor
 
 from advantage.core.normalize import ObsNormalizer, RewardScaler
 from advantage.core.optim import FlatAdam
+from advantage.core.returns import explained_variance, gae
+from advantage.core.rollout import Rollout, collect
 from advantage.envs.make import env_factory
-from advantage.envs.vec import VecEnv
-from advantage.errors import UsageError
+from advantage.envs.vec import EpisodeStats, VecEnv
+from advantage.errors import TrainingError, UsageError
 from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.distributions import distribution_for
 from advantage.run.checkpoint import restore_rng, rng_state
+from advantage.run.run import Run
 
 LARGE_NETWORK = 1_000_000  # parameters; from here on a GPU beats the CPU's per-op overhead
 
@@ -193,3 +197,108 @@ def load_agent(cfg: Any, tensors: dict[str, Tensor], algo: str) -> Agent:
     agent.load_state_dict(tensors)
     agent.net.eval()
     return agent
+
+
+# ---------------------------------------------------------------------------------------
+# The steps of one on-policy iteration, shared by the algorithms' train() loops.
+
+
+def new_rollout(cfg: Any, agent: Agent) -> Rollout:
+    dist = agent.net.dist
+    return Rollout.empty(
+        cfg.num_steps,
+        cfg.num_envs,
+        agent.obs_shape,
+        dist.action_shape,
+        dist.action_dtype,
+        dist.param_dim,
+        agent.device,
+    )
+
+
+def start_iteration(learner: Learner) -> float:
+    """Count the iteration; returns the fraction of the run still ahead (1 → 1/iterations)."""
+    learner.iteration += 1
+    iterations = math.ceil(learner.cfg.total_steps / (learner.cfg.num_envs * learner.cfg.num_steps))
+    return 1.0 - (learner.iteration - 1) / iterations
+
+
+def collect_rollout(learner: Learner, rollout: Rollout) -> EpisodeStats:
+    """COLLECT: fill ``rollout`` with the current policy, without autograd bookkeeping."""
+    agent = learner.agent
+    with torch.inference_mode():
+        learner.obs, episodes = collect(
+            learner.envs,
+            lambda obs: agent.net.act(obs, learner.generator),
+            agent.net.value,
+            rollout,
+            learner.obs,
+            agent.to_env,
+            agent.obs_norm,
+            learner.reward_scale,
+        )
+    learner.step += rollout.obs.shape[0] * rollout.obs.shape[1]
+    return episodes
+
+
+@torch.no_grad()
+def estimate_advantages(rollout: Rollout, cfg: Any) -> tuple[Tensor, Tensor]:
+    """ADVANTAGE: GAE(γ, λ) advantages and TD(λ) returns; truncation bootstrapped, termination not."""
+    return gae(
+        rollout.rewards,
+        rollout.values,
+        rollout.next_values,
+        rollout.terminated,
+        rollout.truncated,
+        cfg.gamma,
+        cfg.gae_lambda,
+    )
+
+
+def end_iteration(
+    learner: Learner,
+    run: Run,
+    algo: str,
+    stats: dict[str, float],
+    episodes: EpisodeStats,
+    rollout: Rollout,
+    returns: Tensor,
+) -> None:
+    """Stop on a non-finite loss (before it reaches a checkpoint), log, checkpoint."""
+    if not all(math.isfinite(v) for v in stats.values()):
+        raise TrainingError(
+            f"non-finite loss at iteration {learner.iteration} (step {learner.step}); "
+            "lower learning_rate or turn on norm_obs / norm_reward"
+        )
+    stats["explained_variance"] = explained_variance(rollout.values.flatten(), returns.flatten())
+    run.log(learner.step, stats, episodes)
+    run.maybe_checkpoint(learner.step, lambda: learner_checkpoint(learner, algo))
+
+
+@dataclass
+class Batch:
+    """A rollout flattened to ``[B, ...]`` with the old policy's numbers and the targets."""
+
+    obs: Tensor
+    actions: Tensor
+    log_prob_old: Tensor
+    values_old: Tensor
+    params_old: Tensor
+    advantages: Tensor
+    returns: Tensor
+
+    @classmethod
+    def of(cls, rollout: Rollout, advantages: Tensor, returns: Tensor) -> Batch:
+        n = rollout.obs.shape[0] * rollout.obs.shape[1]
+        return cls(
+            obs=rollout.obs.reshape(n, *rollout.obs.shape[2:]),
+            actions=rollout.actions.reshape(n, *rollout.actions.shape[2:]),
+            log_prob_old=rollout.log_probs.reshape(n),
+            values_old=rollout.values.reshape(n),
+            params_old=rollout.params.reshape(n, -1),
+            advantages=advantages.reshape(n),
+            returns=returns.reshape(n),
+        )
+
+    def select(self, idx: Tensor) -> Batch:
+        return Batch(*(t[idx] for t in vars(self).values()))

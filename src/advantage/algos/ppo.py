@@ -24,7 +24,6 @@ reward scaling.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import partial
 
@@ -32,10 +31,20 @@ import torch
 from torch import Tensor
 
 from advantage.algos import onpolicy
-from advantage.algos.onpolicy import Learner, build_learner, learner_checkpoint, restore_learner
-from advantage.core.returns import explained_variance, gae
-from advantage.core.rollout import Rollout, collect
-from advantage.errors import TrainingError, UsageError
+from advantage.algos.onpolicy import (
+    Batch,
+    Learner,
+    build_learner,
+    collect_rollout,
+    end_iteration,
+    estimate_advantages,
+    learner_checkpoint,
+    new_rollout,
+    restore_learner,
+    start_iteration,
+)
+from advantage.core.rollout import Rollout
+from advantage.errors import UsageError
 from advantage.nets.actor_critic import ActorCritic
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
@@ -89,79 +98,27 @@ class PPOConfig(RunConfig):
         if self.learning_rate <= 0 or self.clip_range <= 0 or self.kl_target <= 0:
             raise UsageError("learning_rate, clip_range and kl_target must be positive")
 
-    @property
-    def rollout_size(self) -> int:
-        return self.num_envs * self.num_steps
-
-    @property
-    def num_iterations(self) -> int:
-        return math.ceil(self.total_steps / self.rollout_size)
-
 
 def train(cfg: PPOConfig, run: Run | None = None, learner: Learner | None = None) -> Learner:
     """Train PPO as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build_learner(cfg, ALGO)
     learner.extra.setdefault("beta", cfg.kl_beta)
     run = run or Run.silent()
-    agent, dist = learner.agent, learner.agent.net.dist
-    rollout = Rollout.empty(
-        cfg.num_steps,
-        cfg.num_envs,
-        agent.obs_shape,
-        dist.action_shape,
-        dist.action_dtype,
-        dist.param_dim,
-        agent.device,
-    )
-    act = lambda obs: agent.net.act(obs, learner.generator)  # noqa: E731
-
+    rollout = new_rollout(cfg, learner.agent)
     with run.progress(learner.step, cfg.total_steps):
         while learner.step < cfg.total_steps and not run.stop_requested:
-            learner.iteration += 1
-            remaining = 1.0 - (learner.iteration - 1) / cfg.num_iterations
+            remaining = start_iteration(learner)
             learner.optim.lr = cfg.learning_rate * (remaining if cfg.anneal_lr else 1.0)
             clip_range = cfg.clip_range * (remaining if cfg.anneal_clip else 1.0)
 
-            # COLLECT: run π_θold for T steps in N envs
-            with torch.inference_mode():
-                learner.obs, episodes = collect(
-                    learner.envs,
-                    act,
-                    agent.net.value,
-                    rollout,
-                    learner.obs,
-                    agent.to_env,
-                    agent.obs_norm,
-                    learner.reward_scale,
-                )
-            learner.step += cfg.rollout_size
+            episodes = collect_rollout(learner, rollout)  # COLLECT: run π_θold for T steps in N envs
+            advantages, returns = estimate_advantages(rollout, cfg)  # ADVANTAGE: GAE(γ, λ)
+            stats = update(learner, rollout, advantages, returns, clip_range)  # UPDATE: K epochs of SGD
 
-            # ADVANTAGE: GAE(γ, λ), truncation bootstrapped, termination not
-            with torch.no_grad():
-                advantages, returns = gae(
-                    rollout.rewards,
-                    rollout.values,
-                    rollout.next_values,
-                    rollout.terminated,
-                    rollout.truncated,
-                    cfg.gamma,
-                    cfg.gae_lambda,
-                )
-
-            # UPDATE: K epochs of minibatch SGD on the surrogate
-            stats = update(learner, rollout, advantages, returns, clip_range)
-            stats["explained_variance"] = explained_variance(rollout.values.flatten(), returns.flatten())
-            stats["learning_rate"] = learner.optim.lr
-            stats["clip_range"] = clip_range
+            stats |= {"learning_rate": learner.optim.lr, "clip_range": clip_range}
             if cfg.objective == "kl":
                 stats["beta"] = learner.extra["beta"]
-            if not all(math.isfinite(v) for k, v in stats.items() if k != "explained_variance"):
-                raise TrainingError(
-                    f"non-finite loss at iteration {learner.iteration} (step {learner.step}); "
-                    "lower learning_rate or turn on norm_obs / norm_reward"
-                )
-            run.log(learner.step, stats, episodes)
-            run.maybe_checkpoint(learner.step, lambda: learner_checkpoint(learner, ALGO))
+            end_iteration(learner, run, ALGO, stats, episodes, rollout, returns)
     run.finish(learner.step, lambda: learner_checkpoint(learner, ALGO))
     return learner
 
@@ -172,16 +129,8 @@ def update(
     """K epochs over the rollout in shuffled minibatches; returns the iteration's statistics."""
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
     dist = net.dist
-    n = rollout.num_steps * rollout.obs.shape[1]
-    batch = Batch(
-        obs=rollout.obs.reshape(n, *rollout.obs.shape[2:]),
-        actions=rollout.actions.reshape(n, *rollout.actions.shape[2:]),
-        log_prob_old=rollout.log_probs.reshape(n),
-        values_old=rollout.values.reshape(n),
-        params_old=rollout.params.reshape(n, -1),
-        advantages=advantages.reshape(n),
-        returns=returns.reshape(n),
-    )
+    batch = Batch.of(rollout, advantages, returns)
+    n = batch.obs.shape[0]
     beta = learner.extra["beta"]
 
     policy_losses, value_losses, log_ratios = [], [], []
@@ -224,22 +173,6 @@ def update(
         elif kl < cfg.kl_target / 1.5:
             learner.extra["beta"] = beta / 2
     return stats
-
-
-@dataclass
-class Batch:
-    """A flat view of the rollout, ``[B, ...]``, and the old policy's numbers for it."""
-
-    obs: Tensor
-    actions: Tensor
-    log_prob_old: Tensor
-    values_old: Tensor
-    params_old: Tensor
-    advantages: Tensor
-    returns: Tensor
-
-    def select(self, idx: Tensor) -> Batch:
-        return Batch(*(t[idx] for t in vars(self).values()))
 
 
 @torch.no_grad()
