@@ -97,6 +97,12 @@ class PPO(Model):
     algo = "ppo"
 
 
+class A2C(Model):
+    """Synchronous advantage actor-critic (``advantage.algos.a2c``)."""
+
+    algo = "a2c"
+
+
 def _class_for(algo: str) -> type[Model]:
     for cls in Model.__subclasses__():
         if cls.algo == algo:

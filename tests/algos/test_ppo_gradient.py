@@ -5,7 +5,7 @@ import torch
 
 from advantage.algos.onpolicy import Batch
 from advantage.algos.ppo import PPOConfig, loss_and_gradient
-from advantage.core.optim import FlatAdam
+from advantage.core.optim import FlatOptimizer
 from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.distributions import Categorical, DiagGaussian, MultiCategorical
 
@@ -70,7 +70,7 @@ def test_gradient_matches_autograd(dist_name, objective, clip_range_vf, ent_coef
     torch.manual_seed(1)
     dist, sample_actions = make(dist_name)
     net = ActorCritic(4, dist, (16, 16))
-    opt = FlatAdam(net, 1e-3)
+    opt = FlatOptimizer(net, 1e-3)
     mb = minibatch(net, sample_actions)
     if clip_range_vf is not None:
         mb.values_old = mb.values_old + 0.1 * torch.randn_like(mb.values_old)  # some values get clipped

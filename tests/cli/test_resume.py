@@ -12,29 +12,13 @@ import torch
 from advantage.run.checkpoint import load_checkpoint
 from advantage.run.cli import main
 
-ARGS = [
-    "ppo",
-    "CartPole-v1",
-    "--total-steps",
-    "16384",
-    "--checkpoint-every",
-    "2048",
-    "--quiet",
-    "--set",
-    "num_envs=4",
-    "--set",
-    "num_steps=128",
-    "--set",
-    "batch_size=128",
-    "--set",
-    "epochs=4",
-    "--set",
-    "eval_episodes=0",
-    "--set",
-    "norm_obs=true",
-    "--set",
-    "norm_reward=true",
+COMMON = "CartPole-v1 --total-steps 16384 --checkpoint-every 2048 --quiet".split() + [
+    f"--set={kv}" for kv in ("eval_episodes=0", "norm_obs=true", "norm_reward=true")
 ]
+ALGO_ARGS = {
+    "ppo": ["--set=num_envs=4", "--set=num_steps=128", "--set=batch_size=128", "--set=epochs=4"],
+    "a2c": ["--set=num_envs=4", "--set=num_steps=16", "--set=anneal_lr=true"],
+}
 
 
 def final_state(run_dir: Path):
@@ -42,9 +26,13 @@ def final_state(run_dir: Path):
     return tensors, meta
 
 
-def start(run_dir: Path) -> subprocess.Popen:
+def args_for(algo):
+    return [algo, *COMMON, *ALGO_ARGS[algo]]
+
+
+def start(algo: str, run_dir: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "advantage", "train", *ARGS, "--run-dir", str(run_dir)],
+        [sys.executable, "-m", "advantage", "train", *args_for(algo), "--run-dir", str(run_dir)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -60,11 +48,12 @@ def wait_for_checkpoint(proc: subprocess.Popen, run_dir: Path, timeout: float = 
         time.sleep(0.005)
 
 
-@pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory):
+@pytest.fixture(scope="module", params=sorted(ALGO_ARGS))
+def uninterrupted(request, tmp_path_factory):
+    algo = request.param
     run_dir = tmp_path_factory.mktemp("full") / "run"
-    assert main(["train", *ARGS, "--run-dir", str(run_dir)]) == 0
-    return final_state(run_dir)
+    assert main(["train", *args_for(algo), "--run-dir", str(run_dir)]) == 0
+    return algo, final_state(run_dir)
 
 
 def assert_same(a, b):
@@ -79,8 +68,9 @@ def assert_same(a, b):
 
 
 def test_sigkill_then_resume_is_bit_identical(tmp_path, uninterrupted):
+    algo, expected = uninterrupted
     run_dir = tmp_path / "run"
-    proc = start(run_dir)
+    proc = start(algo, run_dir)
     wait_for_checkpoint(proc, run_dir)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -88,7 +78,7 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path, uninterrupted):
     assert meta["step"] < 16384  # really interrupted
     rows_before = (run_dir / "progress.csv").read_text().count("\n")
     assert main(["train", "--resume", str(run_dir), "--quiet"]) == 0
-    assert_same(final_state(run_dir), uninterrupted)
+    assert_same(final_state(run_dir), expected)
     lines = (run_dir / "progress.csv").read_text().splitlines()
     steps = [int(line.split(",")[0]) for line in lines[1:]]
     assert steps == sorted(set(steps)) and steps[-1] == 16384  # no row lost or doubled
@@ -96,37 +86,22 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path, uninterrupted):
 
 
 def test_ctrl_c_checkpoints_and_resume_is_bit_identical(tmp_path, uninterrupted):
+    algo, expected = uninterrupted
     run_dir = tmp_path / "run"
-    proc = start(run_dir)
+    proc = start(algo, run_dir)
     wait_for_checkpoint(proc, run_dir)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     assert "advantage train --resume" in out
     assert main(["train", "--resume", str(run_dir), "--quiet"]) == 0
-    assert_same(final_state(run_dir), uninterrupted)
+    assert_same(final_state(run_dir), expected)
 
 
-def test_resume_refuses_config_changes(tmp_path, uninterrupted, capsys):
+def test_resume_refuses_config_changes(tmp_path, capsys):
     run_dir = tmp_path / "run"
-    assert (
-        main(
-            [
-                "train",
-                *ARGS[:2],
-                "--total-steps",
-                "512",
-                "--quiet",
-                "--set",
-                "num_steps=64",
-                "--set",
-                "eval_episodes=0",
-                "--run-dir",
-                str(run_dir),
-            ]
-        )
-        == 0
-    )
+    first = "train ppo CartPole-v1 --total-steps 512 --quiet --set num_steps=64 --set eval_episodes=0"
+    assert main([*first.split(), "--run-dir", str(run_dir)]) == 0
     assert main(["train", "--resume", str(run_dir), "--set", "clip_range=0.3"]) == 2
     assert "keeps its config" in capsys.readouterr().err
     assert main(["train", "dqn", "--resume", str(run_dir)]) == 2

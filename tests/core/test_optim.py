@@ -1,4 +1,4 @@
-"""FlatAdam (advantage.core.optim) against torch.optim.Adam, and its flat-buffer contract."""
+"""FlatOptimizer (advantage.core.optim) against torch.optim.Adam, and its flat-buffer contract."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch import nn
 
-from advantage.core.optim import FlatAdam
+from advantage.core.optim import FlatOptimizer
 
 
 def make_mlp(seed: int = 0) -> nn.Sequential:
@@ -25,7 +25,7 @@ def regression_loss(module: nn.Module, x: torch.Tensor, y: torch.Tensor) -> torc
     return (module(x) - y).square().mean()
 
 
-def train_flat(module: nn.Module, opt: FlatAdam, data) -> None:
+def train_flat(module: nn.Module, opt: FlatOptimizer, data) -> None:
     for x, y in data:
         opt.zero_grad()
         regression_loss(module, x, y).backward()
@@ -39,7 +39,7 @@ def train_flat(module: nn.Module, opt: FlatAdam, data) -> None:
 def test_flat_adam_matches_torch_adam(lr, betas, eps):
     flat_net = make_mlp(1)
     ref_net = copy.deepcopy(flat_net)
-    flat = FlatAdam(flat_net, lr, betas=betas, eps=eps)
+    flat = FlatOptimizer(flat_net, lr, betas=betas, eps=eps)
     ref = torch.optim.Adam(ref_net.parameters(), lr=lr, betas=betas, eps=eps)
     initial = [p.detach().clone() for p in ref_net.parameters()]
     for x, y in batches(2, 20):
@@ -58,7 +58,7 @@ def test_flat_adam_matches_torch_adam(lr, betas, eps):
 def test_first_step_size_is_lr_per_coordinate():
     # Adam's first bias-corrected step is −lr·g/(|g| + ε) ≈ −lr·sign(g) for every coordinate.
     net = make_mlp(3)
-    opt = FlatAdam(net, lr=0.01, eps=1e-12)
+    opt = FlatOptimizer(net, lr=0.01, eps=1e-12)
     before = opt.params.clone()
     x, y = batches(4, 1)[0]
     regression_loss(net, x, y).backward()
@@ -75,7 +75,7 @@ def test_module_parameters_are_views_of_flat_buffer():
     with torch.no_grad():
         out_before = net(x).clone()
     expected_flat = torch.cat([p.detach().reshape(-1) for p in net.parameters()])
-    opt = FlatAdam(net, lr=1e-3)
+    opt = FlatOptimizer(net, lr=1e-3)
     # Values preserved, in parameter order, one contiguous buffer.
     assert opt.params.shape == (sum(p.numel() for p in net.parameters()),)
     assert torch.equal(opt.params, expected_flat)
@@ -95,7 +95,7 @@ def test_module_parameters_are_views_of_flat_buffer():
 def test_backward_accumulates_into_flat_grads():
     net = make_mlp(6)
     ref_net = copy.deepcopy(net)
-    opt = FlatAdam(net, lr=1e-3)
+    opt = FlatOptimizer(net, lr=1e-3)
     assert torch.count_nonzero(opt.grads) == 0
     x, y = batches(7, 1)[0]
     regression_loss(net, x, y).backward()
@@ -115,7 +115,7 @@ def test_backward_accumulates_into_flat_grads():
 
 def test_clip_grad_norm_above_max():
     net = make_mlp(8)
-    opt = FlatAdam(net, lr=1e-3)
+    opt = FlatOptimizer(net, lr=1e-3)
     x, y = batches(9, 1)[0]
     (100.0 * regression_loss(net, x, y)).backward()
     before = opt.grads.clone()
@@ -140,7 +140,7 @@ def test_clip_grad_norm_above_max():
 
 def test_clip_grad_norm_below_max_leaves_grads_unchanged():
     net = make_mlp(10)
-    opt = FlatAdam(net, lr=1e-3)
+    opt = FlatOptimizer(net, lr=1e-3)
     x, y = batches(11, 1)[0]
     regression_loss(net, x, y).backward()
     before = opt.grads.clone()
@@ -153,7 +153,7 @@ def test_clip_grad_norm_below_max_leaves_grads_unchanged():
 def test_state_dict_round_trip_gives_identical_steps():
     data = batches(12, 10)
     net_a = make_mlp(13)
-    opt_a = FlatAdam(net_a, lr=3e-3, betas=(0.8, 0.99), eps=1e-6)
+    opt_a = FlatOptimizer(net_a, lr=3e-3, betas=(0.8, 0.99), eps=1e-6)
     train_flat(net_a, opt_a, data[:5])
     saved = {k: v.clone() for k, v in opt_a.state_dict("optim").items()}
     assert set(saved) == {"optim.exp_avg", "optim.exp_avg_sq", "optim.steps"}
@@ -161,7 +161,7 @@ def test_state_dict_round_trip_gives_identical_steps():
 
     net_b = make_mlp(99)  # different initialization, then the saved weights
     net_b.load_state_dict(net_a.state_dict())
-    opt_b = FlatAdam(net_b, lr=3e-3, betas=(0.8, 0.99), eps=1e-6)
+    opt_b = FlatOptimizer(net_b, lr=3e-3, betas=(0.8, 0.99), eps=1e-6)
     opt_b.load_state_dict(saved, "optim")
     assert opt_b.steps == 5
     assert torch.equal(opt_b.exp_avg, opt_a.exp_avg) and torch.equal(opt_b.exp_avg_sq, opt_a.exp_avg_sq)
@@ -178,11 +178,32 @@ def test_fresh_optimizer_state_differs_from_restored():
     # subsequent updates differ, so the equality above is not automatic.
     data = batches(14, 10)
     net_a = make_mlp(15)
-    opt_a = FlatAdam(net_a, lr=3e-3)
+    opt_a = FlatOptimizer(net_a, lr=3e-3)
     train_flat(net_a, opt_a, data[:5])
     net_b = make_mlp(0)
     net_b.load_state_dict(net_a.state_dict())
-    opt_b = FlatAdam(net_b, lr=3e-3)
+    opt_b = FlatOptimizer(net_b, lr=3e-3)
     train_flat(net_a, opt_a, data[5:])
     train_flat(net_b, opt_b, data[5:])
     assert not torch.allclose(opt_a.params, opt_b.params)
+
+
+def test_rmsprop_matches_torch():
+    torch.manual_seed(0)
+    a = torch.nn.Sequential(torch.nn.Linear(3, 8), torch.nn.Tanh(), torch.nn.Linear(8, 2))
+    b = torch.nn.Sequential(torch.nn.Linear(3, 8), torch.nn.Tanh(), torch.nn.Linear(8, 2))
+    b.load_state_dict(a.state_dict())
+    flat = FlatOptimizer(a, 1e-2, method="rmsprop", alpha=0.99, eps=1e-5)
+    ref = torch.optim.RMSprop(b.parameters(), lr=1e-2, alpha=0.99, eps=1e-5)
+    x, y = torch.randn(16, 3), torch.randn(16, 2)
+    for _ in range(20):
+        flat.zero_grad()
+        ((a(x) - y) ** 2).mean().backward()
+        flat.step()
+        ref.zero_grad()
+        ((b(x) - y) ** 2).mean().backward()
+        ref.step()
+    for p, q in zip(a.parameters(), b.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
+    state = flat.state_dict("o")
+    assert "o.exp_avg" not in state and state["o.steps"].item() == 20

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from advantage.core.optim import FlatAdam
+from advantage.core.optim import FlatOptimizer
 from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.distributions import Categorical, DiagGaussian
 
@@ -35,7 +35,7 @@ def test_backward_matches_autograd(activation, hidden):
 
 def test_backward_accumulates_into_the_flat_gradient_buffer():
     net = ActorCritic(3, Categorical(2), (8,))
-    opt = FlatAdam(net, 1e-3)
+    opt = FlatOptimizer(net, 1e-3)
     with torch.no_grad():
         _, _, inputs = net.forward_keep(torch.randn(4, 3))
         net.backward(inputs, torch.ones(4, 2), torch.ones(4))

@@ -14,6 +14,7 @@ from advantage.errors import UsageError
 
 ALGOS = {
     "ppo": ("advantage.algos.ppo", "Proximal Policy Optimization: clipped or adaptive-KL surrogate"),
+    "a2c": ("advantage.algos.a2c", "Advantage actor-critic, synchronous n-step (or GAE) over vector envs"),
 }
 
 

@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from advantage.core.normalize import ObsNormalizer, RewardScaler
-from advantage.core.optim import FlatAdam
+from advantage.core.optim import FlatOptimizer
 from advantage.core.returns import explained_variance, gae
 from advantage.core.rollout import Rollout, collect
 from advantage.envs.make import env_factory
@@ -122,7 +122,7 @@ class Learner:
 
     cfg: Any
     agent: Agent
-    optim: FlatAdam
+    optim: FlatOptimizer
     envs: VecEnv
     obs: np.ndarray  # raw observations to continue from
     reward_scale: RewardScaler | None
@@ -146,7 +146,7 @@ def build_learner(cfg: Any, algo: str) -> Learner:
     except UsageError:
         envs.close()
         raise
-    optim = FlatAdam(agent.net, cfg.learning_rate, eps=cfg.adam_eps)
+    optim = FlatOptimizer(agent.net, cfg.learning_rate, **cfg.optimizer_kwargs)
     generator = torch.Generator(device=agent.device).manual_seed(cfg.seed)
     obs = envs.reset()
     if agent.obs_norm is not None:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -43,6 +44,7 @@ from advantage.algos.onpolicy import (
     restore_learner,
     start_iteration,
 )
+from advantage.core import losses
 from advantage.core.rollout import Rollout
 from advantage.errors import UsageError
 from advantage.nets.actor_critic import ActorCritic
@@ -86,6 +88,10 @@ class PPOConfig(RunConfig):
     log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
     norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
     norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
+
+    @property
+    def optimizer_kwargs(self) -> dict[str, Any]:
+        return {"method": "adam", "eps": self.adam_eps}
 
     def __post_init__(self) -> None:
         for name in ("total_steps", "num_envs", "num_steps", "batch_size", "epochs"):
@@ -214,17 +220,8 @@ def loss_and_gradient(
         policy_loss = -surrogate.mean() + beta * kl.mean()
         d_params = (surrogate * (-1.0 / m)).unsqueeze(-1) * d_log_prob + (beta / m) * d_kl
 
-    error = values - mb.returns
-    if cfg.clip_range_vf is None:
-        value_loss = error.square().mean()
-        d_error = error
-    else:
-        delta = values - mb.values_old
-        clipped_error = mb.values_old + delta.clamp(-cfg.clip_range_vf, cfg.clip_range_vf) - mb.returns
-        value_loss = torch.max(error.square(), clipped_error.square()).mean()
-        use_clipped = clipped_error.square() > error.square()
-        d_error = torch.where(use_clipped, clipped_error * (delta.abs() < cfg.clip_range_vf), error)
-    d_values = d_error * (2.0 * cfg.vf_coef / m)
+    value_loss, d_values = losses.value_loss(values, mb.returns, mb.values_old, cfg.clip_range_vf)
+    d_values *= cfg.vf_coef
 
     if cfg.ent_coef != 0.0:
         _, d_entropy = dist.entropy_grad(params)

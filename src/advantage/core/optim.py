@@ -1,9 +1,9 @@
 """Optimization primitives over one flat parameter buffer.
 
 A small network has dozens of parameter tensors; an optimizer step over each costs a
-handful of tiny ops per tensor. :class:`FlatAdam` moves every parameter of a module into
+handful of tiny ops per tensor. :class:`FlatOptimizer` moves every parameter of a module into
 one contiguous buffer (the module's parameters become views of it) and every gradient
-into a second one, so zeroing, clipping and the Adam update are a few ops in total.
+into a second one, so zeroing, clipping and the Adam/RMSprop update are a few ops in total.
 """
 
 from __future__ import annotations
@@ -15,17 +15,29 @@ import torch
 from torch import Tensor, nn
 
 
-class FlatAdam:
-    """Adam (Kingma & Ba 2015, Algorithm 1) on all parameters of ``module``, held flat.
+class FlatOptimizer:
+    """Adam or RMSprop on all parameters of ``module``, held in one flat buffer.
 
-    Numerically the same update as ``torch.optim.Adam`` (ε added to √v̂). After
-    construction ``module``'s parameters are views into :attr:`params` and their
+    - ``adam`` (Kingma & Ba 2015, Algorithm 1): numerically ``torch.optim.Adam``
+      (ε added to √v̂, bias-corrected moments).
+    - ``rmsprop`` (Tieleman & Hinton 2012; A3C's optimizer, Mnih et al. 2016):
+      v ← αv + (1 − α)g², θ ← θ − lr·g / (√v + ε), as ``torch.optim.RMSprop``.
+
+    After construction ``module``'s parameters are views into :attr:`params` and their
     ``.grad`` are views into :attr:`grads`; backward accumulates into them in place.
     """
 
     def __init__(
-        self, module: nn.Module, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
+        self,
+        module: nn.Module,
+        lr: float,
+        method: str = "adam",
+        betas: tuple[float, float] = (0.9, 0.999),
+        alpha: float = 0.99,
+        eps: float = 1e-8,
     ):
+        if method not in ("adam", "rmsprop"):
+            raise ValueError(f"method must be adam or rmsprop, got {method!r}")
         parameters = [p for p in module.parameters() if p.requires_grad]
         total = sum(p.numel() for p in parameters)
         device, dtype = parameters[0].device, parameters[0].dtype
@@ -38,12 +50,14 @@ class FlatAdam:
             p.data = self.params[offset : offset + n].view_as(p)
             p.grad = self.grads[offset : offset + n].view_as(p)
             offset += n
+        self.method = method
         self.lr = lr
         self.beta1, self.beta2 = betas
+        self.alpha = alpha
         self.eps = eps
         self.steps = 0
-        self.exp_avg = torch.zeros_like(self.params)
-        self.exp_avg_sq = torch.zeros_like(self.params)
+        self.exp_avg = torch.zeros_like(self.params) if method == "adam" else None
+        self.exp_avg_sq = torch.zeros_like(self.params)  # Adam's v, RMSprop's square average
 
     def zero_grad(self) -> None:
         self.grads.zero_()
@@ -57,22 +71,27 @@ class FlatAdam:
     @torch.no_grad()
     def step(self) -> None:
         self.steps += 1
-        self.exp_avg.lerp_(self.grads, 1 - self.beta1)
-        self.exp_avg_sq.mul_(self.beta2).addcmul_(self.grads, self.grads, value=1 - self.beta2)
+        g = self.grads
+        if self.method == "rmsprop":
+            self.exp_avg_sq.mul_(self.alpha).addcmul_(g, g, value=1 - self.alpha)
+            self.params.addcdiv_(g, self.exp_avg_sq.sqrt().add_(self.eps), value=-self.lr)
+            return
+        self.exp_avg.lerp_(g, 1 - self.beta1)
+        self.exp_avg_sq.mul_(self.beta2).addcmul_(g, g, value=1 - self.beta2)
         bias1 = 1 - self.beta1**self.steps
         bias2_sqrt = math.sqrt(1 - self.beta2**self.steps)
         denom = (self.exp_avg_sq.sqrt() / bias2_sqrt).add_(self.eps)
         self.params.addcdiv_(self.exp_avg, denom, value=-self.lr / bias1)
 
     def state_dict(self, prefix: str) -> dict[str, Tensor]:
-        return {
-            f"{prefix}.exp_avg": self.exp_avg,
-            f"{prefix}.exp_avg_sq": self.exp_avg_sq,
-            f"{prefix}.steps": torch.tensor([self.steps], dtype=torch.int64),
-        }
+        state = {f"{prefix}.exp_avg_sq": self.exp_avg_sq, f"{prefix}.steps": torch.tensor([self.steps])}
+        if self.exp_avg is not None:
+            state[f"{prefix}.exp_avg"] = self.exp_avg
+        return state
 
     def load_state_dict(self, tensors: dict[str, Tensor], prefix: str) -> None:
-        self.exp_avg.copy_(tensors[f"{prefix}.exp_avg"])
+        if self.exp_avg is not None:
+            self.exp_avg.copy_(tensors[f"{prefix}.exp_avg"])
         self.exp_avg_sq.copy_(tensors[f"{prefix}.exp_avg_sq"])
         self.steps = int(tensors[f"{prefix}.steps"][0])
 

@@ -1,0 +1,155 @@
+"""Advantage actor-critic, synchronous (A2C; Mnih et al. 2016, arXiv:1602.01783, Algorithm S3).
+
+The notes' actor-critic: replace the Monte-Carlo return of REINFORCE by a bootstrapped
+n-step estimate, and subtract the critic's value as a baseline,
+
+    ∇_θ J ≈ Ê_t[∇_θ log π_θ(a_t|s_t) Â_t],   Â_t = Σ_{k<n} γ^k r_{t+k} + γ^n V(s_{t+n}) − V(s_t)
+
+(or GAE(λ) when ``gae_lambda < 1``), with an entropy bonus β H[π(·|s_t)] against early
+collapse and the critic regressed on the same returns. Pseudocode::
+
+    for iteration = 1, 2, ...
+        run π_θ for n steps in each of N envs                # COLLECT
+        Â_t, R_t from n-step returns / GAE                   # ADVANTAGE
+        one gradient step on −Ê[log π Â] + c_vf Ê[(V − R)²] − β Ê[H]   # UPDATE
+
+RMSprop (α = 0.99, ε = 1e-5) as in the paper, or Adam. A3C (``advantage.algos.a3c``)
+runs the same loss asynchronously in several processes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from advantage.algos import onpolicy
+from advantage.algos.onpolicy import (
+    Batch,
+    Learner,
+    build_learner,
+    collect_rollout,
+    end_iteration,
+    estimate_advantages,
+    learner_checkpoint,
+    new_rollout,
+    restore_learner,
+    start_iteration,
+)
+from advantage.core import losses
+from advantage.errors import UsageError
+from advantage.nets.actor_critic import ActorCritic
+from advantage.run.config import RunConfig, hp
+from advantage.run.run import Run
+
+ALGO = "a2c"
+
+
+@dataclass
+class A2CConfig(RunConfig):
+    """A2C hyperparameters. Defaults are Stable-Baselines3's (from Mnih et al. 2016)."""
+
+    num_envs: int = hp(8, "N: parallel envs, whose decorrelated experience replaces a replay buffer")
+    num_steps: int = hp(5, "n: steps per env per update, the horizon of the n-step return")
+    learning_rate: float = hp(7e-4, "step size; annealed linearly to 0 if anneal_lr")
+    anneal_lr: bool = hp(False, "decay the learning rate linearly over the run")
+    optimizer: str = hp("rmsprop", "rmsprop (as in the paper) | adam")
+    rms_alpha: float = hp(0.99, "RMSprop's decay of the squared-gradient average")
+    optim_eps: float = hp(1e-5, "ε of RMSprop / Adam")
+    gamma: float = hp(0.99, "γ: discount")
+    gae_lambda: float = hp(1.0, "λ of GAE; 1 gives the plain n-step return of the paper")
+    norm_adv: bool = hp(False, "normalize advantages over each batch")
+    ent_coef: float = hp(0.0, "β: weight of the entropy bonus")
+    vf_coef: float = hp(0.5, "weight of the value loss (mean squared error)")
+    max_grad_norm: float = hp(0.5, "clip the global gradient norm to this")
+    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
+    activation: str = hp("tanh", "tanh | relu")
+    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
+    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
+    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
+    norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
+
+    def __post_init__(self) -> None:
+        for name in ("total_steps", "num_envs", "num_steps"):
+            if getattr(self, name) <= 0:
+                raise UsageError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.optimizer not in ("rmsprop", "adam"):
+            raise UsageError(f"optimizer must be rmsprop or adam, got '{self.optimizer}'")
+        if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
+            raise UsageError("gamma and gae_lambda must lie in [0, 1]")
+        if self.learning_rate <= 0:
+            raise UsageError("learning_rate must be positive")
+
+    @property
+    def optimizer_kwargs(self) -> dict[str, Any]:
+        return {"method": self.optimizer, "eps": self.optim_eps, "alpha": self.rms_alpha}
+
+
+def train(cfg: A2CConfig, run: Run | None = None, learner: Learner | None = None) -> Learner:
+    """Train A2C as configured; continues ``learner`` (a resumed run) if given."""
+    learner = learner or build_learner(cfg, ALGO)
+    run = run or Run.silent()
+    rollout = new_rollout(cfg, learner.agent)
+    with run.progress(learner.step, cfg.total_steps):
+        while learner.step < cfg.total_steps and not run.stop_requested:
+            remaining = start_iteration(learner)
+            learner.optim.lr = cfg.learning_rate * (remaining if cfg.anneal_lr else 1.0)
+
+            episodes = collect_rollout(learner, rollout)  # COLLECT: n steps in N envs
+            advantages, returns = estimate_advantages(rollout, cfg)  # ADVANTAGE: n-step / GAE(λ)
+            batch = Batch.of(rollout, advantages, returns)
+
+            learner.optim.zero_grad()  # UPDATE: one gradient step
+            policy_loss, value_loss, entropy = loss_and_gradient(learner.agent.net, batch, cfg)
+            learner.optim.clip_grad_norm(cfg.max_grad_norm)
+            learner.optim.step()
+
+            stats = {
+                "policy_loss": float(policy_loss),
+                "value_loss": float(value_loss),
+                "entropy": float(entropy),
+                "learning_rate": learner.optim.lr,
+            }
+            end_iteration(learner, run, ALGO, stats, episodes, rollout, returns)
+    run.finish(learner.step, lambda: learner_checkpoint(learner, ALGO))
+    return learner
+
+
+@torch.no_grad()
+def loss_and_gradient(net: ActorCritic, batch: Batch, cfg: A2CConfig) -> tuple[Tensor, Tensor, Tensor]:
+    """loss = −mean(log π(a|s) Â) + c_vf mean((V − R)²) − β mean(H[π(·|s)]); gradient into ``.grad``.
+
+    ∂/∂params of −log π Â is −Â ∂log π/∂params, taken in closed form by the distribution
+    and back-propagated by :meth:`ActorCritic.backward` (checked against autograd in
+    ``tests/algos/test_a2c.py``). Returns (policy loss, value loss, mean entropy).
+    """
+    dist = net.dist
+    m = batch.obs.shape[0]
+    out, values, inputs = net.forward_keep(batch.obs)
+    params = dist.params(out)
+    log_prob, d_log_prob = dist.log_prob_grad(params, batch.actions)
+    adv = batch.advantages
+    if cfg.norm_adv and m > 1:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    policy_loss = -(log_prob * adv).mean()
+    d_params = (adv * (-1.0 / m)).unsqueeze(-1) * d_log_prob
+
+    value_loss, d_values = losses.value_loss(values, batch.returns)
+    d_values *= cfg.vf_coef
+
+    entropy, d_entropy = dist.entropy_grad(params)
+    if cfg.ent_coef != 0.0:
+        d_params -= (cfg.ent_coef / m) * d_entropy
+
+    net.backward(inputs, dist.backward_params(params, d_params), d_values)
+    return policy_loss, value_loss, entropy.mean()
+
+
+Config = A2CConfig
+build = partial(build_learner, algo=ALGO)
+checkpoint = partial(learner_checkpoint, algo=ALGO)
+load_agent = partial(onpolicy.load_agent, algo=ALGO)
+restore = restore_learner

@@ -1,0 +1,31 @@
+"""Losses shared by the actor-critic methods, each with its derivative in closed form.
+
+The algorithms back-propagate ∂L/∂(network outputs) by hand (see
+``ActorCritic.backward``), so a loss here returns its value and its gradient w.r.t. the
+predictions. ``tests/algos/test_ppo_gradient.py`` and ``test_a2c.py`` check them against autograd.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def value_loss(
+    values: Tensor, returns: Tensor, values_old: Tensor | None = None, clip: float | None = None
+) -> tuple[Tensor, Tensor]:
+    """L^VF = mean((V − R)²), or with clipping mean(max((V − R)², (V_clip − R)²)).
+
+    V_clip = V_old + clip(V − V_old, −ε_vf, ε_vf) keeps the critic near its old
+    predictions (PPO's value clipping). Returns (loss, ∂loss/∂V).
+    """
+    m = values.shape[0]
+    error = values - returns
+    if clip is None:
+        return error.square().mean(), error * (2.0 / m)
+    delta = values - values_old
+    clipped_error = values_old + delta.clamp(-clip, clip) - returns
+    loss = torch.max(error.square(), clipped_error.square()).mean()
+    use_clipped = clipped_error.square() > error.square()
+    grad = torch.where(use_clipped, clipped_error * (delta.abs() < clip), error)
+    return loss, grad * (2.0 / m)

@@ -1,0 +1,63 @@
+"""A2C: the closed-form gradient, learning, and both action kinds."""
+
+import numpy as np
+import pytest
+import torch
+
+from advantage import A2C
+from advantage.algos import a2c
+from advantage.algos.onpolicy import Batch
+from advantage.core.optim import FlatOptimizer
+from advantage.envs.make import env_factory
+from advantage.nets.actor_critic import ActorCritic
+from advantage.nets.distributions import Categorical, DiagGaussian
+from advantage.run.evaluate import evaluate
+from advantage.run.run import Run
+
+
+@pytest.mark.parametrize("dist", [Categorical(3), DiagGaussian(2, -0.5)], ids=["categorical", "gaussian"])
+@pytest.mark.parametrize(("ent_coef", "norm_adv"), [(0.0, False), (0.01, True)])
+def test_gradient_matches_autograd(dist, ent_coef, norm_adv):
+    torch.manual_seed(0)
+    net = ActorCritic(4, dist, (16,))
+    opt = FlatOptimizer(net, 1e-3)
+    b = 24
+    obs = torch.randn(b, 4)
+    actions = torch.randint(0, 3, (b,)) if isinstance(dist, Categorical) else torch.randn(b, 2)
+    batch = Batch(
+        obs, actions, torch.zeros(b), torch.zeros(b), torch.zeros(b, 1), torch.randn(b), torch.randn(b)
+    )
+    cfg = a2c.A2CConfig(ent_coef=ent_coef, norm_adv=norm_adv, vf_coef=0.3)
+
+    out, values = net(obs)
+    params = dist.params(out)
+    adv = batch.advantages
+    if norm_adv:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    loss = (
+        -(dist.log_prob(params, actions) * adv).mean()
+        + cfg.vf_coef * (values - batch.returns).square().mean()
+        - ent_coef * dist.entropy(params).mean()
+    )
+    opt.zero_grad()
+    loss.backward()
+    expected = opt.grads.clone()
+    opt.zero_grad()
+    a2c.loss_and_gradient(net, batch, cfg)
+    torch.testing.assert_close(opt.grads, expected, rtol=1e-4, atol=1e-6)
+
+
+def test_a2c_learns_cartpole():
+    cfg = a2c.A2CConfig(env="CartPole-v1", num_envs=8, total_steps=60_000, learning_rate=1e-3)
+    run = Run.silent()
+    learner = a2c.train(cfg, run)
+    assert np.mean(list(run.returns)[-20:]) > 100  # random play: ~22
+    returns = evaluate(lambda o: learner.agent.predict(o), env_factory("CartPole-v1"), 5, seed=0)
+    assert returns.mean() > 100
+
+
+def test_a2c_adam_and_box_actions():
+    model = A2C("Pendulum-v1", optimizer="adam", num_envs=2, norm_obs=True, gae_lambda=0.9, ent_coef=0.01)
+    model.learn(400)
+    assert torch.isfinite(model.learner.optim.params).all()
+    assert model.predict(np.zeros(3, np.float32)).shape == (1,)
