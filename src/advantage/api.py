@@ -103,6 +103,18 @@ class A2C(Model):
     algo = "a2c"
 
 
+class NPG(Model):
+    """Natural policy gradient (``advantage.algos.npg``)."""
+
+    algo = "npg"
+
+
+class TRPO(Model):
+    """Trust Region Policy Optimization (``advantage.algos.trpo``)."""
+
+    algo = "trpo"
+
+
 def _class_for(algo: str) -> type[Model]:
     for cls in Model.__subclasses__():
         if cls.algo == algo:

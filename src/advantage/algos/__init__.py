@@ -15,6 +15,8 @@ from advantage.errors import UsageError
 ALGOS = {
     "ppo": ("advantage.algos.ppo", "Proximal Policy Optimization: clipped or adaptive-KL surrogate"),
     "a2c": ("advantage.algos.a2c", "Advantage actor-critic, synchronous n-step (or GAE) over vector envs"),
+    "npg": ("advantage.algos.npg", "Natural policy gradient: Fisher-vector products, conjugate gradient"),
+    "trpo": ("advantage.algos.trpo", "Trust Region Policy Optimization: natural step + KL line search"),
 }
 
 

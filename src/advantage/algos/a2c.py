@@ -100,7 +100,7 @@ def train(cfg: A2CConfig, run: Run | None = None, learner: Learner | None = None
 
             episodes = collect_rollout(learner, rollout)  # COLLECT: n steps in N envs
             advantages, returns = estimate_advantages(rollout, cfg)  # ADVANTAGE: n-step / GAE(λ)
-            batch = Batch.of(rollout, advantages, returns)
+            batch = Batch.of(rollout, advantages, returns, learner.agent.device)
 
             learner.optim.zero_grad()  # UPDATE: one gradient step
             policy_loss, value_loss, entropy = loss_and_gradient(learner.agent.net, batch, cfg)

@@ -212,7 +212,6 @@ def new_rollout(cfg: Any, agent: Agent) -> Rollout:
         dist.action_shape,
         dist.action_dtype,
         dist.param_dim,
-        agent.device,
     )
 
 
@@ -236,6 +235,7 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> EpisodeStats:
             agent.to_env,
             agent.obs_norm,
             learner.reward_scale,
+            agent.device,
         )
     learner.step += rollout.obs.shape[0] * rollout.obs.shape[1]
     return episodes
@@ -288,17 +288,19 @@ class Batch:
     returns: Tensor
 
     @classmethod
-    def of(cls, rollout: Rollout, advantages: Tensor, returns: Tensor) -> Batch:
+    def of(cls, rollout: Rollout, advantages: Tensor, returns: Tensor, device: torch.device) -> Batch:
+        """Flatten (time, env) into one batch axis, on the device the update runs on."""
         n = rollout.obs.shape[0] * rollout.obs.shape[1]
-        return cls(
-            obs=rollout.obs.reshape(n, *rollout.obs.shape[2:]),
-            actions=rollout.actions.reshape(n, *rollout.actions.shape[2:]),
-            log_prob_old=rollout.log_probs.reshape(n),
-            values_old=rollout.values.reshape(n),
-            params_old=rollout.params.reshape(n, -1),
-            advantages=advantages.reshape(n),
-            returns=returns.reshape(n),
+        flat = (
+            rollout.obs.reshape(n, *rollout.obs.shape[2:]),
+            rollout.actions.reshape(n, *rollout.actions.shape[2:]),
+            rollout.log_probs.reshape(n),
+            rollout.values.reshape(n),
+            rollout.params.reshape(n, -1),
+            advantages.reshape(n),
+            returns.reshape(n),
         )
+        return cls(*(t.to(device) for t in flat))
 
     def select(self, idx: Tensor) -> Batch:
         return Batch(*(t[idx] for t in vars(self).values()))

@@ -135,7 +135,7 @@ def update(
     """K epochs over the rollout in shuffled minibatches; returns the iteration's statistics."""
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
     dist = net.dist
-    batch = Batch.of(rollout, advantages, returns)
+    batch = Batch.of(rollout, advantages, returns, learner.agent.device)
     n = batch.obs.shape[0]
     beta = learner.extra["beta"]
 

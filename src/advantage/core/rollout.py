@@ -47,12 +47,12 @@ class Rollout:
         action_shape: tuple[int, ...],
         action_dtype: torch.dtype,
         param_dim: int,
-        device: torch.device,
     ) -> Rollout:
+        """Zeroed storage on the CPU (see :func:`collect`)."""
         t, n = num_steps, num_envs
 
         def z(*shape: int, dtype: torch.dtype = torch.float32) -> Tensor:
-            return torch.zeros(shape, dtype=dtype, device=device)
+            return torch.zeros(shape, dtype=dtype)
 
         return cls(
             obs=z(t, n, *obs_shape),
@@ -80,53 +80,60 @@ def collect(
     to_env: Callable[[Tensor], np.ndarray],
     obs_norm: ObsNormalizer | None = None,
     reward_scale: RewardScaler | None = None,
+    device: torch.device | None = None,
 ) -> tuple[np.ndarray, EpisodeStats]:
     """Fill ``rollout`` with T steps from ``envs`` starting at raw observations ``obs``.
 
-    ``to_env`` turns a batch of sampled actions into what the envs take (for Box: a
-    clipped numpy copy). The normalizer's statistics are updated with every observation
-    the envs return (the caller folds in the first reset's). Returns the raw observations
-    to continue from and the episodes that finished. Call under ``torch.inference_mode()``.
+    ``act`` and ``value`` run the policy on ``device`` (default: the CPU); ``to_env`` turns
+    a batch of sampled actions into what the envs take (for Box: a clipped numpy copy).
+    The normalizer's statistics are updated with every observation the envs return (the
+    caller folds in the first reset's). Returns the raw observations to continue from
+    and the episodes that finished. Call under ``torch.inference_mode()``.
     """
-    device = rollout.obs.device
+    device = device or torch.device("cpu")
+    # The rollout lives on the CPU, where the envs' data is: writing through NumPy views
+    # of its tensors costs a fraction of a microsecond per field and step.
+    obs_buf, rewards_buf = rollout.obs.numpy(), rollout.rewards.numpy()
+    terminated_buf, truncated_buf = rollout.terminated.numpy(), rollout.truncated.numpy()
+    actions_buf, log_probs_buf = rollout.actions.numpy(), rollout.log_probs.numpy()
+    values_buf, params_buf = rollout.values.numpy(), rollout.params.numpy()
 
-    def as_obs(x: np.ndarray) -> Tensor:
-        return torch.as_tensor(x, dtype=rollout.obs.dtype, device=device)
+    def on_device(x: np.ndarray) -> Tensor:
+        return torch.as_tensor(x, dtype=rollout.obs.dtype).to(device)
 
     finished = EpisodeStats()
-    done_at = torch.zeros_like(rollout.terminated)
-    final_values = torch.zeros_like(rollout.values)
+    done_at = np.zeros(rollout.terminated.shape, dtype=bool)
+    final_values = np.zeros(rollout.values.shape, dtype=np.float32)
     seen = obs_norm(obs) if obs_norm is not None else obs  # stats already hold these
     for t in range(rollout.num_steps):
-        obs_t = as_obs(seen)
-        actions, log_probs, values, params = act(obs_t)
-        rollout.obs[t] = obs_t
-        rollout.actions[t] = actions
-        rollout.log_probs[t] = log_probs
-        rollout.values[t] = values
-        rollout.params[t] = params
+        obs_buf[t] = seen
+        actions, log_probs, values, params = act(rollout.obs[t].to(device))
+        actions_buf[t] = actions.cpu().numpy()
+        log_probs_buf[t] = log_probs.cpu().numpy()
+        values_buf[t] = values.cpu().numpy()
+        params_buf[t] = params.cpu().numpy()
 
         obs, rewards, terminated, truncated, final_obs, episodes = envs.step(to_env(actions))
-        done = terminated | truncated
         if reward_scale is not None:
-            rewards = reward_scale(rewards, done)
-        rollout.rewards[t] = torch.as_tensor(rewards, device=device)
-        rollout.terminated[t] = torch.as_tensor(terminated, device=device)
-        rollout.truncated[t] = torch.as_tensor(truncated, device=device)
+            rewards = reward_scale(rewards, terminated | truncated)
+        rewards_buf[t] = rewards
+        terminated_buf[t] = terminated
+        truncated_buf[t] = truncated
         if final_obs is not None:
             finished.returns += episodes.returns
             finished.lengths += episodes.lengths
-            done_at[t] = torch.as_tensor(done, device=device)
+            done_at[t] = terminated | truncated
             if truncated.any():
                 idx = np.flatnonzero(truncated)
                 last = final_obs[idx]
                 last = obs_norm(last) if obs_norm is not None else last
-                final_values[t, torch.as_tensor(idx, device=device)] = value(as_obs(last))
+                final_values[t, idx] = value(on_device(last)).cpu().numpy()
         seen = obs_norm(obs, update=True) if obs_norm is not None else obs
 
     # V(s_{t+1}): the next row's value inside an episode, the real final observation's
     # value where one ended (0 if terminal), and one more forward pass after the last step.
-    rollout.next_values[:-1] = rollout.values[1:]
-    rollout.next_values[-1] = value(as_obs(seen))
-    torch.where(done_at, final_values, rollout.next_values, out=rollout.next_values)
+    next_values = rollout.next_values.numpy()
+    next_values[:-1] = values_buf[1:]
+    next_values[-1] = value(on_device(seen)).cpu().numpy()
+    np.copyto(next_values, final_values, where=done_at)
     return obs, finished

@@ -1,0 +1,211 @@
+"""Natural policy gradient (Kakade 2002; Peters & Schaal 2008), as in the lecture notes.
+
+Maximize the linearized surrogate under a quadratic model of the KL trust region:
+
+    θ_{k+1} = argmax_θ gᵀ(θ − θ_k)   s.t.   ½ (θ − θ_k)ᵀ F (θ − θ_k) ≤ δ
+            = θ_k + sqrt(2δ / gᵀF⁻¹g) · F⁻¹g
+
+where g = ∇_θ Ê[π_θ(a|s)/π_θk(a|s) Â] at θ_k (the policy gradient) and F the Fisher
+information matrix, the Hessian of Ê[KL(π_θk ‖ π_θ)]. F⁻¹g is found by conjugate gradient
+from Fisher-vector products (double back-propagation, no explicit matrix). The critic is
+fitted by regression on the returns. Pseudocode::
+
+    for iteration = 1, 2, ...
+        run π_θ for T steps in N envs                 # COLLECT
+        Â_t by GAE(λ) with the critic                 # ADVANTAGE
+        Δ = natural_gradient_direction(g, F, δ)       # UPDATE: the policy, one natural step
+        θ ← θ + Δ
+        fit V_φ to the returns (minibatch Adam)       #         and the critic
+
+TRPO (``advantage.algos.trpo``) is this step plus a line search that enforces the KL bound.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from advantage.algos import onpolicy
+from advantage.algos.onpolicy import (
+    Batch,
+    Learner,
+    build_learner,
+    collect_rollout,
+    end_iteration,
+    estimate_advantages,
+    learner_checkpoint,
+    new_rollout,
+    restore_learner,
+    start_iteration,
+)
+from advantage.core import losses
+from advantage.core.optim import fisher_vector_product, natural_gradient_direction
+from advantage.errors import UsageError
+from advantage.run.config import RunConfig, hp
+from advantage.run.run import Run
+
+ALGO = "npg"
+
+
+@dataclass
+class NPGConfig(RunConfig):
+    """Natural-gradient hyperparameters (shared with TRPO). Defaults as in sb3-contrib's TRPO."""
+
+    num_envs: int = hp(1, "N: parallel envs")
+    num_steps: int = hp(2048, "T: steps per env per iteration; the batch is N × T")
+    max_kl: float = hp(0.01, "δ: size of the KL trust region, ½ ΔᵀFΔ ≤ δ")
+    cg_iters: int = hp(15, "conjugate-gradient iterations for F⁻¹g")
+    cg_damping: float = hp(0.1, "added to F (F + damping·I): keeps CG stable where F is flat")
+    gamma: float = hp(0.99, "γ: discount")
+    gae_lambda: float = hp(0.95, "λ of GAE")
+    norm_adv: bool = hp(True, "normalize advantages over each batch")
+    learning_rate: float = hp(1e-3, "Adam step size of the critic regression")
+    anneal_lr: bool = hp(False, "decay the critic's learning rate linearly over the run")
+    adam_eps: float = hp(1e-8, "Adam ε of the critic regression")
+    critic_epochs: int = hp(10, "passes of the critic regression over each batch")
+    critic_batch_size: int = hp(128, "minibatch size of the critic regression")
+    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
+    activation: str = hp("tanh", "tanh | relu")
+    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
+    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
+    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
+    norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
+
+    def __post_init__(self) -> None:
+        for name in (
+            "total_steps",
+            "num_envs",
+            "num_steps",
+            "cg_iters",
+            "critic_epochs",
+            "critic_batch_size",
+        ):
+            if getattr(self, name) <= 0:
+                raise UsageError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.max_kl <= 0 or self.cg_damping < 0 or self.learning_rate <= 0:
+            raise UsageError("max_kl and learning_rate must be positive, cg_damping non-negative")
+        if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
+            raise UsageError("gamma and gae_lambda must lie in [0, 1]")
+
+    @property
+    def optimizer_kwargs(self) -> dict[str, Any]:
+        return {"method": "adam", "eps": self.adam_eps}
+
+
+def train(cfg: NPGConfig, run: Run | None = None, learner: Learner | None = None) -> Learner:
+    """Train NPG as configured; continues ``learner`` (a resumed run) if given."""
+    return natural_gradient_loop(cfg, run, learner, ALGO, natural_policy_update)
+
+
+PolicyUpdate = Callable[[Learner, Batch], dict[str, float]]
+
+
+def natural_gradient_loop(
+    cfg: NPGConfig, run: Run | None, learner: Learner | None, algo: str, policy_update: PolicyUpdate
+) -> Learner:
+    """The iteration loop of NPG and TRPO, which differ only in ``policy_update``."""
+    learner = learner or build_learner(cfg, algo)
+    run = run or Run.silent()
+    rollout = new_rollout(cfg, learner.agent)
+    with run.progress(learner.step, cfg.total_steps):
+        while learner.step < cfg.total_steps and not run.stop_requested:
+            remaining = start_iteration(learner)
+            learner.optim.lr = cfg.learning_rate * (remaining if cfg.anneal_lr else 1.0)
+
+            episodes = collect_rollout(learner, rollout)  # COLLECT
+            advantages, returns = estimate_advantages(rollout, cfg)  # ADVANTAGE: GAE(λ)
+            batch = Batch.of(rollout, advantages, returns, learner.agent.device)
+            stats = policy_update(learner, batch)  # UPDATE: the natural step on π ...
+            stats["value_loss"] = fit_critic(learner, batch)  # ... and the critic's regression
+
+            stats["learning_rate"] = learner.optim.lr
+            end_iteration(learner, run, algo, stats, episodes, rollout, returns)
+    run.finish(learner.step, lambda: learner_checkpoint(learner, algo))
+    return learner
+
+
+def normalized_advantages(batch: Batch, cfg: NPGConfig) -> Tensor:
+    adv = batch.advantages
+    if cfg.norm_adv and adv.numel() > 1:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    return adv
+
+
+def surrogate_and_kl(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tensor, Tensor]:
+    """L(θ) = Ê[π_θ(a|s)/π_old(a|s) Â] and Ê[KL(π_old ‖ π_θ)] at the current θ (with autograd)."""
+    net = learner.agent.net
+    params = net.dist.params(net(batch.obs)[0])
+    ratio = torch.exp(net.dist.log_prob(params, batch.actions) - batch.log_prob_old)
+    return (ratio * adv).mean(), net.dist.kl(batch.params_old, params).mean()
+
+
+def natural_step(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """The natural-gradient step Δ over all parameters and its expected improvement gᵀΔ.
+
+    The parameter vector includes the critic's tower, on which neither the surrogate
+    nor the KL depends: its entries of g are 0 and its block of F is 0, so with damping
+    the conjugate-gradient solution (and Δ) is exactly 0 there and only π moves.
+    Returns (Δ, expected improvement, L(θ_old)).
+    """
+    net = learner.agent.net
+    params = list(net.parameters())
+    surrogate, _ = surrogate_and_kl(learner, batch, adv)
+    g = torch.cat([p.reshape(-1) for p in torch.autograd.grad(surrogate, params)])
+
+    def mean_kl() -> Tensor:
+        return surrogate_and_kl(learner, batch, adv)[1]
+
+    fvp = fisher_vector_product(mean_kl, params, learner.cfg.cg_damping)
+    step, expected = natural_gradient_direction(g, fvp, learner.cfg.max_kl, learner.cfg.cg_iters)
+    return step, expected, surrogate.detach()
+
+
+def natural_policy_update(learner: Learner, batch: Batch) -> dict[str, float]:
+    """θ ← θ + sqrt(2δ / gᵀF⁻¹g) F⁻¹g, the full natural step (no line search)."""
+    adv = normalized_advantages(batch, learner.cfg)
+    step, expected, surrogate_old = natural_step(learner, batch, adv)
+    with torch.no_grad():
+        learner.optim.params.add_(step)
+        surrogate_new, kl = surrogate_and_kl(learner, batch, adv)
+    return {
+        "surrogate_improvement": float(surrogate_new - surrogate_old),
+        "expected_improvement": float(expected),
+        "kl": float(kl),
+        "step_norm": float(step.norm()),
+    }
+
+
+def fit_critic(learner: Learner, batch: Batch) -> float:
+    """Regress V_φ on the returns: minibatch Adam on Ê[(V − R)²]; returns the mean loss.
+
+    The gradient reaches only the critic's tower, so Adam leaves π unchanged.
+    """
+    cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
+    n = batch.obs.shape[0]
+    total = torch.zeros(())
+    count = 0
+    with torch.no_grad():
+        for _ in range(cfg.critic_epochs):
+            for idx in torch.randperm(n, generator=learner.generator, device=batch.obs.device).split(
+                cfg.critic_batch_size
+            ):
+                optim.zero_grad()
+                out, values, inputs = net.forward_keep(batch.obs[idx])
+                loss, d_values = losses.value_loss(values, batch.returns[idx])
+                net.backward(inputs, torch.zeros_like(out), d_values)
+                optim.step()
+                total += loss
+                count += 1
+    return float(total / count)
+
+
+Config = NPGConfig
+build = partial(build_learner, algo=ALGO)
+checkpoint = partial(learner_checkpoint, algo=ALGO)
+load_agent = partial(onpolicy.load_agent, algo=ALGO)
+restore = restore_learner
