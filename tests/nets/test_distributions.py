@@ -61,9 +61,9 @@ def test_categorical_matches_torch(seed):
 def test_categorical_sample_reproducible_and_in_range():
     dist = Categorical(7)
     params = torch.randn(500, 7, generator=_gen(0))
-    a = dist.sample(params, _gen(42))
-    b = dist.sample(params, _gen(42))
-    c = dist.sample(params, _gen(43))
+    a = dist.sample(params, _gen(42))[0]
+    b = dist.sample(params, _gen(42))[0]
+    c = dist.sample(params, _gen(43))[0]
     assert a.shape == (500,) and a.dtype == torch.int64
     assert torch.equal(a, b)
     assert not torch.equal(a, c)
@@ -73,7 +73,7 @@ def test_categorical_sample_reproducible_and_in_range():
 def test_categorical_sample_frequencies_match_softmax():
     dist = Categorical(5)
     logits = torch.tensor([1.0, -0.5, 0.3, 2.0, -2.0])
-    samples = dist.sample(logits.expand(20_000, 5), _gen(1))
+    samples = dist.sample(logits.expand(20_000, 5), _gen(1))[0]
     freq = torch.bincount(samples, minlength=5).double() / 20_000
     torch.testing.assert_close(freq, torch.softmax(logits.double(), -1), atol=0.02, rtol=0)
 
@@ -110,11 +110,11 @@ def test_multicategorical_matches_torch(seed):
 def test_multicategorical_sample_reproducible_and_in_range():
     dist = MultiCategorical(NVEC)
     params = torch.randn(500, sum(NVEC), generator=_gen(0))
-    a = dist.sample(params, _gen(7))
-    b = dist.sample(params, _gen(7))
+    a = dist.sample(params, _gen(7))[0]
+    b = dist.sample(params, _gen(7))[0]
     assert a.shape == (500, len(NVEC)) and a.dtype == torch.int64
     assert torch.equal(a, b)
-    assert not torch.equal(a, dist.sample(params, _gen(8)))
+    assert not torch.equal(a, dist.sample(params, _gen(8))[0])
     for k, n in enumerate(NVEC):
         assert int(a[:, k].min()) >= 0 and int(a[:, k].max()) < n
         assert len(torch.unique(a[:, k])) == n  # every value of every component shows up
@@ -123,7 +123,7 @@ def test_multicategorical_sample_reproducible_and_in_range():
 def test_multicategorical_sample_frequencies_match_softmax():
     dist = MultiCategorical(NVEC)
     logits = torch.tensor([0.5, -1.0, 1.0, 2.0, 0.0, -1.0, 0.5, 0.3, 1.5, -0.5])
-    samples = dist.sample(logits.expand(20_000, sum(NVEC)), _gen(3))
+    samples = dist.sample(logits.expand(20_000, sum(NVEC)), _gen(3))[0]
     for k, part in enumerate(torch.split(logits, NVEC)):
         freq = torch.bincount(samples[:, k], minlength=NVEC[k]).double() / 20_000
         torch.testing.assert_close(freq, torch.softmax(part.double(), -1), atol=0.02, rtol=0)
@@ -191,11 +191,11 @@ def test_diag_gaussian_sample_reproducible_and_moments():
         dist.log_std.copy_(torch.tensor([0.0, math.log(2.0), math.log(0.1)]))
     mean = torch.tensor([1.0, -2.0, 0.5])
     params = dist.params(mean.expand(20_000, 3)).detach()
-    a = dist.sample(params, _gen(5))
-    b = dist.sample(params, _gen(5))
+    a = dist.sample(params, _gen(5))[0]
+    b = dist.sample(params, _gen(5))[0]
     assert a.shape == (20_000, 3) and a.dtype == torch.float32
     assert torch.equal(a, b)
-    assert not torch.equal(a, dist.sample(params, _gen(6)))
+    assert not torch.equal(a, dist.sample(params, _gen(6))[0])
     std = torch.tensor([1.0, 2.0, 0.1])
     # Per dimension, allow 4 standard errors of the sample mean (std / √20000).
     assert torch.all((a.mean(0) - mean).abs() < 4 * std / math.sqrt(20_000))
@@ -238,3 +238,17 @@ def test_distribution_for_unsupported_spaces(space, pattern):
     with pytest.raises(UsageError, match=pattern) as info:
         distribution_for(space, "myalgo")
     assert "myalgo" in str(info.value)
+
+
+@pytest.mark.parametrize("kind", ["categorical", "multi", "gaussian"])
+def test_sample_returns_the_log_prob_of_the_sampled_action(kind):
+    torch.manual_seed(0)
+    if kind == "categorical":
+        dist, params = Categorical(4), torch.randn(64, 4)
+    elif kind == "multi":
+        dist, params = MultiCategorical([2, 3]), torch.randn(64, 5)
+    else:
+        dist = DiagGaussian(3)
+        params = torch.cat([torch.randn(64, 3), torch.randn(64, 3) * 0.3], -1)
+    actions, log_prob = dist.sample(params, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(log_prob, dist.log_prob(params, actions), rtol=1e-5, atol=1e-5)

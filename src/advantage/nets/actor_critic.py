@@ -139,5 +139,8 @@ class ActorCritic(nn.Module):
         """Sample a ~ π(·|s). Returns (actions, log_probs [B], values [B], params [B, P])."""
         out, value = self.forward(obs)
         params = self.dist.params(out)
-        actions = self.dist.mode(params) if deterministic else self.dist.sample(params, generator)
-        return actions, self.dist.log_prob(params, actions), value, params
+        if deterministic:
+            actions = self.dist.mode(params)
+            return actions, self.dist.log_prob(params, actions), value, params
+        actions, log_prob = self.dist.sample(params, generator)
+        return actions, log_prob, value, params

@@ -51,9 +51,12 @@ class Categorical(nn.Module):
         log_p = torch.log_softmax(params, -1)
         return -(log_p.exp() * log_p).sum(-1)
 
-    def sample(self, params: Tensor, generator: torch.Generator | None) -> Tensor:
-        probs = torch.softmax(params, -1)
-        return torch.multinomial(probs, 1, generator=generator).squeeze(-1)
+    def sample(self, params: Tensor, generator: torch.Generator | None) -> tuple[Tensor, Tensor]:
+        """a ~ π by the Gumbel-max trick, argmax(log p − log(−log u)), and log π(a)."""
+        log_p = torch.log_softmax(params, -1)
+        u = torch.rand(params.shape, generator=generator, device=params.device, dtype=params.dtype)
+        actions = (log_p - u.log_().neg_().log_()).argmax(-1)
+        return actions, log_p.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
 
     def mode(self, params: Tensor) -> Tensor:
         return params.argmax(-1)
@@ -117,12 +120,9 @@ class MultiCategorical(nn.Module):
             parts.append(-(log_p.exp() * log_p).sum(-1))
         return torch.stack(parts, -1).sum(-1)
 
-    def sample(self, params: Tensor, generator: torch.Generator | None) -> Tensor:
-        picks = [
-            torch.multinomial(torch.softmax(logits, -1), 1, generator=generator)
-            for logits in self._split(params)
-        ]
-        return torch.cat(picks, -1)
+    def sample(self, params: Tensor, generator: torch.Generator | None) -> tuple[Tensor, Tensor]:
+        picks = [Categorical.sample(self, logits, generator) for logits in self._split(params)]
+        return torch.stack([a for a, _ in picks], -1), sum(lp for _, lp in picks)
 
     def mode(self, params: Tensor) -> Tensor:
         return torch.stack([logits.argmax(-1) for logits in self._split(params)], -1)
@@ -178,10 +178,12 @@ class DiagGaussian(nn.Module):
         log_std = params[..., self.dim :]
         return log_std.sum(-1) + self.dim * 0.5 * (1.0 + _LOG_2PI)
 
-    def sample(self, params: Tensor, generator: torch.Generator | None) -> Tensor:
+    def sample(self, params: Tensor, generator: torch.Generator | None) -> tuple[Tensor, Tensor]:
+        """a = μ + σ ε with ε ~ N(0, I), and log π(a) = −Σ(ε²/2 + log σ) − d/2 log 2π."""
         mean, log_std = params.chunk(2, -1)
         noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-        return mean + noise * log_std.exp()
+        log_prob = -(0.5 * noise.square() + log_std).sum(-1) - 0.5 * self.dim * _LOG_2PI
+        return mean + noise * log_std.exp(), log_prob
 
     def mode(self, params: Tensor) -> Tensor:
         return params[..., : self.dim]
