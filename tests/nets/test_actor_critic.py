@@ -64,3 +64,10 @@ def test_towers_are_separate_and_init_gains():
         w_hidden[1].add_(1.0)
     out2, value2 = net(torch.ones(3, 4))
     torch.testing.assert_close(out, out2)
+
+
+def test_policy_out_is_the_actor_tower():
+    torch.manual_seed(0)
+    net = ActorCritic(5, Categorical(3), (16, 8))
+    obs = torch.randn(9, 5)
+    torch.testing.assert_close(net.policy_out(obs), net(obs)[0])

@@ -139,7 +139,7 @@ def normalized_advantages(batch: Batch, cfg: NPGConfig) -> Tensor:
 def surrogate_and_kl(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tensor, Tensor]:
     """L(θ) = Ê[π_θ(a|s)/π_old(a|s) Â] and Ê[KL(π_old ‖ π_θ)] at the current θ (with autograd)."""
     net = learner.agent.net
-    params = net.dist.params(net(batch.obs)[0])
+    params = net.dist.params(net.policy_out(batch.obs))
     ratio = torch.exp(net.dist.log_prob(params, batch.actions) - batch.log_prob_old)
     return (ratio * adv).mean(), net.dist.kl(batch.params_old, params).mean()
 

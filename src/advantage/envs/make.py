@@ -64,7 +64,8 @@ def env_factory(
             if max_episode_steps is not None:
                 env = gym.wrappers.TimeLimit(env, max_episode_steps)
             return env
-        return gym.make(name, max_episode_steps=max_episode_steps, **kwargs)
+        # The passive checker re-validates every step's output; spaces are checked here instead.
+        return gym.make(name, max_episode_steps=max_episode_steps, disable_env_checker=True, **kwargs)
 
     try:
         make().close()

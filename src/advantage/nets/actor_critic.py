@@ -98,6 +98,18 @@ class ActorCritic(nn.Module):
         h = torch.baddbmm(b_out, h, w_out)
         return h[0], h[1, :, 0]
 
+    def policy_out(self, obs: Tensor) -> Tensor:
+        """The actor tower alone, ``[B, K]``: what π depends on, at half the cost of :meth:`forward`.
+
+        NPG/TRPO differentiate the surrogate and the KL (twice) through it; autograd
+        still reaches the full stacked weights, with zero gradient in the critic's slice.
+        """
+        h = obs.reshape(obs.shape[0], -1)
+        *hidden, (w_out, b_out) = self._layers
+        for w, b in hidden:
+            h = self.activation(torch.addmm(b[0, 0], h, w[0]))
+        return torch.addmm(b_out[0, 0], h, w_out[0])
+
     def forward_keep(self, obs: Tensor) -> tuple[Tensor, Tensor, list[Tensor]]:
         """:meth:`forward` without autograd, keeping each layer's input for :meth:`backward`."""
         x = obs.reshape(obs.shape[0], -1)
