@@ -18,6 +18,8 @@ COMMON = "CartPole-v1 --total-steps 16384 --checkpoint-every 2048 --quiet".split
 ALGO_ARGS = {
     "ppo": ["--set=num_envs=4", "--set=num_steps=128", "--set=batch_size=128", "--set=epochs=4"],
     "a2c": ["--set=num_envs=4", "--set=num_steps=16", "--set=anneal_lr=true"],
+    "npg": ["--set=num_envs=2", "--set=num_steps=256", "--set=critic_epochs=2"],
+    "trpo": ["--set=num_envs=2", "--set=num_steps=256", "--set=critic_epochs=2"],
 }
 
 

@@ -1,0 +1,610 @@
+"""Speed and return of advantage's PPO, A2C and TRPO next to Stable-Baselines3's, on one machine.
+
+Run from the repository root (needs the ``bench`` extra: stable-baselines3, sb3-contrib,
+gymnasium[mujoco])::
+
+    python benchmarks/vs_sb3.py                            # all benchmarks, seeds 0 1 2
+    python benchmarks/vs_sb3.py --only cartpole-zoo        # one benchmark (repeatable)
+    python benchmarks/vs_sb3.py --seeds 0 --quick          # smoke run: step counts / 10
+
+Benchmarks (the same hyperparameters in both libraries, from one setting per benchmark):
+
+- ``cartpole-zoo``: PPO on CartPole-v1 with the rl-baselines3-zoo settings: 8 envs (SB3:
+  DummyVecEnv from ``make_vec_env``), n_steps 32, batch 256, 20 epochs, γ 0.98, GAE λ 0.8,
+  learning rate 1e-3 and clip range 0.2 both annealed linearly to 0, no entropy bonus, 100k
+  steps; then 20 deterministic evaluation episodes.
+- ``cartpole-cli``: wall time of the whole ``python -m advantage train ppo CartPole-v1 --quiet``
+  process (Python start-up, imports, the tuned preset's training, evaluation and run-folder
+  writing) against SB3's training time on cartpole-zoo for the same seed (reused from
+  ``cartpole-zoo`` when it ran in the same invocation). Its eval return is read from the run
+  folder's ``eval.json``; a failing command shows as "failed". Its steps/s is the preset's
+  ``total_steps`` over the whole process time. ``--quick`` passes ``--total-steps`` (a tenth).
+- ``hopper``: PPO on Hopper-v5 with SB3's PPO defaults (1 env, n_steps 2048, batch 64, 10
+  epochs, constant learning rate 3e-4, γ 0.99, GAE λ 0.95, clip 0.2), 20k steps; steps/s, 5
+  evaluation episodes.
+- ``a2c-cartpole``: A2C on CartPole-v1 with the rl-baselines3-zoo settings (8 envs, SB3's A2C
+  defaults otherwise: n_steps 5, constant learning rate 7e-4, RMSprop α 0.99 ε 1e-5, γ 0.99,
+  GAE λ 1, no entropy bonus, value coefficient 0.5, gradient norm clipped to 0.5, advantages
+  not normalized), 500k steps; 20 deterministic evaluation episodes.
+- ``trpo-cartpole``: TRPO on CartPole-v1 against sb3-contrib's TRPO, rl-baselines3-zoo settings
+  (2 envs, n_steps 512, critic minibatch 1024 for 20 critic epochs at learning rate 1e-3, γ
+  0.99, GAE λ 0.98, KL bound 0.005, 15 conjugate-gradient steps with damping 0.1, line search
+  shrinking by 0.8 for at most 10 tries, advantages normalized), 100k steps; 20 deterministic
+  evaluation episodes.
+
+What is timed: only training, ``train(cfg, learner=...)`` in advantage and ``model.learn()`` in
+SB3 (``time.perf_counter``). Imports, building the envs / networks / optimizer
+(``build_learner``, ``PPO(...)`` / ``A2C(...)`` / ``TRPO(...)``) and evaluation are outside the
+timing. Both libraries run with ``torch.set_num_threads(1)`` on the CPU, and each (library,
+seed) job runs in a fresh subprocess of this script (``--worker LIB BENCH SEED``, printing one
+JSON line), so neither warms the other's caches; jobs run one after another, alternating
+libraries seed by seed. Both libraries' policies are scored by the same function
+(``advantage.run.evaluate.evaluate``, same episode seeds); the eval return is the mean over the
+episodes.
+
+Output: one Markdown table per benchmark (per-seed rows, medians, the advantage / SB3 ratio of
+the median wall times and steps/s), and the raw results merged into
+``benchmarks/results/vs_sb3.json`` (one entry per benchmark, with the machine's details).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results" / "vs_sb3.json"
+BENCHMARKS = ("cartpole-zoo", "cartpole-cli", "hopper", "a2c-cartpole", "trpo-cartpole")
+LIBS = ("advantage", "sb3")
+QUICK_DIVISOR = 10
+JOB_TIMEOUT_S = 3600
+SB3_A2C_RMS_ALPHA = 0.99  # SB3's A2C builds RMSprop with this alpha unless policy_kwargs say otherwise
+
+
+@dataclass(frozen=True)
+class PPOSetting:
+    """One PPO benchmark's hyperparameters, translated to each library below."""
+
+    env: str
+    total_steps: int
+    num_envs: int
+    num_steps: int
+    batch_size: int
+    epochs: int
+    learning_rate: float
+    anneal_lr: bool
+    gamma: float
+    gae_lambda: float
+    clip_range: float
+    anneal_clip: bool
+    ent_coef: float
+    eval_episodes: int
+
+
+@dataclass(frozen=True)
+class A2CSetting:
+    """One A2C benchmark's hyperparameters, translated to each library below."""
+
+    env: str
+    total_steps: int
+    num_envs: int
+    num_steps: int
+    learning_rate: float
+    anneal_lr: bool
+    rms_alpha: float
+    optim_eps: float
+    gamma: float
+    gae_lambda: float
+    ent_coef: float
+    vf_coef: float
+    max_grad_norm: float
+    norm_adv: bool
+    eval_episodes: int
+
+
+@dataclass(frozen=True)
+class TRPOSetting:
+    """One TRPO benchmark's hyperparameters (sb3-contrib's names), translated to each library below."""
+
+    env: str
+    total_steps: int
+    num_envs: int
+    num_steps: int
+    batch_size: int  # critic minibatch
+    n_critic_updates: int  # critic epochs per iteration
+    learning_rate: float  # critic's Adam
+    gamma: float
+    gae_lambda: float
+    target_kl: float  # the trust region's KL bound
+    cg_max_steps: int
+    cg_damping: float
+    line_search_shrinking_factor: float
+    line_search_max_iter: int
+    normalize_advantage: bool
+    eval_episodes: int
+
+
+Setting = PPOSetting | A2CSetting | TRPOSetting
+
+SETTINGS: dict[str, Setting] = {
+    # rl-baselines3-zoo hyperparams/ppo.yml, CartPole-v1
+    "cartpole-zoo": PPOSetting(
+        env="CartPole-v1", total_steps=100_000, num_envs=8, num_steps=32, batch_size=256, epochs=20,
+        learning_rate=1e-3, anneal_lr=True, gamma=0.98, gae_lambda=0.8, clip_range=0.2, anneal_clip=True,
+        ent_coef=0.0, eval_episodes=20,
+    ),
+    # SB3's PPO defaults
+    "hopper": PPOSetting(
+        env="Hopper-v5", total_steps=20_000, num_envs=1, num_steps=2048, batch_size=64, epochs=10,
+        learning_rate=3e-4, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_range=0.2, anneal_clip=False,
+        ent_coef=0.0, eval_episodes=5,
+    ),
+    # rl-baselines3-zoo hyperparams/a2c.yml, CartPole-v1: 8 envs, SB3's A2C defaults otherwise
+    "a2c-cartpole": A2CSetting(
+        env="CartPole-v1", total_steps=500_000, num_envs=8, num_steps=5, learning_rate=7e-4, anneal_lr=False,
+        rms_alpha=0.99, optim_eps=1e-5, gamma=0.99, gae_lambda=1.0, ent_coef=0.0, vf_coef=0.5,
+        max_grad_norm=0.5, norm_adv=False, eval_episodes=20,
+    ),
+    # rl-baselines3-zoo hyperparams/trpo.yml, CartPole-v1
+    "trpo-cartpole": TRPOSetting(
+        env="CartPole-v1", total_steps=100_000, num_envs=2, num_steps=512, batch_size=1024,
+        n_critic_updates=20, learning_rate=1e-3, gamma=0.99, gae_lambda=0.98, target_kl=0.005,
+        cg_max_steps=15, cg_damping=0.1, line_search_shrinking_factor=0.8, line_search_max_iter=10,
+        normalize_advantage=True, eval_episodes=20,
+    ),
+}
+ALGOS = {
+    "cartpole-zoo": "ppo", "cartpole-cli": "ppo", "hopper": "ppo",
+    "a2c-cartpole": "a2c", "trpo-cartpole": "trpo",
+}
+
+
+def setting_for(bench: str, quick: bool) -> Setting:
+    s = SETTINGS["cartpole-zoo" if bench == "cartpole-cli" else bench]
+    return dataclasses.replace(s, total_steps=s.total_steps // QUICK_DIVISOR) if quick else s
+
+
+# --------------------------------------------------------------------------- worker (one job)
+def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], Any]:
+    """advantage's (algorithm name, ``train`` function, config) for ``s``."""
+    if isinstance(s, PPOSetting):
+        from advantage.algos import ppo
+
+        cfg = ppo.PPOConfig(
+            env=s.env, seed=seed, total_steps=s.total_steps, num_envs=s.num_envs, num_steps=s.num_steps,
+            batch_size=s.batch_size, epochs=s.epochs, learning_rate=s.learning_rate, anneal_lr=s.anneal_lr,
+            gamma=s.gamma, gae_lambda=s.gae_lambda, clip_range=s.clip_range, anneal_clip=s.anneal_clip,
+            ent_coef=s.ent_coef, device="cpu", torch_threads=1,
+        )
+        return "ppo", ppo.train, cfg
+    if isinstance(s, A2CSetting):
+        from advantage.algos import a2c
+
+        cfg = a2c.A2CConfig(
+            env=s.env, seed=seed, total_steps=s.total_steps, num_envs=s.num_envs, num_steps=s.num_steps,
+            learning_rate=s.learning_rate, anneal_lr=s.anneal_lr, optimizer="rmsprop", rms_alpha=s.rms_alpha,
+            optim_eps=s.optim_eps, gamma=s.gamma, gae_lambda=s.gae_lambda, ent_coef=s.ent_coef,
+            vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm, norm_adv=s.norm_adv, device="cpu",
+            torch_threads=1,
+        )
+        return "a2c", a2c.train, cfg
+    from advantage.algos import trpo
+
+    cfg = trpo.TRPOConfig(
+        env=s.env, seed=seed, total_steps=s.total_steps, num_envs=s.num_envs, num_steps=s.num_steps,
+        critic_batch_size=s.batch_size, critic_epochs=s.n_critic_updates, learning_rate=s.learning_rate,
+        gamma=s.gamma, gae_lambda=s.gae_lambda, max_kl=s.target_kl, cg_iters=s.cg_max_steps,
+        cg_damping=s.cg_damping, line_search_decay=s.line_search_shrinking_factor,
+        line_search_steps=s.line_search_max_iter, norm_adv=s.normalize_advantage, device="cpu",
+        torch_threads=1,
+    )
+    return "trpo", trpo.train, cfg
+
+
+def run_advantage(s: Setting, seed: int) -> dict[str, Any]:
+    """Train advantage's algorithm with ``s``; returns timings and the evaluation returns."""
+    from advantage.algos.onpolicy import build_learner
+    from advantage.envs.make import env_factory
+    from advantage.run.evaluate import evaluate
+
+    algo, train, cfg = advantage_config(s, seed)
+    t0 = time.perf_counter()
+    learner = build_learner(cfg, algo)
+    setup_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    learner = train(cfg, learner=learner)
+    wall_s = time.perf_counter() - t0
+    returns = evaluate(
+        lambda o: learner.agent.predict(o, deterministic=True), env_factory(s.env), s.eval_episodes, seed
+    )
+    return {"setup_s": setup_s, "wall_s": wall_s, "steps": int(learner.step), "returns": returns.tolist()}
+
+
+def sb3_model(s: Setting, seed: int, env: Any) -> Any:
+    """The Stable-Baselines3 (PPO, A2C) or sb3-contrib (TRPO) model for ``s``."""
+    common: dict[str, Any] = {"seed": seed, "device": "cpu", "verbose": 0}
+    if isinstance(s, PPOSetting):
+        from stable_baselines3 import PPO
+
+        lr, clip = s.learning_rate, s.clip_range
+        return PPO(
+            "MlpPolicy", env, **common,
+            n_steps=s.num_steps, batch_size=s.batch_size, n_epochs=s.epochs,
+            learning_rate=(lambda p: p * lr) if s.anneal_lr else lr,
+            clip_range=(lambda p: p * clip) if s.anneal_clip else clip,
+            gamma=s.gamma, gae_lambda=s.gae_lambda, ent_coef=s.ent_coef,
+        )
+    if isinstance(s, A2CSetting):
+        from stable_baselines3 import A2C
+
+        lr = s.learning_rate
+        # SB3's A2C fixes RMSprop's alpha at 0.99; any other value goes in through policy_kwargs
+        policy_kwargs = None
+        if s.rms_alpha != SB3_A2C_RMS_ALPHA:
+            import torch
+
+            policy_kwargs = {
+                "optimizer_class": torch.optim.RMSprop,
+                "optimizer_kwargs": {"alpha": s.rms_alpha, "eps": s.optim_eps, "weight_decay": 0},
+            }
+        return A2C(
+            "MlpPolicy", env, **common,
+            n_steps=s.num_steps, learning_rate=(lambda p: p * lr) if s.anneal_lr else lr,
+            use_rms_prop=True, rms_prop_eps=s.optim_eps, gamma=s.gamma, gae_lambda=s.gae_lambda,
+            ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
+            normalize_advantage=s.norm_adv, policy_kwargs=policy_kwargs,
+        )
+    from sb3_contrib import TRPO
+
+    return TRPO(
+        "MlpPolicy", env, **common,
+        n_steps=s.num_steps, batch_size=s.batch_size, n_critic_updates=s.n_critic_updates,
+        learning_rate=s.learning_rate, gamma=s.gamma, gae_lambda=s.gae_lambda, target_kl=s.target_kl,
+        cg_max_steps=s.cg_max_steps, cg_damping=s.cg_damping,
+        line_search_shrinking_factor=s.line_search_shrinking_factor,
+        line_search_max_iter=s.line_search_max_iter, normalize_advantage=s.normalize_advantage,
+    )
+
+
+def run_sb3(s: Setting, seed: int) -> dict[str, Any]:
+    """Train the Stable-Baselines3 / sb3-contrib model for ``s``; returns timings and the eval returns."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from advantage.envs.make import env_factory
+    from advantage.run.evaluate import evaluate
+
+    t0 = time.perf_counter()
+    env = make_vec_env(s.env, n_envs=s.num_envs, seed=seed)
+    model = sb3_model(s, seed, env)
+    setup_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=s.total_steps)
+    wall_s = time.perf_counter() - t0
+    returns = evaluate(
+        lambda o: model.predict(o, deterministic=True)[0], env_factory(s.env), s.eval_episodes, seed
+    )
+    env.close()
+    steps = int(model.num_timesteps)
+    return {"setup_s": setup_s, "wall_s": wall_s, "steps": steps, "returns": returns.tolist()}
+
+
+def worker(lib: str, bench: str, seed: int, quick: bool) -> None:
+    """``--worker`` mode: run one job and print its result as one JSON line on stdout."""
+    import torch
+
+    torch.set_num_threads(1)
+    run = {"advantage": run_advantage, "sb3": run_sb3}[lib]
+    print(json.dumps(run(setting_for(bench, quick), seed)), flush=True)
+
+
+# --------------------------------------------------------------------------- driver
+def _failed(lib: str, seed: int, reason: str) -> dict[str, Any]:
+    return {"lib": lib, "seed": seed, "ok": False, "error": reason}
+
+
+def _last_line(text: str) -> str:
+    lines = [line for line in text.strip().splitlines() if line.strip()]
+    return lines[-1].strip()[:300] if lines else ""
+
+
+def run_job(lib: str, bench: str, seed: int, quick: bool) -> dict[str, Any]:
+    """One (library, benchmark, seed) job in a fresh subprocess; failures become a failed row."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", lib, bench, str(seed)]
+    if quick:
+        cmd.append("--quick")
+    print(f"  {lib:9s} {bench} seed {seed} ...", end="", file=sys.stderr, flush=True)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=JOB_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        print(" timed out", file=sys.stderr)
+        return _failed(lib, seed, f"timed out after {JOB_TIMEOUT_S} s")
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
+    if proc.returncode != 0 or not lines:
+        print(f" failed (rc={proc.returncode})", file=sys.stderr)
+        return _failed(lib, seed, f"rc={proc.returncode}: {_last_line(proc.stderr)}")
+    out = json.loads(lines[-1])
+    print(f" {out['wall_s']:.1f} s", file=sys.stderr)
+    return {"lib": lib, "seed": seed, "ok": True, **out}
+
+
+def cli_quick_steps() -> int:
+    """--quick for the CLI: a tenth of the tuned preset's step budget (``--total-steps``)."""
+    try:
+        from advantage.run.config import presets
+
+        total = int(presets("ppo")["CartPole-v1"]["total_steps"])
+    except Exception:  # no preset (yet): the SB3 side's budget
+        total = SETTINGS["cartpole-zoo"].total_steps
+    return total // QUICK_DIVISOR
+
+
+def run_cli(seed: int, quick: bool) -> dict[str, Any]:
+    """Wall clock of the whole ``advantage train ppo CartPole-v1 --quiet`` process for ``seed``."""
+    print(f"  {'adv-cli':9s} cartpole-cli seed {seed} ...", end="", file=sys.stderr, flush=True)
+    with tempfile.TemporaryDirectory(prefix="vs_sb3_") as tmp:
+        run_dir = Path(tmp) / "run"
+        cmd = [
+            sys.executable, "-m", "advantage", "train", "ppo", "CartPole-v1", "--quiet",
+            "--seed", str(seed), "--run-dir", str(run_dir),
+        ]
+        if quick:
+            cmd += ["--total-steps", str(cli_quick_steps())]
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=JOB_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            print(" timed out", file=sys.stderr)
+            return _failed("advantage-cli", seed, f"timed out after {JOB_TIMEOUT_S} s")
+        wall_s = time.perf_counter() - t0
+        if proc.returncode != 0:
+            print(f" failed (rc={proc.returncode})", file=sys.stderr)
+            return _failed("advantage-cli", seed, f"rc={proc.returncode}: {_last_line(proc.stderr)}")
+        try:
+            ev = json.loads((run_dir / "eval.json").read_text())
+        except (OSError, ValueError) as exc:
+            print(" failed (no eval.json)", file=sys.stderr)
+            return _failed("advantage-cli", seed, f"no readable eval.json: {exc}")
+        steps = None
+        try:  # the preset's step budget, for steps/s; the run folder's config.json if it has one
+            steps = int(json.loads((run_dir / "config.json").read_text())["config"]["total_steps"])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+    print(f" {wall_s:.1f} s", file=sys.stderr)
+    return {
+        "lib": "advantage-cli", "seed": seed, "ok": True, "wall_s": wall_s, "steps": steps,
+        "returns": list(ev.get("returns", [])), "eval_mean": ev.get("mean"), "eval_std": ev.get("std"),
+        "summary_line": _last_line(proc.stdout),
+    }
+
+
+# --------------------------------------------------------------------------- tables
+def _eval_stats(r: dict[str, Any]) -> tuple[float, float] | None:
+    if r.get("eval_mean") is not None:
+        return float(r["eval_mean"]), float(r.get("eval_std") or 0.0)
+    if r.get("returns"):
+        return statistics.fmean(r["returns"]), statistics.pstdev(r["returns"])
+    return None
+
+
+def _steps_per_s(r: dict[str, Any]) -> float | None:
+    return r["steps"] / r["wall_s"] if r.get("ok") and r.get("steps") else None
+
+
+def _median(values: list[float | None]) -> float | None:
+    vals = [v for v in values if v is not None]
+    return statistics.median(vals) if vals else None
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def _fmt_ratio(value: float | None) -> str:
+    return "—" if value is None else f"{value:.2f}×"
+
+
+def summarize(rows: list[dict[str, Any]], libs: tuple[str, str]) -> dict[str, Any]:
+    """Median wall time, steps/s and eval return per library, and the ratios first / second."""
+    out: dict[str, Any] = {}
+    for lib in libs:
+        ok = [r for r in rows if r["lib"] == lib and r["ok"]]
+        evals = [_eval_stats(r) for r in ok]
+        out[lib] = {
+            "runs_ok": len(ok),
+            "median_wall_s": _median([r["wall_s"] for r in ok]),
+            "median_steps_per_s": _median([_steps_per_s(r) for r in ok]),
+            "median_eval_return": _median([e[0] if e else None for e in evals]),
+        }
+    a, b = out[libs[0]], out[libs[1]]
+    for key in ("median_wall_s", "median_steps_per_s"):
+        ratio = a[key] / b[key] if a[key] is not None and b[key] else None
+        out[f"ratio_{key}"] = ratio
+    return out
+
+
+LABELS = {"advantage": "advantage", "sb3": "SB3", "advantage-cli": "advantage CLI (whole process)"}
+
+
+def markdown_table(
+    title: str, rows: list[dict[str, Any]], summary: dict[str, Any], libs: tuple[str, str]
+) -> str:
+    """Per-seed rows, then the medians of each library and the ratio of the first to the second."""
+    lines = [
+        f"### {title}",
+        "",
+        "| library | seed | wall time (s) | steps/s | eval return |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for r in sorted(rows, key=lambda r: (libs.index(r["lib"]), r["seed"])):
+        if not r["ok"]:
+            lines.append(f"| {LABELS[r['lib']]} | {r['seed']} | failed | — | — |")
+            continue
+        ev = _eval_stats(r)
+        ev_text = "—" if ev is None else f"{ev[0]:.1f} ± {ev[1]:.1f}"
+        sps = _fmt(_steps_per_s(r), ",.0f")
+        lines.append(f"| {LABELS[r['lib']]} | {r['seed']} | {r['wall_s']:.2f} | {sps} | {ev_text} |")
+    for lib in libs:
+        m = summary[lib]
+        lines.append(
+            f"| **{LABELS[lib]}** | median | {_fmt(m['median_wall_s'], '.2f')} | "
+            f"{_fmt(m['median_steps_per_s'], ',.0f')} | {_fmt(m['median_eval_return'], '.1f')} |"
+        )
+    wall_ratio = _fmt_ratio(summary["ratio_median_wall_s"])
+    sps_ratio = _fmt_ratio(summary["ratio_median_steps_per_s"])
+    lines.append(f"| **{LABELS[libs[0]]} / {LABELS[libs[1]]}** | ratio | {wall_ratio} | {sps_ratio} | |")
+    failures = [r for r in rows if not r["ok"]]
+    if failures:
+        lines.append("")
+        lines += [f"- {LABELS[r['lib']]} seed {r['seed']} failed: {r['error']}" for r in failures]
+    return "\n".join(lines)
+
+
+TITLES = {
+    "cartpole-zoo": "cartpole-zoo: CartPole-v1, rl-baselines3-zoo settings (training time only)",
+    "cartpole-cli": (
+        "cartpole-cli: `advantage train ppo CartPole-v1 --quiet` (whole process) vs SB3 cartpole-zoo learn()"
+    ),
+    "hopper": "hopper: Hopper-v5, SB3 PPO defaults (training time only)",
+    "a2c-cartpole": "a2c-cartpole: A2C on CartPole-v1, rl-baselines3-zoo settings (training time only)",
+    "trpo-cartpole": (
+        "trpo-cartpole: TRPO on CartPole-v1, rl-baselines3-zoo settings, SB3 = sb3-contrib's TRPO "
+        "(training time only)"
+    ),
+}
+
+
+def machine_info() -> dict[str, Any]:
+    import stable_baselines3
+    import torch
+
+    try:
+        import sb3_contrib
+
+        sb3_contrib_version: str | None = sb3_contrib.__version__
+    except ImportError:  # the TRPO benchmark's SB3 side then fails, row by row
+        sb3_contrib_version = None
+
+    cpu_model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu_model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "processor": platform.processor(),
+        "cpu_model": cpu_model,
+        "cpu_count": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "sb3_contrib": sb3_contrib_version,
+    }
+
+
+def run_benchmark(
+    bench: str, seeds: list[int], quick: bool, zoo_sb3: dict[int, dict[str, Any]]
+) -> tuple[list[dict[str, Any]], tuple[str, str]]:
+    """All jobs of one benchmark, alternating libraries seed by seed; returns rows and the two libs."""
+    rows: list[dict[str, Any]] = []
+    if bench == "cartpole-cli":
+        for seed in seeds:
+            rows.append(run_cli(seed, quick))
+            sb3 = zoo_sb3.get(seed) or run_job("sb3", "cartpole-zoo", seed, quick)
+            rows.append(sb3)
+        return rows, ("advantage-cli", "sb3")
+    for seed in seeds:
+        for lib in LIBS:
+            rows.append(run_job(lib, bench, seed, quick))
+    if bench == "cartpole-zoo":
+        zoo_sb3.update({r["seed"]: r for r in rows if r["lib"] == "sb3" and r["ok"]})
+    return rows, LIBS
+
+
+def save(path: Path, entries: dict[str, Any]) -> None:
+    """Merge ``entries`` (benchmark -> result) into the JSON file at ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data: dict[str, Any] = {}
+    if path.is_file():
+        try:
+            data = json.loads(path.read_text())
+        except ValueError:
+            data = {}
+    data.setdefault("benchmarks", {}).update(entries)
+    path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--only", choices=BENCHMARKS, action="append", help="run only this benchmark (repeatable)"
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument(
+        "--quick", action="store_true", help=f"divide step counts by {QUICK_DIVISOR} (smoke run)"
+    )
+    parser.add_argument("--out", type=Path, default=RESULTS, help="JSON file the raw results are merged into")
+    parser.add_argument("--worker", nargs=3, metavar=("LIB", "BENCH", "SEED"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+
+    if args.worker:
+        lib, bench, seed = args.worker
+        worker(lib, bench, int(seed), args.quick)
+        return
+
+    benches = [b for b in BENCHMARKS if b in (args.only or BENCHMARKS)]
+    machine = machine_info()
+    cpu = machine["cpu_model"] or machine["processor"] or "unknown CPU"
+    print(
+        f"machine: {cpu}, {machine['cpu_count']} CPUs, "
+        f"torch {machine['torch']}, stable-baselines3 {machine['stable_baselines3']}, "
+        f"sb3-contrib {machine['sb3_contrib'] or 'not installed'}"
+        + (" (--quick: steps / 10)" if args.quick else ""),
+        file=sys.stderr,
+    )
+    zoo_sb3: dict[int, dict[str, Any]] = {}
+    tables: list[str] = []
+    entries: dict[str, Any] = {}
+    for bench in benches:
+        rows, libs = run_benchmark(bench, args.seeds, args.quick, zoo_sb3)
+        summary = summarize(rows, libs)
+        tables.append(markdown_table(TITLES[bench], rows, summary, libs))
+        entries[bench] = {
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "algo": ALGOS[bench],
+            "quick": args.quick,
+            "seeds": args.seeds,
+            # cartpole-cli: the SB3 side's setting (the CLI uses its own tuned preset)
+            "setting": dataclasses.asdict(setting_for(bench, args.quick)),
+            "machine": machine,
+            "rows": rows,
+            "summary": summary,
+        }
+    save(args.out, entries)
+    print("\n\n".join(tables))
+    print(f"\nraw results: {_display(args.out)}", file=sys.stderr)
+
+
+def _display(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+if __name__ == "__main__":
+    main()
