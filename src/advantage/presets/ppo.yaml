@@ -23,3 +23,29 @@ Pendulum-v1:
   gae_lambda: 0.95
   learning_rate: 1.0e-3
   total_steps: 200000
+
+# MuJoCo locomotion (the PPO paper's set): the paper's / CleanRL's ppo_continuous_action settings
+# (1 env, 2048 steps, 10 epochs of minibatch 64, lr 3e-4 annealed, value clipping, observation
+# normalization and reward scaling), 1M steps. Published: CleanRL Hopper-v4 2382 ± 272.
+Hopper-v5: &ppo-mujoco
+  num_envs: 1
+  num_steps: 2048
+  batch_size: 64
+  epochs: 10
+  learning_rate: 3.0e-4
+  anneal_lr: true
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  clip_range_vf: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  norm_obs: true
+  norm_reward: true
+  total_steps: 1000000
+HalfCheetah-v5: *ppo-mujoco
+Walker2d-v5: *ppo-mujoco
+Swimmer-v5: *ppo-mujoco
+InvertedPendulum-v5: *ppo-mujoco
+InvertedDoublePendulum-v5: *ppo-mujoco

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -263,6 +264,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     if args.episodes <= 0:
         raise UsageError("--episodes must be positive")
+    if args.video is not None and not os.environ.get("DISPLAY"):
+        # MuJoCo reads this when it is first imported: render off-screen through EGL.
+        os.environ.setdefault("MUJOCO_GL", "egl")
     path = _checkpoint_path(args.run_dir, args.checkpoint)
     tensors, meta = load_checkpoint(path)
     module = algos.get(meta["algo"])
@@ -286,7 +290,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
     )
     if args.video is not None:
         make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, render_mode="rgb_array")
-        total = record_video(policy, make, args.video, args.seed)
+        try:
+            total = record_video(policy, make, args.video, args.seed)
+        except Exception as exc:  # renderers fail in many library-specific ways
+            raise UsageError(
+                f"could not render {cfg.env} ({type(exc).__name__}: {exc}); on a machine without a "
+                "display, MuJoCo needs MUJOCO_GL=egl (or osmesa) and the matching system library"
+            ) from None
         print(f"video of one episode (return {total:.2f}) written to {args.video}")
     return 0
 
