@@ -97,6 +97,12 @@ class PPO(Model):
     algo = "ppo"
 
 
+class REINFORCE(Model):
+    """Monte-Carlo policy gradient (``advantage.algos.reinforce``)."""
+
+    algo = "reinforce"
+
+
 class A2C(Model):
     """Synchronous advantage actor-critic (``advantage.algos.a2c``)."""
 

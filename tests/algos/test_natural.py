@@ -5,7 +5,7 @@ import torch
 
 from advantage import TRPO
 from advantage.algos import npg, trpo
-from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages, new_rollout
+from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages, fit_critic, new_rollout
 from advantage.run.run import Run
 
 
@@ -60,7 +60,7 @@ def test_critic_regression_moves_only_the_critic():
     with torch.no_grad():
         policy_before = net.policy_out(batch.obs).clone()
         loss_before = float((net.value(batch.obs) - batch.returns).square().mean())
-    npg.fit_critic(learner, batch)
+    fit_critic(learner, batch.obs, batch.returns)
     with torch.no_grad():
         assert torch.equal(net.policy_out(batch.obs), policy_before)
         assert float((net.value(batch.obs) - batch.returns).square().mean()) < loss_before

@@ -20,6 +20,7 @@ ALGO_ARGS = {
     "a2c": ["--set=num_envs=4", "--set=num_steps=16", "--set=anneal_lr=true"],
     "npg": ["--set=num_envs=2", "--set=num_steps=256", "--set=critic_epochs=2"],
     "trpo": ["--set=num_envs=2", "--set=num_steps=256", "--set=critic_epochs=2"],
+    "reinforce": ["--set=num_envs=2", "--set=episodes_per_update=4", "--set=critic_epochs=2"],
 }
 
 
@@ -61,7 +62,7 @@ def uninterrupted(request, tmp_path_factory):
 def assert_same(a, b):
     ta, ma = a
     tb, mb = b
-    assert ma["step"] == mb["step"] == 16384
+    assert ma["step"] == mb["step"] >= 16384  # REINFORCE ends on an episode boundary past it
     assert set(ta) == set(tb)
     for name in ta:
         assert torch.equal(ta[name], tb[name]), name
@@ -83,7 +84,7 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path, uninterrupted):
     assert_same(final_state(run_dir), expected)
     lines = (run_dir / "progress.csv").read_text().splitlines()
     steps = [int(line.split(",")[0]) for line in lines[1:]]
-    assert steps == sorted(set(steps)) and steps[-1] == 16384  # no row lost or doubled
+    assert steps == sorted(set(steps)) and steps[-1] >= 16384  # no row lost or doubled
     assert rows_before >= 1
 
 

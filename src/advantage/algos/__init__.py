@@ -14,6 +14,10 @@ from advantage.errors import UsageError
 
 ALGOS = {
     "ppo": ("advantage.algos.ppo", "Proximal Policy Optimization: clipped or adaptive-KL surrogate"),
+    "reinforce": (
+        "advantage.algos.reinforce",
+        "REINFORCE: Monte-Carlo policy gradient, reward-to-go and baselines",
+    ),
     "a2c": ("advantage.algos.a2c", "Advantage actor-critic, synchronous n-step (or GAE) over vector envs"),
     "npg": ("advantage.algos.npg", "Natural policy gradient: Fisher-vector products, conjugate gradient"),
     "trpo": ("advantage.algos.trpo", "Trust Region Policy Optimization: natural step + KL line search"),

@@ -38,12 +38,12 @@ from advantage.algos.onpolicy import (
     collect_rollout,
     end_iteration,
     estimate_advantages,
+    fit_critic,
     learner_checkpoint,
     new_rollout,
     restore_learner,
     start_iteration,
 )
-from advantage.core import losses
 from advantage.core.optim import fisher_vector_product, natural_gradient_direction
 from advantage.errors import UsageError
 from advantage.run.config import RunConfig, hp
@@ -121,7 +121,7 @@ def natural_gradient_loop(
             advantages, returns = estimate_advantages(rollout, cfg)  # ADVANTAGE: GAE(λ)
             batch = Batch.of(rollout, advantages, returns, learner.agent.device)
             stats = policy_update(learner, batch)  # UPDATE: the natural step on π ...
-            stats["value_loss"] = fit_critic(learner, batch)  # ... and the critic's regression
+            stats["value_loss"] = fit_critic(learner, batch.obs, batch.returns)  # ... and the critic
 
             stats["learning_rate"] = learner.optim.lr
             end_iteration(learner, run, algo, stats, episodes, rollout, returns)
@@ -178,30 +178,6 @@ def natural_policy_update(learner: Learner, batch: Batch) -> dict[str, float]:
         "kl": float(kl),
         "step_norm": float(step.norm()),
     }
-
-
-def fit_critic(learner: Learner, batch: Batch) -> float:
-    """Regress V_φ on the returns: minibatch Adam on Ê[(V − R)²]; returns the mean loss.
-
-    The gradient reaches only the critic's tower, so Adam leaves π unchanged.
-    """
-    cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
-    n = batch.obs.shape[0]
-    total = torch.zeros(())
-    count = 0
-    with torch.no_grad():
-        for _ in range(cfg.critic_epochs):
-            for idx in torch.randperm(n, generator=learner.generator, device=batch.obs.device).split(
-                cfg.critic_batch_size
-            ):
-                optim.zero_grad()
-                out, values, inputs = net.forward_keep(batch.obs[idx])
-                loss, d_values = losses.value_loss(values, batch.returns[idx])
-                net.backward(inputs, torch.zeros_like(out), d_values)
-                optim.step()
-                total += loss
-                count += 1
-    return float(total / count)
 
 
 Config = NPGConfig

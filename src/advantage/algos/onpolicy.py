@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.core import losses
 from advantage.core.normalize import ObsNormalizer, RewardScaler
 from advantage.core.optim import FlatOptimizer
 from advantage.core.returns import explained_variance, gae
@@ -304,3 +305,28 @@ class Batch:
 
     def select(self, idx: Tensor) -> Batch:
         return Batch(*(t[idx] for t in vars(self).values()))
+
+
+def fit_critic(learner: Learner, obs: Tensor, returns: Tensor) -> float:
+    """Regress V_φ on the returns: minibatch Adam on Ê[(V − R)²]; returns the mean loss.
+
+    ``critic_epochs`` passes in minibatches of ``critic_batch_size``. The gradient
+    reaches only the critic's tower, so the policy is left as it is.
+    """
+    cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
+    n = obs.shape[0]
+    total = torch.zeros(())
+    count = 0
+    with torch.no_grad():
+        for _ in range(cfg.critic_epochs):
+            for idx in torch.randperm(n, generator=learner.generator, device=obs.device).split(
+                cfg.critic_batch_size
+            ):
+                optim.zero_grad()
+                out, values, inputs = net.forward_keep(obs[idx])
+                loss, d_values = losses.value_loss(values, returns[idx])
+                net.backward(inputs, torch.zeros_like(out), d_values)
+                optim.step()
+                total += loss
+                count += 1
+    return float(total / count)

@@ -137,3 +137,78 @@ def collect(
     next_values[-1] = value(on_device(seen)).cpu().numpy()
     np.copyto(next_values, final_values, where=done_at)
     return obs, finished
+
+
+@dataclass
+class Episodes:
+    """Whole episodes, concatenated along one axis of ``sum(lengths)`` steps."""
+
+    obs: Tensor  # [S, *obs_shape], as the policy saw them
+    actions: Tensor  # [S, *action_shape]
+    rewards: Tensor  # [S], raw (or scaled if reward scaling is on)
+    ends: Tensor  # [S] bool: the last step of each episode
+    lengths: list[int]
+    truncated: list[bool]  # per episode: cut by a time limit rather than terminated
+    final_obs: Tensor  # [E, *obs_shape]: each episode's real final observation (normalized)
+
+
+def collect_episodes(
+    envs: VecEnv,
+    act: ActFn,
+    episodes: int,
+    obs: np.ndarray,
+    to_env: Callable[[Tensor], np.ndarray],
+    obs_norm: ObsNormalizer | None = None,
+    reward_scale: RewardScaler | None = None,
+    device: torch.device | None = None,
+) -> tuple[np.ndarray, Episodes, EpisodeStats, int]:
+    """Run the policy until ``episodes`` whole episodes, all begun under it, have ended.
+
+    Monte-Carlo methods (REINFORCE) need complete trajectories from the current policy:
+    an episode already running when collection starts began under an older policy, so
+    it is played to its end but not kept. Returns (raw observations to continue from,
+    the episodes, the statistics of every episode that ended, env steps taken).
+    """
+    device = device or torch.device("cpu")
+    n = envs.num_envs
+    fresh = [False] * n  # did env i's current episode start during this collection?
+    running: list[list[tuple]] = [[] for _ in range(n)]
+    kept: list[list[tuple]] = []
+    truncated_flags, finals = [], []
+    stats = EpisodeStats()
+    steps = 0
+    seen = obs_norm(obs) if obs_norm is not None else obs
+    while len(kept) < episodes:
+        obs_t = torch.as_tensor(seen, dtype=torch.float32)
+        actions, _, _, _ = act(obs_t.to(device))
+        actions = actions.cpu()
+        obs, rewards, terminated, truncated, final_obs, finished = envs.step(to_env(actions))
+        steps += n
+        if reward_scale is not None:
+            rewards = reward_scale(rewards, terminated | truncated)
+        for i in range(n):
+            running[i].append((obs_t[i], actions[i], float(rewards[i])))
+            if terminated[i] or truncated[i]:
+                if fresh[i] and len(kept) < episodes:
+                    kept.append(running[i])
+                    truncated_flags.append(bool(truncated[i]))
+                    last = final_obs[i : i + 1]
+                    finals.append(obs_norm(last)[0] if obs_norm is not None else last[0])
+                running[i], fresh[i] = [], True
+        stats.returns += finished.returns
+        stats.lengths += finished.lengths
+        seen = obs_norm(obs, update=True) if obs_norm is not None else obs
+    flat = [step for episode in kept for step in episode]
+    lengths = [len(e) for e in kept]
+    ends = torch.zeros(len(flat), dtype=torch.bool)
+    ends[torch.tensor(lengths).cumsum(0) - 1] = True
+    out = Episodes(
+        obs=torch.stack([s[0] for s in flat]),
+        actions=torch.stack([s[1] for s in flat]),
+        rewards=torch.tensor([s[2] for s in flat], dtype=torch.float32),
+        ends=ends,
+        lengths=lengths,
+        truncated=truncated_flags,
+        final_obs=torch.as_tensor(np.stack(finals), dtype=torch.float32),
+    )
+    return obs, out, stats, steps
