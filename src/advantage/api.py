@@ -109,6 +109,12 @@ class A2C(Model):
     algo = "a2c"
 
 
+class A3C(Model):
+    """Asynchronous advantage actor-critic (``advantage.algos.a3c``)."""
+
+    algo = "a3c"
+
+
 class NPG(Model):
     """Natural policy gradient (``advantage.algos.npg``)."""
 

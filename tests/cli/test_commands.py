@@ -78,3 +78,11 @@ def test_list_shows_algorithms_and_presets(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "ppo" in out and "CartPole-v1" in out and "Pendulum-v1" in out
+
+
+def test_set_accepts_the_usual_number_spellings():
+    from advantage.run.config import apply_overrides, parse_set
+
+    values = parse_set(["learning_rate=1e-3", "total_steps=100_000", "clip_range=.1", "gamma=1"])
+    cfg = apply_overrides(PPOConfig(), values, "--set")
+    assert (cfg.learning_rate, cfg.total_steps, cfg.clip_range, cfg.gamma) == (1e-3, 100_000, 0.1, 1.0)

@@ -19,6 +19,7 @@ ALGOS = {
         "REINFORCE: Monte-Carlo policy gradient, reward-to-go and baselines",
     ),
     "a2c": ("advantage.algos.a2c", "Advantage actor-critic, synchronous n-step (or GAE) over vector envs"),
+    "a3c": ("advantage.algos.a3c", "Asynchronous advantage actor-critic: Hogwild workers, shared RMSprop"),
     "npg": ("advantage.algos.npg", "Natural policy gradient: Fisher-vector products, conjugate gradient"),
     "trpo": ("advantage.algos.trpo", "Trust Region Policy Optimization: natural step + KL line search"),
 }

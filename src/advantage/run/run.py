@@ -56,6 +56,7 @@ class Run:
         self.elapsed_before = 0.0  # wall time of earlier sessions of a resumed run
         self.stop_requested = False
         self.last_checkpoint_step = 0
+        self.last_logged_step = -1
         self._csv_file = None
         self._csv: csv.DictWriter | None = None
         self._tb: EventWriter | None = None
@@ -135,6 +136,7 @@ class Run:
         self.returns.extend(finished.returns)
         self.lengths.extend(finished.lengths)
         self.episodes += len(finished.returns)
+        self.last_logged_step = step
         elapsed = self.elapsed
         fps = (step - self.start_step) / max(time.perf_counter() - self._t0, 1e-9)
         row: dict[str, Any] = {"step": step, "time_s": round(elapsed, 3), "fps": round(fps, 1)}

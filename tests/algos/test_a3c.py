@@ -1,0 +1,60 @@
+"""A3C: two worker processes update the shared model, finish without deadlock, and checkpoint."""
+
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from advantage.algos import a3c
+from advantage.run.checkpoint import load_checkpoint
+from advantage.run.run import Run
+
+
+def test_two_workers_update_the_shared_model_and_finish(tmp_path):
+    cfg = a3c.A3CConfig(env="CartPole-v1", num_workers=2, num_steps=5, total_steps=4000, log_every_s=0.2)
+    learner = a3c.build(cfg)
+    before = learner.optim.params.clone()
+    learner = a3c.train(cfg, Run(tmp_path), learner)
+    assert learner.step >= 4000
+    assert learner.optim.steps >= 4000 // 5 - 2  # every worker update counted, across processes
+    assert not torch.equal(learner.optim.params, before)  # the shared model moved
+    tensors, meta = load_checkpoint(tmp_path / "checkpoints" / "latest.safetensors")
+    assert meta["algo"] == "a3c" and meta["step"] == learner.step
+    assert torch.equal(
+        torch.cat([tensors[k].flatten() for k in sorted(tensors) if k.startswith("agent.")]).sort()[0],
+        torch.cat([p.detach().flatten() for p in learner.agent.net.parameters()]).sort()[0],
+    )
+    rows = (tmp_path / "progress.csv").read_text().splitlines()[1:]
+    steps = [int(r.split(",")[0]) for r in rows]
+    assert steps == sorted(set(steps))  # one row per logged step
+
+
+def test_a3c_learns_cartpole_from_the_cli(tmp_path):
+    command = [
+        sys.executable,
+        "-m",
+        "advantage",
+        "train",
+        "a3c",
+        "CartPole-v1",
+        "--total-steps",
+        "40000",
+        "--set",
+        "learning_rate=1e-3",
+        "--set",
+        "eval_episodes=5",
+        "--run-dir",
+        str(tmp_path / "r"),
+    ]
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=300)  # a deadlock fails here
+    assert proc.returncode == 0, proc.stderr
+    mean = float(proc.stdout.split("evaluation return ")[1].split(" ")[0])
+    assert mean > 100  # random play: ~22
+
+
+def test_a3c_rejects_adam():
+    from advantage.errors import UsageError
+
+    with pytest.raises(UsageError, match="shared RMSprop"):
+        a3c.A3CConfig(optimizer="adam")
