@@ -1,11 +1,14 @@
 """Speed and return of advantage's PPO, A2C and TRPO next to Stable-Baselines3's, on one machine.
 
-Run from the repository root (needs the ``bench`` extra: stable-baselines3, sb3-contrib,
-gymnasium[mujoco])::
+Run from the repository root (needs the ``bench`` extra: stable-baselines3, gymnasium[mujoco];
+and sb3-contrib for ``trpo-cartpole``, whose SB3 rows show as failed without it)::
 
     python benchmarks/vs_sb3.py                            # all benchmarks, seeds 0 1 2
     python benchmarks/vs_sb3.py --only cartpole-zoo        # one benchmark (repeatable)
-    python benchmarks/vs_sb3.py --seeds 0 --quick          # smoke run: step counts / 10
+    python benchmarks/vs_sb3.py --seeds 0 --quick --out /tmp/smoke.json   # smoke run: steps / 10
+
+(``--out`` keeps a smoke run's results out of ``benchmarks/results/vs_sb3.json``, where they would
+replace the full runs' entries of the same benchmarks.)
 
 Benchmarks (the same hyperparameters in both libraries, from one setting per benchmark):
 
