@@ -60,8 +60,8 @@ def policy_update(learner: Learner, batch: Batch) -> dict[str, float]:
     @torch.no_grad()
     def try_step(fraction: float) -> tuple[float, float]:
         torch.add(theta_old, step, alpha=fraction, out=learner.optim.params)
-        surrogate, kl = surrogate_and_kl = npg.surrogate_and_kl(learner, batch, adv)
-        measured["surrogate"], measured["kl"] = surrogate_and_kl
+        surrogate, kl = npg.surrogate_and_kl(learner, batch, adv)
+        measured["surrogate"], measured["kl"] = surrogate, kl
         return float(surrogate - surrogate_old), float(kl)
 
     fraction, tries = backtracking_line_search(
