@@ -3,9 +3,9 @@
 Two measurements, written to ``benchmarks/results/reinforce/``:
 
 1. Learning curves (``learning_curves.csv``, ``learning_curves.png``): REINFORCE with the
-   whole-trajectory return and no baseline, with reward-to-go, with reward-to-go and a
-   running-average baseline, and with reward-to-go and a learned value baseline; mean ± std
-   of the recent episode return over several seeds against environment steps.
+   whole-trajectory return without and with a running-average baseline, with reward-to-go,
+   with reward-to-go and the average baseline, and with reward-to-go and a learned value
+   baseline; mean ± std of the recent episode return over several seeds against steps.
 2. Gradient-estimator variance (``gradient_variance.json``): at one fixed policy (trained
    briefly, with a fitted critic), many independent batches of m episodes are drawn and each
    estimator's policy gradient computed from the same batches; the total variance
@@ -13,7 +13,7 @@ Two measurements, written to ``benchmarks/results/reinforce/``:
 
 Run from the repository root::
 
-    python benchmarks/reinforce_variance.py                   # 5 seeds × 100k steps, ~4 minutes
+    python benchmarks/reinforce_variance.py                   # 5 seeds × 150k steps, ~4 minutes
     python benchmarks/reinforce_variance.py --seeds 0 1 --steps 20000   # quicker
 """
 
@@ -37,6 +37,7 @@ from advantage.run.run import Run
 OUT = Path(__file__).resolve().parent / "results" / "reinforce"
 VARIANTS = {
     "trajectory return, no baseline": ("trajectory", "none"),
+    "trajectory return, average baseline": ("trajectory", "average"),
     "reward-to-go, no baseline": ("reward_to_go", "none"),
     "reward-to-go, average baseline": ("reward_to_go", "average"),
     "reward-to-go, learned value baseline": ("reward_to_go", "value"),
@@ -167,7 +168,7 @@ def plot(curves: dict[str, np.ndarray], path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    parser.add_argument("--steps", type=int, default=100_000)
+    parser.add_argument("--steps", type=int, default=150_000)
     parser.add_argument("--batches", type=int, default=40, help="batches for the gradient-variance estimate")
     args = parser.parse_args()
     torch.set_num_threads(1)

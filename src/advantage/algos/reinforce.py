@@ -61,7 +61,7 @@ class ReinforceConfig(RunConfig):
     baseline: str = hp("value", "none | average (running mean return) | value (learned V(s))")
     average_decay: float = hp(0.9, "running average baseline: b ← decay·b + (1 − decay)·mean return")
     gamma: float = hp(0.99, "γ: discount of the returns")
-    learning_rate: float = hp(3e-3, "Adam step size (policy, and the critic when baseline: value)")
+    learning_rate: float = hp(1e-3, "Adam step size (policy, and the critic when baseline: value)")
     adam_eps: float = hp(1e-8, "Adam ε")
     norm_adv: bool = hp(False, "normalize Ψ over each batch (a further, biased variance reduction)")
     max_grad_norm: float = hp(1e9, "clip the policy gradient's norm to this (default: no clipping)")
