@@ -13,7 +13,8 @@ CartPole-v1:
 
 # MuJoCo locomotion: rl-baselines3-zoo's sb3-contrib TRPO settings (2 envs × 1024 steps,
 # critic minibatch 128, 20 critic passes, 25 CG iterations, δ = 0.01, normalized observations
-# and rewards), 1M steps. Published: sb3-contrib TRPO Hopper 3372 ± 215.
+# and rewards), 1M steps; HalfCheetah δ = 0.04 and Swimmer γ = 0.9999 as there.
+# Published: sb3-contrib TRPO Hopper 3372 ± 215.
 Hopper-v5: &trpo-mujoco
   num_envs: 2
   num_steps: 1024
@@ -28,8 +29,12 @@ Hopper-v5: &trpo-mujoco
   norm_obs: true
   norm_reward: true
   total_steps: 1000000
-HalfCheetah-v5: *trpo-mujoco
+HalfCheetah-v5:
+  <<: *trpo-mujoco
+  max_kl: 0.04
 Walker2d-v5: *trpo-mujoco
-Swimmer-v5: *trpo-mujoco
+Swimmer-v5:
+  <<: *trpo-mujoco
+  gamma: 0.9999
 InvertedPendulum-v5: *trpo-mujoco
 InvertedDoublePendulum-v5: *trpo-mujoco
