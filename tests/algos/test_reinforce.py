@@ -83,7 +83,9 @@ def test_collected_episodes_are_whole_and_begun_under_the_current_policy():
 
 @pytest.mark.parametrize(("returns", "base"), [("reward_to_go", "value"), ("trajectory", "average")])
 def test_reinforce_improves_on_cartpole(returns, base):
-    cfg = reinforce.ReinforceConfig(env="CartPole-v1", returns=returns, baseline=base, total_steps=30_000)
+    cfg = reinforce.ReinforceConfig(
+        env="CartPole-v1", returns=returns, baseline=base, learning_rate=3e-3, total_steps=30_000
+    )
     run = Run.silent()
     reinforce.train(cfg, run)
     assert np.mean(list(run.returns)[-20:]) > 60  # random play: ~22

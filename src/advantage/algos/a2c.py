@@ -28,6 +28,7 @@ from torch import Tensor
 
 from advantage.algos import onpolicy
 from advantage.algos.onpolicy import (
+    ActorCriticConfig,
     Batch,
     Learner,
     build_learner,
@@ -42,14 +43,14 @@ from advantage.algos.onpolicy import (
 from advantage.core import losses
 from advantage.errors import UsageError
 from advantage.nets.actor_critic import ActorCritic
-from advantage.run.config import RunConfig, hp
+from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "a2c"
 
 
 @dataclass
-class A2CConfig(RunConfig):
+class A2CConfig(ActorCriticConfig):
     """A2C hyperparameters. Defaults are Stable-Baselines3's (from Mnih et al. 2016)."""
 
     num_envs: int = hp(8, "N: parallel envs, whose decorrelated experience replaces a replay buffer")
@@ -65,17 +66,9 @@ class A2CConfig(RunConfig):
     ent_coef: float = hp(0.0, "β: weight of the entropy bonus")
     vf_coef: float = hp(0.5, "weight of the value loss (mean squared error)")
     max_grad_norm: float = hp(0.5, "clip the global gradient norm to this")
-    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
-    activation: str = hp("tanh", "tanh | relu")
-    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
-    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
-    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
-    norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
 
     def __post_init__(self) -> None:
-        for name in ("total_steps", "num_envs", "num_steps"):
-            if getattr(self, name) <= 0:
-                raise UsageError(f"{name} must be positive, got {getattr(self, name)}")
+        self.require_positive("total_steps", "num_envs", "num_steps")
         if self.optimizer not in ("rmsprop", "adam"):
             raise UsageError(f"optimizer must be rmsprop or adam, got '{self.optimizer}'")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:

@@ -61,8 +61,7 @@ class A3CConfig(a2c.A2CConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.num_workers <= 0:
-            raise UsageError(f"num_workers must be positive, got {self.num_workers}")
+        self.require_positive("num_workers")
         if self.optimizer != "rmsprop":
             raise UsageError("A3C applies its updates with the paper's shared RMSprop; set optimizer=rmsprop")
 
@@ -131,7 +130,8 @@ def _watch(
                 if not all(math.isfinite(v) for v in stats.values()):
                     raise TrainingError(f"non-finite loss at step {learner.step}; lower learning_rate")
                 run.log(learner.step, stats | {"updates": learner.optim.steps}, finished)
-                run.maybe_checkpoint(learner.step, lambda: learner_checkpoint(learner, ALGO))
+                if not done:  # the final checkpoint waits for the workers' last updates (finish)
+                    run.maybe_checkpoint(learner.step, lambda: learner_checkpoint(learner, ALGO))
             finished, losses, last_log = EpisodeStats(), [], time.monotonic()
         if done and not any(w.is_alive() for w in workers):
             return

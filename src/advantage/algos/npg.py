@@ -32,6 +32,7 @@ from torch import Tensor
 
 from advantage.algos import onpolicy
 from advantage.algos.onpolicy import (
+    ActorCriticConfig,
     Batch,
     Learner,
     build_learner,
@@ -46,14 +47,14 @@ from advantage.algos.onpolicy import (
 )
 from advantage.core.optim import fisher_vector_product, natural_gradient_direction
 from advantage.errors import UsageError
-from advantage.run.config import RunConfig, hp
+from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "npg"
 
 
 @dataclass
-class NPGConfig(RunConfig):
+class NPGConfig(ActorCriticConfig):
     """Natural-gradient hyperparameters (shared with TRPO). Defaults as in sb3-contrib's TRPO."""
 
     num_envs: int = hp(1, "N: parallel envs")
@@ -69,24 +70,11 @@ class NPGConfig(RunConfig):
     adam_eps: float = hp(1e-8, "Adam ε of the critic regression")
     critic_epochs: int = hp(10, "passes of the critic regression over each batch")
     critic_batch_size: int = hp(128, "minibatch size of the critic regression")
-    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
-    activation: str = hp("tanh", "tanh | relu")
-    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
-    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
-    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
-    norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
 
     def __post_init__(self) -> None:
-        for name in (
-            "total_steps",
-            "num_envs",
-            "num_steps",
-            "cg_iters",
-            "critic_epochs",
-            "critic_batch_size",
-        ):
-            if getattr(self, name) <= 0:
-                raise UsageError(f"{name} must be positive, got {getattr(self, name)}")
+        self.require_positive(
+            "total_steps", "num_envs", "num_steps", "cg_iters", "critic_epochs", "critic_batch_size"
+        )
         if self.max_kl <= 0 or self.cg_damping < 0 or self.learning_rate <= 0:
             raise UsageError("max_kl and learning_rate must be positive, cg_damping non-negative")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:

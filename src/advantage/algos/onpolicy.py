@@ -29,9 +29,22 @@ from advantage.errors import TrainingError, UsageError
 from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.distributions import distribution_for
 from advantage.run.checkpoint import restore_rng, rng_state
+from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
 
 LARGE_NETWORK = 1_000_000  # parameters; from here on a GPU beats the CPU's per-op overhead
+
+
+@dataclass
+class ActorCriticConfig(RunConfig):
+    """The agent's fields every on-policy algorithm's config has: network and normalization."""
+
+    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
+    activation: str = hp("tanh", "tanh | relu")
+    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
+    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
+    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
+    norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
 
 
 @dataclass

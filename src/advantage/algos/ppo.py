@@ -33,6 +33,7 @@ from torch import Tensor
 
 from advantage.algos import onpolicy
 from advantage.algos.onpolicy import (
+    ActorCriticConfig,
     Batch,
     Learner,
     build_learner,
@@ -48,14 +49,14 @@ from advantage.core import losses
 from advantage.core.rollout import Rollout
 from advantage.errors import UsageError
 from advantage.nets.actor_critic import ActorCritic
-from advantage.run.config import RunConfig, hp
+from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "ppo"
 
 
 @dataclass
-class PPOConfig(RunConfig):
+class PPOConfig(ActorCriticConfig):
     """PPO hyperparameters. Defaults are the paper's MuJoCo settings (as in SB3)."""
 
     num_envs: int = hp(1, "N: parallel envs; the batch per iteration is num_envs × num_steps")
@@ -82,21 +83,13 @@ class PPOConfig(RunConfig):
     target_kl: float | None = hp(
         None, "stop an iteration's epochs once approx. KL > 1.5 × this (None: never)"
     )
-    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
-    activation: str = hp("tanh", "tanh | relu")
-    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
-    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
-    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
-    norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
 
     @property
     def optimizer_kwargs(self) -> dict[str, Any]:
         return {"method": "adam", "eps": self.adam_eps}
 
     def __post_init__(self) -> None:
-        for name in ("total_steps", "num_envs", "num_steps", "batch_size", "epochs"):
-            if getattr(self, name) <= 0:
-                raise UsageError(f"{name} must be positive, got {getattr(self, name)}")
+        self.require_positive("total_steps", "num_envs", "num_steps", "batch_size", "epochs")
         if self.objective not in ("clip", "kl"):
             raise UsageError(f"objective must be clip or kl, got '{self.objective}'")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:

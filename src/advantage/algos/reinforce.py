@@ -37,11 +37,18 @@ import torch
 from torch import Tensor
 
 from advantage.algos import onpolicy
-from advantage.algos.onpolicy import Learner, build_learner, fit_critic, learner_checkpoint, restore_learner
+from advantage.algos.onpolicy import (
+    ActorCriticConfig,
+    Learner,
+    build_learner,
+    fit_critic,
+    learner_checkpoint,
+    restore_learner,
+)
 from advantage.core.returns import reward_to_go
 from advantage.core.rollout import Episodes, collect_episodes
 from advantage.errors import TrainingError, UsageError
-from advantage.run.config import RunConfig, hp
+from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "reinforce"
@@ -50,7 +57,7 @@ BASELINES = ("none", "average", "value")
 
 
 @dataclass
-class ReinforceConfig(RunConfig):
+class ReinforceConfig(ActorCriticConfig):
     """REINFORCE hyperparameters."""
 
     num_envs: int = hp(8, "N: envs sampling episodes side by side")
@@ -67,17 +74,11 @@ class ReinforceConfig(RunConfig):
     max_grad_norm: float = hp(1e9, "clip the policy gradient's norm to this (default: no clipping)")
     critic_epochs: int = hp(5, "passes of the value regression over each batch (baseline: value)")
     critic_batch_size: int = hp(256, "minibatch size of the value regression")
-    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the policy and of the baseline")
-    activation: str = hp("tanh", "tanh | relu")
-    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
-    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
-    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
-    norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
 
     def __post_init__(self) -> None:
-        for name in ("total_steps", "num_envs", "episodes_per_update", "critic_epochs", "critic_batch_size"):
-            if getattr(self, name) <= 0:
-                raise UsageError(f"{name} must be positive, got {getattr(self, name)}")
+        self.require_positive(
+            "total_steps", "num_envs", "episodes_per_update", "critic_epochs", "critic_batch_size"
+        )
         if self.returns not in RETURNS:
             raise UsageError(f"returns must be one of {', '.join(RETURNS)}, got '{self.returns}'")
         if self.baseline not in BASELINES:

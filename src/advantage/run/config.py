@@ -41,6 +41,12 @@ class RunConfig:
     checkpoint_every: int = hp(0, "env steps between checkpoints; 0 means 10 per run")
     torch_threads: int = hp(1, "torch CPU threads; 1 is fastest for small networks")
 
+    def require_positive(self, *names: str) -> None:
+        """UsageError naming the first of ``names`` that is not > 0."""
+        for name in names:
+            if getattr(self, name) <= 0:
+                raise UsageError(f"{name} must be positive, got {getattr(self, name)}")
+
 
 def config_fields(cls: type) -> list[tuple[str, Any, Any, str]]:
     """(name, type, default, help) for each field of a config dataclass."""
