@@ -102,10 +102,16 @@ class TabularMDP:
         start = getattr(base, "initial_state_distrib", None)
         names = {"env": base.spec.id if base.spec else type(base).__name__}
         desc = getattr(base, "desc", None)
-        if desc is not None:
+        if desc is not None and np.asarray(desc).size == s:  # FrozenLake: S(tart) F(rozen) H(ole) G(oal)
             names["grid"] = [b"".join(row).decode() for row in np.asarray(desc)]
-        elif hasattr(base, "shape"):
-            names["shape"] = tuple(base.shape)
+            names["arrows"] = "←↓→↑"
+        elif hasattr(base, "shape"):  # CliffWalking
+            rows, cols = base.shape
+            cells = [["x" if base._cliff[r, c] else "." for c in range(cols)] for r in range(rows)]
+            for goal in np.flatnonzero(terminal):
+                cells[goal // cols][goal % cols] = "G"
+            names["grid"] = ["".join(row) for row in cells]
+            names["arrows"] = "↑→↓←"
         return cls(P, R, gamma, horizon, start, terminal, names)
 
     @classmethod
