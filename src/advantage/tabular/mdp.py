@@ -64,6 +64,8 @@ class TabularMDP:
         self.terminal = np.zeros(s, dtype=bool) if self.terminal is None else np.asarray(self.terminal, bool)
         if self.terminal.shape != (s,):
             raise UsageError(f"terminal must be a boolean array of {s} states")
+        # r(s, a) = Σ_s' P(s'|s, a) R(s, a, s'), [S, A]: computed once, used by every backup
+        self.expected_reward = np.einsum("ijk,ijk->ij", self.P, self.R)
 
     @property
     def num_states(self) -> int:
@@ -73,10 +75,6 @@ class TabularMDP:
     def num_actions(self) -> int:
         return self.P.shape[1]
 
-    @property
-    def expected_reward(self) -> np.ndarray:
-        """r(s, a) = Σ_s' P(s'|s, a) R(s, a, s'), ``[S, A]``."""
-        return np.einsum("ijk,ijk->ij", self.P, self.R)
 
     @classmethod
     def from_gym(cls, env: Any, gamma: float = 0.99, horizon: int | None = None) -> TabularMDP:
