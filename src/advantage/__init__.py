@@ -8,8 +8,19 @@
 Underneath, each algorithm is a plain function: ``advantage.algos.ppo.train(config)``.
 """
 
-from advantage.api import A2C, A3C, NPG, PPO, REINFORCE, TRPO
+from advantage.api import A2C, A3C, NPG, PPO, REINFORCE, TRPO, QLearning
 from advantage.errors import TrainingError, UsageError
 
 __version__ = "0.1.0"
-__all__ = ["A2C", "A3C", "NPG", "PPO", "REINFORCE", "TRPO", "TrainingError", "UsageError", "__version__"]
+__all__ = [
+    "A2C",
+    "A3C",
+    "NPG",
+    "PPO",
+    "QLearning",
+    "REINFORCE",
+    "TRPO",
+    "TrainingError",
+    "UsageError",
+    "__version__",
+]

@@ -97,6 +97,12 @@ class PPO(Model):
     algo = "ppo"
 
 
+class QLearning(Model):
+    """Tabular Q-learning (``advantage.algos.q_learning``)."""
+
+    algo = "q-learning"
+
+
 class REINFORCE(Model):
     """Monte-Carlo policy gradient (``advantage.algos.reinforce``)."""
 

@@ -12,15 +12,29 @@ import torch
 from advantage.run.checkpoint import load_checkpoint
 from advantage.run.cli import main
 
-COMMON = "CartPole-v1 --total-steps 16384 --checkpoint-every 2048 --quiet".split() + [
-    f"--set={kv}" for kv in ("eval_episodes=0", "norm_obs=true", "norm_reward=true")
-]
-ALGO_ARGS = {
-    "ppo": ["--set=num_envs=4", "--set=num_steps=128", "--set=batch_size=128", "--set=epochs=4"],
-    "a2c": ["--set=num_envs=4", "--set=num_steps=16", "--set=anneal_lr=true"],
-    "npg": ["--set=num_envs=2", "--set=num_steps=256", "--set=critic_epochs=2"],
-    "trpo": ["--set=num_envs=2", "--set=num_steps=256", "--set=critic_epochs=2"],
-    "reinforce": ["--set=num_envs=2", "--set=episodes_per_update=4", "--set=critic_epochs=2"],
+COMMON = "--total-steps 16384 --checkpoint-every 2048 --quiet --set=eval_episodes=0".split()
+NORMALIZE = ["--set=norm_obs=true", "--set=norm_reward=true"]
+ALGO_ARGS = {  # env first, then the algorithm's own settings
+    "ppo": [
+        "CartPole-v1",
+        *NORMALIZE,
+        "--set=num_envs=4",
+        "--set=num_steps=128",
+        "--set=batch_size=128",
+        "--set=epochs=4",
+    ],
+    "a2c": ["CartPole-v1", *NORMALIZE, "--set=num_envs=4", "--set=num_steps=16", "--set=anneal_lr=true"],
+    "npg": ["CartPole-v1", *NORMALIZE, "--set=num_envs=2", "--set=num_steps=256", "--set=critic_epochs=2"],
+    "trpo": ["CartPole-v1", *NORMALIZE, "--set=num_envs=2", "--set=num_steps=256", "--set=critic_epochs=2"],
+    "reinforce": [
+        "CartPole-v1",
+        *NORMALIZE,
+        "--set=num_envs=2",
+        "--set=episodes_per_update=4",
+        "--set=critic_epochs=2",
+    ],
+    # tabular Q-learning is fast: a longer run, so that the kill lands in the middle of it
+    "q-learning": ["FrozenLake-v1", "--total-steps", "300000", "--set=num_envs=2", "--set=log_every=500"],
 }
 
 
@@ -30,7 +44,8 @@ def final_state(run_dir: Path):
 
 
 def args_for(algo):
-    return [algo, *COMMON, *ALGO_ARGS[algo]]
+    env, *own = ALGO_ARGS[algo]
+    return [algo, env, *COMMON, *own]
 
 
 def start(algo: str, run_dir: Path) -> subprocess.Popen:

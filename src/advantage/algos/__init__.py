@@ -14,6 +14,10 @@ from advantage.errors import UsageError
 
 ALGOS = {
     "ppo": ("advantage.algos.ppo", "Proximal Policy Optimization: clipped or adaptive-KL surrogate"),
+    "q-learning": (
+        "advantage.algos.q_learning",
+        "Tabular Q-learning (or expected SARSA) with ε-greedy exploration",
+    ),
     "reinforce": (
         "advantage.algos.reinforce",
         "REINFORCE: Monte-Carlo policy gradient, reward-to-go and baselines",

@@ -156,7 +156,7 @@ class VecEnv:
             o = self._reset_one(i)
             self._episode_start[i] = 0
             for a in saved["actions"]:
-                o, r, term, trunc, _ = self.envs[i].step(np.asarray(a, dtype=dtype))
+                o, r, term, trunc, _ = self.envs[i].step(np.asarray(a, dtype=dtype)[()])  # 0-d: a scalar
                 self.episode_return[i] += r
                 self.episode_length[i] += 1
                 if term or trunc:

@@ -75,7 +75,6 @@ class TabularMDP:
     def num_actions(self) -> int:
         return self.P.shape[1]
 
-
     @classmethod
     def from_gym(cls, env: Any, gamma: float = 0.99, horizon: int | None = None) -> TabularMDP:
         """The model of a toy-text env (``env.unwrapped.P[s][a] = [(p, s', r, terminated), …]``)."""
