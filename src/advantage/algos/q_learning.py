@@ -68,6 +68,7 @@ class TabularAgent:
     """The greedy policy of a Q table; ``predict`` takes a state or a batch of states."""
 
     Q: np.ndarray
+    device = torch.device("cpu")  # where ``predict``'s generator lives, as for the network agents
 
     def predict(self, obs: Any, deterministic: bool = True, generator: torch.Generator | None = None) -> Any:
         states = np.asarray(obs, dtype=np.int64)

@@ -297,7 +297,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     agent = module.load_agent(cfg, tensors)
     import torch
 
-    generator = torch.Generator(device=getattr(agent, "device", "cpu")).manual_seed(args.seed)
+    generator = torch.Generator(device=agent.device).manual_seed(args.seed)
     deterministic = not args.stochastic
 
     def policy(obs: np.ndarray) -> np.ndarray:
