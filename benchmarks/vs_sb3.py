@@ -1,4 +1,4 @@
-"""Speed and return of advantage's PPO, A2C and TRPO next to Stable-Baselines3's, on one machine.
+"""Speed and return of advantage's PPO, A2C, TRPO and DQN next to Stable-Baselines3's, on one machine.
 
 Run from the repository root (needs the ``bench`` extra: stable-baselines3, gymnasium[mujoco];
 and sb3-contrib for ``trpo-cartpole``, whose SB3 rows show as failed without it)::
@@ -34,6 +34,11 @@ Benchmarks (the same hyperparameters in both libraries, from one setting per ben
   0.99, GAE λ 0.98, KL bound 0.005, 15 conjugate-gradient steps with damping 0.1, line search
   shrinking by 0.8 for at most 10 tries, advantages normalized), 100k steps; 20 deterministic
   evaluation episodes.
+- ``dqn-cartpole``: DQN on CartPole-v1 with the rl-baselines3-zoo settings (1 env, learning rate
+  2.3e-3, batch 64, buffer 100k, learning starts 1000, γ 0.99, hard target update every 10
+  steps, train every 256 steps with 128 gradient steps, ε from 1 to 0.04 over the first 16%,
+  Huber loss, gradient norm clipped to 10, MLP [256, 256] with ReLU), 50k steps; 20
+  deterministic evaluation episodes. Also reports gradient updates per second.
 
 What is timed: only training, ``train(cfg, learner=...)`` in advantage and ``model.learn()`` in
 SB3 (``time.perf_counter``). Imports, building the envs / networks / optimizer
@@ -69,7 +74,7 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "vs_sb3.json"
-BENCHMARKS = ("cartpole-zoo", "cartpole-cli", "hopper", "a2c-cartpole", "trpo-cartpole")
+BENCHMARKS = ("cartpole-zoo", "cartpole-cli", "hopper", "a2c-cartpole", "trpo-cartpole", "dqn-cartpole")
 LIBS = ("advantage", "sb3")
 QUICK_DIVISOR = 10
 JOB_TIMEOUT_S = 3600
@@ -139,7 +144,27 @@ class TRPOSetting:
     eval_episodes: int
 
 
-Setting = PPOSetting | A2CSetting | TRPOSetting
+@dataclass(frozen=True)
+class DQNSetting:
+    """One DQN benchmark's hyperparameters (SB3's names), translated to each library below."""
+
+    env: str
+    total_steps: int
+    learning_rate: float
+    batch_size: int
+    buffer_size: int
+    learning_starts: int
+    gamma: float
+    target_update_interval: int
+    train_freq: int
+    gradient_steps: int
+    exploration_fraction: float
+    exploration_final_eps: float
+    net_arch: tuple[int, ...]
+    eval_episodes: int
+
+
+Setting = PPOSetting | A2CSetting | TRPOSetting | DQNSetting
 
 SETTINGS: dict[str, Setting] = {
     # rl-baselines3-zoo hyperparams/ppo.yml, CartPole-v1
@@ -167,10 +192,16 @@ SETTINGS: dict[str, Setting] = {
         cg_max_steps=15, cg_damping=0.1, line_search_shrinking_factor=0.8, line_search_max_iter=10,
         normalize_advantage=True, eval_episodes=20,
     ),
+    # rl-baselines3-zoo hyperparams/dqn.yml, CartPole-v1
+    "dqn-cartpole": DQNSetting(
+        env="CartPole-v1", total_steps=50_000, learning_rate=2.3e-3, batch_size=64, buffer_size=100_000,
+        learning_starts=1000, gamma=0.99, target_update_interval=10, train_freq=256, gradient_steps=128,
+        exploration_fraction=0.16, exploration_final_eps=0.04, net_arch=(256, 256), eval_episodes=20,
+    ),
 }
 ALGOS = {
     "cartpole-zoo": "ppo", "cartpole-cli": "ppo", "hopper": "ppo",
-    "a2c-cartpole": "a2c", "trpo-cartpole": "trpo",
+    "a2c-cartpole": "a2c", "trpo-cartpole": "trpo", "dqn-cartpole": "dqn",
 }
 
 
@@ -203,6 +234,17 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
             torch_threads=1,
         )
         return "a2c", a2c.train, cfg
+    if isinstance(s, DQNSetting):
+        from advantage.algos import dqn
+
+        cfg = dqn.DQNConfig(
+            env=s.env, seed=seed, total_steps=s.total_steps, learning_rate=s.learning_rate,
+            batch_size=s.batch_size, buffer_size=s.buffer_size, learning_starts=s.learning_starts,
+            gamma=s.gamma, target_update_interval=s.target_update_interval, train_freq=s.train_freq,
+            gradient_steps=s.gradient_steps, exploration_fraction=s.exploration_fraction,
+            epsilon_final=s.exploration_final_eps, hidden_sizes=s.net_arch, device="cpu", torch_threads=1,
+        )
+        return "dqn", dqn.train, cfg
     from advantage.algos import trpo
 
     cfg = trpo.TRPOConfig(
@@ -218,13 +260,13 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
 
 def run_advantage(s: Setting, seed: int) -> dict[str, Any]:
     """Train advantage's algorithm with ``s``; returns timings and the evaluation returns."""
-    from advantage.algos.onpolicy import build_learner
+    from advantage import algos
     from advantage.envs.make import env_factory
     from advantage.run.evaluate import evaluate
 
     algo, train, cfg = advantage_config(s, seed)
     t0 = time.perf_counter()
-    learner = build_learner(cfg, algo)
+    learner = algos.get(algo).build(cfg)
     setup_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     learner = train(cfg, learner=learner)
@@ -232,7 +274,10 @@ def run_advantage(s: Setting, seed: int) -> dict[str, Any]:
     returns = evaluate(
         lambda o: learner.agent.predict(o, deterministic=True), env_factory(s.env), s.eval_episodes, seed
     )
-    return {"setup_s": setup_s, "wall_s": wall_s, "steps": int(learner.step), "returns": returns.tolist()}
+    out = {"setup_s": setup_s, "wall_s": wall_s, "steps": int(learner.step), "returns": returns.tolist()}
+    if hasattr(learner, "updates"):  # gradient steps of the off-policy methods
+        out["updates"] = int(learner.updates)
+    return out
 
 
 def sb3_model(s: Setting, seed: int, env: Any) -> Any:
@@ -269,6 +314,17 @@ def sb3_model(s: Setting, seed: int, env: Any) -> Any:
             ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
             normalize_advantage=s.norm_adv, policy_kwargs=policy_kwargs,
         )
+    if isinstance(s, DQNSetting):
+        from stable_baselines3 import DQN
+
+        return DQN(
+            "MlpPolicy", env, **common,
+            learning_rate=s.learning_rate, batch_size=s.batch_size, buffer_size=s.buffer_size,
+            learning_starts=s.learning_starts, gamma=s.gamma, target_update_interval=s.target_update_interval,
+            train_freq=s.train_freq, gradient_steps=s.gradient_steps,
+            exploration_fraction=s.exploration_fraction, exploration_final_eps=s.exploration_final_eps,
+            policy_kwargs={"net_arch": list(s.net_arch)},
+        )
     from sb3_contrib import TRPO
 
     return TRPO(
@@ -289,7 +345,7 @@ def run_sb3(s: Setting, seed: int) -> dict[str, Any]:
     from advantage.run.evaluate import evaluate
 
     t0 = time.perf_counter()
-    env = make_vec_env(s.env, n_envs=s.num_envs, seed=seed)
+    env = make_vec_env(s.env, n_envs=getattr(s, "num_envs", 1), seed=seed)
     model = sb3_model(s, seed, env)
     setup_s = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -300,7 +356,10 @@ def run_sb3(s: Setting, seed: int) -> dict[str, Any]:
     )
     env.close()
     steps = int(model.num_timesteps)
-    return {"setup_s": setup_s, "wall_s": wall_s, "steps": steps, "returns": returns.tolist()}
+    out = {"setup_s": setup_s, "wall_s": wall_s, "steps": steps, "returns": returns.tolist()}
+    if hasattr(model, "_n_updates"):  # gradient steps of the off-policy methods
+        out["updates"] = int(model._n_updates)
+    return out
 
 
 def worker(lib: str, bench: str, seed: int, quick: bool) -> None:
@@ -405,6 +464,10 @@ def _steps_per_s(r: dict[str, Any]) -> float | None:
     return r["steps"] / r["wall_s"] if r.get("ok") and r.get("steps") else None
 
 
+def _updates_per_s(r: dict[str, Any]) -> float | None:
+    return r["updates"] / r["wall_s"] if r.get("ok") and r.get("updates") else None
+
+
 def _median(values: list[float | None]) -> float | None:
     vals = [v for v in values if v is not None]
     return statistics.median(vals) if vals else None
@@ -428,10 +491,11 @@ def summarize(rows: list[dict[str, Any]], libs: tuple[str, str]) -> dict[str, An
             "runs_ok": len(ok),
             "median_wall_s": _median([r["wall_s"] for r in ok]),
             "median_steps_per_s": _median([_steps_per_s(r) for r in ok]),
+            "median_updates_per_s": _median([_updates_per_s(r) for r in ok]),
             "median_eval_return": _median([e[0] if e else None for e in evals]),
         }
     a, b = out[libs[0]], out[libs[1]]
-    for key in ("median_wall_s", "median_steps_per_s"):
+    for key in ("median_wall_s", "median_steps_per_s", "median_updates_per_s"):
         ratio = a[key] / b[key] if a[key] is not None and b[key] else None
         out[f"ratio_{key}"] = ratio
     return out
@@ -444,29 +508,32 @@ def markdown_table(
     title: str, rows: list[dict[str, Any]], summary: dict[str, Any], libs: tuple[str, str]
 ) -> str:
     """Per-seed rows, then the medians of each library and the ratio of the first to the second."""
-    lines = [
-        f"### {title}",
-        "",
-        "| library | seed | wall time (s) | steps/s | eval return |",
-        "|---|---|---:|---:|---:|",
-    ]
+    updates = any(r.get("updates") for r in rows)  # off-policy: gradient steps per second too
+    head = "| library | seed | wall time (s) | steps/s |" + (" updates/s |" if updates else "")
+    rule = "|---|---|---:|---:|" + ("---:|" if updates else "") + "---:|"
+    lines = [f"### {title}", "", head + " eval return |", rule]
     for r in sorted(rows, key=lambda r: (libs.index(r["lib"]), r["seed"])):
         if not r["ok"]:
-            lines.append(f"| {LABELS[r['lib']]} | {r['seed']} | failed | — | — |")
+            blank = " — |" if updates else ""
+            lines.append(f"| {LABELS[r['lib']]} | {r['seed']} | failed | — |{blank} — |")
             continue
         ev = _eval_stats(r)
         ev_text = "—" if ev is None else f"{ev[0]:.1f} ± {ev[1]:.1f}"
         sps = _fmt(_steps_per_s(r), ",.0f")
-        lines.append(f"| {LABELS[r['lib']]} | {r['seed']} | {r['wall_s']:.2f} | {sps} | {ev_text} |")
+        ups = f" {_fmt(_updates_per_s(r), ',.0f')} |" if updates else ""
+        lines.append(f"| {LABELS[r['lib']]} | {r['seed']} | {r['wall_s']:.2f} | {sps} |{ups} {ev_text} |")
     for lib in libs:
         m = summary[lib]
+        ups = f" {_fmt(m['median_updates_per_s'], ',.0f')} |" if updates else ""
         lines.append(
             f"| **{LABELS[lib]}** | median | {_fmt(m['median_wall_s'], '.2f')} | "
-            f"{_fmt(m['median_steps_per_s'], ',.0f')} | {_fmt(m['median_eval_return'], '.1f')} |"
+            f"{_fmt(m['median_steps_per_s'], ',.0f')} |{ups} {_fmt(m['median_eval_return'], '.1f')} |"
         )
     wall_ratio = _fmt_ratio(summary["ratio_median_wall_s"])
     sps_ratio = _fmt_ratio(summary["ratio_median_steps_per_s"])
-    lines.append(f"| **{LABELS[libs[0]]} / {LABELS[libs[1]]}** | ratio | {wall_ratio} | {sps_ratio} | |")
+    ups_ratio = f" {_fmt_ratio(summary['ratio_median_updates_per_s'])} |" if updates else ""
+    pair = f"**{LABELS[libs[0]]} / {LABELS[libs[1]]}**"
+    lines.append(f"| {pair} | ratio | {wall_ratio} | {sps_ratio} |{ups_ratio} |")
     failures = [r for r in rows if not r["ok"]]
     if failures:
         lines.append("")
@@ -485,6 +552,7 @@ TITLES = {
         "trpo-cartpole: TRPO on CartPole-v1, rl-baselines3-zoo settings, SB3 = sb3-contrib's TRPO "
         "(training time only)"
     ),
+    "dqn-cartpole": "dqn-cartpole: DQN on CartPole-v1, rl-baselines3-zoo settings (training time only)",
 }
 
 

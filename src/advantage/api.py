@@ -103,6 +103,12 @@ class QLearning(Model):
     algo = "q-learning"
 
 
+class DQN(Model):
+    """Deep Q-network (``advantage.algos.dqn``)."""
+
+    algo = "dqn"
+
+
 class REINFORCE(Model):
     """Monte-Carlo policy gradient (``advantage.algos.reinforce``)."""
 

@@ -7,3 +7,7 @@ class UsageError(Exception):
 
 class TrainingError(Exception):
     """Training cannot go on (e.g. a NaN loss); the last good checkpoint is kept (exit status 1)."""
+
+
+class ResumeWarning(UserWarning):
+    """A run resumes, but will not continue exactly as it would have uninterrupted."""

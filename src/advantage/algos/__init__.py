@@ -14,6 +14,7 @@ from advantage.errors import UsageError
 
 ALGOS = {
     "ppo": ("advantage.algos.ppo", "Proximal Policy Optimization: clipped or adaptive-KL surrogate"),
+    "dqn": ("advantage.algos.dqn", "Deep Q-network: experience replay, fixed targets, Double DQN option"),
     "q-learning": (
         "advantage.algos.q_learning",
         "Tabular Q-learning (or expected SARSA) with ε-greedy exploration",

@@ -27,12 +27,11 @@ from advantage.envs.make import env_factory
 from advantage.envs.vec import EpisodeStats, VecEnv
 from advantage.errors import TrainingError, UsageError
 from advantage.nets.actor_critic import ActorCritic
+from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.distributions import distribution_for
 from advantage.run.checkpoint import restore_rng, rng_state
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
-
-LARGE_NETWORK = 1_000_000  # parameters; from here on a GPU beats the CPU's per-op overhead
 
 
 @dataclass
@@ -100,19 +99,6 @@ class Agent:
             self.obs_norm.stats.load_state_dict(tensors, "obs_norm")
 
 
-def resolve_device(name: str, num_params: int) -> torch.device:
-    if name == "auto":
-        use_cuda = torch.cuda.is_available() and num_params >= LARGE_NETWORK
-        return torch.device("cuda" if use_cuda else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise UsageError(
-            "--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto"
-        )
-    if name not in ("cpu", "cuda") and not name.startswith("cuda:"):
-        raise UsageError(f"device must be auto, cpu or cuda, got '{name}'")
-    return torch.device(name)
-
-
 def build_agent(cfg: Any, algo: str, observation_space: gym.Space, action_space: gym.Space) -> Agent:
     """The agent for ``cfg`` with freshly initialized weights (seeded by ``cfg.seed``)."""
     if not isinstance(observation_space, gym.spaces.Box):
@@ -148,11 +134,7 @@ class Learner:
 
 def build_learner(cfg: Any, algo: str) -> Learner:
     """Envs, agent, optimizer and generator for a fresh run; bad input raises UsageError."""
-    torch.set_num_threads(cfg.torch_threads)
-    # Flush denormal floats to zero: Adam's second moments of tiny gradients decay into the
-    # denormal range, where every CPU op on them runs tens of times slower. Results stay exact
-    # and deterministic; nothing a policy computes depends on values below 1e-38.
-    torch.set_flush_denormal(True)
+    configure_torch(cfg.torch_threads)
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     envs = VecEnv(make, cfg.num_envs, cfg.seed)
     try:

@@ -1,4 +1,4 @@
-"""Losses shared by the actor-critic methods, each with its derivative in closed form.
+"""Losses shared by the algorithms, each with its derivative in closed form.
 
 The algorithms back-propagate ∂L/∂(network outputs) by hand (see
 ``ActorCritic.backward``), so a loss here returns its value and its gradient w.r.t. the
@@ -29,3 +29,21 @@ def value_loss(
     use_clipped = clipped_error.square() > error.square()
     grad = torch.where(use_clipped, clipped_error * (delta.abs() < clip), error)
     return loss, grad * (2.0 / m)
+
+
+def td_loss(q: Tensor, targets: Tensor, kind: str = "huber") -> tuple[Tensor, Tensor]:
+    """The regression loss of Q on its targets y: mean Huber (δ = 1) or mean squared error.
+
+    Huber, ½ e² for |e| ≤ 1 and |e| − ½ beyond (Mnih et al. 2015 clip the error term to
+    [−1, 1], which is this loss's gradient), keeps a few large TD errors from dominating a
+    step. Returns (loss, ∂loss/∂q).
+    """
+    m = q.shape[0]
+    error = q - targets
+    if kind == "mse":
+        return error.square().mean(), error * (2.0 / m)
+    if kind != "huber":
+        raise ValueError(f"loss must be huber or mse, got {kind!r}")
+    small = error.abs() <= 1.0
+    loss = torch.where(small, 0.5 * error.square(), error.abs() - 0.5).mean()
+    return loss, error.clamp(-1.0, 1.0) / m

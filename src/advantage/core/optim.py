@@ -15,6 +15,25 @@ import torch
 from torch import Tensor, nn
 
 
+def flat_parameters(module: nn.Module) -> Tensor:
+    """Move every parameter of ``module`` into one contiguous buffer and return it.
+
+    The parameters become views of the buffer, in ``module.parameters()`` order, so two
+    modules of the same architecture have the same layout: a target network's soft update
+    is then one ``lerp_`` of one buffer toward the other.
+    """
+    parameters = list(module.parameters())
+    first = parameters[0]
+    flat = torch.empty(sum(p.numel() for p in parameters), device=first.device, dtype=first.dtype)
+    offset = 0
+    for p in parameters:
+        n = p.numel()
+        flat[offset : offset + n].copy_(p.detach().reshape(-1))
+        p.data = flat[offset : offset + n].view_as(p)
+        offset += n
+    return flat
+
+
 class FlatOptimizer:
     """Adam or RMSprop on all parameters of ``module``, held in one flat buffer.
 
@@ -38,18 +57,12 @@ class FlatOptimizer:
     ):
         if method not in ("adam", "rmsprop"):
             raise ValueError(f"method must be adam or rmsprop, got {method!r}")
-        parameters = [p for p in module.parameters() if p.requires_grad]
-        total = sum(p.numel() for p in parameters)
-        device, dtype = parameters[0].device, parameters[0].dtype
-        self.params = torch.empty(total, device=device, dtype=dtype)
-        self.grads = torch.zeros(total, device=device, dtype=dtype)
+        self.params = flat_parameters(module)
+        self.grads = torch.zeros_like(self.params)
         offset = 0
-        for p in parameters:
-            n = p.numel()
-            self.params[offset : offset + n].copy_(p.detach().reshape(-1))
-            p.data = self.params[offset : offset + n].view_as(p)
-            p.grad = self.grads[offset : offset + n].view_as(p)
-            offset += n
+        for p in module.parameters():
+            p.grad = self.grads[offset : offset + p.numel()].view_as(p)
+            offset += p.numel()
         self.method = method
         self.lr = lr
         self.beta1, self.beta2 = betas
@@ -58,6 +71,9 @@ class FlatOptimizer:
         self.steps = 0
         self.exp_avg = torch.zeros_like(self.params) if method == "adam" else None
         self.exp_avg_sq = torch.zeros_like(self.params)  # Adam's v, RMSprop's square average
+        # Scratch for √v: a buffer as large as the network, allocated once. Allocating it per
+        # step costs more than the arithmetic (page faults on every fresh large block).
+        self._denom = torch.empty_like(self.params)
 
     def zero_grad(self) -> None:
         self.grads.zero_()
@@ -74,14 +90,24 @@ class FlatOptimizer:
         g = self.grads
         if self.method == "rmsprop":
             self.exp_avg_sq.mul_(self.alpha).addcmul_(g, g, value=1 - self.alpha)
-            self.params.addcdiv_(g, self.exp_avg_sq.sqrt().add_(self.eps), value=-self.lr)
+            self.params.addcdiv_(g, self._sqrt_second_moment().add_(self.eps), value=-self.lr)
             return
         self.exp_avg.lerp_(g, 1 - self.beta1)
         self.exp_avg_sq.mul_(self.beta2).addcmul_(g, g, value=1 - self.beta2)
         bias1 = 1 - self.beta1**self.steps
         bias2_sqrt = math.sqrt(1 - self.beta2**self.steps)
-        denom = (self.exp_avg_sq.sqrt() / bias2_sqrt).add_(self.eps)
+        denom = self._sqrt_second_moment().div_(bias2_sqrt).add_(self.eps)
         self.params.addcdiv_(self.exp_avg, denom, value=-self.lr / bias1)
+
+    def _sqrt_second_moment(self) -> Tensor:
+        """√v into the scratch buffer, with exact zeros raised to 1e-30 first.
+
+        On x86 CPUs ``sqrt`` of an exact 0 takes a slow microcode path: a network with many
+        never-updated weights (dead ReLU units) spent 10× longer on this one op than on the
+        rest of Adam. Where v = 0 every gradient so far was 0 (to float precision), so the
+        update there is unaffected.
+        """
+        return torch.clamp_min(self.exp_avg_sq, 1e-30, out=self._denom).sqrt_()
 
     def state_dict(self, prefix: str) -> dict[str, Tensor]:
         state = {f"{prefix}.exp_avg_sq": self.exp_avg_sq, f"{prefix}.steps": torch.tensor([self.steps])}

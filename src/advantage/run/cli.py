@@ -12,13 +12,14 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
 from advantage import algos
-from advantage.errors import TrainingError, UsageError
+from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.run.checkpoint import atomic_write_bytes, load_checkpoint
 from advantage.run.config import (
     apply_overrides,
@@ -60,6 +61,11 @@ def _parser() -> _Parser:
     train.add_argument("--checkpoint-every", type=int, metavar="STEPS", help="steps between checkpoints")
     train.add_argument("--device", help="auto | cpu | cuda")
     train.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    train.add_argument(
+        "--save-replay",
+        action="store_true",
+        help="keep the replay buffer in checkpoints (dqn): a resumed run is then exact",
+    )
     train.add_argument(
         "--resume", type=Path, metavar="RUN_DIR", help="continue a stopped run from its checkpoint"
     )
@@ -156,8 +162,21 @@ def resolve_config(module: Any, algo: str, env: str, args: argparse.Namespace) -
         "total_steps": args.total_steps,
         "checkpoint_every": args.checkpoint_every,
         "device": args.device,
+        "save_replay": _save_replay_flag(cfg, algo, args),
     }
     return apply_overrides(cfg, {k: v for k, v in flags.items() if v is not None}, "the command line")
+
+
+def _save_replay_flag(cfg: Any, algo: str, args: argparse.Namespace) -> bool | None:
+    if not args.save_replay:
+        return None
+    if not hasattr(cfg, "save_replay"):
+        with_replay = sorted(a for a in algos.ALGOS if hasattr(algos.get(a).Config, "save_replay"))
+        raise UsageError(
+            f"--save-replay is for the algorithms with a replay buffer ({', '.join(with_replay)}); "
+            f"{algo} has none, and its checkpoints already resume exactly"
+        )
+    return True
 
 
 def _resume(args: argparse.Namespace) -> int:
@@ -181,9 +200,15 @@ def _resume(args: argparse.Namespace) -> int:
     changes = {"total_steps": args.total_steps} if args.total_steps else {}
     if args.device:
         changes["device"] = args.device
+    if _save_replay_flag(module.Config(), algo, args):
+        changes["save_replay"] = True
     cfg = apply_overrides(config_from_json(module.Config, saved), changes, "the command line")
     learner = module.build(cfg)
-    module.restore(learner, tensors, meta)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ResumeWarning)
+        module.restore(learner, tensors, meta)
+    for warning in caught:
+        print(f"advantage: warning: {warning.message}", file=sys.stderr)
     if not learner.envs.exact:
         print(
             "advantage: warning: the environment did not replay identically; the resumed run "
@@ -192,7 +217,7 @@ def _resume(args: argparse.Namespace) -> int:
         )
     run = _make_run(folder, algo, cfg, args)
     run.restore(meta)
-    if cfg.total_steps != saved["total_steps"]:
+    if dataclasses.asdict(cfg) != dataclasses.asdict(config_from_json(module.Config, saved)):
         run.write_config(algo, dataclasses.asdict(cfg))
     return _train_and_report(module, algo, cfg, run, learner, args)
 
@@ -249,8 +274,8 @@ def train_help(algo: str | None) -> str:
     lines = [
         "usage: advantage train ALGO ENV [--set KEY=VALUE]... [--config FILE] [--seed N] [--total-steps N]",
         "                       [--run-dir DIR] [--checkpoint-every STEPS] [--device auto|cpu|cuda]",
-        "                       [--quiet]",
-        "       advantage train --resume RUN_DIR [--total-steps N]",
+        "                       [--quiet] [--save-replay]",
+        "       advantage train --resume RUN_DIR [--total-steps N] [--save-replay]",
         "",
         "ENV is a registered Gymnasium id (CartPole-v1) or package.module:ClassName of a gymnasium.Env.",
         "Hyperparameters come from the defaults, then the algorithm's tuned preset for ENV, then",

@@ -212,8 +212,9 @@ class Run:
             "elapsed_s": self.elapsed,
         }
         save_checkpoint(self.checkpoints / "latest.safetensors", tensors, meta)
-        if improved:
-            save_checkpoint(self.checkpoints / "best.safetensors", tensors, meta)
+        if improved:  # for evaluation: without the replay buffer, which only a resume needs
+            policy = {k: v for k, v in tensors.items() if not k.startswith("replay.")}
+            save_checkpoint(self.checkpoints / "best.safetensors", policy, meta | {"replay": None})
         self.last_checkpoint_step = step
 
     def finish(self, step: int, payload: Payload) -> None:

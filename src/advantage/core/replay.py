@@ -1,0 +1,148 @@
+"""Experience replay D (Lin 1992; Mnih et al. 2015): a ring of the last ``capacity`` transitions.
+
+"Sample random mini-batch of transitions (s, a, r, s') from D" ("Intro to RL Part I",
+deep Q-learning): drawing past transitions uniformly decorrelates the samples of a
+gradient step and reuses each one many times. Shared by DQN, SAC, TD3 and DDPG.
+
+Every array is allocated once, up front, after checking that it fits in the memory the
+machine has free. Observations keep the env's dtype when it is ``uint8`` (images: a
+quarter of float32's bytes); everything else is stored as float32. Each row holds the
+real next observation s' (the final one where an episode ended) and the two end flags
+apart: ``terminated`` stops the bootstrap, ``truncated`` (a time limit) does not.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from advantage.errors import UsageError
+
+FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the system can give without swapping (Linux MemAvailable), if known."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+@dataclass
+class ReplayBatch:
+    """A sampled minibatch as tensors on the training device: ``[B, ...]`` each."""
+
+    obs: Tensor
+    actions: Tensor
+    rewards: Tensor
+    next_obs: Tensor
+    terminated: Tensor
+
+
+class ReplayBuffer:
+    def __init__(
+        self,
+        capacity: int,
+        obs_shape: tuple[int, ...],
+        obs_dtype: Any,
+        action_shape: tuple[int, ...],
+        action_dtype: Any,
+        device: torch.device | str = "cpu",
+    ):
+        if capacity < 1:
+            raise UsageError(f"buffer_size must be positive, got {capacity}")
+        obs_dtype = np.uint8 if np.dtype(obs_dtype) == np.uint8 else np.float32
+        row = {
+            "obs": (obs_shape, obs_dtype),
+            "actions": (action_shape, action_dtype),
+            "rewards": ((), np.float32),
+            "next_obs": (obs_shape, obs_dtype),
+            "terminated": ((), np.bool_),
+            "truncated": ((), np.bool_),
+        }
+        per_row = sum(
+            int(np.prod(shape, dtype=np.int64)) * np.dtype(dt).itemsize for shape, dt in row.values()
+        )
+        need, free = capacity * per_row, available_memory()
+        if free is not None and need > 0.9 * free:
+            fits = int(0.5 * free / per_row)
+            raise UsageError(
+                f"a replay buffer of {capacity:,} transitions needs {need / 2**30:.1f} GiB but only "
+                f"{free / 2**30:.1f} GiB of memory is free; lower buffer_size (about {fits:,} would "
+                f"take half of it), e.g. --set buffer_size={fits}"
+            )
+        self.capacity = capacity
+        self.device = torch.device(device)
+        self.arrays = {name: np.zeros((capacity, *shape), dtype=dt) for name, (shape, dt) in row.items()}
+        self.pos = 0  # the row the next transition goes to
+        self.size = 0
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.arrays.values())
+
+    def add(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+    ) -> None:
+        """Store one transition per env (leading axis N), overwriting the oldest when full."""
+        n = len(rewards)
+        rows = (self.pos + np.arange(n)) % self.capacity
+        for name, value in zip(FIELDS, (obs, actions, rewards, next_obs, terminated, truncated), strict=True):
+            self.arrays[name][rows] = value
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> ReplayBatch:
+        """``batch_size`` transitions drawn uniformly, with replacement, from the stored ones."""
+        if self.size == 0:
+            raise RuntimeError("cannot sample from an empty replay buffer")
+        idx = rng.integers(0, self.size, batch_size)
+        a = self.arrays
+
+        def get(name: str) -> Tensor:
+            return torch.from_numpy(a[name][idx]).to(self.device)
+
+        return ReplayBatch(
+            get("obs"), get("actions"), get("rewards"), get("next_obs"), get("terminated").float()
+        )
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self, prefix: str) -> tuple[dict[str, Tensor], dict[str, int]]:
+        """The stored rows as tensors, and (pos, size) for the JSON metadata."""
+        tensors = {f"{prefix}.{k}": torch.from_numpy(v[: self.size]) for k, v in self.arrays.items()}
+        return tensors, {"pos": self.pos, "size": self.size}
+
+    def load_state_dict(self, tensors: dict[str, Tensor], prefix: str, meta: dict[str, int]) -> None:
+        size = int(meta["size"])
+        if size > self.capacity:
+            raise UsageError(
+                f"the checkpoint's replay buffer holds {size:,} transitions, more than this run's "
+                f"buffer_size {self.capacity:,}; resume with the run's own config"
+            )
+        for name, array in self.arrays.items():
+            saved = tensors[f"{prefix}.{name}"].numpy()
+            if saved.shape[1:] != array.shape[1:] or len(saved) != size:
+                raise UsageError(
+                    f"the checkpoint's replay '{name}' has shape {saved.shape}, not {array.shape}"
+                )
+            array[:size] = saved
+        self.pos, self.size = int(meta["pos"]), size

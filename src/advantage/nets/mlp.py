@@ -1,0 +1,130 @@
+"""K same-shaped MLPs ("towers") computed together, with a hand-written backward pass.
+
+The towers' weights are stacked along a leading axis, so each layer of *all* towers is a
+single ``baddbmm``. On a CPU, where small networks are bound by per-op overhead rather
+than arithmetic, this divides the op count of a forward and backward pass by K: the
+actor-critic runs actor and critic as two towers, SAC and TD3 their twin critics.
+
+=====================  =================  =========================================
+name                   shape              meaning
+=====================  =================  =========================================
+x                      [B, D] or [K,B,D]  one input for all towers, or one per tower
+weights[l]             [K, in_l, out_l]
+biases[l]              [K, 1, out_l]
+forward(x) → out       [K, B, out]        linear output layer
+=====================  =================  =========================================
+
+:meth:`MLP.forward` is differentiable by autograd; :meth:`MLP.forward_keep` and
+:meth:`MLP.backward` are the same computation with backpropagation written out, which
+on a CPU costs a fraction of autograd's bookkeeping for a 64- or 256-wide network.
+``tests/nets/test_mlp.py`` checks one against the other.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+
+ACTIVATIONS = {"tanh": torch.tanh, "relu": torch.relu}
+# ∂act/∂x expressed through the activation's output y, as the hand-written backward needs it
+ACTIVATION_GRADS = {
+    "tanh": torch.ops.aten.tanh_backward,  # grad · (1 − y²)
+    "relu": lambda grad, y: torch.ops.aten.threshold_backward(grad, y, 0.0),  # grad · [y > 0]
+}
+
+
+class MLP(nn.Module):
+    def __init__(self, sizes: Sequence[int], towers: int = 1, activation: str = "relu"):
+        """``sizes`` = [input, *hidden, output] widths, shared by the ``towers`` networks."""
+        super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        self.towers = towers
+        self.activation = ACTIVATIONS[activation]
+        self.activation_grad = ACTIVATION_GRADS[activation]
+        self.weights = nn.ParameterList(
+            nn.Parameter(torch.empty(towers, n_in, n_out))
+            for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True)
+        )
+        self.biases = nn.ParameterList(nn.Parameter(torch.zeros(towers, 1, n_out)) for n_out in sizes[1:])
+        self.init_uniform()
+        self._cache_layers()
+
+    def _cache_layers(self) -> None:
+        # Indexing a ParameterList costs microseconds per access; forward runs ~10^5 times.
+        self._layers = tuple(zip(self.weights, self.biases, strict=True))
+
+    def _apply(self, fn, recurse=True):  # .to(device) may swap parameter objects
+        out = super()._apply(fn, recurse)
+        self._cache_layers()
+        return out
+
+    @torch.no_grad()
+    def init_uniform(self) -> None:
+        """``nn.Linear``'s default: weights and biases ~ U(±1/√fan_in) (LeCun-style uniform)."""
+        for w, b in zip(self.weights, self.biases, strict=True):
+            bound = 1 / math.sqrt(w.shape[1])
+            nn.init.uniform_(w, -bound, bound)
+            nn.init.uniform_(b, -bound, bound)
+
+    @torch.no_grad()
+    def init_orthogonal(self, hidden_gain: float, output_gains: Sequence[float]) -> None:
+        """Orthogonal weights (Saxe et al. 2014) with ``hidden_gain`` in the hidden layers and
+        ``output_gains[k]`` in tower k's output layer; zero biases."""
+        last = len(self.weights) - 1
+        for layer, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            for k in range(self.towers):
+                gain = hidden_gain if layer < last else output_gains[k]
+                nn.init.orthogonal_(w[k].T, gain)  # [out, in]: the nn.Linear layout it is defined on
+            b.zero_()
+
+    def _expand(self, x: Tensor) -> Tensor:
+        if x.dim() == 3:
+            return x
+        return x.reshape(x.shape[0], -1).expand(self.towers, x.shape[0], -1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        h = self._expand(x)
+        *hidden, (w_out, b_out) = self._layers
+        for w, b in hidden:
+            h = self.activation(torch.baddbmm(b, h, w))
+        return torch.baddbmm(b_out, h, w_out)
+
+    def tower(self, k: int, x: Tensor) -> Tensor:
+        """Tower ``k`` alone on ``x`` ``[B, D]`` → ``[B, out]``, at 1/K of :meth:`forward`'s cost."""
+        h = x.reshape(x.shape[0], -1)
+        *hidden, (w_out, b_out) = self._layers
+        for w, b in hidden:
+            h = self.activation(torch.addmm(b[k, 0], h, w[k]))
+        return torch.addmm(b_out[k, 0], h, w_out[k])
+
+    def forward_keep(self, x: Tensor) -> tuple[Tensor, list[Tensor]]:
+        """:meth:`forward` (call it without autograd), keeping each layer's input for :meth:`backward`."""
+        h = self._expand(x)
+        *hidden, (w_out, b_out) = self._layers
+        inputs = []
+        for w, b in hidden:
+            inputs.append(h)
+            h = self.activation(torch.baddbmm(b, h, w))
+        inputs.append(h)
+        return torch.baddbmm(b_out, h, w_out), inputs
+
+    def backward(self, inputs: list[Tensor], d_out: Tensor, need_input_grad: bool = False) -> Tensor | None:
+        """Accumulate ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[K, B, out]``.
+
+        With ``need_input_grad`` also returns ∂L/∂x ``[K, B, D]`` (e.g. ∂Q/∂a for an actor).
+        """
+        d = d_out
+        for layer in range(len(self._layers) - 1, -1, -1):
+            w, b = self._layers[layer]
+            h_in = inputs[layer]
+            w.grad.baddbmm_(h_in.transpose(1, 2), d)
+            b.grad.add_(d.sum(1, keepdim=True))
+            if layer > 0:
+                d = self.activation_grad(torch.bmm(d, w.transpose(1, 2)), h_in)
+            elif need_input_grad:
+                return torch.bmm(d, w.transpose(1, 2))
+        return None
