@@ -8,13 +8,14 @@
 Underneath, each algorithm is a plain function: ``advantage.algos.ppo.train(config)``.
 """
 
-from advantage.api import A2C, A3C, NPG, PPO, REINFORCE, TRPO, QLearning
+from advantage.api import A2C, A3C, DQN, NPG, PPO, REINFORCE, TRPO, QLearning
 from advantage.errors import TrainingError, UsageError
 
 __version__ = "0.1.0"
 __all__ = [
     "A2C",
     "A3C",
+    "DQN",
     "NPG",
     "PPO",
     "QLearning",

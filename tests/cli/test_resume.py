@@ -33,6 +33,20 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=episodes_per_update=4",
         "--set=critic_epochs=2",
     ],
+    # the replay buffer in the checkpoint (and wrapping around: 5000 < 16384), Double DQN, Polyak
+    "dqn": [
+        "CartPole-v1",
+        "--save-replay",
+        "--set=buffer_size=5000",
+        "--set=learning_starts=500",
+        "--set=train_freq=4",
+        "--set=gradient_steps=1",
+        "--set=hidden_sizes=[64,64]",
+        "--set=target_update_interval=100",
+        "--set=tau=0.5",
+        "--set=double_dqn=true",
+        "--set=log_every=256",
+    ],
     # tabular Q-learning is fast: a longer run, so that the kill lands in the middle of it
     "q-learning": ["FrozenLake-v1", "--total-steps", "300000", "--set=num_envs=2", "--set=log_every=500"],
 }

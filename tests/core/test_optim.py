@@ -40,7 +40,7 @@ def test_flat_adam_matches_torch_adam(lr, betas, eps):
     flat_net = make_mlp(1)
     ref_net = copy.deepcopy(flat_net)
     flat = FlatOptimizer(flat_net, lr, betas=betas, eps=eps)
-    ref = torch.optim.Adam(ref_net.parameters(), lr=lr, betas=betas, eps=eps)
+    ref = torch.optim.Adam(ref_net.parameters(), lr=lr, betas=betas, eps=eps, fused=True)
     initial = [p.detach().clone() for p in ref_net.parameters()]
     for x, y in batches(2, 20):
         flat.zero_grad()
@@ -52,7 +52,7 @@ def test_flat_adam_matches_torch_adam(lr, betas, eps):
     assert flat.steps == 20
     for p, q, p0 in zip(flat_net.parameters(), ref_net.parameters(), initial, strict=True):
         assert not torch.equal(q, p0)  # the reference really moved
-        torch.testing.assert_close(p, q, atol=1e-6, rtol=0)
+        assert torch.equal(p, q)  # the fused kernel on one buffer: the same bits
 
 
 def test_first_step_size_is_lr_per_coordinate():

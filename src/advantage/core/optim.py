@@ -8,7 +8,6 @@ into a second one, so zeroing, clipping and the Adam/RMSprop update are a few op
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import torch
@@ -37,7 +36,7 @@ def flat_parameters(module: nn.Module) -> Tensor:
 class FlatOptimizer:
     """Adam or RMSprop on all parameters of ``module``, held in one flat buffer.
 
-    - ``adam`` (Kingma & Ba 2015, Algorithm 1): numerically ``torch.optim.Adam``
+    - ``adam`` (Kingma & Ba 2015, Algorithm 1): bit for bit ``torch.optim.Adam(fused=True)``
       (ε added to √v̂, bias-corrected moments).
     - ``rmsprop`` (Tieleman & Hinton 2012; A3C's optimizer, Mnih et al. 2016):
       v ← αv + (1 − α)g², θ ← θ − lr·g / (√v + ε), as ``torch.optim.RMSprop``.
@@ -71,9 +70,7 @@ class FlatOptimizer:
         self.steps = 0
         self.exp_avg = torch.zeros_like(self.params) if method == "adam" else None
         self.exp_avg_sq = torch.zeros_like(self.params)  # Adam's v, RMSprop's square average
-        # Scratch for √v: a buffer as large as the network, allocated once. Allocating it per
-        # step costs more than the arithmetic (page faults on every fresh large block).
-        self._denom = torch.empty_like(self.params)
+        self._step = torch.zeros((), device=self.params.device)  # the fused kernel's step count
 
     def zero_grad(self) -> None:
         self.grads.zero_()
@@ -92,22 +89,24 @@ class FlatOptimizer:
             self.exp_avg_sq.mul_(self.alpha).addcmul_(g, g, value=1 - self.alpha)
             self.params.addcdiv_(g, self._sqrt_second_moment().add_(self.eps), value=-self.lr)
             return
-        self.exp_avg.lerp_(g, 1 - self.beta1)
-        self.exp_avg_sq.mul_(self.beta2).addcmul_(g, g, value=1 - self.beta2)
-        bias1 = 1 - self.beta1**self.steps
-        bias2_sqrt = math.sqrt(1 - self.beta2**self.steps)
-        denom = self._sqrt_second_moment().div_(bias2_sqrt).add_(self.eps)
-        self.params.addcdiv_(self.exp_avg, denom, value=-self.lr / bias1)
+        # torch's fused Adam kernel (what torch.optim.Adam(fused=True) runs), called on the one
+        # buffer without the optimizer's per-step Python: one pass instead of eight ops.
+        self._step.fill_(self.steps)
+        torch._fused_adam_(
+            [self.params], [g], [self.exp_avg], [self.exp_avg_sq], [], [self._step],
+            amsgrad=False, lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0,
+            eps=self.eps, maximize=False,
+        )  # fmt: skip
 
     def _sqrt_second_moment(self) -> Tensor:
-        """√v into the scratch buffer, with exact zeros raised to 1e-30 first.
+        """√v with exact zeros raised to 1e-30 first.
 
         On x86 CPUs ``sqrt`` of an exact 0 takes a slow microcode path: a network with many
         never-updated weights (dead ReLU units) spent 10× longer on this one op than on the
-        rest of Adam. Where v = 0 every gradient so far was 0 (to float precision), so the
-        update there is unaffected.
+        rest of the update. Where v = 0 every gradient so far was 0 (to float precision), so
+        the update there is unaffected.
         """
-        return torch.clamp_min(self.exp_avg_sq, 1e-30, out=self._denom).sqrt_()
+        return self.exp_avg_sq.clamp_min(1e-30).sqrt_()
 
     def state_dict(self, prefix: str) -> dict[str, Tensor]:
         state = {f"{prefix}.exp_avg_sq": self.exp_avg_sq, f"{prefix}.steps": torch.tensor([self.steps])}
