@@ -114,16 +114,25 @@ def _adam_state(learner, module):
             "exp_avg_sq": optim.exp_avg_sq[offset : offset + n].view_as(p).clone(),
         }
         offset += n
-    return {"state": state, "param_groups": [{**torch.optim.Adam([torch.zeros(1)]).defaults,
-                                              "lr": optim.lr, "params": list(range(len(state)))}]}
+    return {
+        "state": state,
+        "param_groups": [
+            {**torch.optim.Adam([torch.zeros(1)]).defaults, "lr": optim.lr, "params": list(range(len(state)))}
+        ],
+    }
 
 
 @pytest.mark.parametrize("terminal", [False, True])
 def test_episode_ends_store_the_real_last_observation(terminal):
     """A time limit stores truncated (bootstrap from s'), a termination stores terminated; s' is
     the episode's own last observation either way, never the next episode's first."""
-    cfg = config(env="toy_envs:CountEnv", env_kwargs={"length": 3, "terminal": terminal},
-                 total_steps=12, num_envs=2, learning_starts=100)
+    cfg = config(
+        env="toy_envs:CountEnv",
+        env_kwargs={"length": 3, "terminal": terminal},
+        total_steps=12,
+        num_envs=2,
+        learning_starts=100,
+    )
     learner = dqn.train(cfg)
     a = learner.replay.arrays
     n = learner.replay.size
@@ -139,9 +148,17 @@ def test_dqn_learns_cartpole():
     """20k steps of the rl-zoo settings with a [128, 128] network (about 7 s): from ~20 (random)
     to the pole balanced for the whole episode (seeds 0-2 reach 500; "solved" is 195)."""
     cfg = dqn.DQNConfig(
-        total_steps=20_000, learning_starts=1000, batch_size=64, learning_rate=2.3e-3, train_freq=64,
-        gradient_steps=32, target_update_interval=10, exploration_fraction=0.16, epsilon_final=0.04,
-        hidden_sizes=(128, 128), eval_episodes=0,
+        total_steps=20_000,
+        learning_starts=1000,
+        batch_size=64,
+        learning_rate=2.3e-3,
+        train_freq=64,
+        gradient_steps=32,
+        target_update_interval=10,
+        exploration_fraction=0.16,
+        epsilon_final=0.04,
+        hidden_sizes=(128, 128),
+        eval_episodes=0,
     )
     learner = dqn.train(cfg)
     from advantage.envs.make import env_factory
