@@ -10,6 +10,7 @@ import torch.nn.functional as F
 
 from advantage import DQN
 from advantage.algos import dqn
+from advantage.algos.offpolicy import crossed, soft_update
 from advantage.core.losses import td_loss
 from advantage.errors import ResumeWarning, UsageError
 from advantage.run.checkpoint import load_checkpoint
@@ -55,9 +56,9 @@ def test_td_loss_and_gradient_match_torch(kind):
 
 def test_soft_update_and_hard_copy():
     target, online = torch.tensor([0.0, 4.0]), torch.tensor([2.0, 0.0])
-    dqn.soft_update(target, online, 0.25)
+    soft_update(target, online, 0.25)
     torch.testing.assert_close(target, torch.tensor([0.5, 3.0]))
-    dqn.soft_update(target, online, 1.0)
+    soft_update(target, online, 1.0)
     torch.testing.assert_close(target, online)
 
 
@@ -66,8 +67,8 @@ def test_epsilon_schedule_and_step_crossings():
     assert dqn.epsilon(cfg, 0) == 1.0
     assert dqn.epsilon(cfg, 250) == pytest.approx(0.55)
     assert dqn.epsilon(cfg, 500) == pytest.approx(0.1) == dqn.epsilon(cfg, 900)
-    assert dqn.crossed(256, 1, 256) and not dqn.crossed(257, 1, 256)
-    assert dqn.crossed(258, 4, 256) and not dqn.crossed(262, 4, 256)  # 4 envs: 254 → 258 passes 256
+    assert crossed(256, 1, 256) and not crossed(257, 1, 256)
+    assert crossed(258, 4, 256) and not crossed(262, 4, 256)  # 4 envs: 254 → 258 passes 256
 
 
 @pytest.mark.parametrize("double", [False, True])

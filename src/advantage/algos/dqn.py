@@ -28,8 +28,6 @@ RNGs and env state; with ``save_replay`` also the replay buffer, and a resume is
 
 from __future__ import annotations
 
-import dataclasses
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,34 +36,38 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.algos.offpolicy import (
+    OffPolicyConfig,
+    checkpoint_common,
+    crossed,
+    load_weights,
+    restore_common,
+    soft_update,
+    train_loop,
+)
 from advantage.core.losses import td_loss
 from advantage.core.optim import FlatOptimizer, flat_parameters
 from advantage.core.replay import ReplayBuffer
 from advantage.envs.make import env_factory
-from advantage.envs.vec import EpisodeStats, VecEnv
-from advantage.errors import ResumeWarning, TrainingError, UsageError
+from advantage.envs.vec import VecEnv
+from advantage.errors import UsageError
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.mlp import MLP
-from advantage.run.checkpoint import restore_rng, rng_state
-from advantage.run.config import RunConfig, hp
+from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "dqn"
 
 
 @dataclass
-class DQNConfig(RunConfig):
+class DQNConfig(OffPolicyConfig):
     """DQN hyperparameters. Defaults are Stable-Baselines3's, except the 100k buffer."""
 
-    num_envs: int = hp(1, "parallel envs; each of their steps adds one transition")
     buffer_size: int = hp(100_000, "replay capacity in transitions (checked against free memory)")
-    learning_starts: int = hp(100, "uniformly random actions, and no training, for this many steps")
     batch_size: int = hp(32, "transitions per gradient step")
     learning_rate: float = hp(1e-4, "Adam step size")
     optim_eps: float = hp(1e-8, "Adam's ε")
-    gamma: float = hp(0.99, "γ: discount")
     train_freq: int = hp(4, "env steps between training phases")
-    gradient_steps: int = hp(1, "gradient steps in each training phase")
     target_update_interval: int = hp(10_000, "C: env steps between target updates")
     tau: float = hp(1.0, "target update w⁻ ← τ w + (1 − τ) w⁻; 1 copies (hard update)")
     epsilon_start: float = hp(1.0, "ε of ε-greedy at the start")
@@ -77,21 +79,13 @@ class DQNConfig(RunConfig):
     hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the Q-network")
     activation: str = hp("relu", "tanh | relu")
     ortho_init: bool = hp(False, "orthogonal init (gain √2, head 1) instead of nn.Linear's uniform")
-    save_replay: bool = hp(False, "put the replay buffer in checkpoints, for an exact resume")
-    log_every: int = hp(1000, "environment steps between progress.csv rows")
 
     def __post_init__(self) -> None:
-        self.require_positive(
-            "total_steps", "num_envs", "buffer_size", "batch_size", "learning_rate", "train_freq"
-        )
-        self.require_positive("gradient_steps", "target_update_interval", "log_every")
-        if self.learning_starts < 0:
-            raise UsageError(f"learning_starts must be 0 or more, got {self.learning_starts}")
-        for name in ("gamma", "epsilon_start", "epsilon_final", "exploration_fraction"):
+        self.check_common()
+        self.require_positive("target_update_interval")
+        for name in ("epsilon_start", "epsilon_final", "exploration_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise UsageError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
-        if not 0 < self.tau <= 1:
-            raise UsageError(f"tau must lie in (0, 1], got {self.tau}")
         if self.loss not in ("huber", "mse"):
             raise UsageError(f"loss must be huber or mse, got '{self.loss}'")
         if self.activation not in ("tanh", "relu"):
@@ -108,6 +102,9 @@ class QAgent:
     num_actions: int
     epsilon: float  # of stochastic predictions
     device: torch.device
+
+    def to_env(self, actions: np.ndarray) -> np.ndarray:
+        return actions
 
     def q_values(self, obs: np.ndarray) -> Tensor:
         x = torch.as_tensor(np.asarray(obs), device=self.device).float()
@@ -218,46 +215,16 @@ def q_targets(
     return rewards + gamma * (1.0 - terminated) * next_value
 
 
-def soft_update(target: Tensor, online: Tensor, tau: float) -> None:
-    """w⁻ ← τ w + (1 − τ) w⁻ (Lillicrap et al. 2015); τ = 1 is the hard copy of Mnih et al. 2015."""
-    if tau == 1.0:
-        target.copy_(online)
-    else:
-        target.lerp_(online, tau)
-
-
-def warmup(cfg: DQNConfig) -> int:
-    """Transitions the buffer must hold before training, also after a resume that did not restore it."""
-    return max(cfg.batch_size, min(cfg.learning_starts, cfg.buffer_size))
-
-
-def crossed(step: int, n: int, every: int) -> bool:
-    """Whether the last ``n`` steps, ending at ``step``, passed a multiple of ``every``."""
-    return step // every != (step - n) // every
-
-
-def act(learner: DQNLearner) -> tuple[np.ndarray, EpisodeStats]:
-    """ACT and store: one step of every env; returns the actions and the finished episodes."""
+def explore(learner: DQNLearner, obs: np.ndarray) -> np.ndarray:
+    """ε-greedy: a uniformly random action with probability ε, else argmax_a Q(s, a)."""
     cfg, agent, rng, n = learner.cfg, learner.agent, learner.rng, learner.cfg.num_envs
-    obs = learner.obs
     random_actions = rng.integers(0, agent.num_actions, n)
-    if learner.step < cfg.learning_starts:
-        actions = random_actions
-    else:
-        explore = rng.random(n) < epsilon(cfg, learner.step)
-        actions = random_actions
-        if not explore.all():
-            with torch.inference_mode():
-                greedy = agent.q_values(obs).argmax(1).cpu().numpy()
-            actions = np.where(explore, random_actions, greedy)
-    next_obs, rewards, terminated, truncated, final_obs, episodes = learner.envs.step(actions)
-    real_next = next_obs
-    if final_obs is not None:  # the row of an ended episode holds its true last observation
-        real_next = np.where((terminated | truncated).reshape(-1, *[1] * (obs.ndim - 1)), final_obs, next_obs)
-    learner.replay.add(obs, actions, rewards, real_next, terminated, truncated)
-    learner.obs = next_obs
-    learner.step += n
-    return actions, episodes
+    explore = rng.random(n) < epsilon(cfg, learner.step)
+    if explore.all():
+        return random_actions
+    with torch.inference_mode():
+        greedy = agent.q_values(obs).argmax(1).cpu().numpy()
+    return np.where(explore, random_actions, greedy)
 
 
 @torch.no_grad()
@@ -286,42 +253,24 @@ def gradient_step(learner: DQNLearner) -> tuple[Tensor, Tensor]:
 def train(cfg: DQNConfig, run: Run | None = None, learner: DQNLearner | None = None) -> DQNLearner:
     """Train as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build(cfg)
-    run = run or Run.silent()
-    n = cfg.num_envs
-    with run.progress(learner.step, cfg.total_steps):
-        while learner.step < cfg.total_steps and not run.stop_requested:
-            learner.iteration += 1
-            finished = EpisodeStats()
-            loss_sum, q_sum, updates = torch.zeros(()), torch.zeros(()), 0
-            for _ in range(max(1, cfg.log_every // n)):
-                if learner.step >= cfg.total_steps:
-                    break
-                _, episodes = act(learner)
-                finished.returns += episodes.returns
-                finished.lengths += episodes.lengths
-                step = learner.step
-                if crossed(step, n, cfg.target_update_interval):
-                    soft_update(learner.target_params, learner.optim.params, cfg.tau)
-                if (
-                    step > cfg.learning_starts
-                    and learner.replay.size >= warmup(cfg)
-                    and crossed(step, n, cfg.train_freq)
-                ):
-                    for _ in range(cfg.gradient_steps):
-                        loss, q = gradient_step(learner)
-                        loss_sum += loss.cpu()
-                        q_sum += q.cpu()
-                        updates += 1
-            stats = {"epsilon": epsilon(cfg, learner.step), "updates": float(learner.updates)}
-            if updates:
-                stats |= {"loss": float(loss_sum) / updates, "q_mean": float(q_sum) / updates}
-                if not np.isfinite(stats["loss"]) or not torch.isfinite(learner.optim.params).all():
-                    raise TrainingError(
-                        f"non-finite loss at step {learner.step}; lower learning_rate or use loss=huber"
-                    )
-            run.log(learner.step, stats, finished)
-            run.maybe_checkpoint(learner.step, lambda: checkpoint(learner))
-    run.finish(learner.step, lambda: checkpoint(learner))
+
+    def update() -> dict[str, Tensor]:
+        loss, q = gradient_step(learner)
+        return {"loss": loss.cpu(), "q_mean": q.cpu()}
+
+    def target_copy() -> None:  # FIXED TARGETS: every C env steps
+        if crossed(learner.step, cfg.num_envs, cfg.target_update_interval):
+            soft_update(learner.target_params, learner.optim.params, cfg.tau)
+
+    train_loop(
+        learner,
+        run or Run.silent(),
+        lambda obs: explore(learner, obs),
+        update,
+        lambda: checkpoint(learner),
+        after_step=target_copy,
+        extra_stats=lambda: {"epsilon": epsilon(cfg, learner.step)},
+    )
     return learner
 
 
@@ -330,59 +279,15 @@ def checkpoint(learner: DQNLearner) -> tuple[dict[str, Tensor], dict[str, Any]]:
     tensors = {f"agent.{k}": v for k, v in learner.agent.net.state_dict().items()}
     tensors["target.params"] = learner.target_params
     tensors |= learner.optim.state_dict("optim")
-    rng_tensors, rng_meta = rng_state(learner.generator)
-    tensors |= rng_tensors
-    replay_meta = None
-    if learner.cfg.save_replay:
-        replay_tensors, replay_meta = learner.replay.state_dict("replay")
-        tensors |= replay_tensors
-    meta = {
-        "algo": ALGO,
-        "config": dataclasses.asdict(learner.cfg),
-        "step": learner.step,
-        "iteration": learner.iteration,
-        "updates": learner.updates,
-        "env_state": learner.envs.state(),
-        "rng": rng_meta,
-        "explore_rng": learner.rng.bit_generator.state,
-        "replay": replay_meta,
-    }
-    return tensors, meta
-
-
-def _load_net(net: MLP, tensors: dict[str, Tensor]) -> None:
-    own = {k[len("agent.") :]: v for k, v in tensors.items() if k.startswith("agent.")}
-    with torch.no_grad():
-        for name, param in net.state_dict().items():
-            if name not in own or own[name].shape != param.shape:
-                raise UsageError(
-                    f"checkpoint does not match this Q-network at '{name}'; "
-                    "load it with the config it was trained with"
-                )
-            param.copy_(own[name])
+    return checkpoint_common(learner, ALGO, tensors)
 
 
 def restore(learner: DQNLearner, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
     """Put a freshly built learner into the saved state; the replay buffer too if it was saved."""
-    _load_net(learner.agent.net, tensors)
+    load_weights(learner.agent.net, tensors, "agent")
     learner.target_params.copy_(tensors["target.params"])
     learner.optim.load_state_dict(tensors, "optim")
-    restore_rng(learner.generator, tensors, meta["rng"])
-    learner.rng.bit_generator.state = meta["explore_rng"]
-    learner.step, learner.iteration = int(meta["step"]), int(meta["iteration"])
-    learner.updates = int(meta["updates"])
-    learner.obs = learner.envs.restore(meta["env_state"])
-    if meta.get("replay") is not None:
-        learner.replay.load_state_dict(tensors, "replay", meta["replay"])
-    else:
-        warnings.warn(
-            ResumeWarning(
-                "this checkpoint has no replay buffer (train with --save-replay for an exact resume): "
-                f"training goes on once {warmup(learner.cfg):,} new "
-                "transitions are stored, and will not match an uninterrupted run"
-            ),
-            stacklevel=2,
-        )
+    restore_common(learner, tensors, meta)
 
 
 def load_agent(cfg: DQNConfig, tensors: dict[str, Tensor]) -> QAgent:
@@ -391,7 +296,7 @@ def load_agent(cfg: DQNConfig, tensors: dict[str, Tensor]) -> QAgent:
         agent = build_agent(cfg, env.observation_space, env.action_space)
     finally:
         env.close()
-    _load_net(agent.net, tensors)
+    load_weights(agent.net, tensors, "agent")
     return agent
 
 

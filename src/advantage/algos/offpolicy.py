@@ -1,0 +1,214 @@
+"""What the replay-buffer methods share: config fields, acting into the buffer, the loop, checkpoints.
+
+DQN, SAC, TD3 and DDPG alternate the same two phases, and differ only in how they explore
+and what one gradient step does::
+
+    for step = 1, 2, ...
+        a ← uniformly random if step ≤ learning_starts else explore(s)       # ACT
+        s', r ← env(a); D ← D ∪ {(s, a, r, s'_final, terminated, truncated)}  # STORE
+        after_step()                                    # e.g. DQN's target copy every C steps
+        every train_freq steps, once D holds enough:   gradient_steps × update()
+
+Every counter (``train_freq``, ``learning_starts``, target intervals, schedules) counts
+environment transitions summed over the parallel envs, like ``total_steps``. Each
+algorithm's learner is a dataclass with at least ``cfg, agent, replay, envs, obs, rng``
+(exploration and minibatches), ``generator``, ``step, iteration, updates``; its agent has
+``to_env(actions)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import Tensor
+
+from advantage.envs.vec import EpisodeStats
+from advantage.errors import ResumeWarning, TrainingError, UsageError
+from advantage.run.checkpoint import restore_rng, rng_state
+from advantage.run.config import RunConfig, hp
+from advantage.run.run import Run
+
+
+@dataclass
+class OffPolicyConfig(RunConfig):
+    """The fields every replay-buffer method has (defaults: Stable-Baselines3's SAC/TD3)."""
+
+    num_envs: int = hp(1, "parallel envs; each of their steps adds one transition")
+    buffer_size: int = hp(1_000_000, "replay capacity in transitions (checked against free memory)")
+    learning_starts: int = hp(100, "uniformly random actions, and no training, for this many steps")
+    batch_size: int = hp(256, "transitions per gradient step")
+    learning_rate: float = hp(3e-4, "Adam step size")
+    gamma: float = hp(0.99, "γ: discount")
+    train_freq: int = hp(1, "env steps between training phases")
+    gradient_steps: int = hp(1, "gradient steps in each training phase")
+    tau: float = hp(0.005, "target update w⁻ ← τ w + (1 − τ) w⁻; 1 copies (hard update)")
+    save_replay: bool = hp(False, "put the replay buffer in checkpoints, for an exact resume")
+    log_every: int = hp(1000, "environment steps between progress.csv rows")
+
+    def check_common(self) -> None:
+        self.require_positive("total_steps", "num_envs", "buffer_size", "batch_size", "learning_rate")
+        self.require_positive("train_freq", "gradient_steps", "log_every")
+        if self.learning_starts < 0:
+            raise UsageError(f"learning_starts must be 0 or more, got {self.learning_starts}")
+        if not 0 <= self.gamma <= 1:
+            raise UsageError(f"gamma must lie in [0, 1], got {self.gamma}")
+        if not 0 < self.tau <= 1:
+            raise UsageError(f"tau must lie in (0, 1], got {self.tau}")
+
+
+def soft_update(target: Tensor, online: Tensor, tau: float) -> None:
+    """w⁻ ← τ w + (1 − τ) w⁻ (Lillicrap et al. 2015); τ = 1 is the hard copy of Mnih et al. 2015."""
+    if tau == 1.0:
+        target.copy_(online)
+    else:
+        target.lerp_(online, tau)
+
+
+def warmup(cfg: OffPolicyConfig) -> int:
+    """Transitions the buffer must hold before training, also after a resume that did not restore it."""
+    return max(cfg.batch_size, min(cfg.learning_starts, cfg.buffer_size))
+
+
+def crossed(step: int, n: int, every: int) -> bool:
+    """Whether the last ``n`` steps, ending at ``step``, passed a multiple of ``every``."""
+    return step // every != (step - n) // every
+
+
+def random_actions(space: gym.Space, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Uniform actions for the warm-up: Discrete indices, or Box actions on the [−1, 1] scale
+    the agents store (``agent.to_env`` maps them to the env's bounds)."""
+    if isinstance(space, gym.spaces.Discrete):
+        return rng.integers(0, int(space.n), n)
+    return rng.uniform(-1.0, 1.0, (n, *space.shape)).astype(np.float32)
+
+
+def act_and_store(learner: Any, explore: Callable[[np.ndarray], np.ndarray]) -> EpisodeStats:
+    """ACT and STORE: one step of every env; returns the episodes that finished.
+
+    ``explore(obs)`` gives the actions as stored (after ``learning_starts``); the env gets
+    ``learner.agent.to_env`` of them. The stored next observation of an ended episode is its
+    real last one, so a time limit bootstraps from it and only a termination cuts the return.
+    """
+    cfg, obs = learner.cfg, learner.obs
+    if learner.step < cfg.learning_starts:
+        actions = random_actions(learner.envs.single_action_space, cfg.num_envs, learner.rng)
+    else:
+        actions = explore(obs)
+    next_obs, rewards, terminated, truncated, final_obs, episodes = learner.envs.step(
+        learner.agent.to_env(actions)
+    )
+    real_next = next_obs
+    if final_obs is not None:
+        ended = (terminated | truncated).reshape(-1, *[1] * (obs.ndim - 1))
+        real_next = np.where(ended, final_obs, next_obs)
+    learner.replay.add(obs, actions, rewards, real_next, terminated, truncated)
+    learner.obs = next_obs
+    learner.step += cfg.num_envs
+    return episodes
+
+
+def train_loop(
+    learner: Any,
+    run: Run,
+    explore: Callable[[np.ndarray], np.ndarray],
+    update: Callable[[], dict[str, Tensor]],
+    checkpoint: Callable[[], tuple[dict[str, Tensor], dict[str, Any]]],
+    after_step: Callable[[], None] | None = None,
+    extra_stats: Callable[[], dict[str, float]] | None = None,
+) -> None:
+    """The loop of the module docstring; logs every ``log_every`` steps and checkpoints there."""
+    cfg, n = learner.cfg, learner.cfg.num_envs
+    with run.progress(learner.step, cfg.total_steps):
+        while learner.step < cfg.total_steps and not run.stop_requested:
+            learner.iteration += 1
+            finished = EpisodeStats()
+            sums: dict[str, Tensor] = {}
+            updates = 0
+            for _ in range(max(1, cfg.log_every // n)):
+                if learner.step >= cfg.total_steps:
+                    break
+                episodes = act_and_store(learner, explore)
+                finished.returns += episodes.returns
+                finished.lengths += episodes.lengths
+                if after_step is not None:
+                    after_step()
+                ready = learner.step > cfg.learning_starts and learner.replay.size >= warmup(cfg)
+                if ready and crossed(learner.step, n, cfg.train_freq):
+                    for _ in range(cfg.gradient_steps):
+                        for key, value in update().items():
+                            sums[key] = sums[key] + value if key in sums else value
+                        learner.updates += 1
+                        updates += 1
+            stats = {key: float(value) / updates for key, value in sums.items()}
+            if not all(math.isfinite(v) for v in stats.values()):
+                raise TrainingError(
+                    f"non-finite loss at step {learner.step}; lower learning_rate, or turn on norm_obs"
+                )
+            stats |= (extra_stats() if extra_stats is not None else {}) | {"updates": float(learner.updates)}
+            run.log(learner.step, stats, finished)
+            run.maybe_checkpoint(learner.step, checkpoint)
+    run.finish(learner.step, checkpoint)
+
+
+def checkpoint_common(learner: Any, algo: str, tensors: dict[str, Tensor]) -> tuple[dict, dict]:
+    """Add what every off-policy learner saves to the algorithm's own ``tensors``: RNGs,
+    counters, env state, and the replay buffer if ``save_replay``."""
+    rng_tensors, rng_meta = rng_state(learner.generator)
+    tensors = tensors | rng_tensors
+    replay_meta = None
+    if learner.cfg.save_replay:
+        replay_tensors, replay_meta = learner.replay.state_dict("replay")
+        tensors |= replay_tensors
+    meta = {
+        "algo": algo,
+        "config": dataclasses.asdict(learner.cfg),
+        "step": learner.step,
+        "iteration": learner.iteration,
+        "updates": learner.updates,
+        "env_state": learner.envs.state(),
+        "rng": rng_meta,
+        "explore_rng": learner.rng.bit_generator.state,
+        "replay": replay_meta,
+    }
+    return tensors, meta
+
+
+def restore_common(learner: Any, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
+    """The counterpart of :func:`checkpoint_common`; warns (ResumeWarning) without a replay."""
+    restore_rng(learner.generator, tensors, meta["rng"])
+    learner.rng.bit_generator.state = meta["explore_rng"]
+    learner.step, learner.iteration = int(meta["step"]), int(meta["iteration"])
+    learner.updates = int(meta["updates"])
+    learner.obs = learner.envs.restore(meta["env_state"])
+    if meta.get("replay") is not None:
+        learner.replay.load_state_dict(tensors, "replay", meta["replay"])
+    else:
+        warnings.warn(
+            ResumeWarning(
+                "this checkpoint has no replay buffer (train with --save-replay for an exact resume): "
+                f"training goes on once {warmup(learner.cfg):,} new transitions are stored, and will "
+                "not match an uninterrupted run"
+            ),
+            stacklevel=3,
+        )
+
+
+def load_weights(module: torch.nn.Module, tensors: dict[str, Tensor], prefix: str) -> None:
+    """Copy ``prefix.*`` tensors of a checkpoint into ``module``; UsageError on any mismatch."""
+    own = {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+    with torch.no_grad():
+        for name, param in module.state_dict().items():
+            if name not in own or own[name].shape != param.shape:
+                raise UsageError(
+                    f"checkpoint does not match this network at '{prefix}.{name}'; "
+                    "load it with the config it was trained with"
+                )
+            param.copy_(own[name])
