@@ -8,7 +8,7 @@
 Underneath, each algorithm is a plain function: ``advantage.algos.ppo.train(config)``.
 """
 
-from advantage.api import A2C, A3C, DQN, NPG, PPO, REINFORCE, TRPO, QLearning
+from advantage.api import A2C, A3C, DQN, NPG, PPO, REINFORCE, SAC, TRPO, QLearning
 from advantage.errors import TrainingError, UsageError
 
 __version__ = "0.1.0"
@@ -20,6 +20,7 @@ __all__ = [
     "PPO",
     "QLearning",
     "REINFORCE",
+    "SAC",
     "TRPO",
     "TrainingError",
     "UsageError",

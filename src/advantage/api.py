@@ -109,6 +109,12 @@ class DQN(Model):
     algo = "dqn"
 
 
+class SAC(Model):
+    """Soft actor-critic (``advantage.algos.sac``)."""
+
+    algo = "sac"
+
+
 class REINFORCE(Model):
     """Monte-Carlo policy gradient (``advantage.algos.reinforce``)."""
 

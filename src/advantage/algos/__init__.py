@@ -25,6 +25,7 @@ ALGOS = {
     ),
     "a2c": ("advantage.algos.a2c", "Advantage actor-critic, synchronous n-step (or GAE) over vector envs"),
     "a3c": ("advantage.algos.a3c", "Asynchronous advantage actor-critic: Hogwild workers, shared RMSprop"),
+    "sac": ("advantage.algos.sac", "Soft actor-critic: twin Q, squashed Gaussian, tuned temperature"),
     "npg": ("advantage.algos.npg", "Natural policy gradient: Fisher-vector products, conjugate gradient"),
     "trpo": ("advantage.algos.trpo", "Trust Region Policy Optimization: natural step + KL line search"),
 }

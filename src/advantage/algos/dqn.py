@@ -129,8 +129,7 @@ class QAgent:
 def build_agent(cfg: DQNConfig, observation_space: gym.Space, action_space: gym.Space) -> QAgent:
     if not isinstance(action_space, gym.spaces.Discrete):
         raise UsageError(
-            f"dqn needs Discrete actions; {cfg.env} has {action_space}. "
-            "For continuous actions use a policy-gradient method such as ppo"
+            f"dqn needs Discrete actions; {cfg.env} has {action_space}. For continuous actions use sac or ppo"
         )
     if not isinstance(observation_space, gym.spaces.Box):
         hint = (

@@ -112,17 +112,21 @@ class MLP(nn.Module):
         inputs.append(h)
         return torch.baddbmm(b_out, h, w_out), inputs
 
-    def backward(self, inputs: list[Tensor], d_out: Tensor, need_input_grad: bool = False) -> Tensor | None:
+    def backward(
+        self, inputs: list[Tensor], d_out: Tensor, need_input_grad: bool = False, param_grads: bool = True
+    ) -> Tensor | None:
         """Accumulate ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[K, B, out]``.
 
-        With ``need_input_grad`` also returns ∂L/∂x ``[K, B, D]`` (e.g. ∂Q/∂a for an actor).
+        With ``need_input_grad`` also returns ∂L/∂x ``[K, B, D]`` (e.g. ∂Q/∂a for an actor);
+        ``param_grads=False`` then skips the parameters (a critic seen from the actor's loss).
         """
         d = d_out
         for layer in range(len(self._layers) - 1, -1, -1):
             w, b = self._layers[layer]
             h_in = inputs[layer]
-            w.grad.baddbmm_(h_in.transpose(1, 2), d)
-            b.grad.add_(d.sum(1, keepdim=True))
+            if param_grads:
+                w.grad.baddbmm_(h_in.transpose(1, 2), d)
+                b.grad.add_(d.sum(1, keepdim=True))
             if layer > 0:
                 d = self.activation_grad(torch.bmm(d, w.transpose(1, 2)), h_in)
             elif need_input_grad:

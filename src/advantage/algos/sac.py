@@ -1,0 +1,334 @@
+"""Soft actor-critic (SAC; Haarnoja et al. 2018, arXiv:1801.01290 and arXiv:1812.05905, Algorithm 1).
+
+Maximum-entropy RL: maximize E[Σ_t r_t + α H(π(·|s_t))]. Twin soft Q-functions Q_φ1, Q_φ2
+with Polyak-averaged targets, a tanh-squashed Gaussian actor, and the temperature α tuned
+so that the policy's entropy stays near a target (−dim A). One gradient step::
+
+    (s, a, r, s', d) ~ D
+    α ← α − λ ∇_α E[−α (log π(ã|s) + H̄)],         ã ~ π(·|s)             # TEMPERATURE (eq. 18)
+    y = r + γ (1 − d) (min_k Q_φ̄k(s', ã') − α log π(ã'|s')),   ã' ~ π(·|s')
+    φ_k ← φ_k − λ ∇ ½ E[(Q_φk(s, a) − y)²]                               # CRITICS (eq. 5)
+    θ ← θ − λ ∇_θ E[α log π(ã|s) − min_k Q_φk(s, ã)]                     # ACTOR (eq. 7, reparameterized)
+    φ̄_k ← τ φ_k + (1 − τ) φ̄_k   every target_update_interval steps       # TARGETS
+
+in Stable-Baselines3's order (temperature, critics, then the actor on the updated critics),
+so that runs compare one-to-one. Both critics are the two towers of one stacked MLP; every
+gradient is back-propagated by hand (``nets/mlp.py``, ``nets/squashed_gaussian.py``).
+Actions are stored on [−1, 1] and mapped affinely to the env's bounds when sent.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from advantage.algos.offpolicy import (
+    OffPolicyConfig,
+    checkpoint_common,
+    load_weights,
+    restore_common,
+    soft_update,
+    train_loop,
+)
+from advantage.core.normalize import ObsNormalizer
+from advantage.core.optim import FlatOptimizer, flat_parameters
+from advantage.core.replay import ReplayBuffer
+from advantage.envs.make import env_factory
+from advantage.envs.vec import VecEnv
+from advantage.errors import UsageError
+from advantage.nets import squashed_gaussian
+from advantage.nets.device import configure_torch, resolve_device
+from advantage.nets.mlp import MLP
+from advantage.run.config import hp
+from advantage.run.run import Run
+
+ALGO = "sac"
+
+
+@dataclass
+class SACConfig(OffPolicyConfig):
+    """SAC hyperparameters. Defaults are Stable-Baselines3's (from Haarnoja et al. 2018)."""
+
+    env: str = hp("Pendulum-v1", "Gymnasium id with Box actions, or package.module:ClassName")
+    hidden_sizes: tuple[int, ...] = hp((256, 256), "hidden layer widths of the actor and of each critic")
+    alpha: float | None = hp(None, "fixed temperature α; None tunes α toward target_entropy")
+    alpha_init: float = hp(1.0, "α at the start when it is tuned")
+    target_entropy: float | None = hp(None, "H̄ of the temperature loss; None means −dim(A)")
+    target_update_interval: int = hp(1, "gradient steps between Polyak updates of the target critics")
+    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
+
+    def __post_init__(self) -> None:
+        self.check_common()
+        self.require_positive("target_update_interval", "alpha_init")
+        if self.alpha is not None and self.alpha < 0:
+            raise UsageError(f"alpha must be 0 or more (or None to tune it), got {self.alpha}")
+
+
+# ---------------------------------------------------------------------------- the agent
+@dataclass
+class SACAgent:
+    """The actor (mean and log σ of u, a = tanh u), the observation normalizer, the action bounds."""
+
+    actor: MLP
+    obs_norm: ObsNormalizer | None
+    obs_shape: tuple[int, ...]
+    low: np.ndarray
+    high: np.ndarray
+    device: torch.device
+
+    def observe(self, obs: np.ndarray | Tensor) -> Tensor:
+        """Raw observations → the networks' input (normalized with the current, frozen statistics)."""
+        x = torch.as_tensor(np.asarray(obs) if not isinstance(obs, Tensor) else obs, device=self.device)
+        x = x.float()
+        if self.obs_norm is not None:
+            stats = self.obs_norm.stats
+            mean = torch.as_tensor(stats.mean, dtype=torch.float32, device=self.device)
+            std = torch.as_tensor(
+                np.sqrt(stats.var + self.obs_norm.eps), dtype=torch.float32, device=self.device
+            )
+            x = ((x - mean) / std).clamp(-self.obs_norm.clip, self.obs_norm.clip)
+        return x
+
+    def policy(self, x: Tensor, generator: torch.Generator | None, deterministic: bool = False):
+        out = self.actor.tower(0, x)
+        mean, log_std = out.chunk(2, dim=-1)
+        return squashed_gaussian.sample(mean, log_std, generator, deterministic)
+
+    def to_env(self, actions: np.ndarray) -> np.ndarray:
+        """[−1, 1] → [low, high], affinely, in the action space's dtype."""
+        scaled = self.low + (np.asarray(actions, dtype=self.low.dtype) + 1) * 0.5 * (self.high - self.low)
+        return scaled.astype(self.low.dtype, copy=False)
+
+    @torch.inference_mode()
+    def predict(self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None):
+        """Env actions for a batch ``[B, *obs_shape]`` or one observation; deterministic: tanh(μ)."""
+        obs = np.asarray(obs)
+        single = obs.shape == self.obs_shape
+        batch = obs[None] if single else obs
+        actions = self.policy(self.observe(batch), generator, deterministic).action.cpu().numpy()
+        out = self.to_env(actions)
+        return out[0] if single else out
+
+
+def continuous_spaces(algo: str, env: str, observation_space: gym.Space, action_space: gym.Space) -> None:
+    """UsageError unless observations are a Box and actions a bounded Box."""
+    if not isinstance(action_space, gym.spaces.Box):
+        raise UsageError(
+            f"{algo} needs Box (continuous) actions; {env} has {action_space}. "
+            "For Discrete actions use dqn or ppo"
+        )
+    if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
+        raise UsageError(
+            f"{algo} squashes actions into the env's bounds, but {env}'s are unbounded "
+            f"({action_space}); wrap the env to give its actions finite bounds"
+        )
+    if not isinstance(observation_space, gym.spaces.Box):
+        raise UsageError(f"{algo} needs Box observations; {env} has {observation_space}")
+
+
+def build_agent(cfg: SACConfig, observation_space: gym.Space, action_space: gym.Space) -> SACAgent:
+    continuous_spaces(ALGO, cfg.env, observation_space, action_space)
+    torch.manual_seed(cfg.seed)
+    obs_dim, act_dim = int(np.prod(observation_space.shape)), int(np.prod(action_space.shape))
+    actor = MLP([obs_dim, *cfg.hidden_sizes, 2 * act_dim], activation="relu")
+    device = resolve_device(cfg.device, sum(p.numel() for p in actor.parameters()))
+    actor.to(device)
+    obs_norm = ObsNormalizer(observation_space.shape) if cfg.norm_obs else None
+    # in the space's own dtype: the env state in checkpoints replays exactly these actions
+    low, high = (np.asarray(b, dtype=action_space.dtype) for b in (action_space.low, action_space.high))
+    return SACAgent(actor, obs_norm, tuple(observation_space.shape), low, high, device)
+
+
+# ------------------------------------------------------------------------- the learner
+@dataclass
+class SACLearner:
+    cfg: SACConfig
+    agent: SACAgent
+    critic: MLP  # two towers: Q_φ1, Q_φ2 of (s, a)
+    critic_target: MLP
+    target_params: Tensor
+    actor_optim: FlatOptimizer
+    critic_optim: FlatOptimizer
+    alpha_optim: FlatOptimizer | None  # over log α, when α is tuned
+    log_alpha: nn.Parameter
+    target_entropy: float
+    replay: ReplayBuffer
+    envs: VecEnv
+    obs: np.ndarray
+    rng: np.random.Generator
+    generator: torch.Generator
+    step: int = 0
+    iteration: int = 0
+    updates: int = 0
+
+
+def build(cfg: SACConfig) -> SACLearner:
+    configure_torch(cfg.torch_threads)
+    envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
+    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    try:
+        agent = build_agent(cfg, obs_space, act_space)
+        replay = ReplayBuffer(
+            cfg.buffer_size, obs_space.shape, obs_space.dtype, act_space.shape, np.float32, agent.device
+        )
+    except UsageError:
+        envs.close()
+        raise
+    obs_dim, act_dim = int(np.prod(obs_space.shape)), int(np.prod(act_space.shape))
+    sizes = [obs_dim + act_dim, *cfg.hidden_sizes, 1]
+    critic = MLP(sizes, towers=2, activation="relu").to(agent.device)
+    critic_target = MLP(sizes, towers=2, activation="relu").to(agent.device).requires_grad_(False)
+    actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
+    critic_optim = FlatOptimizer(critic, cfg.learning_rate)
+    target_params = flat_parameters(critic_target)
+    target_params.copy_(critic_optim.params)
+    temperature = nn.ParameterList(
+        [nn.Parameter(torch.full((1,), math.log(cfg.alpha_init), device=agent.device))]
+    )
+    alpha_optim = FlatOptimizer(temperature, cfg.learning_rate) if cfg.alpha is None else None
+    target_entropy = float(-act_dim if cfg.target_entropy is None else cfg.target_entropy)
+    obs = envs.reset()
+    if agent.obs_norm is not None:
+        agent.obs_norm.stats.update(obs)
+    return SACLearner(
+        cfg, agent, critic, critic_target, target_params, actor_optim, critic_optim, alpha_optim,
+        temperature[0], target_entropy, replay, envs, obs, np.random.default_rng(cfg.seed),
+        torch.Generator(device=agent.device).manual_seed(cfg.seed),
+    )  # fmt: skip
+
+
+def critic_targets(
+    rewards: Tensor, terminated: Tensor, q_next: Tensor, log_prob_next: Tensor, alpha: float, gamma: float
+) -> Tensor:
+    """y = r + γ (1 − terminated) (min_k Q̄_k(s', ã') − α log π(ã'|s')); ``q_next`` is ``[K, B]``."""
+    return rewards + gamma * (1.0 - terminated) * (q_next.min(0).values - alpha * log_prob_next)
+
+
+@torch.no_grad()
+def gradient_step(learner: SACLearner) -> dict[str, Tensor]:
+    cfg, agent, critic = learner.cfg, learner.agent, learner.critic
+    batch = learner.replay.sample(cfg.batch_size, learner.rng)
+    obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
+    n = obs.shape[0]
+
+    # the actor's sample on s, kept for its own update at the end
+    out, actor_inputs = agent.actor.forward_keep(obs)
+    mean, log_std = out[0].chunk(2, dim=-1)
+    pi = squashed_gaussian.sample(mean, log_std, learner.generator)
+
+    # TEMPERATURE: ∂/∂log α of −log α · (log π + H̄), averaged
+    alpha = float(learner.log_alpha.exp()) if cfg.alpha is None else cfg.alpha
+    stats = {}
+    if learner.alpha_optim is not None:
+        learner.alpha_optim.zero_grad()
+        learner.log_alpha.grad.fill_(-float((pi.log_prob + learner.target_entropy).mean()))
+        learner.alpha_optim.step()
+        stats["alpha"] = torch.tensor(alpha)
+
+    # CRITICS
+    nxt = agent.policy(next_obs, learner.generator)
+    q_next = learner.critic_target(torch.cat([next_obs, nxt.action], -1))[:, :, 0]
+    y = critic_targets(batch.rewards, batch.terminated, q_next, nxt.log_prob, alpha, cfg.gamma)
+    q, critic_inputs = critic.forward_keep(torch.cat([obs, batch.actions], -1))
+    error = q[:, :, 0] - y  # [2, B]
+    learner.critic_optim.zero_grad()
+    critic.backward(critic_inputs, (error / n).unsqueeze(-1))  # ∂/∂q of ½ Σ_k mean(error_k²)
+    learner.critic_optim.step()
+
+    # ACTOR: E[α log π(ã|s) − min_k Q_k(s, ã)], through ã into the (updated) critics
+    q_pi, pi_inputs = critic.forward_keep(torch.cat([obs, pi.action], -1))
+    q_pi = q_pi[:, :, 0]
+    lower = q_pi.argmin(0)  # which critic is the minimum, per sample
+    d_q = torch.zeros_like(q_pi).scatter_(0, lower.unsqueeze(0), -1.0 / n)
+    d_input = critic.backward(pi_inputs, d_q.unsqueeze(-1), need_input_grad=True, param_grads=False)
+    d_action = d_input.sum(0)[:, obs.shape[1] :]
+    d_mean, d_log_std = squashed_gaussian.backward(pi, d_action, alpha / n)
+    learner.actor_optim.zero_grad()
+    agent.actor.backward(actor_inputs, torch.cat([d_mean, d_log_std], -1).unsqueeze(0))
+    learner.actor_optim.step()
+
+    # TARGETS
+    if (learner.updates + 1) % cfg.target_update_interval == 0:
+        soft_update(learner.target_params, learner.critic_optim.params, cfg.tau)
+
+    actor_loss = (alpha * pi.log_prob - q_pi.min(0).values).mean()
+    return stats | {
+        "critic_loss": 0.5 * error.square().mean(1).sum(),
+        "actor_loss": actor_loss,
+        "entropy": -pi.log_prob.mean(),
+        "q_mean": q.mean(),
+    }
+
+
+def train(cfg: SACConfig, run: Run | None = None, learner: SACLearner | None = None) -> SACLearner:
+    """Train as configured; continues ``learner`` (a resumed run) if given."""
+    learner = learner or build(cfg)
+    agent = learner.agent
+
+    def explore(obs: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            return agent.policy(agent.observe(obs), learner.generator).action.cpu().numpy()
+
+    def observe_stats() -> None:
+        if agent.obs_norm is not None:
+            agent.obs_norm.stats.update(learner.obs)
+
+    train_loop(
+        learner,
+        run or Run.silent(),
+        explore,
+        lambda: {k: v.cpu() for k, v in gradient_step(learner).items()},
+        lambda: checkpoint(learner),
+        after_step=observe_stats,
+    )
+    return learner
+
+
+# --------------------------------------------------------------------------- checkpoints
+def checkpoint(learner: SACLearner) -> tuple[dict[str, Tensor], dict[str, Any]]:
+    tensors = {f"actor.{k}": v for k, v in learner.agent.actor.state_dict().items()}
+    tensors |= {f"critic.{k}": v for k, v in learner.critic.state_dict().items()}
+    tensors["critic_target.params"] = learner.target_params
+    tensors["log_alpha"] = learner.log_alpha.detach()
+    tensors |= learner.actor_optim.state_dict("actor_optim") | learner.critic_optim.state_dict("critic_optim")
+    if learner.alpha_optim is not None:
+        tensors |= learner.alpha_optim.state_dict("alpha_optim")
+    if learner.agent.obs_norm is not None:
+        tensors |= learner.agent.obs_norm.stats.state_dict("obs_norm")
+    return checkpoint_common(learner, ALGO, tensors)
+
+
+def restore(learner: SACLearner, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
+    load_weights(learner.agent.actor, tensors, "actor")
+    load_weights(learner.critic, tensors, "critic")
+    learner.target_params.copy_(tensors["critic_target.params"])
+    with torch.no_grad():
+        learner.log_alpha.copy_(tensors["log_alpha"])
+    learner.actor_optim.load_state_dict(tensors, "actor_optim")
+    learner.critic_optim.load_state_dict(tensors, "critic_optim")
+    if learner.alpha_optim is not None:
+        learner.alpha_optim.load_state_dict(tensors, "alpha_optim")
+    if learner.agent.obs_norm is not None:
+        learner.agent.obs_norm.stats.load_state_dict(tensors, "obs_norm")
+    restore_common(learner, tensors, meta)
+
+
+def load_agent(cfg: SACConfig, tensors: dict[str, Tensor]) -> SACAgent:
+    env = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)()
+    try:
+        agent = build_agent(cfg, env.observation_space, env.action_space)
+    finally:
+        env.close()
+    load_weights(agent.actor, tensors, "actor")
+    if agent.obs_norm is not None:
+        agent.obs_norm.stats.load_state_dict(tensors, "obs_norm")
+    return agent
+
+
+Config = SACConfig

@@ -1,0 +1,78 @@
+"""The tanh-squashed diagonal Gaussian policy of SAC (Haarnoja et al. 2018, appendix C).
+
+u ~ N(μ, σ²) by reparameterization u = μ + σ ε, ε ~ N(0, I), and a = tanh(u) ∈ (−1, 1)^A. By
+the change of variables (eq. 21 of the paper)
+
+    log π(a|s) = Σ_i [ log N(u_i; μ_i, σ_i) − log(1 − tanh² u_i) ],
+
+with log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u)) evaluated in that stable form (no
+ε inside the log, as in the approximate 1 − a² + 1e-6 form). log σ is clamped to
+[LOG_STD_MIN, LOG_STD_MAX] (gradient 0 outside). The actions live on [−1, 1]; the agent
+maps them affinely to the env's bounds, which shifts log π by a constant only.
+
+:func:`backward` gives ∂L/∂(μ, log σ) for a loss L(a, log π) in closed form, so the actor's
+update back-propagates by hand like every other network here; ``tests/nets/test_squashed_gaussian.py``
+checks both the density (against a numerical change of variables) and the gradients
+(against autograd).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+from torch.nn import functional as F
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+
+
+@dataclass
+class Sample:
+    """One reparameterized draw with what :func:`backward` needs: all ``[B, A]`` but ``log_prob``."""
+
+    action: Tensor  # a = tanh(u)
+    log_prob: Tensor  # log π(a|s), [B]
+    noise: Tensor  # ε
+    std: Tensor  # σ (after the clamp of log σ)
+    in_range: Tensor  # whether log σ was inside the clamp (else its gradient is 0)
+
+
+def log_one_minus_tanh_sq(u: Tensor) -> Tensor:
+    """log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u)), exact and finite for every u."""
+    return 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
+
+
+def sample(
+    mean: Tensor, log_std: Tensor, generator: torch.Generator | None, deterministic: bool = False
+) -> Sample:
+    """a = tanh(μ + σ ε) and its log-density; ``deterministic`` takes ε = 0 (the mode of u)."""
+    in_range = (log_std >= LOG_STD_MIN) & (log_std <= LOG_STD_MAX)
+    log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+    std = log_std.exp()
+    if deterministic:
+        noise = torch.zeros_like(mean)
+    else:
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+    u = mean + std * noise
+    log_prob = (-0.5 * noise.square() - log_std - HALF_LOG_2PI - log_one_minus_tanh_sq(u)).sum(-1)
+    return Sample(torch.tanh(u), log_prob, noise, std, in_range)
+
+
+def backward(s: Sample, d_action: Tensor, d_log_prob: Tensor) -> tuple[Tensor, Tensor]:
+    """(∂L/∂μ, ∂L/∂log σ) from ∂L/∂a ``[B, A]`` and ∂L/∂log π ``[B]`` (or a scalar).
+
+    With ε held fixed: ∂a/∂μ = 1 − a², ∂a/∂log σ = (1 − a²) σ ε; ∂log π/∂μ = 2a (only
+    through the squashing term), ∂log π/∂log σ = −1 + 2a σ ε.
+    """
+    a = s.action
+    d_log_prob = torch.as_tensor(d_log_prob, dtype=a.dtype, device=a.device)
+    if d_log_prob.dim() == 1:
+        d_log_prob = d_log_prob.unsqueeze(-1)
+    d_u = d_action * (1.0 - a.square()) + d_log_prob * 2.0 * a  # ∂L/∂u
+    sigma_eps = s.std * s.noise
+    d_mean = d_u
+    d_log_std = (d_u * sigma_eps - d_log_prob) * s.in_range
+    return d_mean, d_log_std

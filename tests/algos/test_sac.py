@@ -1,0 +1,130 @@
+"""SAC: targets with a known answer, one gradient step against autograd + torch's Adam,
+acting within the env's bounds, a smoke run, learning Pendulum (slow), and bad input."""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from advantage import SAC
+from advantage.algos import sac
+from advantage.envs.make import env_factory
+from advantage.nets import squashed_gaussian
+from advantage.run.cli import main
+from advantage.run.evaluate import evaluate
+
+SMALL = {"hidden_sizes": (32, 32), "batch_size": 64, "eval_episodes": 0}
+
+
+def test_critic_targets_known_answer():
+    rewards = torch.tensor([1.0, -1.0])
+    terminated = torch.tensor([0.0, 1.0])
+    q_next = torch.tensor([[2.0, 5.0], [3.0, 4.0]])  # [K=2, B=2]: the min is 2 and 4
+    log_prob = torch.tensor([-1.0, 0.5])
+    y = sac.critic_targets(rewards, terminated, q_next, log_prob, alpha=0.1, gamma=0.9)
+    torch.testing.assert_close(y, torch.tensor([1 + 0.9 * (2.0 + 0.1), -1.0]))
+
+
+@pytest.mark.parametrize("tuned", [True, False])
+def test_gradient_step_is_adam_on_the_autograd_losses(tuned):
+    cfg = sac.SACConfig(total_steps=300, learning_starts=1000, alpha=None if tuned else 0.2, **SMALL)
+    learner = sac.train(cfg)  # random actions only: fills the buffer, no update yet
+    assert learner.updates == 0 and learner.replay.size == 300
+    actor, critic = copy.deepcopy(learner.agent.actor), copy.deepcopy(learner.critic)
+    for p in (*actor.parameters(), *critic.parameters()):
+        p.data = p.data.clone()
+        p.grad = None
+        p.requires_grad_(True)
+    actor_adam = torch.optim.Adam(actor.parameters(), lr=cfg.learning_rate, fused=True)
+    critic_adam = torch.optim.Adam(critic.parameters(), lr=cfg.learning_rate, fused=True)
+    rng_state = copy.deepcopy(learner.rng.bit_generator.state)
+    gen_state = learner.generator.get_state()
+    b = learner.replay.sample(cfg.batch_size, learner.rng)
+    learner.rng.bit_generator.state = rng_state
+    generator = torch.Generator().set_state(gen_state)
+
+    alpha = 1.0 if tuned else 0.2
+    mean, log_std = actor.tower(0, b.obs).chunk(2, -1)
+    pi = squashed_gaussian.sample(mean, log_std, generator)
+    alpha_grad = -(pi.log_prob.detach() + learner.target_entropy).mean()
+    with torch.no_grad():
+        nmean, nlog_std = actor.tower(0, b.next_obs).chunk(2, -1)
+        nxt = squashed_gaussian.sample(nmean, nlog_std, generator)
+        q_next = learner.critic_target(torch.cat([b.next_obs, nxt.action], -1))[:, :, 0]
+        y = b.rewards + cfg.gamma * (1 - b.terminated) * (q_next.min(0).values - alpha * nxt.log_prob)
+    q = critic(torch.cat([b.obs, b.actions], -1))[:, :, 0]
+    critic_loss = 0.5 * (F.mse_loss(q[0], y) + F.mse_loss(q[1], y))
+    critic_loss.backward()
+    critic_adam.step()
+    q_pi = critic(torch.cat([b.obs, pi.action], -1))[:, :, 0]
+    actor_loss = (alpha * pi.log_prob - q_pi.min(0).values).mean()
+    actor_adam.zero_grad()
+    actor_loss.backward()
+    actor_adam.step()
+
+    log_alpha_before = float(learner.log_alpha.detach())
+    target_before = learner.target_params.clone()
+    stats = sac.gradient_step(learner)
+    torch.testing.assert_close(stats["critic_loss"], critic_loss.detach())
+    torch.testing.assert_close(stats["actor_loss"], actor_loss.detach(), rtol=1e-5, atol=1e-6)
+    for mine, ref in zip(learner.critic.parameters(), critic.parameters(), strict=True):
+        torch.testing.assert_close(mine, ref.detach(), rtol=1e-5, atol=1e-6)
+    for mine, ref in zip(learner.agent.actor.parameters(), actor.parameters(), strict=True):
+        torch.testing.assert_close(mine, ref.detach(), rtol=1e-5, atol=1e-6)
+    if tuned:  # Adam's first step moves log α by −lr · sign(∂loss/∂log α)
+        expected = log_alpha_before - cfg.learning_rate * float(torch.sign(alpha_grad))
+        assert float(learner.log_alpha.detach()) == pytest.approx(expected, abs=1e-7)
+    else:
+        assert float(learner.log_alpha.detach()) == log_alpha_before
+    # Polyak: the targets moved a fraction τ of the way to the updated critics
+    expected_target = target_before + cfg.tau * (learner.critic_optim.params - target_before)
+    torch.testing.assert_close(learner.target_params, expected_target)
+
+
+def test_actions_stay_within_the_env_bounds():
+    model = SAC("MountainCarContinuous-v0", preset=False, total_steps=600, learning_starts=300, **SMALL)
+    model.learn(600)
+    obs = np.random.default_rng(0).normal(size=(32, 2)).astype(np.float32)
+    for deterministic in (True, False):
+        a = model.predict(obs, deterministic=deterministic)
+        assert a.shape == (32, 1) and (a >= -1).all() and (a <= 1).all()
+    agent = model.agent
+    agent.low, agent.high = np.array([-2.0]), np.array([6.0])
+    np.testing.assert_allclose(agent.to_env(np.array([[-1.0], [0.0], [1.0]])), [[-2.0], [2.0], [6.0]])
+
+
+def test_smoke_run_logs_and_evaluates(tmp_path):
+    run_dir = tmp_path / "run"
+    args = "train sac Pendulum-v1 --total-steps 1500 --quiet --set learning_starts=500 --set norm_obs=true"
+    assert (
+        main(
+            [*args.split(), "--set=hidden_sizes=[32,32]", "--set=eval_episodes=1", "--run-dir", str(run_dir)]
+        )
+        == 0
+    )
+    header, *rows = (run_dir / "progress.csv").read_text().splitlines()
+    for column in ("alpha", "critic_loss", "actor_loss", "entropy", "q_mean", "updates"):
+        assert column in header.split(",")
+    assert main(["eval", str(run_dir), "--episodes", "1"]) == 0
+
+
+@pytest.mark.slow
+def test_sac_learns_pendulum():
+    """rl-zoo's Pendulum setting (lr 1e-3, SB3's defaults otherwise), 20k steps: about 150 s."""
+    model = SAC("Pendulum-v1", seed=0, learning_rate=1e-3, eval_episodes=0).learn(20_000)
+    returns = evaluate(model.predict, env_factory("Pendulum-v1"), 10, seed=0)
+    assert returns.mean() >= -200, returns
+
+
+@pytest.mark.parametrize(
+    ("env", "message"),
+    [("CartPole-v1", "sac needs Box (continuous) actions"), ("FrozenLake-v1", "sac needs Box (continuous)")],
+)
+def test_bad_input_is_one_clear_line(tmp_path, capsys, env, message):
+    run_dir = tmp_path / "run"
+    assert main(["train", "sac", env, "--run-dir", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("advantage: error: ") and message in err and err.count("\n") == 1
+    assert not run_dir.exists()

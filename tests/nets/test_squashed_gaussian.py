@@ -1,0 +1,54 @@
+"""The tanh-squashed Gaussian: its density by a numerical change of variables, its gradients
+against autograd, the log σ clamp."""
+
+import math
+
+import torch
+
+from advantage.nets import squashed_gaussian as sg
+
+
+def test_log_prob_is_the_density_of_the_squashed_sample():
+    """log π(a) against p_a(a) = N(atanh a; μ, σ) · |d atanh(a)/da| by finite differences."""
+    torch.manual_seed(0)
+    mean = torch.randn(64, 3, dtype=torch.float64) * 2
+    log_std = torch.randn(64, 3, dtype=torch.float64) * 0.5
+    s = sg.sample(mean, log_std, torch.Generator().manual_seed(1))
+    a = s.action
+    u = torch.atanh(a)
+    h = 1e-4 * (1 - a.abs())  # a step that stays inside (−1, 1) where tanh saturates
+    jacobian = (torch.atanh(a + h) - torch.atanh(a - h)) / (2 * h)  # d u / d a, per dimension
+    normal = torch.distributions.Normal(mean, log_std.exp())
+    expected = (normal.log_prob(u) + jacobian.log()).sum(-1)
+    torch.testing.assert_close(s.log_prob, expected, rtol=1e-6, atol=1e-6)
+
+
+def test_squashing_term_is_finite_where_tanh_saturates():
+    u = torch.tensor([0.0, 5.0, 30.0, -30.0, 200.0], dtype=torch.float64)
+    out = sg.log_one_minus_tanh_sq(u)
+    assert torch.isfinite(out).all()
+    torch.testing.assert_close(out[:2], torch.log(1 - torch.tanh(u[:2]) ** 2))
+    expected = torch.tensor(2 * (math.log(2) - 30.0), dtype=torch.float64)
+    torch.testing.assert_close(out[2], expected, rtol=1e-9, atol=0)
+
+
+def test_backward_matches_autograd():
+    torch.manual_seed(0)
+    mean = (torch.randn(32, 2, dtype=torch.float64)).requires_grad_(True)
+    log_std = (torch.randn(32, 2, dtype=torch.float64) * 3).requires_grad_(True)  # some clamped
+    w = torch.randn(32, 2, dtype=torch.float64)
+    c = torch.randn(32, dtype=torch.float64)
+    s = sg.sample(mean, log_std, torch.Generator().manual_seed(3))
+    loss = (w * s.action).sum() + (c * s.log_prob).sum()
+    loss.backward()
+    s2 = sg.sample(mean.detach(), log_std.detach(), torch.Generator().manual_seed(3))
+    d_mean, d_log_std = sg.backward(s2, w, c)
+    torch.testing.assert_close(d_mean, mean.grad)
+    torch.testing.assert_close(d_log_std, log_std.grad)
+    assert (~s2.in_range).any() and (d_log_std[~s2.in_range] == 0).all()
+
+
+def test_deterministic_is_the_squashed_mean():
+    mean = torch.tensor([[0.3, -2.0]])
+    s = sg.sample(mean, torch.zeros(1, 2), None, deterministic=True)
+    torch.testing.assert_close(s.action, torch.tanh(mean))
