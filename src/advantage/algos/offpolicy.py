@@ -30,8 +30,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.core.normalize import ObsNormalizer
+from advantage.envs.make import env_factory
 from advantage.envs.vec import EpisodeStats
 from advantage.errors import ResumeWarning, TrainingError, UsageError
+from advantage.nets import squashed_gaussian
+from advantage.nets.device import resolve_device
+from advantage.nets.mlp import MLP
 from advantage.run.checkpoint import restore_rng, rng_state
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
@@ -62,6 +67,134 @@ class OffPolicyConfig(RunConfig):
             raise UsageError(f"gamma must lie in [0, 1], got {self.gamma}")
         if not 0 < self.tau <= 1:
             raise UsageError(f"tau must lie in (0, 1], got {self.tau}")
+
+
+# ------------------------------------------------------- the actor of SAC, TD3 and DDPG
+@dataclass
+class ContinuousAgent:
+    """An actor for bounded Box actions, the observation normalizer, the action bounds.
+
+    ``stochastic``: SAC's tanh-squashed Gaussian (the MLP gives μ and log σ of u, a = tanh u);
+    otherwise the deterministic a = tanh(MLP(s)) of TD3 and DDPG. Actions are on [−1, 1] and
+    :meth:`to_env` maps them affinely to the env's bounds.
+    """
+
+    actor: MLP
+    stochastic: bool
+    obs_norm: ObsNormalizer | None
+    obs_shape: tuple[int, ...]
+    low: np.ndarray
+    high: np.ndarray
+    device: torch.device
+
+    def observe(self, obs: np.ndarray | Tensor) -> Tensor:
+        """Raw observations → the networks' input (normalized with the current, frozen statistics)."""
+        x = torch.as_tensor(obs, device=self.device).float()
+        if self.obs_norm is not None:
+            stats, eps, clip = self.obs_norm.stats, self.obs_norm.eps, self.obs_norm.clip
+            mean = torch.as_tensor(stats.mean, dtype=torch.float32, device=self.device)
+            std = torch.as_tensor(np.sqrt(stats.var + eps), dtype=torch.float32, device=self.device)
+            x = ((x - mean) / std).clamp(-clip, clip)
+        return x
+
+    def policy(
+        self, x: Tensor, generator: torch.Generator | None, deterministic: bool = False
+    ) -> squashed_gaussian.Sample | Tensor:
+        """SAC: a :class:`~advantage.nets.squashed_gaussian.Sample`; TD3/DDPG: the actions."""
+        out = self.actor.tower(0, x)
+        if not self.stochastic:
+            return torch.tanh(out)
+        mean, log_std = out.chunk(2, dim=-1)
+        return squashed_gaussian.sample(mean, log_std, generator, deterministic)
+
+    def act(self, x: Tensor, generator: torch.Generator | None, deterministic: bool = False) -> Tensor:
+        out = self.policy(x, generator, deterministic)
+        return out.action if self.stochastic else out
+
+    def to_env(self, actions: np.ndarray) -> np.ndarray:
+        """[−1, 1] → [low, high], affinely, in the action space's dtype."""
+        scaled = self.low + (np.asarray(actions, dtype=self.low.dtype) + 1) * 0.5 * (self.high - self.low)
+        return scaled.astype(self.low.dtype, copy=False)
+
+    @torch.inference_mode()
+    def predict(self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None):
+        """Env actions for a batch ``[B, *obs_shape]`` or one observation. Deterministic: tanh(μ)
+        for SAC; TD3 and DDPG are deterministic either way (their exploration noise is training's)."""
+        obs = np.asarray(obs)
+        single = obs.shape == self.obs_shape
+        batch = obs[None] if single else obs
+        out = self.to_env(self.act(self.observe(batch), generator, deterministic).cpu().numpy())
+        return out[0] if single else out
+
+
+def continuous_spaces(algo: str, env: str, observation_space: gym.Space, action_space: gym.Space) -> None:
+    """UsageError unless observations are a Box and actions a bounded Box."""
+    if not isinstance(action_space, gym.spaces.Box):
+        raise UsageError(
+            f"{algo} needs Box (continuous) actions; {env} has {action_space}. "
+            "For Discrete actions use dqn or ppo"
+        )
+    if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
+        raise UsageError(
+            f"{algo} squashes actions into the env's bounds, but {env}'s are unbounded "
+            f"({action_space}); wrap the env to give its actions finite bounds"
+        )
+    if not isinstance(observation_space, gym.spaces.Box):
+        raise UsageError(f"{algo} needs Box observations; {env} has {observation_space}")
+
+
+def build_continuous_agent(
+    cfg: Any, algo: str, observation_space: gym.Space, action_space: gym.Space, stochastic: bool
+) -> ContinuousAgent:
+    """The actor MLP (ReLU, ``cfg.hidden_sizes``) seeded by ``cfg.seed``, on ``cfg.device``."""
+    continuous_spaces(algo, cfg.env, observation_space, action_space)
+    torch.manual_seed(cfg.seed)
+    obs_dim, act_dim = int(np.prod(observation_space.shape)), int(np.prod(action_space.shape))
+    actor = MLP([obs_dim, *cfg.hidden_sizes, (2 if stochastic else 1) * act_dim], activation="relu")
+    device = resolve_device(cfg.device, sum(p.numel() for p in actor.parameters()))
+    actor.to(device)
+    obs_norm = ObsNormalizer(observation_space.shape) if cfg.norm_obs else None
+    # in the space's own dtype: the env state in checkpoints replays exactly these actions
+    low, high = (np.asarray(b, dtype=action_space.dtype) for b in (action_space.low, action_space.high))
+    return ContinuousAgent(actor, stochastic, obs_norm, tuple(observation_space.shape), low, high, device)
+
+
+def continuous_checkpoint(learner: Any, algo: str, tensors: dict[str, Tensor]) -> tuple[dict, dict]:
+    """:func:`checkpoint_common` plus the actor and critic weights, their optimizers and the
+    observation statistics, which SAC, TD3 and DDPG all have."""
+    agent = learner.agent
+    tensors = tensors | {f"actor.{k}": v for k, v in agent.actor.state_dict().items()}
+    tensors |= {f"critic.{k}": v for k, v in learner.critic.state_dict().items()}
+    tensors["critic_target.params"] = learner.target_params
+    tensors |= learner.actor_optim.state_dict("actor_optim") | learner.critic_optim.state_dict("critic_optim")
+    if agent.obs_norm is not None:
+        tensors |= agent.obs_norm.stats.state_dict("obs_norm")
+    return checkpoint_common(learner, algo, tensors)
+
+
+def continuous_restore(learner: Any, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
+    load_weights(learner.agent.actor, tensors, "actor")
+    load_weights(learner.critic, tensors, "critic")
+    learner.target_params.copy_(tensors["critic_target.params"])
+    learner.actor_optim.load_state_dict(tensors, "actor_optim")
+    learner.critic_optim.load_state_dict(tensors, "critic_optim")
+    if learner.agent.obs_norm is not None:
+        learner.agent.obs_norm.stats.load_state_dict(tensors, "obs_norm")
+    restore_common(learner, tensors, meta)
+
+
+def load_continuous_agent(
+    cfg: Any, algo: str, tensors: dict[str, Tensor], stochastic: bool
+) -> ContinuousAgent:
+    env = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)()
+    try:
+        agent = build_continuous_agent(cfg, algo, env.observation_space, env.action_space, stochastic)
+    finally:
+        env.close()
+    load_weights(agent.actor, tensors, "actor")
+    if agent.obs_norm is not None:
+        agent.obs_norm.stats.load_state_dict(tensors, "obs_norm")
+    return agent
 
 
 def soft_update(target: Tensor, online: Tensor, tau: float) -> None:

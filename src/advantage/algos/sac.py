@@ -29,21 +29,22 @@ import torch
 from torch import Tensor, nn
 
 from advantage.algos.offpolicy import (
+    ContinuousAgent,
     OffPolicyConfig,
-    checkpoint_common,
-    load_weights,
-    restore_common,
+    build_continuous_agent,
+    continuous_checkpoint,
+    continuous_restore,
+    load_continuous_agent,
     soft_update,
     train_loop,
 )
-from advantage.core.normalize import ObsNormalizer
 from advantage.core.optim import FlatOptimizer, flat_parameters
 from advantage.core.replay import ReplayBuffer
 from advantage.envs.make import env_factory
 from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
 from advantage.nets import squashed_gaussian
-from advantage.nets.device import configure_torch, resolve_device
+from advantage.nets.device import configure_torch
 from advantage.nets.mlp import MLP
 from advantage.run.config import hp
 from advantage.run.run import Run
@@ -70,86 +71,15 @@ class SACConfig(OffPolicyConfig):
             raise UsageError(f"alpha must be 0 or more (or None to tune it), got {self.alpha}")
 
 
-# ---------------------------------------------------------------------------- the agent
-@dataclass
-class SACAgent:
-    """The actor (mean and log σ of u, a = tanh u), the observation normalizer, the action bounds."""
-
-    actor: MLP
-    obs_norm: ObsNormalizer | None
-    obs_shape: tuple[int, ...]
-    low: np.ndarray
-    high: np.ndarray
-    device: torch.device
-
-    def observe(self, obs: np.ndarray | Tensor) -> Tensor:
-        """Raw observations → the networks' input (normalized with the current, frozen statistics)."""
-        x = torch.as_tensor(np.asarray(obs) if not isinstance(obs, Tensor) else obs, device=self.device)
-        x = x.float()
-        if self.obs_norm is not None:
-            stats = self.obs_norm.stats
-            mean = torch.as_tensor(stats.mean, dtype=torch.float32, device=self.device)
-            std = torch.as_tensor(
-                np.sqrt(stats.var + self.obs_norm.eps), dtype=torch.float32, device=self.device
-            )
-            x = ((x - mean) / std).clamp(-self.obs_norm.clip, self.obs_norm.clip)
-        return x
-
-    def policy(self, x: Tensor, generator: torch.Generator | None, deterministic: bool = False):
-        out = self.actor.tower(0, x)
-        mean, log_std = out.chunk(2, dim=-1)
-        return squashed_gaussian.sample(mean, log_std, generator, deterministic)
-
-    def to_env(self, actions: np.ndarray) -> np.ndarray:
-        """[−1, 1] → [low, high], affinely, in the action space's dtype."""
-        scaled = self.low + (np.asarray(actions, dtype=self.low.dtype) + 1) * 0.5 * (self.high - self.low)
-        return scaled.astype(self.low.dtype, copy=False)
-
-    @torch.inference_mode()
-    def predict(self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None):
-        """Env actions for a batch ``[B, *obs_shape]`` or one observation; deterministic: tanh(μ)."""
-        obs = np.asarray(obs)
-        single = obs.shape == self.obs_shape
-        batch = obs[None] if single else obs
-        actions = self.policy(self.observe(batch), generator, deterministic).action.cpu().numpy()
-        out = self.to_env(actions)
-        return out[0] if single else out
-
-
-def continuous_spaces(algo: str, env: str, observation_space: gym.Space, action_space: gym.Space) -> None:
-    """UsageError unless observations are a Box and actions a bounded Box."""
-    if not isinstance(action_space, gym.spaces.Box):
-        raise UsageError(
-            f"{algo} needs Box (continuous) actions; {env} has {action_space}. "
-            "For Discrete actions use dqn or ppo"
-        )
-    if not (np.isfinite(action_space.low).all() and np.isfinite(action_space.high).all()):
-        raise UsageError(
-            f"{algo} squashes actions into the env's bounds, but {env}'s are unbounded "
-            f"({action_space}); wrap the env to give its actions finite bounds"
-        )
-    if not isinstance(observation_space, gym.spaces.Box):
-        raise UsageError(f"{algo} needs Box observations; {env} has {observation_space}")
-
-
-def build_agent(cfg: SACConfig, observation_space: gym.Space, action_space: gym.Space) -> SACAgent:
-    continuous_spaces(ALGO, cfg.env, observation_space, action_space)
-    torch.manual_seed(cfg.seed)
-    obs_dim, act_dim = int(np.prod(observation_space.shape)), int(np.prod(action_space.shape))
-    actor = MLP([obs_dim, *cfg.hidden_sizes, 2 * act_dim], activation="relu")
-    device = resolve_device(cfg.device, sum(p.numel() for p in actor.parameters()))
-    actor.to(device)
-    obs_norm = ObsNormalizer(observation_space.shape) if cfg.norm_obs else None
-    # in the space's own dtype: the env state in checkpoints replays exactly these actions
-    low, high = (np.asarray(b, dtype=action_space.dtype) for b in (action_space.low, action_space.high))
-    return SACAgent(actor, obs_norm, tuple(observation_space.shape), low, high, device)
+def build_agent(cfg: SACConfig, observation_space: gym.Space, action_space: gym.Space) -> ContinuousAgent:
+    return build_continuous_agent(cfg, ALGO, observation_space, action_space, stochastic=True)
 
 
 # ------------------------------------------------------------------------- the learner
 @dataclass
 class SACLearner:
     cfg: SACConfig
-    agent: SACAgent
+    agent: ContinuousAgent
     critic: MLP  # two towers: Q_φ1, Q_φ2 of (s, a)
     critic_target: MLP
     target_params: Tensor
@@ -273,7 +203,7 @@ def train(cfg: SACConfig, run: Run | None = None, learner: SACLearner | None = N
 
     def explore(obs: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
-            return agent.policy(agent.observe(obs), learner.generator).action.cpu().numpy()
+            return agent.act(agent.observe(obs), learner.generator).cpu().numpy()
 
     def observe_stats() -> None:
         if agent.obs_norm is not None:
@@ -292,43 +222,22 @@ def train(cfg: SACConfig, run: Run | None = None, learner: SACLearner | None = N
 
 # --------------------------------------------------------------------------- checkpoints
 def checkpoint(learner: SACLearner) -> tuple[dict[str, Tensor], dict[str, Any]]:
-    tensors = {f"actor.{k}": v for k, v in learner.agent.actor.state_dict().items()}
-    tensors |= {f"critic.{k}": v for k, v in learner.critic.state_dict().items()}
-    tensors["critic_target.params"] = learner.target_params
-    tensors["log_alpha"] = learner.log_alpha.detach()
-    tensors |= learner.actor_optim.state_dict("actor_optim") | learner.critic_optim.state_dict("critic_optim")
+    tensors = {"log_alpha": learner.log_alpha.detach()}
     if learner.alpha_optim is not None:
         tensors |= learner.alpha_optim.state_dict("alpha_optim")
-    if learner.agent.obs_norm is not None:
-        tensors |= learner.agent.obs_norm.stats.state_dict("obs_norm")
-    return checkpoint_common(learner, ALGO, tensors)
+    return continuous_checkpoint(learner, ALGO, tensors)
 
 
 def restore(learner: SACLearner, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
-    load_weights(learner.agent.actor, tensors, "actor")
-    load_weights(learner.critic, tensors, "critic")
-    learner.target_params.copy_(tensors["critic_target.params"])
     with torch.no_grad():
         learner.log_alpha.copy_(tensors["log_alpha"])
-    learner.actor_optim.load_state_dict(tensors, "actor_optim")
-    learner.critic_optim.load_state_dict(tensors, "critic_optim")
     if learner.alpha_optim is not None:
         learner.alpha_optim.load_state_dict(tensors, "alpha_optim")
-    if learner.agent.obs_norm is not None:
-        learner.agent.obs_norm.stats.load_state_dict(tensors, "obs_norm")
-    restore_common(learner, tensors, meta)
+    continuous_restore(learner, tensors, meta)
 
 
-def load_agent(cfg: SACConfig, tensors: dict[str, Tensor]) -> SACAgent:
-    env = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)()
-    try:
-        agent = build_agent(cfg, env.observation_space, env.action_space)
-    finally:
-        env.close()
-    load_weights(agent.actor, tensors, "actor")
-    if agent.obs_norm is not None:
-        agent.obs_norm.stats.load_state_dict(tensors, "obs_norm")
-    return agent
+def load_agent(cfg: SACConfig, tensors: dict[str, Tensor]) -> ContinuousAgent:
+    return load_continuous_agent(cfg, ALGO, tensors, stochastic=True)
 
 
 Config = SACConfig
