@@ -8,19 +8,21 @@
 Underneath, each algorithm is a plain function: ``advantage.algos.ppo.train(config)``.
 """
 
-from advantage.api import A2C, A3C, DQN, NPG, PPO, REINFORCE, SAC, TRPO, QLearning
+from advantage.api import A2C, A3C, DDPG, DQN, NPG, PPO, REINFORCE, SAC, TD3, TRPO, QLearning
 from advantage.errors import TrainingError, UsageError
 
 __version__ = "0.1.0"
 __all__ = [
     "A2C",
     "A3C",
+    "DDPG",
     "DQN",
     "NPG",
     "PPO",
     "QLearning",
     "REINFORCE",
     "SAC",
+    "TD3",
     "TRPO",
     "TrainingError",
     "UsageError",

@@ -115,6 +115,18 @@ class SAC(Model):
     algo = "sac"
 
 
+class TD3(Model):
+    """Twin delayed DDPG (``advantage.algos.td3``)."""
+
+    algo = "td3"
+
+
+class DDPG(Model):
+    """Deep deterministic policy gradient (``advantage.algos.ddpg``)."""
+
+    algo = "ddpg"
+
+
 class REINFORCE(Model):
     """Monte-Carlo policy gradient (``advantage.algos.reinforce``)."""
 

@@ -58,6 +58,27 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=train_freq=8",
         "--set=log_every=256",
     ],
+    "td3": [
+        "Pendulum-v1",
+        "--save-replay",
+        "--set=buffer_size=5000",
+        "--set=learning_starts=500",
+        "--set=hidden_sizes=[16,16]",
+        "--set=batch_size=32",
+        "--set=train_freq=8",
+        "--set=log_every=256",
+    ],
+    "ddpg": [
+        "Pendulum-v1",
+        "--save-replay",
+        "--set=action_noise=ou",
+        "--set=norm_obs=true",
+        "--set=learning_starts=500",
+        "--set=hidden_sizes=[16,16]",
+        "--set=batch_size=32",
+        "--set=train_freq=8",
+        "--set=log_every=256",
+    ],
     # tabular Q-learning is fast: a longer run, so that the kill lands in the middle of it
     "q-learning": ["FrozenLake-v1", "--total-steps", "300000", "--set=num_envs=2", "--set=log_every=500"],
 }

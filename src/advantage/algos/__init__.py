@@ -26,6 +26,8 @@ ALGOS = {
     "a2c": ("advantage.algos.a2c", "Advantage actor-critic, synchronous n-step (or GAE) over vector envs"),
     "a3c": ("advantage.algos.a3c", "Asynchronous advantage actor-critic: Hogwild workers, shared RMSprop"),
     "sac": ("advantage.algos.sac", "Soft actor-critic: twin Q, squashed Gaussian, tuned temperature"),
+    "td3": ("advantage.algos.td3", "Twin delayed DDPG: clipped double Q, delayed actor, target smoothing"),
+    "ddpg": ("advantage.algos.ddpg", "Deep deterministic policy gradient: one critic, Gaussian or OU noise"),
     "npg": ("advantage.algos.npg", "Natural policy gradient: Fisher-vector products, conjugate gradient"),
     "trpo": ("advantage.algos.trpo", "Trust Region Policy Optimization: natural step + KL line search"),
 }

@@ -264,7 +264,7 @@ def train_loop(
             learner.iteration += 1
             finished = EpisodeStats()
             sums: dict[str, Tensor] = {}
-            updates = 0
+            counts: dict[str, int] = {}  # per statistic: TD3's actor loss comes every other step
             for _ in range(max(1, cfg.log_every // n)):
                 if learner.step >= cfg.total_steps:
                     break
@@ -278,9 +278,9 @@ def train_loop(
                     for _ in range(cfg.gradient_steps):
                         for key, value in update().items():
                             sums[key] = sums[key] + value if key in sums else value
+                            counts[key] = counts.get(key, 0) + 1
                         learner.updates += 1
-                        updates += 1
-            stats = {key: float(value) / updates for key, value in sums.items()}
+            stats = {key: float(value) / counts[key] for key, value in sums.items()}
             if not all(math.isfinite(v) for v in stats.values()):
                 raise TrainingError(
                     f"non-finite loss at step {learner.step}; lower learning_rate, or turn on norm_obs"

@@ -64,7 +64,7 @@ def _parser() -> _Parser:
     train.add_argument(
         "--save-replay",
         action="store_true",
-        help="keep the replay buffer in checkpoints (dqn): a resumed run is then exact",
+        help="keep the replay buffer in checkpoints (dqn, sac, td3, ddpg): exact resume",
     )
     train.add_argument(
         "--resume", type=Path, metavar="RUN_DIR", help="continue a stopped run from its checkpoint"

@@ -1,0 +1,252 @@
+"""Twin delayed DDPG (TD3; Fujimoto et al. 2018, arXiv:1802.09477, Algorithm 1), and the
+functions DDPG (``advantage.algos.ddpg``) runs with one critic, no delay and no smoothing.
+
+A deterministic actor μ_θ(s) = tanh(MLP(s)) and critics Q_φk(s, a), with three fixes of
+DDPG's overestimation: clipped double Q (the min of two target critics), target policy
+smoothing (noise on the target action), and delayed actor and target updates::
+
+    (s, a, r, s', d) ~ D
+    ã' = clip(μ_θ̄(s') + clip(N(0, σ̃), −c, c), −1, 1)                     # TARGET SMOOTHING
+    y = r + γ (1 − d) min_k Q_φ̄k(s', ã')                                  # CLIPPED DOUBLE Q
+    φ_k ← φ_k − λ ∇ Σ_k E[(Q_φk(s, a) − y)²]
+    every policy_delay steps:                                               # DELAYED
+        θ ← θ + λ ∇_θ E[Q_φ1(s, μ_θ(s))]                                    # DETERMINISTIC PG
+        φ̄_k ← τ φ_k + (1 − τ) φ̄_k,  θ̄ ← τ θ + (1 − τ) θ̄
+
+Exploration adds Gaussian or Ornstein-Uhlenbeck noise to μ_θ(s) on the [−1, 1] action scale,
+as Stable-Baselines3 does. The critics are the towers of one stacked MLP; gradients are
+back-propagated by hand (the actor's through ∂Q_φ1/∂a, ``MLP.backward(need_input_grad=True)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from advantage.algos.offpolicy import (
+    ContinuousAgent,
+    OffPolicyConfig,
+    build_continuous_agent,
+    continuous_checkpoint,
+    continuous_restore,
+    load_continuous_agent,
+    soft_update,
+    train_loop,
+)
+from advantage.core.optim import FlatOptimizer, flat_parameters
+from advantage.core.replay import ReplayBuffer
+from advantage.envs.make import env_factory
+from advantage.envs.vec import VecEnv
+from advantage.errors import UsageError
+from advantage.nets.device import configure_torch
+from advantage.nets.mlp import MLP
+from advantage.run.config import hp
+from advantage.run.run import Run
+
+ALGO = "td3"
+NOISES = ("normal", "ou", "none")
+
+
+@dataclass
+class TD3Config(OffPolicyConfig):
+    """TD3 hyperparameters. Defaults are Stable-Baselines3's (the paper's), with N(0, 0.1) exploration."""
+
+    env: str = hp("Pendulum-v1", "Gymnasium id with Box actions, or package.module:ClassName")
+    learning_rate: float = hp(1e-3, "Adam step size of actor and critics")
+    hidden_sizes: tuple[int, ...] = hp((400, 300), "hidden layer widths of the actor and of each critic")
+    policy_delay: int = hp(2, "critic steps per actor (and target) step")
+    target_policy_noise: float = hp(0.2, "σ̃ of the target action's smoothing noise")
+    target_noise_clip: float = hp(0.5, "c: the smoothing noise is clipped to [−c, c]")
+    action_noise: str = hp("normal", "exploration noise: normal | ou (Ornstein-Uhlenbeck) | none")
+    action_noise_std: float = hp(0.1, "σ of the exploration noise, on the [−1, 1] action scale")
+    ou_theta: float = hp(0.15, "θ of the Ornstein-Uhlenbeck noise (mean reversion), dt = 0.01")
+    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
+    n_critics = 2  # what DDPG changes: one critic, no delay, no smoothing
+
+    def __post_init__(self) -> None:
+        self.check_common()
+        self.require_positive("policy_delay")
+        check_noise(self)
+        if self.target_policy_noise < 0 or self.target_noise_clip < 0:
+            raise UsageError("target_policy_noise and target_noise_clip must be 0 or more")
+
+
+def check_noise(cfg: Any) -> None:
+    if cfg.action_noise not in NOISES:
+        raise UsageError(f"action_noise must be one of {', '.join(NOISES)}, got '{cfg.action_noise}'")
+    if cfg.action_noise_std < 0 or cfg.ou_theta < 0:
+        raise UsageError("action_noise_std and ou_theta must be 0 or more")
+
+
+@dataclass
+class TD3Learner:
+    cfg: Any  # TD3Config or DDPGConfig
+    agent: ContinuousAgent
+    actor_target: MLP
+    actor_target_params: Tensor
+    critic: MLP  # n_critics towers of Q(s, a)
+    critic_target: MLP
+    target_params: Tensor
+    actor_optim: FlatOptimizer
+    critic_optim: FlatOptimizer
+    replay: ReplayBuffer
+    envs: VecEnv
+    obs: np.ndarray
+    rng: np.random.Generator
+    generator: torch.Generator
+    ou_state: np.ndarray  # [N, A], the Ornstein-Uhlenbeck noise of each env
+    step: int = 0
+    iteration: int = 0
+    updates: int = 0
+
+
+def build(cfg: Any, algo: str = ALGO) -> TD3Learner:
+    configure_torch(cfg.torch_threads)
+    envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
+    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    try:
+        agent = build_continuous_agent(cfg, algo, obs_space, act_space, stochastic=False)
+        replay = ReplayBuffer(
+            cfg.buffer_size, obs_space.shape, obs_space.dtype, act_space.shape, np.float32, agent.device
+        )
+    except UsageError:
+        envs.close()
+        raise
+    obs_dim, act_dim = int(np.prod(obs_space.shape)), int(np.prod(act_space.shape))
+    critic_sizes = [obs_dim + act_dim, *cfg.hidden_sizes, 1]
+    critic = MLP(critic_sizes, towers=cfg.n_critics, activation="relu").to(agent.device)
+    critic_target = MLP(critic_sizes, towers=cfg.n_critics, activation="relu").to(agent.device)
+    actor_target = MLP([obs_dim, *cfg.hidden_sizes, act_dim], activation="relu").to(agent.device)
+    actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
+    critic_optim = FlatOptimizer(critic, cfg.learning_rate)
+    target_params = flat_parameters(critic_target.requires_grad_(False))
+    target_params.copy_(critic_optim.params)
+    actor_target_params = flat_parameters(actor_target.requires_grad_(False))
+    actor_target_params.copy_(actor_optim.params)
+    obs = envs.reset()
+    if agent.obs_norm is not None:
+        agent.obs_norm.stats.update(obs)
+    return TD3Learner(
+        cfg, agent, actor_target, actor_target_params, critic, critic_target, target_params,
+        actor_optim, critic_optim, replay, envs, obs, np.random.default_rng(cfg.seed),
+        torch.Generator(device=agent.device).manual_seed(cfg.seed),
+        np.zeros((cfg.num_envs, act_dim)),
+    )  # fmt: skip
+
+
+def explore(learner: TD3Learner, obs: np.ndarray) -> np.ndarray:
+    """μ_θ(s) plus exploration noise, clipped to [−1, 1]. The Ornstein-Uhlenbeck process
+    x ← x + θ(0 − x) dt + σ √dt N(0, 1) restarts at 0 with every episode."""
+    cfg, agent = learner.cfg, learner.agent
+    with torch.inference_mode():
+        actions = agent.act(agent.observe(obs), None).cpu().numpy()
+    if cfg.action_noise == "normal":
+        actions = actions + learner.rng.normal(0.0, cfg.action_noise_std, actions.shape)
+    elif cfg.action_noise == "ou":
+        dt = 1e-2
+        fresh = learner.envs.episode_length == 0  # the env was just reset
+        learner.ou_state[fresh] = 0.0
+        learner.ou_state += -cfg.ou_theta * learner.ou_state * dt + cfg.action_noise_std * math.sqrt(
+            dt
+        ) * learner.rng.normal(size=learner.ou_state.shape)
+        actions = actions + learner.ou_state
+    return np.clip(actions, -1.0, 1.0).astype(np.float32)
+
+
+def critic_targets(rewards: Tensor, terminated: Tensor, q_next: Tensor, gamma: float) -> Tensor:
+    """y = r + γ (1 − terminated) min_k Q̄_k(s', ã'); ``q_next`` is ``[K, B]`` (K = 1: DDPG)."""
+    return rewards + gamma * (1.0 - terminated) * q_next.min(0).values
+
+
+def smoothed_target_actions(learner: TD3Learner, next_obs: Tensor) -> Tensor:
+    """ã' = clip(μ_θ̄(s') + clip(N(0, σ̃), −c, c), −1, 1)."""
+    cfg = learner.cfg
+    a = torch.tanh(learner.actor_target.tower(0, next_obs))
+    if cfg.target_policy_noise > 0:
+        noise = torch.randn(a.shape, generator=learner.generator, device=a.device) * cfg.target_policy_noise
+        a = (a + noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip)).clamp(-1.0, 1.0)
+    return a
+
+
+@torch.no_grad()
+def gradient_step(learner: TD3Learner) -> dict[str, Tensor]:
+    cfg, agent, critic = learner.cfg, learner.agent, learner.critic
+    batch = learner.replay.sample(cfg.batch_size, learner.rng)
+    obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
+    n = obs.shape[0]
+
+    # CRITICS: Σ_k mean((Q_k(s, a) − y)²)
+    a_next = smoothed_target_actions(learner, next_obs)
+    q_next = learner.critic_target(torch.cat([next_obs, a_next], -1))[:, :, 0]
+    y = critic_targets(batch.rewards, batch.terminated, q_next, cfg.gamma)
+    q, inputs = critic.forward_keep(torch.cat([obs, batch.actions], -1))
+    error = q[:, :, 0] - y
+    learner.critic_optim.zero_grad()
+    critic.backward(inputs, (2.0 / n * error).unsqueeze(-1))
+    learner.critic_optim.step()
+    stats = {"critic_loss": error.square().mean(1).sum(), "q_mean": q.mean()}
+
+    # ACTOR and TARGETS, every policy_delay critic steps: ascend Q_1(s, μ_θ(s))
+    if (learner.updates + 1) % cfg.policy_delay == 0:
+        out, actor_inputs = agent.actor.forward_keep(obs)
+        a = torch.tanh(out[0])
+        q_pi, pi_inputs = critic.forward_keep(torch.cat([obs, a], -1))
+        d_q = torch.zeros_like(q_pi)
+        d_q[0] = -1.0 / n  # ∂/∂Q_1 of −mean Q_1
+        d_input = critic.backward(pi_inputs, d_q, need_input_grad=True, param_grads=False)
+        d_a = d_input[0, :, obs.shape[1] :]
+        learner.actor_optim.zero_grad()
+        agent.actor.backward(actor_inputs, (d_a * (1.0 - a.square())).unsqueeze(0))
+        learner.actor_optim.step()
+        soft_update(learner.target_params, learner.critic_optim.params, cfg.tau)
+        soft_update(learner.actor_target_params, learner.actor_optim.params, cfg.tau)
+        stats["actor_loss"] = -q_pi[0].mean()
+    return stats
+
+
+def train(
+    cfg: Any, run: Run | None = None, learner: TD3Learner | None = None, algo: str = ALGO
+) -> TD3Learner:
+    """Train as configured; continues ``learner`` (a resumed run) if given."""
+    learner = learner or build(cfg, algo)
+    agent = learner.agent
+
+    def observe_stats() -> None:
+        if agent.obs_norm is not None:
+            agent.obs_norm.stats.update(learner.obs)
+
+    train_loop(
+        learner,
+        run or Run.silent(),
+        lambda obs: explore(learner, obs),
+        lambda: {k: v.cpu() for k, v in gradient_step(learner).items()},
+        lambda: checkpoint(learner, algo),
+        after_step=observe_stats,
+    )
+    return learner
+
+
+def checkpoint(learner: TD3Learner, algo: str = ALGO) -> tuple[dict[str, Tensor], dict[str, Any]]:
+    tensors = {
+        "actor_target.params": learner.actor_target_params,
+        "ou_state": torch.from_numpy(learner.ou_state),
+    }
+    return continuous_checkpoint(learner, algo, tensors)
+
+
+def restore(learner: TD3Learner, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
+    learner.actor_target_params.copy_(tensors["actor_target.params"])
+    learner.ou_state[...] = tensors["ou_state"].numpy()
+    continuous_restore(learner, tensors, meta)
+
+
+def load_agent(cfg: Any, tensors: dict[str, Tensor], algo: str = ALGO) -> ContinuousAgent:
+    return load_continuous_agent(cfg, algo, tensors, stochastic=False)
+
+
+Config = TD3Config

@@ -1,0 +1,15 @@
+# Tuned DDPG presets, by environment id, on top of DDPGConfig's defaults (Stable-Baselines3's,
+# with N(0, 0.1) exploration noise): rl-baselines3-zoo's (hyperparams/ddpg.yml).
+Pendulum-v1:
+  total_steps: 20000
+  learning_rate: 1.0e-3
+# MuJoCo (`pip install -e ".[mujoco]"`): rl-zoo's 1M-step settings
+HalfCheetah-v5:
+  total_steps: 1000000
+  learning_starts: 10000
+Hopper-v5:
+  total_steps: 1000000
+  learning_starts: 10000
+Walker2d-v5:
+  total_steps: 1000000
+  learning_starts: 10000
