@@ -1,4 +1,4 @@
-"""Speed and return of advantage's PPO, A2C, TRPO and DQN next to Stable-Baselines3's, on one machine.
+"""Speed and return of advantage next to Stable-Baselines3 (PPO, A2C, TRPO, DQN, SAC, TD3), one machine.
 
 Run from the repository root (needs the ``bench`` extra: stable-baselines3, gymnasium[mujoco];
 and sb3-contrib for ``trpo-cartpole``, whose SB3 rows show as failed without it)::
@@ -39,6 +39,12 @@ Benchmarks (the same hyperparameters in both libraries, from one setting per ben
   steps, train every 256 steps with 128 gradient steps, ε from 1 to 0.04 over the first 16%,
   Huber loss, gradient norm clipped to 10, MLP [256, 256] with ReLU), 50k steps; 20
   deterministic evaluation episodes. Also reports gradient updates per second.
+- ``sac-pendulum`` / ``td3-pendulum``: SAC and TD3 on Pendulum-v1, rl-baselines3-zoo style:
+  learning rate 1e-3 and SB3's defaults otherwise (1 env, buffer 1M, learning starts 100,
+  batch 256, τ 0.005, γ 0.99, one gradient step per env step; SAC: MLPs [256, 256], tuned
+  temperature; TD3: MLPs [400, 300], policy delay 2, target noise 0.2 clipped at 0.5, and
+  N(0, 0.1) exploration noise in both libraries), 20k steps; 10 deterministic evaluation
+  episodes. Also reports gradient updates per second.
 
 What is timed: only training, ``train(cfg, learner=...)`` in advantage and ``model.learn()`` in
 SB3 (``time.perf_counter``). Imports, building the envs / networks / optimizer
@@ -74,7 +80,10 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "vs_sb3.json"
-BENCHMARKS = ("cartpole-zoo", "cartpole-cli", "hopper", "a2c-cartpole", "trpo-cartpole", "dqn-cartpole")
+BENCHMARKS = (
+    "cartpole-zoo", "cartpole-cli", "hopper", "a2c-cartpole", "trpo-cartpole", "dqn-cartpole", "sac-pendulum",
+    "td3-pendulum",
+)
 LIBS = ("advantage", "sb3")
 QUICK_DIVISOR = 10
 JOB_TIMEOUT_S = 3600
@@ -164,7 +173,19 @@ class DQNSetting:
     eval_episodes: int
 
 
-Setting = PPOSetting | A2CSetting | TRPOSetting | DQNSetting
+@dataclass(frozen=True)
+class ContinuousSetting:
+    """One SAC or TD3 benchmark: the algorithm, the env, the budget and what differs from SB3's defaults."""
+
+    algo: str  # sac | td3
+    env: str
+    total_steps: int
+    learning_rate: float
+    action_noise_std: float  # TD3's exploration noise (SAC: unused)
+    eval_episodes: int
+
+
+Setting = PPOSetting | A2CSetting | TRPOSetting | DQNSetting | ContinuousSetting
 
 SETTINGS: dict[str, Setting] = {
     # rl-baselines3-zoo hyperparams/ppo.yml, CartPole-v1
@@ -198,10 +219,20 @@ SETTINGS: dict[str, Setting] = {
         learning_starts=1000, gamma=0.99, target_update_interval=10, train_freq=256, gradient_steps=128,
         exploration_fraction=0.16, exploration_final_eps=0.04, net_arch=(256, 256), eval_episodes=20,
     ),
+    # rl-baselines3-zoo hyperparams/{sac,td3}.yml, Pendulum-v1: lr 1e-3, SB3's defaults otherwise
+    "sac-pendulum": ContinuousSetting(
+        algo="sac", env="Pendulum-v1", total_steps=20_000, learning_rate=1e-3, action_noise_std=0.0,
+        eval_episodes=10,
+    ),
+    "td3-pendulum": ContinuousSetting(
+        algo="td3", env="Pendulum-v1", total_steps=20_000, learning_rate=1e-3, action_noise_std=0.1,
+        eval_episodes=10,
+    ),
 }
 ALGOS = {
     "cartpole-zoo": "ppo", "cartpole-cli": "ppo", "hopper": "ppo",
-    "a2c-cartpole": "a2c", "trpo-cartpole": "trpo", "dqn-cartpole": "dqn",
+    "a2c-cartpole": "a2c", "trpo-cartpole": "trpo", "dqn-cartpole": "dqn", "sac-pendulum": "sac",
+    "td3-pendulum": "td3",
 }
 
 
@@ -234,6 +265,16 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
             torch_threads=1,
         )
         return "a2c", a2c.train, cfg
+    if isinstance(s, ContinuousSetting):
+        from advantage import algos
+
+        module = algos.get(s.algo)
+        extra = {"action_noise_std": s.action_noise_std} if s.algo == "td3" else {}
+        cfg = module.Config(
+            env=s.env, seed=seed, total_steps=s.total_steps, learning_rate=s.learning_rate, device="cpu",
+            torch_threads=1, **extra,
+        )
+        return s.algo, module.train, cfg
     if isinstance(s, DQNSetting):
         from advantage.algos import dqn
 
@@ -314,6 +355,18 @@ def sb3_model(s: Setting, seed: int, env: Any) -> Any:
             ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
             normalize_advantage=s.norm_adv, policy_kwargs=policy_kwargs,
         )
+    if isinstance(s, ContinuousSetting):
+        if s.algo == "sac":
+            from stable_baselines3 import SAC
+
+            return SAC("MlpPolicy", env, **common, learning_rate=s.learning_rate)
+        import numpy as np
+        from stable_baselines3 import TD3
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        n = env.action_space.shape[0]
+        noise = NormalActionNoise(np.zeros(n), s.action_noise_std * np.ones(n))
+        return TD3("MlpPolicy", env, **common, learning_rate=s.learning_rate, action_noise=noise)
     if isinstance(s, DQNSetting):
         from stable_baselines3 import DQN
 
@@ -553,6 +606,8 @@ TITLES = {
         "(training time only)"
     ),
     "dqn-cartpole": "dqn-cartpole: DQN on CartPole-v1, rl-baselines3-zoo settings (training time only)",
+    "sac-pendulum": "sac-pendulum: SAC on Pendulum-v1, lr 1e-3, SB3 defaults otherwise (training time only)",
+    "td3-pendulum": "td3-pendulum: TD3 on Pendulum-v1, lr 1e-3, SB3 defaults otherwise (training time only)",
 }
 
 

@@ -195,10 +195,9 @@ def gradient_step(learner: TD3Learner) -> dict[str, Tensor]:
     if (learner.updates + 1) % cfg.policy_delay == 0:
         out, actor_inputs = agent.actor.forward_keep(obs)
         a = torch.tanh(out[0])
-        q_pi, pi_inputs = critic.forward_keep(torch.cat([obs, a], -1))
-        d_q = torch.zeros_like(q_pi)
-        d_q[0] = -1.0 / n  # ∂/∂Q_1 of −mean Q_1
-        d_input = critic.backward(pi_inputs, d_q, need_input_grad=True, param_grads=False)
+        q_pi, pi_inputs = critic.forward_keep(torch.cat([obs, a], -1), tower=0)  # Q_1 alone
+        d_q = torch.full_like(q_pi, -1.0 / n)  # ∂/∂Q_1 of −mean Q_1
+        d_input = critic.backward(pi_inputs, d_q, need_input_grad=True, param_grads=False, tower=0)
         d_a = d_input[0, :, obs.shape[1] :]
         learner.actor_optim.zero_grad()
         agent.actor.backward(actor_inputs, (d_a * (1.0 - a.square())).unsqueeze(0))

@@ -81,10 +81,13 @@ class MLP(nn.Module):
                 nn.init.orthogonal_(w[k].T, gain)  # [out, in]: the nn.Linear layout it is defined on
             b.zero_()
 
-    def _expand(self, x: Tensor) -> Tensor:
+    def _expand(self, x: Tensor, towers: int | None = None) -> Tensor:
         if x.dim() == 3:
             return x
-        return x.reshape(x.shape[0], -1).expand(self.towers, x.shape[0], -1)
+        return x.reshape(x.shape[0], -1).expand(towers or self.towers, x.shape[0], -1)
+
+    def _slice(self, t: Tensor, tower: int | None) -> Tensor:
+        return t if tower is None else t[tower : tower + 1]
 
     def forward(self, x: Tensor) -> Tensor:
         h = self._expand(x)
@@ -101,32 +104,42 @@ class MLP(nn.Module):
             h = self.activation(torch.addmm(b[k, 0], h, w[k]))
         return torch.addmm(b_out[k, 0], h, w_out[k])
 
-    def forward_keep(self, x: Tensor) -> tuple[Tensor, list[Tensor]]:
-        """:meth:`forward` (call it without autograd), keeping each layer's input for :meth:`backward`."""
-        h = self._expand(x)
+    def forward_keep(self, x: Tensor, tower: int | None = None) -> tuple[Tensor, list[Tensor]]:
+        """:meth:`forward` (call it without autograd), keeping each layer's input for :meth:`backward`.
+
+        ``tower=k`` computes tower k alone (output ``[1, B, out]``), e.g. TD3's Q_1.
+        """
+        h = self._expand(x, None if tower is None else 1)
         *hidden, (w_out, b_out) = self._layers
         inputs = []
         for w, b in hidden:
             inputs.append(h)
-            h = self.activation(torch.baddbmm(b, h, w))
+            h = self.activation(torch.baddbmm(self._slice(b, tower), h, self._slice(w, tower)))
         inputs.append(h)
-        return torch.baddbmm(b_out, h, w_out), inputs
+        return torch.baddbmm(self._slice(b_out, tower), h, self._slice(w_out, tower)), inputs
 
     def backward(
-        self, inputs: list[Tensor], d_out: Tensor, need_input_grad: bool = False, param_grads: bool = True
+        self,
+        inputs: list[Tensor],
+        d_out: Tensor,
+        need_input_grad: bool = False,
+        param_grads: bool = True,
+        tower: int | None = None,
     ) -> Tensor | None:
         """Accumulate ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[K, B, out]``.
 
         With ``need_input_grad`` also returns ∂L/∂x ``[K, B, D]`` (e.g. ∂Q/∂a for an actor);
         ``param_grads=False`` then skips the parameters (a critic seen from the actor's loss).
+        ``tower`` matches a :meth:`forward_keep` of one tower.
         """
         d = d_out
         for layer in range(len(self._layers) - 1, -1, -1):
             w, b = self._layers[layer]
             h_in = inputs[layer]
             if param_grads:
-                w.grad.baddbmm_(h_in.transpose(1, 2), d)
-                b.grad.add_(d.sum(1, keepdim=True))
+                self._slice(w.grad, tower).baddbmm_(h_in.transpose(1, 2), d)
+                self._slice(b.grad, tower).add_(d.sum(1, keepdim=True))
+            w = self._slice(w, tower)
             if layer > 0:
                 d = self.activation_grad(torch.bmm(d, w.transpose(1, 2)), h_in)
             elif need_input_grad:

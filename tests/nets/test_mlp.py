@@ -1,0 +1,63 @@
+"""The stacked-tower MLP: the hand-written backward against autograd, one tower alone, the input
+gradient, and the two initializations."""
+
+import math
+
+import pytest
+import torch
+
+from advantage.nets.mlp import MLP
+
+
+@pytest.mark.parametrize("towers", [1, 2, 3])
+@pytest.mark.parametrize("activation", ["relu", "tanh"])
+def test_backward_and_input_gradient_match_autograd(towers, activation):
+    torch.manual_seed(0)
+    net = MLP([5, 16, 8, 3], towers=towers, activation=activation)
+    for p in net.parameters():
+        p.grad = torch.zeros_like(p)
+    x = torch.randn(7, 5, requires_grad=True)
+    d_out = torch.randn(towers, 7, 3)
+    out = net(x)
+    grads = torch.autograd.grad(out, [x, *net.parameters()], d_out)
+    with torch.no_grad():
+        out2, inputs = net.forward_keep(x.detach())
+        d_x = net.backward(inputs, d_out, need_input_grad=True)
+    torch.testing.assert_close(out2, out.detach())
+    torch.testing.assert_close(d_x.sum(0), grads[0])  # x feeds every tower
+    for p, g in zip(net.parameters(), grads[1:], strict=True):
+        torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-6)
+
+
+def test_one_tower_alone_and_without_parameter_gradients():
+    torch.manual_seed(1)
+    net = MLP([4, 8, 1], towers=2)
+    for p in net.parameters():
+        p.grad = torch.zeros_like(p)
+    x = torch.randn(6, 4)
+    with torch.no_grad():
+        full = net(x)
+        one, inputs = net.forward_keep(x, tower=1)
+        torch.testing.assert_close(one[0], full[1])
+        torch.testing.assert_close(net.tower(1, x), full[1])
+        d_x = net.backward(inputs, torch.ones_like(one), need_input_grad=True, param_grads=False, tower=1)
+    xg = x.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(net(xg)[1].sum(), xg)
+    torch.testing.assert_close(d_x[0], g)
+    assert all((p.grad == 0).all() for p in net.parameters())
+    with torch.no_grad():
+        net.backward(inputs, torch.ones_like(one), tower=1)
+    assert (net.weights[0].grad[0] == 0).all() and (net.weights[0].grad[1] != 0).any()
+
+
+def test_initializations():
+    torch.manual_seed(0)
+    net = MLP([100, 64, 2], towers=2)
+    bound = 1 / math.sqrt(100)
+    assert net.weights[0].abs().max() <= bound and net.biases[0].abs().max() <= bound  # nn.Linear's
+    net.init_orthogonal(math.sqrt(2), (0.01, 1.0))
+    w = net.weights[0][1].T.detach()  # [out, in]
+    torch.testing.assert_close(w @ w.T, 2.0 * torch.eye(64), atol=1e-4, rtol=0)
+    head = net.weights[1][0].T.detach()
+    torch.testing.assert_close(head @ head.T, 1e-4 * torch.eye(2), atol=1e-7, rtol=0)
+    assert all((b == 0).all() for b in net.biases)
