@@ -128,3 +128,12 @@ def test_bad_input_is_one_clear_line(tmp_path, capsys, env, message):
     err = capsys.readouterr().err
     assert err.startswith("advantage: error: ") and message in err and err.count("\n") == 1
     assert not run_dir.exists()
+
+
+def test_vector_envs_store_one_transition_per_env_step():
+    cfg = sac.SACConfig(
+        total_steps=400, num_envs=4, learning_starts=200, train_freq=8, gradient_steps=2, **SMALL
+    )
+    learner = sac.train(cfg)
+    assert learner.step == 400 and learner.replay.size == 400
+    assert learner.updates == 2 * (400 - 200) // 8  # a phase every 8 transitions, 2 steps each

@@ -14,7 +14,8 @@ TOY_ENVS = str(Path(__file__).parents[1] / "envs")
 CASES = [
     (
         ["train", "foo", "CartPole-v1"],
-        "unknown algorithm 'foo'; choose one of: a2c, a3c, dqn, npg, ppo, q-learning, reinforce, trpo",
+        "unknown algorithm 'foo'; choose one of: a2c, a3c, ddpg, dqn, npg, ppo, q-learning, reinforce, sac, "
+        "td3, trpo",
     ),
     (["train", "ppo", "CartPol-v1"], "unknown environment 'CartPol-v1': did you mean CartPole-v1"),
     (["train", "ppo", "no_such_module:Env"], "cannot import module 'no_such_module'"),
