@@ -235,3 +235,18 @@ def test_save_replay_is_refused_for_on_policy_algorithms(capsys):
     assert "has none" in capsys.readouterr().err
     with pytest.raises(UsageError):
         dqn.DQNConfig(batch_size=0)
+
+
+def test_progress_csv_gains_the_loss_columns_when_training_starts(tmp_path):
+    """learning_starts past the first rows: the loss columns join the header when they first
+    appear (earlier rows blank there) instead of being dropped."""
+    run_dir = tmp_path / "run"
+    args = "train dqn CartPole-v1 --total-steps 3000 --quiet --set eval_episodes=0 --set learning_starts=1500"
+    assert main([*args.split(), "--set", "log_every=500", "--run-dir", str(run_dir)]) == 0
+    import csv
+
+    with (run_dir / "progress.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in rows] == [500, 1000, 1500, 2000, 2500, 3000]
+    assert rows[0]["loss"] == "" and rows[-1]["loss"] != "" and float(rows[-1]["q_mean"]) != 0
+    assert (run_dir / "learning_curve.png").is_file()

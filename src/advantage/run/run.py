@@ -11,6 +11,7 @@ a second one stops at once).
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import signal
@@ -99,7 +100,7 @@ class Run:
         if self.folder is not None:
             path = self.folder / "progress.csv"
             self._csv_file = path.open("a", newline="")
-            self._csv_has_header = path.stat().st_size > 0
+            self._csv = None
             self._tb = EventWriter(self.folder)
         previous = signal.getsignal(signal.SIGINT)
         is_main = _in_main_thread()
@@ -144,12 +145,7 @@ class Run:
         row |= self.episode_summary()
         row |= stats
         if self._csv_file is not None:
-            if self._csv is None:
-                self._csv = csv.DictWriter(self._csv_file, fieldnames=list(row), extrasaction="ignore")
-                if not self._csv_has_header:
-                    self._csv.writeheader()
-            self._csv.writerow({k: _fmt(v) for k, v in row.items()})
-            self._csv_file.flush()
+            self._write_csv_row(row)
         if self._tb is not None:
             self._tb.add_scalars(step, {k: v for k, v in row.items() if k != "step"})
         if self._bar is not None:
@@ -157,6 +153,30 @@ class Run:
             self._bar.update(
                 self._task, completed=step, sps=f"{fps:,.0f}", ret="—" if ret is None else f"{ret:.1f}"
             )
+
+    def _write_csv_row(self, row: dict[str, Any]) -> None:
+        """Append ``row``; a column seen for the first time (an off-policy method's losses
+        appear once training starts) is added to the header, earlier rows left blank there."""
+        path = self.folder / "progress.csv"
+        if self._csv is None:
+            with path.open(newline="") as f:
+                header = next(csv.reader(f), [])
+            self._csv = csv.DictWriter(self._csv_file, fieldnames=header, restval="")
+        new = [k for k in row if k not in self._csv.fieldnames]
+        if new:
+            fields = [*self._csv.fieldnames, *new]
+            self._csv_file.close()
+            with path.open(newline="") as f:
+                old_rows = list(csv.DictReader(f))
+            out = io.StringIO()
+            writer = csv.DictWriter(out, fieldnames=fields, restval="", lineterminator="\r\n")
+            writer.writeheader()
+            writer.writerows(old_rows)
+            atomic_write_bytes(path, out.getvalue().encode())
+            self._csv_file = path.open("a", newline="")
+            self._csv = csv.DictWriter(self._csv_file, fieldnames=fields, restval="")
+        self._csv.writerow({k: _fmt(v) for k, v in row.items()})
+        self._csv_file.flush()
 
     def episode_summary(self) -> dict[str, float | None]:
         if not self.returns:
