@@ -39,7 +39,7 @@ def test_a3c_learns_cartpole_from_the_cli(tmp_path):
         "a3c",
         "CartPole-v1",
         "--total-steps",
-        "40000",
+        "80000",  # asynchronous, so not seed-exact: at 40k some runs had not yet left ~100
         "--set",
         "learning_rate=1e-3",
         "--set",
@@ -50,7 +50,7 @@ def test_a3c_learns_cartpole_from_the_cli(tmp_path):
     proc = subprocess.run(command, capture_output=True, text=True, timeout=300)  # a deadlock fails here
     assert proc.returncode == 0, proc.stderr
     mean = float(proc.stdout.split("evaluation return ")[1].split(" ")[0])
-    assert mean > 100  # random play: ~22
+    assert mean > 150  # random play: ~22; 6 of 6 runs reached 500
 
 
 def test_a3c_rejects_adam():
