@@ -255,7 +255,7 @@ def train(cfg: DQNConfig, run: Run | None = None, learner: DQNLearner | None = N
 
     def update() -> dict[str, Tensor]:
         loss, q = gradient_step(learner)
-        return {"loss": loss.cpu(), "q_mean": q.cpu()}
+        return {"loss": loss, "q_mean": q}
 
     def target_copy() -> None:  # FIXED TARGETS: every C env steps
         if crossed(learner.step, cfg.num_envs, cfg.target_update_interval):

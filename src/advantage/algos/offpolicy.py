@@ -31,11 +31,13 @@ import torch
 from torch import Tensor
 
 from advantage.core.normalize import ObsNormalizer
+from advantage.core.optim import FlatOptimizer, flat_parameters
+from advantage.core.replay import ReplayBuffer
 from advantage.envs.make import env_factory
-from advantage.envs.vec import EpisodeStats
+from advantage.envs.vec import EpisodeStats, VecEnv
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import squashed_gaussian
-from advantage.nets.device import resolve_device
+from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.mlp import MLP
 from advantage.run.checkpoint import restore_rng, rng_state
 from advantage.run.config import RunConfig, hp
@@ -159,6 +161,55 @@ def build_continuous_agent(
     return ContinuousAgent(actor, stochastic, obs_norm, tuple(observation_space.shape), low, high, device)
 
 
+@dataclass
+class ActorCriticParts:
+    """What SAC, TD3 and DDPG build alike: envs, actor, replay, critics and their target, Adam."""
+
+    envs: VecEnv
+    agent: ContinuousAgent
+    replay: ReplayBuffer
+    critic: MLP  # n_critics towers of Q(s, a)
+    critic_target: MLP
+    target_params: Tensor  # the target critics' weights as one flat buffer
+    actor_optim: FlatOptimizer
+    critic_optim: FlatOptimizer
+    obs: np.ndarray
+
+
+def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) -> ActorCriticParts:
+    """The parts for a fresh run; bad input raises UsageError (and closes the envs)."""
+    configure_torch(cfg.torch_threads)
+    envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
+    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    try:
+        agent = build_continuous_agent(cfg, algo, obs_space, act_space, stochastic)
+        replay = ReplayBuffer(
+            cfg.buffer_size, obs_space.shape, obs_space.dtype, act_space.shape, np.float32, agent.device
+        )
+    except UsageError:
+        envs.close()
+        raise
+    sizes = [int(np.prod(obs_space.shape)) + int(np.prod(act_space.shape)), *cfg.hidden_sizes, 1]
+    critic = MLP(sizes, towers=n_critics, activation="relu").to(agent.device)
+    critic_target = MLP(sizes, towers=n_critics, activation="relu").to(agent.device).requires_grad_(False)
+    actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
+    critic_optim = FlatOptimizer(critic, cfg.learning_rate)
+    target_params = flat_parameters(critic_target)
+    target_params.copy_(critic_optim.params)
+    obs = envs.reset()
+    if agent.obs_norm is not None:
+        agent.obs_norm.stats.update(obs)
+    return ActorCriticParts(
+        envs, agent, replay, critic, critic_target, target_params, actor_optim, critic_optim, obs
+    )
+
+
+def update_obs_stats(learner: Any) -> None:
+    """Fold the newest observations into the agent's normalizer, if it has one (``after_step``)."""
+    if learner.agent.obs_norm is not None:
+        learner.agent.obs_norm.stats.update(learner.obs)
+
+
 def continuous_checkpoint(learner: Any, algo: str, tensors: dict[str, Tensor]) -> tuple[dict, dict]:
     """:func:`checkpoint_common` plus the actor and critic weights, their optimizers and the
     observation statistics, which SAC, TD3 and DDPG all have."""
@@ -277,6 +328,7 @@ def train_loop(
                 if ready and crossed(learner.step, n, cfg.train_freq):
                     for _ in range(cfg.gradient_steps):
                         for key, value in update().items():
+                            value = value.cpu()
                             sums[key] = sums[key] + value if key in sums else value
                             counts[key] = counts.get(key, 0) + 1
                         learner.updates += 1

@@ -31,20 +31,20 @@ from torch import Tensor, nn
 from advantage.algos.offpolicy import (
     ContinuousAgent,
     OffPolicyConfig,
+    build_actor_critic,
     build_continuous_agent,
     continuous_checkpoint,
     continuous_restore,
     load_continuous_agent,
     soft_update,
     train_loop,
+    update_obs_stats,
 )
-from advantage.core.optim import FlatOptimizer, flat_parameters
+from advantage.core.optim import FlatOptimizer
 from advantage.core.replay import ReplayBuffer
-from advantage.envs.make import env_factory
 from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
 from advantage.nets import squashed_gaussian
-from advantage.nets.device import configure_torch
 from advantage.nets.mlp import MLP
 from advantage.run.config import hp
 from advantage.run.run import Run
@@ -99,37 +99,16 @@ class SACLearner:
 
 
 def build(cfg: SACConfig) -> SACLearner:
-    configure_torch(cfg.torch_threads)
-    envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
-    obs_space, act_space = envs.single_observation_space, envs.single_action_space
-    try:
-        agent = build_agent(cfg, obs_space, act_space)
-        replay = ReplayBuffer(
-            cfg.buffer_size, obs_space.shape, obs_space.dtype, act_space.shape, np.float32, agent.device
-        )
-    except UsageError:
-        envs.close()
-        raise
-    obs_dim, act_dim = int(np.prod(obs_space.shape)), int(np.prod(act_space.shape))
-    sizes = [obs_dim + act_dim, *cfg.hidden_sizes, 1]
-    critic = MLP(sizes, towers=2, activation="relu").to(agent.device)
-    critic_target = MLP(sizes, towers=2, activation="relu").to(agent.device).requires_grad_(False)
-    actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
-    critic_optim = FlatOptimizer(critic, cfg.learning_rate)
-    target_params = flat_parameters(critic_target)
-    target_params.copy_(critic_optim.params)
-    temperature = nn.ParameterList(
-        [nn.Parameter(torch.full((1,), math.log(cfg.alpha_init), device=agent.device))]
-    )
+    parts = build_actor_critic(cfg, ALGO, stochastic=True, n_critics=2)
+    device = parts.agent.device
+    temperature = nn.ParameterList([nn.Parameter(torch.full((1,), math.log(cfg.alpha_init), device=device))])
     alpha_optim = FlatOptimizer(temperature, cfg.learning_rate) if cfg.alpha is None else None
+    act_dim = int(np.prod(parts.envs.single_action_space.shape))
     target_entropy = float(-act_dim if cfg.target_entropy is None else cfg.target_entropy)
-    obs = envs.reset()
-    if agent.obs_norm is not None:
-        agent.obs_norm.stats.update(obs)
     return SACLearner(
-        cfg, agent, critic, critic_target, target_params, actor_optim, critic_optim, alpha_optim,
-        temperature[0], target_entropy, replay, envs, obs, np.random.default_rng(cfg.seed),
-        torch.Generator(device=agent.device).manual_seed(cfg.seed),
+        cfg, parts.agent, parts.critic, parts.critic_target, parts.target_params, parts.actor_optim,
+        parts.critic_optim, alpha_optim, temperature[0], target_entropy, parts.replay, parts.envs, parts.obs,
+        np.random.default_rng(cfg.seed), torch.Generator(device=device).manual_seed(cfg.seed),
     )  # fmt: skip
 
 
@@ -205,17 +184,13 @@ def train(cfg: SACConfig, run: Run | None = None, learner: SACLearner | None = N
         with torch.inference_mode():
             return agent.act(agent.observe(obs), learner.generator).cpu().numpy()
 
-    def observe_stats() -> None:
-        if agent.obs_norm is not None:
-            agent.obs_norm.stats.update(learner.obs)
-
     train_loop(
         learner,
         run or Run.silent(),
         explore,
-        lambda: {k: v.cpu() for k, v in gradient_step(learner).items()},
+        lambda: gradient_step(learner),
         lambda: checkpoint(learner),
-        after_step=observe_stats,
+        after_step=lambda: update_obs_stats(learner),
     )
     return learner
 

@@ -31,19 +31,18 @@ from torch import Tensor
 from advantage.algos.offpolicy import (
     ContinuousAgent,
     OffPolicyConfig,
-    build_continuous_agent,
+    build_actor_critic,
     continuous_checkpoint,
     continuous_restore,
     load_continuous_agent,
     soft_update,
     train_loop,
+    update_obs_stats,
 )
 from advantage.core.optim import FlatOptimizer, flat_parameters
 from advantage.core.replay import ReplayBuffer
-from advantage.envs.make import env_factory
 from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
-from advantage.nets.device import configure_torch
 from advantage.nets.mlp import MLP
 from advantage.run.config import hp
 from advantage.run.run import Run
@@ -106,35 +105,16 @@ class TD3Learner:
 
 
 def build(cfg: Any, algo: str = ALGO) -> TD3Learner:
-    configure_torch(cfg.torch_threads)
-    envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
-    obs_space, act_space = envs.single_observation_space, envs.single_action_space
-    try:
-        agent = build_continuous_agent(cfg, algo, obs_space, act_space, stochastic=False)
-        replay = ReplayBuffer(
-            cfg.buffer_size, obs_space.shape, obs_space.dtype, act_space.shape, np.float32, agent.device
-        )
-    except UsageError:
-        envs.close()
-        raise
-    obs_dim, act_dim = int(np.prod(obs_space.shape)), int(np.prod(act_space.shape))
-    critic_sizes = [obs_dim + act_dim, *cfg.hidden_sizes, 1]
-    critic = MLP(critic_sizes, towers=cfg.n_critics, activation="relu").to(agent.device)
-    critic_target = MLP(critic_sizes, towers=cfg.n_critics, activation="relu").to(agent.device)
+    parts = build_actor_critic(cfg, algo, stochastic=False, n_critics=cfg.n_critics)
+    agent = parts.agent
+    obs_dim, act_dim = agent.actor.weights[0].shape[1], agent.actor.weights[-1].shape[2]
     actor_target = MLP([obs_dim, *cfg.hidden_sizes, act_dim], activation="relu").to(agent.device)
-    actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
-    critic_optim = FlatOptimizer(critic, cfg.learning_rate)
-    target_params = flat_parameters(critic_target.requires_grad_(False))
-    target_params.copy_(critic_optim.params)
     actor_target_params = flat_parameters(actor_target.requires_grad_(False))
-    actor_target_params.copy_(actor_optim.params)
-    obs = envs.reset()
-    if agent.obs_norm is not None:
-        agent.obs_norm.stats.update(obs)
+    actor_target_params.copy_(parts.actor_optim.params)
     return TD3Learner(
-        cfg, agent, actor_target, actor_target_params, critic, critic_target, target_params,
-        actor_optim, critic_optim, replay, envs, obs, np.random.default_rng(cfg.seed),
-        torch.Generator(device=agent.device).manual_seed(cfg.seed),
+        cfg, agent, actor_target, actor_target_params, parts.critic, parts.critic_target, parts.target_params,
+        parts.actor_optim, parts.critic_optim, parts.replay, parts.envs, parts.obs,
+        np.random.default_rng(cfg.seed), torch.Generator(device=agent.device).manual_seed(cfg.seed),
         np.zeros((cfg.num_envs, act_dim)),
     )  # fmt: skip
 
@@ -213,19 +193,14 @@ def train(
 ) -> TD3Learner:
     """Train as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build(cfg, algo)
-    agent = learner.agent
-
-    def observe_stats() -> None:
-        if agent.obs_norm is not None:
-            agent.obs_norm.stats.update(learner.obs)
 
     train_loop(
         learner,
         run or Run.silent(),
         lambda obs: explore(learner, obs),
-        lambda: {k: v.cpu() for k, v in gradient_step(learner).items()},
+        lambda: gradient_step(learner),
         lambda: checkpoint(learner, algo),
-        after_step=observe_stats,
+        after_step=lambda: update_obs_stats(learner),
     )
     return learner
 
