@@ -46,12 +46,11 @@ def test_gradient_step_is_adam_on_the_autograd_losses(tuned):
     generator = torch.Generator().set_state(gen_state)
 
     alpha = 1.0 if tuned else 0.2
-    mean, log_std = actor.tower(0, b.obs).chunk(2, -1)
-    pi = squashed_gaussian.sample(mean, log_std, generator)
+    # one draw for s and s': the first B rows are ã ~ π(·|s), the rest ã' ~ π(·|s')
+    mean, log_std = actor.tower(0, torch.cat([b.obs, b.next_obs])).chunk(2, -1)
+    pi, nxt = squashed_gaussian.sample(mean, log_std, generator).split(cfg.batch_size)
     alpha_grad = -(pi.log_prob.detach() + learner.target_entropy).mean()
     with torch.no_grad():
-        nmean, nlog_std = actor.tower(0, b.next_obs).chunk(2, -1)
-        nxt = squashed_gaussian.sample(nmean, nlog_std, generator)
         q_next = learner.critic_target(torch.cat([b.next_obs, nxt.action], -1))[:, :, 0]
         y = b.rewards + cfg.gamma * (1 - b.terminated) * (q_next.min(0).values - alpha * nxt.log_prob)
     q = critic(torch.cat([b.obs, b.actions], -1))[:, :, 0]

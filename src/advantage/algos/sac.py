@@ -126,10 +126,12 @@ def gradient_step(learner: SACLearner) -> dict[str, Tensor]:
     obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
     n = obs.shape[0]
 
-    # the actor's sample on s, kept for its own update at the end
-    out, actor_inputs = agent.actor.forward_keep(obs)
+    # the actor on s and s' in one pass: ã ~ π(·|s) (the first B rows, kept for the actor's
+    # update at the end) and ã' ~ π(·|s') for the targets, from one draw of noise
+    out, both_inputs = agent.actor.forward_keep(torch.cat([obs, next_obs]))
     mean, log_std = out[0].chunk(2, dim=-1)
-    pi = squashed_gaussian.sample(mean, log_std, learner.generator)
+    pi, nxt = squashed_gaussian.sample(mean, log_std, learner.generator).split(n)
+    actor_inputs = [h[:, :n] for h in both_inputs]
 
     # TEMPERATURE: ∂/∂log α of −log α · (log π + H̄), averaged
     alpha = float(learner.log_alpha.exp()) if cfg.alpha is None else cfg.alpha
@@ -141,7 +143,6 @@ def gradient_step(learner: SACLearner) -> dict[str, Tensor]:
         stats["alpha"] = torch.tensor(alpha)
 
     # CRITICS
-    nxt = agent.policy(next_obs, learner.generator)
     q_next = learner.critic_target(torch.cat([next_obs, nxt.action], -1))[:, :, 0]
     y = critic_targets(batch.rewards, batch.terminated, q_next, nxt.log_prob, alpha, cfg.gamma)
     q, critic_inputs = critic.forward_keep(torch.cat([obs, batch.actions], -1))

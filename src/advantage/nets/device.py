@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import ctypes
+import sys
+
 import torch
 
 from advantage.errors import UsageError
@@ -9,8 +12,15 @@ from advantage.errors import UsageError
 LARGE_NETWORK = 1_000_000  # parameters; from here on a GPU beats the CPU's per-op overhead
 
 
+# glibc's mallopt parameters (malloc.h)
+M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+MMAP_THRESHOLD = 32 << 20  # glibc's largest; bigger blocks (a replay buffer) still get their own mapping
+TRIM_THRESHOLD = 1 << 30
+TOP_PAD = 64 << 20
+
+
 def configure_torch(threads: int) -> None:
-    """CPU threads, and flush denormal floats to zero.
+    """CPU threads, denormal floats flushed to zero, and freed memory kept for reuse.
 
     Adam's second moments of tiny gradients decay into the denormal range, where every CPU
     op on them runs tens of times slower. Results stay exact and deterministic; nothing a
@@ -18,6 +28,28 @@ def configure_torch(threads: int) -> None:
     """
     torch.set_num_threads(threads)
     torch.set_flush_denormal(True)
+    keep_freed_memory()
+
+
+def keep_freed_memory() -> None:
+    """Stop glibc's malloc from handing freed tensors back to the kernel (Linux/glibc only).
+
+    A 256-wide layer's activations for a batch of 256 are 256 KiB per tower: by default glibc
+    serves such blocks from their own ``mmap`` or trims them off the heap when freed, so the
+    next step's tensors fault in fresh zeroed pages, a few hundred page faults per SAC update
+    and a cold cache. Keeping blocks under 32 MiB on the heap, untrimmed, lets every step reuse
+    the last one's memory (the effect jemalloc or tcmalloc give). The process keeps its peak
+    heap, which for training is its working size anyway.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc (e.g. musl without mallopt)
+        return
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    for param, value in ((M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD)):
+        mallopt(param, value)
 
 
 def resolve_device(name: str, num_params: int) -> torch.device:

@@ -28,11 +28,13 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-ACTIVATIONS = {"tanh": torch.tanh, "relu": torch.relu}
-# ∂act/∂x expressed through the activation's output y, as the hand-written backward needs it
+# Activations applied in place to a layer's fresh output: one tensor less per layer to allocate
+# and to pull through the cache (autograd handles both, as their backward needs only the output).
+ACTIVATIONS = {"tanh": torch.tanh_, "relu": torch.relu_}
+# grad ← ∂act/∂x · grad in place, expressed through the activation's output y
 ACTIVATION_GRADS = {
-    "tanh": torch.ops.aten.tanh_backward,  # grad · (1 − y²)
-    "relu": lambda grad, y: torch.ops.aten.threshold_backward(grad, y, 0.0),  # grad · [y > 0]
+    "tanh": lambda grad, y: torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=grad),  # · (1 − y²)
+    "relu": lambda grad, y: torch.ops.aten.threshold_backward.grad_input(grad, y, 0.0, grad_input=grad),  # · [y > 0]
 }
 
 

@@ -39,6 +39,11 @@ class Sample:
     std: Tensor  # σ (after the clamp of log σ)
     in_range: Tensor  # whether log σ was inside the clamp (else its gradient is 0)
 
+    def split(self, n: int) -> tuple[Sample, Sample]:
+        """The first ``n`` rows and the rest: one draw for two batches (SAC's s and s')."""
+        parts = [(t[:n], t[n:]) for t in (self.action, self.log_prob, self.noise, self.std, self.in_range)]
+        return Sample(*(head for head, _ in parts)), Sample(*(tail for _, tail in parts))
+
 
 def log_one_minus_tanh_sq(u: Tensor) -> Tensor:
     """log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u)), exact and finite for every u."""

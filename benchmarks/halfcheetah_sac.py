@@ -1,0 +1,136 @@
+"""SAC on HalfCheetah-v5: advantage's learning curve next to Stable-Baselines3's, same settings.
+
+Both run rl-baselines3-zoo's HalfCheetah SAC settings (SB3's defaults with learning starts
+10,000: buffer 1M, batch 256, learning rate 3e-4, τ 0.005, γ 0.99, one gradient step per env
+step, MLPs [256, 256], tuned temperature) with ``torch.set_num_threads(1)``.
+
+- advantage: the preset, ``advantage train sac HalfCheetah-v5 --seed S --save-replay``; a run
+  stopped with Ctrl-C continues with ``advantage train --resume DIR``. Its ``progress.csv``
+  is copied here with ``--copy-advantage DIR``.
+- SB3: ``--sb3-steps N`` trains ``stable_baselines3.SAC`` for N steps and writes
+  ``results/halfcheetah/sb3-s{S}.csv`` with the same columns as advantage's progress.csv
+  (``step``, ``time_s``, ``ep_return_mean`` over the last 100 training episodes) every 1,000
+  steps, and ``sb3-s{S}.json`` with 10 deterministic evaluation episodes at the end, scored by
+  ``advantage.run.evaluate.evaluate`` like advantage's ``eval.json``.
+
+The plot (``results/halfcheetah/curve.png``) draws both curves and the published 1M-step
+figures (CleanRL SAC HalfCheetah-v4 9635 ± 1424; rl-zoo SAC HalfCheetah 9535)::
+
+    python benchmarks/halfcheetah_sac.py --sb3-steps 200000 --seed 0
+    python benchmarks/halfcheetah_sac.py --copy-advantage /work/runs/sac-halfcheetah-s0 --seed 0
+    python benchmarks/halfcheetah_sac.py --plot-only
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import time
+from collections import deque
+from pathlib import Path
+
+OUT = Path(__file__).resolve().parent / "results" / "halfcheetah"
+PUBLISHED = [(9635, 1424, "CleanRL SAC, HalfCheetah-v4, 1M"), (9535, 0, "rl-zoo SAC, HalfCheetah, 1M")]
+ENV = "HalfCheetah-v5"
+LOG_EVERY = 1000
+
+
+def run_sb3(steps: int, seed: int) -> dict:
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from advantage.envs.make import env_factory
+    from advantage.run.evaluate import evaluate
+
+    torch.set_num_threads(1)
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / f"sb3-s{seed}.csv"
+
+    class Progress(BaseCallback):
+        """Writes one row per LOG_EVERY steps: the mean return of the last 100 training episodes."""
+
+        def _on_training_start(self) -> None:
+            self.returns: deque[float] = deque(maxlen=100)
+            self.episodes = 0
+            self.start = time.perf_counter()
+            self.file = path.open("w", newline="")
+            self.writer = csv.writer(self.file)
+            self.writer.writerow(["step", "time_s", "episodes", "ep_return_mean"])
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    self.returns.append(float(info["episode"]["r"]))
+                    self.episodes += 1
+            if self.num_timesteps % LOG_EVERY == 0:
+                mean = sum(self.returns) / len(self.returns) if self.returns else ""
+                elapsed = round(time.perf_counter() - self.start, 2)
+                self.writer.writerow([self.num_timesteps, elapsed, self.episodes, mean])
+                self.file.flush()
+            return True
+
+        def _on_training_end(self) -> None:
+            self.file.close()
+
+    env = gym.wrappers.RecordEpisodeStatistics(gym.make(ENV))
+    model = SAC("MlpPolicy", env, learning_starts=10_000, seed=seed, device="cpu", verbose=0)
+    start = time.perf_counter()
+    model.learn(steps, callback=Progress())
+    seconds = time.perf_counter() - start
+    returns = evaluate(lambda obs: model.predict(obs, deterministic=True)[0], env_factory(ENV), 10, seed)
+    result = {
+        "lib": "sb3", "seed": seed, "steps": steps, "wall_s": round(seconds, 1),
+        "eval_mean": float(returns.mean()), "eval_std": float(returns.std()), "returns": returns.tolist(),
+    }
+    (OUT / f"sb3-s{seed}.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def copy_advantage(run_dir: Path, seed: int) -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    shutil.copy(run_dir / "progress.csv", OUT / f"advantage-s{seed}.csv")
+    if (run_dir / "eval.json").exists():
+        shutil.copy(run_dir / "eval.json", OUT / f"advantage-s{seed}.json")
+
+
+def plot() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for path in sorted(OUT.glob("*-s*.csv")):
+        rows = [r for r in csv.DictReader(path.open()) if r["ep_return_mean"]]
+        ax.plot([int(r["step"]) for r in rows], [float(r["ep_return_mean"]) for r in rows], label=path.stem)
+    for mean, std, label in PUBLISHED:
+        ax.axhline(mean, linestyle="--", linewidth=1, color="grey")
+        ax.text(0, mean, f" {label}: {mean}" + (f" ± {std}" if std else ""), va="bottom", fontsize=8)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("mean return of the last 100 training episodes")
+    ax.set_title(f"SAC {ENV}: advantage and Stable-Baselines3, same settings")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(OUT / "curve.png", dpi=100)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sb3-steps", type=int, help="train SB3 SAC for this many steps")
+    parser.add_argument("--copy-advantage", type=Path, metavar="RUN_DIR", help="copy an advantage run's progress.csv")
+    parser.add_argument("--plot-only", action="store_true")
+    args = parser.parse_args()
+    if args.sb3_steps:
+        print(json.dumps(run_sb3(args.sb3_steps, args.seed)))
+    if args.copy_advantage:
+        copy_advantage(args.copy_advantage, args.seed)
+    plot()
+
+
+if __name__ == "__main__":
+    main()
