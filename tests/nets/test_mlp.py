@@ -29,6 +29,23 @@ def test_backward_and_input_gradient_match_autograd(towers, activation):
         torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("activation", ["relu", "tanh"])
+def test_input_gradient_through_one_selected_tower_per_sample(activation):
+    """SAC's actor gradient through min_k Q_k: each sample back-propagates through its own tower."""
+    torch.manual_seed(2)
+    net = MLP([5, 16, 8, 1], towers=3, activation=activation)
+    x = torch.randn(20, 5, requires_grad=True)
+    out = net(x)[:, :, 0]  # [3, 20]
+    selected = torch.tensor([0] * 9 + [2] * 11)[torch.randperm(20)]  # tower 1 never chosen
+    loss = (out.gather(0, selected[None])[0] * torch.arange(20.0)).sum()
+    (expected,) = torch.autograd.grad(loss, x)
+    with torch.no_grad():
+        _, inputs = net.forward_keep(x.detach())
+        d_x = net.input_grad_selected(inputs, torch.arange(20.0)[:, None], selected)
+    torch.testing.assert_close(d_x, expected)
+    assert all(p.grad is None for p in net.parameters())
+
+
 def test_one_tower_alone_and_without_parameter_gradients():
     torch.manual_seed(1)
     net = MLP([4, 8, 1], towers=2)

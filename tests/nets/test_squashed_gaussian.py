@@ -48,7 +48,8 @@ def test_backward_matches_autograd():
     assert (~s2.in_range).any() and (d_log_std[~s2.in_range] == 0).all()
 
 
-def test_deterministic_is_the_squashed_mean():
-    mean = torch.tensor([[0.3, -2.0]])
-    s = sg.sample(mean, torch.zeros(1, 2), None, deterministic=True)
-    torch.testing.assert_close(s.action, torch.tanh(mean))
+def test_action_is_the_sample_without_its_density_and_deterministic_the_squashed_mean():
+    mean, log_std = torch.tensor([[0.3, -2.0], [1.0, 0.0]]), torch.tensor([[-1.0, 0.5], [3.0, -25.0]])
+    drawn = sg.sample(mean, log_std, torch.Generator().manual_seed(4)).action
+    torch.testing.assert_close(sg.action(mean, log_std, torch.Generator().manual_seed(4)), drawn)
+    torch.testing.assert_close(sg.action(mean, log_std, None, deterministic=True), torch.tanh(mean))

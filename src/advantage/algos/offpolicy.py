@@ -99,19 +99,14 @@ class ContinuousAgent:
             x = ((x - mean) / std).clamp(-clip, clip)
         return x
 
-    def policy(
-        self, x: Tensor, generator: torch.Generator | None, deterministic: bool = False
-    ) -> squashed_gaussian.Sample | Tensor:
-        """SAC: a :class:`~advantage.nets.squashed_gaussian.Sample`; TD3/DDPG: the actions."""
+    def act(self, x: Tensor, generator: torch.Generator | None, deterministic: bool = False) -> Tensor:
+        """Actions on [−1, 1]: SAC's tanh(μ + σ ε) (tanh(μ) when ``deterministic``), or TD3's
+        and DDPG's tanh(μ_θ(s))."""
         out = self.actor.tower(0, x)
         if not self.stochastic:
             return torch.tanh(out)
         mean, log_std = out.chunk(2, dim=-1)
-        return squashed_gaussian.sample(mean, log_std, generator, deterministic)
-
-    def act(self, x: Tensor, generator: torch.Generator | None, deterministic: bool = False) -> Tensor:
-        out = self.policy(x, generator, deterministic)
-        return out.action if self.stochastic else out
+        return squashed_gaussian.action(mean, log_std, generator, deterministic)
 
     def to_env(self, actions: np.ndarray) -> np.ndarray:
         """[−1, 1] → [low, high], affinely, in the action space's dtype."""

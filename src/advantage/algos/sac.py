@@ -154,10 +154,9 @@ def gradient_step(learner: SACLearner) -> dict[str, Tensor]:
     # ACTOR: E[α log π(ã|s) − min_k Q_k(s, ã)], through ã into the (updated) critics
     q_pi, pi_inputs = critic.forward_keep(torch.cat([obs, pi.action], -1))
     q_pi = q_pi[:, :, 0]
-    lower = q_pi.argmin(0)  # which critic is the minimum, per sample
-    d_q = torch.zeros_like(q_pi).scatter_(0, lower.unsqueeze(0), -1.0 / n)
-    d_input = critic.backward(pi_inputs, d_q.unsqueeze(-1), need_input_grad=True, param_grads=False)
-    d_action = d_input.sum(0)[:, obs.shape[1] :]
+    lower = q_pi.argmin(0)  # which critic is the minimum, per sample: the one ∂/∂ã goes through
+    d_q = torch.full((n, 1), -1.0 / n, device=q_pi.device)
+    d_action = critic.input_grad_selected(pi_inputs, d_q, lower)[:, obs.shape[1] :]
     d_mean, d_log_std = squashed_gaussian.backward(pi, d_action, alpha / n)
     learner.actor_optim.zero_grad()
     agent.actor.backward(actor_inputs, torch.cat([d_mean, d_log_std], -1).unsqueeze(0))

@@ -38,6 +38,13 @@ ACTIVATION_GRADS = {
 }
 
 
+def _times_transposed(d: Tensor, w: Tensor) -> Tensor:
+    """d Wᵀ for ``[K, B, out]`` × ``[K, in, out]``; a width-1 layer (a critic's head) as the
+    broadcast outer product, which MKL's batched GEMM with an inner dimension of 1 runs
+    several times slower."""
+    return d * w.transpose(1, 2) if w.shape[-1] == 1 else torch.bmm(d, w.transpose(1, 2))
+
+
 class MLP(nn.Module):
     def __init__(self, sizes: Sequence[int], towers: int = 1, activation: str = "relu"):
         """``sizes`` = [input, *hidden, output] widths, shared by the ``towers`` networks."""
@@ -47,6 +54,7 @@ class MLP(nn.Module):
         self.towers = towers
         self.activation = ACTIVATIONS[activation]
         self.activation_grad = ACTIVATION_GRADS[activation]
+        self._relu = activation == "relu"
         self.weights = nn.ParameterList(
             nn.Parameter(torch.empty(towers, n_in, n_out))
             for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True)
@@ -91,11 +99,22 @@ class MLP(nn.Module):
     def _slice(self, t: Tensor, tower: int | None) -> Tensor:
         return t if tower is None else t[tower : tower + 1]
 
+    def _add_activate_(self, h: Tensor, b: Tensor) -> Tensor:
+        """act(h + b) in place on a layer's fresh product h = x W.
+
+        Adding the bias after the product, while h is still in cache, replaces baddbmm's first
+        pass (broadcasting b into a cold output buffer); without autograd, ReLU's add and clamp
+        are one fused pass. Both give the same floats as ``act(baddbmm(b, x, W))``.
+        """
+        if self._relu and not torch.is_grad_enabled():
+            return torch.ops.aten._add_relu_(h, b)
+        return self.activation(h.add_(b))
+
     def forward(self, x: Tensor) -> Tensor:
         h = self._expand(x)
         *hidden, (w_out, b_out) = self._layers
         for w, b in hidden:
-            h = self.activation(torch.baddbmm(b, h, w))
+            h = self._add_activate_(torch.bmm(h, w), b)
         return torch.baddbmm(b_out, h, w_out)
 
     def tower(self, k: int, x: Tensor) -> Tensor:
@@ -103,7 +122,7 @@ class MLP(nn.Module):
         h = x.reshape(x.shape[0], -1)
         *hidden, (w_out, b_out) = self._layers
         for w, b in hidden:
-            h = self.activation(torch.addmm(b[k, 0], h, w[k]))
+            h = self._add_activate_(torch.mm(h, w[k]), b[k, 0])
         return torch.addmm(b_out[k, 0], h, w_out[k])
 
     def forward_keep(self, x: Tensor, tower: int | None = None) -> tuple[Tensor, list[Tensor]]:
@@ -116,7 +135,7 @@ class MLP(nn.Module):
         inputs = []
         for w, b in hidden:
             inputs.append(h)
-            h = self.activation(torch.baddbmm(self._slice(b, tower), h, self._slice(w, tower)))
+            h = self._add_activate_(torch.bmm(h, self._slice(w, tower)), self._slice(b, tower))
         inputs.append(h)
         return torch.baddbmm(self._slice(b_out, tower), h, self._slice(w_out, tower)), inputs
 
@@ -143,7 +162,24 @@ class MLP(nn.Module):
                 self._slice(b.grad, tower).add_(d.sum(1, keepdim=True))
             w = self._slice(w, tower)
             if layer > 0:
-                d = self.activation_grad(torch.bmm(d, w.transpose(1, 2)), h_in)
+                d = self.activation_grad(_times_transposed(d, w), h_in)
             elif need_input_grad:
                 return torch.bmm(d, w.transpose(1, 2))
         return None
+
+    def input_grad_selected(self, inputs: list[Tensor], d_out: Tensor, selected: Tensor) -> Tensor:
+        """∂L/∂x ``[B, D]`` when sample i's loss reaches tower ``selected[i]`` alone, e.g. through
+        SAC's min over its critics; ``d_out`` ``[B, out]`` is ∂L/∂(that tower's output).
+
+        :meth:`backward` with ∂L/∂out zero in the other towers gives the same, but spends
+        (K − 1)/K of its matmuls on those zeros; here each tower back-propagates its own rows.
+        Parameters get no gradient.
+        """
+        grad = d_out.new_empty(d_out.shape[0], inputs[0].shape[-1])
+        for k in range(self.towers):
+            rows = (selected == k).nonzero().squeeze(1)
+            d = d_out[rows]
+            for layer in range(len(self._layers) - 1, 0, -1):
+                d = self.activation_grad(d @ self._layers[layer][0][k].T, inputs[layer][k, rows])
+            grad[rows] = d @ self._layers[0][0][k].T
+        return grad

@@ -50,20 +50,24 @@ def log_one_minus_tanh_sq(u: Tensor) -> Tensor:
     return 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
 
 
-def sample(
-    mean: Tensor, log_std: Tensor, generator: torch.Generator | None, deterministic: bool = False
-) -> Sample:
-    """a = tanh(μ + σ ε) and its log-density; ``deterministic`` takes ε = 0 (the mode of u)."""
+def sample(mean: Tensor, log_std: Tensor, generator: torch.Generator | None) -> Sample:
+    """a = tanh(μ + σ ε) and its log-density."""
     in_range = (log_std >= LOG_STD_MIN) & (log_std <= LOG_STD_MAX)
     log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
     std = log_std.exp()
-    if deterministic:
-        noise = torch.zeros_like(mean)
-    else:
-        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+    noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
     u = mean + std * noise
     log_prob = (-0.5 * noise.square() - log_std - HALF_LOG_2PI - log_one_minus_tanh_sq(u)).sum(-1)
     return Sample(torch.tanh(u), log_prob, noise, std, in_range)
+
+
+def action(mean: Tensor, log_std: Tensor, generator: torch.Generator | None, deterministic: bool = False) -> Tensor:
+    """The action of :func:`sample` (same draw) without its log-density, for acting;
+    ``deterministic`` gives tanh(μ), the squashed mode of u."""
+    if deterministic:
+        return torch.tanh(mean)
+    noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+    return torch.tanh(mean + log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp() * noise)
 
 
 def backward(s: Sample, d_action: Tensor, d_log_prob: Tensor) -> tuple[Tensor, Tensor]:
