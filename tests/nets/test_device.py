@@ -1,0 +1,40 @@
+"""The process-wide settings of a training run: SAC's updates reuse freed memory instead of
+faulting in fresh pages (glibc), measured in a fresh interpreter with and without them."""
+
+import platform
+import subprocess
+import sys
+
+import pytest
+
+FAULTS_PER_UPDATE = """
+import resource, sys
+import advantage.nets.device as device
+if sys.argv[1] == "default":
+    device.keep_freed_memory = lambda: None  # glibc's own malloc settings
+from advantage.algos import sac
+from advantage.algos.offpolicy import act_and_store
+learner = sac.build(sac.SACConfig(total_steps=300, learning_starts=300, buffer_size=1000, seed=0))
+for _ in range(300):
+    act_and_store(learner, None)
+for _ in range(5):
+    sac.gradient_step(learner)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(20):
+    sac.gradient_step(learner)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 20)
+"""
+
+
+def faults_per_update(mode: str) -> float:
+    proc = subprocess.run(
+        [sys.executable, "-c", FAULTS_PER_UPDATE, mode], capture_output=True, text=True, timeout=120, check=True
+    )
+    return float(proc.stdout.split()[-1])
+
+
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="the setting is glibc's mallopt")
+def test_updates_reuse_freed_memory_instead_of_faulting_in_pages():
+    kept, default = faults_per_update("keep"), faults_per_update("default")
+    assert kept < 20, f"{kept} page faults per SAC update with freed memory kept"
+    assert default > 5 * kept  # what the setting is for: glibc alone faults hundreds per update
