@@ -83,8 +83,13 @@ def run_sb3(steps: int, seed: int) -> dict:
     seconds = time.perf_counter() - start
     returns = evaluate(lambda obs: model.predict(obs, deterministic=True)[0], env_factory(ENV), 10, seed)
     result = {
-        "lib": "sb3", "seed": seed, "steps": steps, "wall_s": round(seconds, 1),
-        "eval_mean": float(returns.mean()), "eval_std": float(returns.std()), "returns": returns.tolist(),
+        "lib": "sb3",
+        "seed": seed,
+        "steps": steps,
+        "wall_s": round(seconds, 1),
+        "eval_mean": float(returns.mean()),
+        "eval_std": float(returns.std()),
+        "returns": returns.tolist(),
     }
     (OUT / f"sb3-s{seed}.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
@@ -122,7 +127,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--sb3-steps", type=int, help="train SB3 SAC for this many steps")
-    parser.add_argument("--copy-advantage", type=Path, metavar="RUN_DIR", help="copy an advantage run's progress.csv")
+    parser.add_argument("--copy-advantage", type=Path, metavar="RUN_DIR", help="copy its progress.csv")
     parser.add_argument("--plot-only", action="store_true")
     args = parser.parse_args()
     if args.sb3_steps:

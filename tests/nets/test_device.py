@@ -27,9 +27,8 @@ print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 20)
 
 
 def faults_per_update(mode: str) -> float:
-    proc = subprocess.run(
-        [sys.executable, "-c", FAULTS_PER_UPDATE, mode], capture_output=True, text=True, timeout=120, check=True
-    )
+    command = [sys.executable, "-c", FAULTS_PER_UPDATE, mode]
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=120, check=True)
     return float(proc.stdout.split()[-1])
 
 

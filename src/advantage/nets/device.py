@@ -48,8 +48,9 @@ def keep_freed_memory() -> None:
     except (OSError, AttributeError):  # not glibc (e.g. musl without mallopt)
         return
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    for param, value in ((M_MMAP_THRESHOLD, MMAP_THRESHOLD), (M_TRIM_THRESHOLD, TRIM_THRESHOLD), (M_TOP_PAD, TOP_PAD)):
-        mallopt(param, value)
+    mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)
+    mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD)
+    mallopt(M_TOP_PAD, TOP_PAD)
 
 
 def resolve_device(name: str, num_params: int) -> torch.device:

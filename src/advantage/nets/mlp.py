@@ -31,10 +31,11 @@ from torch import Tensor, nn
 # Activations applied in place to a layer's fresh output: one tensor less per layer to allocate
 # and to pull through the cache (autograd handles both, as their backward needs only the output).
 ACTIVATIONS = {"tanh": torch.tanh_, "relu": torch.relu_}
-# grad ← ∂act/∂x · grad in place, expressed through the activation's output y
+# grad ← ∂act/∂x · grad in place, expressed through the activation's output y: tanh's 1 − y²,
+# ReLU's [y > 0]
 ACTIVATION_GRADS = {
-    "tanh": lambda grad, y: torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=grad),  # · (1 − y²)
-    "relu": lambda grad, y: torch.ops.aten.threshold_backward.grad_input(grad, y, 0.0, grad_input=grad),  # · [y > 0]
+    "tanh": lambda grad, y: torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=grad),
+    "relu": lambda grad, y: torch.ops.aten.threshold_backward.grad_input(grad, y, 0.0, grad_input=grad),
 }
 
 

@@ -61,7 +61,9 @@ def sample(mean: Tensor, log_std: Tensor, generator: torch.Generator | None) -> 
     return Sample(torch.tanh(u), log_prob, noise, std, in_range)
 
 
-def action(mean: Tensor, log_std: Tensor, generator: torch.Generator | None, deterministic: bool = False) -> Tensor:
+def action(
+    mean: Tensor, log_std: Tensor, generator: torch.Generator | None, deterministic: bool = False
+) -> Tensor:
     """The action of :func:`sample` (same draw) without its log-density, for acting;
     ``deterministic`` gives tanh(μ), the squashed mode of u."""
     if deterministic:
