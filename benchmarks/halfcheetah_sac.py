@@ -112,9 +112,9 @@ def plot() -> None:
     for path in sorted(OUT.glob("*-s*.csv")):
         rows = [r for r in csv.DictReader(path.open()) if r["ep_return_mean"]]
         ax.plot([int(r["step"]) for r in rows], [float(r["ep_return_mean"]) for r in rows], label=path.stem)
-    for mean, std, label in PUBLISHED:
+    for (mean, std, label), va in zip(PUBLISHED, ("bottom", "top"), strict=True):  # labels above, below
         ax.axhline(mean, linestyle="--", linewidth=1, color="grey")
-        ax.text(0, mean, f" {label}: {mean}" + (f" ± {std}" if std else ""), va="bottom", fontsize=8)
+        ax.text(0, mean, f" {label}: {mean}" + (f" ± {std}" if std else ""), va=va, fontsize=8)
     ax.set_xlabel("env steps")
     ax.set_ylabel("mean return of the last 100 training episodes")
     ax.set_title(f"SAC {ENV}: advantage and Stable-Baselines3, same settings")
