@@ -105,7 +105,8 @@ class MLP(nn.Module):
 
         Adding the bias after the product, while h is still in cache, replaces baddbmm's first
         pass (broadcasting b into a cold output buffer); without autograd, ReLU's add and clamp
-        are one fused pass. Both give the same floats as ``act(baddbmm(b, x, W))``.
+        are one fused pass, the same floats as ``add_`` then ``relu_``. (Against ``baddbmm``,
+        which sums onto b inside the GEMM, the last bit may differ.)
         """
         if self._relu and not torch.is_grad_enabled():
             return torch.ops.aten._add_relu_(h, b)
