@@ -33,16 +33,18 @@ def test_backward_matches_autograd(activation, hidden):
         torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
 
 
-def test_backward_accumulates_into_the_flat_gradient_buffer():
+def test_backward_writes_into_the_flat_gradient_buffer():
+    """The gradient replaces whatever the buffer held: no zero_grad is needed before it."""
     net = ActorCritic(3, Categorical(2), (8,))
     opt = FlatOptimizer(net, 1e-3)
     with torch.no_grad():
         _, _, inputs = net.forward_keep(torch.randn(4, 3))
         net.backward(inputs, torch.ones(4, 2), torch.ones(4))
         once = opt.grads.clone()
+        opt.grads.normal_()
         net.backward(inputs, torch.ones(4, 2), torch.ones(4))
     assert once.abs().sum() > 0
-    torch.testing.assert_close(opt.grads, 2 * once)
+    torch.testing.assert_close(opt.grads, once)
 
 
 def test_towers_are_separate_and_init_gains():

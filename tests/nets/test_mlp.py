@@ -11,13 +11,15 @@ from advantage.nets.mlp import MLP
 
 @pytest.mark.parametrize("towers", [1, 2, 3])
 @pytest.mark.parametrize("activation", ["relu", "tanh"])
-def test_backward_and_input_gradient_match_autograd(towers, activation):
+@pytest.mark.parametrize("width", [3, 1])  # 1: a critic's head, computed tower by tower
+def test_backward_and_input_gradient_match_autograd(towers, activation, width):
+    """Also: backward sets the gradients, whatever ``.grad`` held before."""
     torch.manual_seed(0)
-    net = MLP([5, 16, 8, 3], towers=towers, activation=activation)
+    net = MLP([5, 16, 8, width], towers=towers, activation=activation)
     for p in net.parameters():
-        p.grad = torch.zeros_like(p)
+        p.grad = torch.randn_like(p)
     x = torch.randn(7, 5, requires_grad=True)
-    d_out = torch.randn(towers, 7, 3)
+    d_out = torch.randn(towers, 7, width)
     out = net(x)
     grads = torch.autograd.grad(out, [x, *net.parameters()], d_out)
     with torch.no_grad():

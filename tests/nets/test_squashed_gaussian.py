@@ -23,13 +23,18 @@ def test_log_prob_is_the_density_of_the_squashed_sample():
     torch.testing.assert_close(s.log_prob, expected, rtol=1e-6, atol=1e-6)
 
 
-def test_squashing_term_is_finite_where_tanh_saturates():
-    u = torch.tensor([0.0, 5.0, 30.0, -30.0, 200.0], dtype=torch.float64)
-    out = sg.log_one_minus_tanh_sq(u)
-    assert torch.isfinite(out).all()
-    torch.testing.assert_close(out[:2], torch.log(1 - torch.tanh(u[:2]) ** 2))
-    expected = torch.tensor(2 * (math.log(2) - 30.0), dtype=torch.float64)
-    torch.testing.assert_close(out[2], expected, rtol=1e-9, atol=0)
+def test_log_prob_is_finite_where_tanh_saturates():
+    """With σ ≈ 0, u = μ: the squashing term must be log(1 − tanh² u) = 2 (log 2 − |u|) for large |u|,
+    where tanh(u) is 1 in float64 and the naive log(1 − a²) is −inf."""
+    mean = torch.tensor([[0.0], [5.0], [30.0], [-30.0], [200.0]], dtype=torch.float64)
+    log_std = torch.full_like(mean, -20.0)
+    s = sg.sample(mean, log_std, torch.Generator().manual_seed(0))
+    assert torch.isfinite(s.log_prob).all()
+    gaussian = (-0.5 * s.noise.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+    squashing = gaussian - s.log_prob  # log(1 − tanh² u)
+    u = mean[:, 0]
+    torch.testing.assert_close(squashing[:2], torch.log(1 - torch.tanh(u[:2]) ** 2))
+    torch.testing.assert_close(squashing[2:], 2 * (math.log(2) - u[2:].abs()), rtol=1e-9, atol=1e-9)
 
 
 def test_backward_matches_autograd():

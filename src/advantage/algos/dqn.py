@@ -241,7 +241,6 @@ def gradient_step(learner: DQNLearner) -> tuple[Tensor, Tensor]:
     q = q_all[0].gather(1, a).squeeze(1)
     loss, d_q = td_loss(q, y, cfg.loss)
     d_out = torch.zeros_like(q_all).scatter_(2, a.unsqueeze(0), d_q.reshape(1, -1, 1))
-    optim.zero_grad()
     net.backward(inputs, d_out)
     optim.clip_grad_norm(cfg.max_grad_norm)
     optim.step()

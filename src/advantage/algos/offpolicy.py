@@ -309,8 +309,10 @@ def train_loop(
         while learner.step < cfg.total_steps and not run.stop_requested:
             learner.iteration += 1
             finished = EpisodeStats()
-            sums: dict[str, Tensor] = {}
-            counts: dict[str, int] = {}  # per statistic: TD3's actor loss comes every other step
+            # per set of statistic names (TD3's actor loss comes every other step): their sums
+            # stacked in one tensor, one add per update, and how many updates gave that set
+            sums: dict[tuple[str, ...], Tensor] = {}
+            counts: dict[tuple[str, ...], int] = {}
             for _ in range(max(1, cfg.log_every // n)):
                 if learner.step >= cfg.total_steps:
                     break
@@ -322,12 +324,12 @@ def train_loop(
                 ready = learner.step > cfg.learning_starts and learner.replay.size >= warmup(cfg)
                 if ready and crossed(learner.step, n, cfg.train_freq):
                     for _ in range(cfg.gradient_steps):
-                        for key, value in update().items():
-                            value = value.cpu()
-                            sums[key] = sums[key] + value if key in sums else value
-                            counts[key] = counts.get(key, 0) + 1
+                        out = update()
+                        keys, values = tuple(out), torch.stack(tuple(out.values()))
+                        sums[keys] = sums[keys] + values if keys in sums else values
+                        counts[keys] = counts.get(keys, 0) + 1
                         learner.updates += 1
-            stats = {key: float(value) / counts[key] for key, value in sums.items()}
+            stats = mean_stats(sums, counts)
             if not all(math.isfinite(v) for v in stats.values()):
                 raise TrainingError(
                     f"non-finite loss at step {learner.step}; lower learning_rate, or turn on norm_obs"
@@ -336,6 +338,17 @@ def train_loop(
             run.log(learner.step, stats, finished)
             run.maybe_checkpoint(learner.step, checkpoint)
     run.finish(learner.step, checkpoint)
+
+
+def mean_stats(sums: dict[tuple[str, ...], Tensor], counts: dict[tuple[str, ...], int]) -> dict[str, float]:
+    """Each statistic's mean over the updates that gave it, from the loop's stacked sums."""
+    total: dict[str, float] = {}
+    n: dict[str, int] = {}
+    for keys, values in sums.items():
+        for key, value in zip(keys, values.cpu().tolist(), strict=True):
+            total[key] = total.get(key, 0.0) + value
+            n[key] = n.get(key, 0) + counts[keys]
+    return {key: total[key] / n[key] for key in total}
 
 
 def checkpoint_common(learner: Any, algo: str, tensors: dict[str, Tensor]) -> tuple[dict, dict]:

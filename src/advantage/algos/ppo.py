@@ -178,7 +178,7 @@ def update(
 def loss_and_gradient(
     net: ActorCritic, mb: Batch, cfg: PPOConfig, clip_range: float, beta: float
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """The PPO loss on one minibatch; its gradient is accumulated into the parameters' ``.grad``.
+    """The PPO loss on one minibatch; its gradient goes into the parameters' ``.grad``.
 
     loss = −L^CLIP (or −L^KLPEN) + c_vf · L^VF − c_ent · H[π], with
 

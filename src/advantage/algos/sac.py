@@ -116,7 +116,7 @@ def critic_targets(
     rewards: Tensor, terminated: Tensor, q_next: Tensor, log_prob_next: Tensor, alpha: float, gamma: float
 ) -> Tensor:
     """y = r + γ (1 − terminated) (min_k Q̄_k(s', ã') − α log π(ã'|s')); ``q_next`` is ``[K, B]``."""
-    return rewards + gamma * (1.0 - terminated) * (q_next.min(0).values - alpha * log_prob_next)
+    return rewards + gamma * (1.0 - terminated) * (q_next.amin(0) - alpha * log_prob_next)
 
 
 @torch.no_grad()
@@ -134,31 +134,33 @@ def gradient_step(learner: SACLearner) -> dict[str, Tensor]:
     actor_inputs = [h[:, :n] for h in both_inputs]
 
     # TEMPERATURE: ∂/∂log α of −log α · (log π + H̄), averaged
-    alpha = float(learner.log_alpha.exp()) if cfg.alpha is None else cfg.alpha
     stats = {}
-    if learner.alpha_optim is not None:
-        learner.alpha_optim.zero_grad()
-        learner.log_alpha.grad.fill_(-float((pi.log_prob + learner.target_entropy).mean()))
+    if learner.alpha_optim is None:
+        alpha = cfg.alpha
+    else:
+        stats["alpha"] = learner.log_alpha.detach().exp()[0]  # this step's α, before its update
+        alpha = float(stats["alpha"])
+        grad = torch.mean(pi.log_prob, 0, keepdim=True, out=learner.log_alpha.grad)
+        grad.add_(learner.target_entropy).neg_()
         learner.alpha_optim.step()
-        stats["alpha"] = torch.tensor(alpha)
 
     # CRITICS
     q_next = learner.critic_target(torch.cat([next_obs, nxt.action], -1))[:, :, 0]
     y = critic_targets(batch.rewards, batch.terminated, q_next, nxt.log_prob, alpha, cfg.gamma)
     q, critic_inputs = critic.forward_keep(torch.cat([obs, batch.actions], -1))
     error = q[:, :, 0] - y  # [2, B]
-    learner.critic_optim.zero_grad()
     critic.backward(critic_inputs, (error / n).unsqueeze(-1))  # ∂/∂q of ½ Σ_k mean(error_k²)
     learner.critic_optim.step()
 
     # ACTOR: E[α log π(ã|s) − min_k Q_k(s, ã)], through ã into the (updated) critics
     q_pi, pi_inputs = critic.forward_keep(torch.cat([obs, pi.action], -1))
     q_pi = q_pi[:, :, 0]
-    lower = q_pi.argmin(0)  # which critic is the minimum, per sample: the one ∂/∂ã goes through
+    # per sample, the critic that is the minimum (the one ∂/∂ã goes through): argmin_k Q_k, ties
+    # to Q_1, as a comparison (argmin across the towers' axis is a slow reduction on a CPU)
+    lower = (q_pi[1] < q_pi[0]).long()
     d_q = torch.full((n, 1), -1.0 / n, device=q_pi.device)
     d_action = critic.input_grad_selected(pi_inputs, d_q, lower)[:, obs.shape[1] :]
     d_mean, d_log_std = squashed_gaussian.backward(pi, d_action, alpha / n)
-    learner.actor_optim.zero_grad()
     agent.actor.backward(actor_inputs, torch.cat([d_mean, d_log_std], -1).unsqueeze(0))
     learner.actor_optim.step()
 
@@ -166,7 +168,7 @@ def gradient_step(learner: SACLearner) -> dict[str, Tensor]:
     if (learner.updates + 1) % cfg.target_update_interval == 0:
         soft_update(learner.target_params, learner.critic_optim.params, cfg.tau)
 
-    actor_loss = (alpha * pi.log_prob - q_pi.min(0).values).mean()
+    actor_loss = (alpha * pi.log_prob - q_pi.amin(0)).mean()
     return stats | {
         "critic_loss": 0.5 * error.square().mean(1).sum(),
         "actor_loss": actor_loss,

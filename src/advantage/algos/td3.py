@@ -140,7 +140,7 @@ def explore(learner: TD3Learner, obs: np.ndarray) -> np.ndarray:
 
 def critic_targets(rewards: Tensor, terminated: Tensor, q_next: Tensor, gamma: float) -> Tensor:
     """y = r + γ (1 − terminated) min_k Q̄_k(s', ã'); ``q_next`` is ``[K, B]`` (K = 1: DDPG)."""
-    return rewards + gamma * (1.0 - terminated) * q_next.min(0).values
+    return rewards + gamma * (1.0 - terminated) * q_next.amin(0)
 
 
 def smoothed_target_actions(learner: TD3Learner, next_obs: Tensor) -> Tensor:
@@ -166,7 +166,6 @@ def gradient_step(learner: TD3Learner) -> dict[str, Tensor]:
     y = critic_targets(batch.rewards, batch.terminated, q_next, cfg.gamma)
     q, inputs = critic.forward_keep(torch.cat([obs, batch.actions], -1))
     error = q[:, :, 0] - y
-    learner.critic_optim.zero_grad()
     critic.backward(inputs, (2.0 / n * error).unsqueeze(-1))
     learner.critic_optim.step()
     stats = {"critic_loss": error.square().mean(1).sum(), "q_mean": q.mean()}
@@ -179,7 +178,6 @@ def gradient_step(learner: TD3Learner) -> dict[str, Tensor]:
         d_q = torch.full_like(q_pi, -1.0 / n)  # ∂/∂Q_1 of −mean Q_1
         d_input = critic.backward(pi_inputs, d_q, need_input_grad=True, param_grads=False, tower=0)
         d_a = d_input[0, :, obs.shape[1] :]
-        learner.actor_optim.zero_grad()
         agent.actor.backward(actor_inputs, (d_a * (1.0 - a.square())).unsqueeze(0))
         learner.actor_optim.step()
         soft_update(learner.target_params, learner.critic_optim.params, cfg.tau)

@@ -42,7 +42,8 @@ class FlatOptimizer:
       v ← αv + (1 − α)g², θ ← θ − lr·g / (√v + ε), as ``torch.optim.RMSprop``.
 
     After construction ``module``'s parameters are views into :attr:`params` and their
-    ``.grad`` are views into :attr:`grads`; backward accumulates into them in place.
+    ``.grad`` are views into :attr:`grads`, which backward (autograd's, or a hand-written
+    one such as ``MLP.backward``) fills in place.
     """
 
     def __init__(

@@ -74,7 +74,7 @@ class ActorCritic(nn.Module):
         return h[0], h[1, :, 0], inputs
 
     def backward(self, inputs: list[Tensor], d_out: Tensor, d_value: Tensor) -> None:
-        """Accumulate ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[B, K]`` and ∂L/∂value ``[B]``."""
+        """Write ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[B, K]`` and ∂L/∂value ``[B]``."""
         d = torch.zeros(2, d_out.shape[0], d_out.shape[1], dtype=d_out.dtype, device=d_out.device)
         d[0] = d_out
         d[1, :, 0] = d_value

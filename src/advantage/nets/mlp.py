@@ -39,11 +39,28 @@ ACTIVATION_GRADS = {
 }
 
 
+# A layer's three products for all K towers at once, as batched GEMMs. A width-1 layer (a
+# critic's head) is the exception: MKL's batched GEMM runs its products 2-6× slower than K
+# plain matrix-vector products, so it goes tower by tower, or as a broadcast product.
+def _plus_times(b: Tensor, x: Tensor, w: Tensor) -> Tensor:
+    """b + x W for ``[K, 1, out]``, ``[K, B, in]``, ``[K, in, out]``."""
+    if w.shape[-1] > 1 or w.shape[0] == 1:
+        return torch.baddbmm(b, x, w)
+    return torch.stack([torch.addmm(b[k], x[k], w[k]) for k in range(w.shape[0])])
+
+
 def _times_transposed(d: Tensor, w: Tensor) -> Tensor:
-    """d Wᵀ for ``[K, B, out]`` × ``[K, in, out]``; a width-1 layer (a critic's head) as the
-    broadcast outer product, which MKL's batched GEMM with an inner dimension of 1 runs
-    several times slower."""
+    """d Wᵀ for ``[K, B, out]`` × ``[K, in, out]``."""
     return d * w.transpose(1, 2) if w.shape[-1] == 1 else torch.bmm(d, w.transpose(1, 2))
+
+
+def _transposed_times(out: Tensor, x: Tensor, d: Tensor) -> None:
+    """out ← xᵀ d for ``[K, in, out]``, ``[K, B, in]``, ``[K, B, out]`` (a weight's gradient)."""
+    if out.shape[-1] > 1 or out.shape[0] == 1:
+        torch.bmm(x.transpose(1, 2), d, out=out)
+        return
+    for k in range(out.shape[0]):
+        torch.mm(x[k].T, d[k], out=out[k])
 
 
 class MLP(nn.Module):
@@ -117,7 +134,7 @@ class MLP(nn.Module):
         *hidden, (w_out, b_out) = self._layers
         for w, b in hidden:
             h = self._add_activate_(torch.bmm(h, w), b)
-        return torch.baddbmm(b_out, h, w_out)
+        return _plus_times(b_out, h, w_out)
 
     def tower(self, k: int, x: Tensor) -> Tensor:
         """Tower ``k`` alone on ``x`` ``[B, D]`` → ``[B, out]``, at 1/K of :meth:`forward`'s cost."""
@@ -139,7 +156,7 @@ class MLP(nn.Module):
             inputs.append(h)
             h = self._add_activate_(torch.bmm(h, self._slice(w, tower)), self._slice(b, tower))
         inputs.append(h)
-        return torch.baddbmm(self._slice(b_out, tower), h, self._slice(w_out, tower)), inputs
+        return _plus_times(self._slice(b_out, tower), h, self._slice(w_out, tower)), inputs
 
     def backward(
         self,
@@ -149,19 +166,22 @@ class MLP(nn.Module):
         param_grads: bool = True,
         tower: int | None = None,
     ) -> Tensor | None:
-        """Accumulate ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[K, B, out]``.
+        """Write ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[K, B, out]``.
+
+        The gradients are set, not added to: no ``zero_grad`` is needed before, and its pass
+        over the buffer and the GEMMs' read of it are saved.
 
         With ``need_input_grad`` also returns ∂L/∂x ``[K, B, D]`` (e.g. ∂Q/∂a for an actor);
         ``param_grads=False`` then skips the parameters (a critic seen from the actor's loss).
-        ``tower`` matches a :meth:`forward_keep` of one tower.
+        ``tower`` matches a :meth:`forward_keep` of one tower (and writes that tower's slice only).
         """
         d = d_out
         for layer in range(len(self._layers) - 1, -1, -1):
             w, b = self._layers[layer]
             h_in = inputs[layer]
             if param_grads:
-                self._slice(w.grad, tower).baddbmm_(h_in.transpose(1, 2), d)
-                self._slice(b.grad, tower).add_(d.sum(1, keepdim=True))
+                _transposed_times(self._slice(w.grad, tower), h_in, d)
+                torch.sum(d, 1, keepdim=True, out=self._slice(b.grad, tower))
             w = self._slice(w, tower)
             if layer > 0:
                 d = self.activation_grad(_times_transposed(d, w), h_in)
@@ -180,8 +200,10 @@ class MLP(nn.Module):
         grad = d_out.new_empty(d_out.shape[0], inputs[0].shape[-1])
         for k in range(self.towers):
             rows = (selected == k).nonzero().squeeze(1)
-            d = d_out[rows]
+            d = d_out.index_select(0, rows)  # (index_select: a third of advanced indexing's time)
             for layer in range(len(self._layers) - 1, 0, -1):
-                d = self.activation_grad(d @ self._layers[layer][0][k].T, inputs[layer][k, rows])
-            grad[rows] = d @ self._layers[0][0][k].T
+                d = self.activation_grad(
+                    d @ self._layers[layer][0][k].T, inputs[layer][k].index_select(0, rows)
+                )
+            grad.index_copy_(0, rows, d @ self._layers[0][0][k].T)
         return grad

@@ -5,9 +5,9 @@ the change of variables (eq. 21 of the paper)
 
     log π(a|s) = Σ_i [ log N(u_i; μ_i, σ_i) − log(1 − tanh² u_i) ],
 
-with log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u)) evaluated in that stable form (no
-ε inside the log, as in the approximate 1 − a² + 1e-6 form). log σ is clamped to
-[LOG_STD_MIN, LOG_STD_MAX] (gradient 0 outside). The actions live on [−1, 1]; the agent
+with log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u)) evaluated in that stable form: no ε
+inside the log (as in the approximate 1 − a² + 1e-6 form), finite however far tanh saturates.
+log σ is clamped to [LOG_STD_MIN, LOG_STD_MAX] (gradient 0 outside). The actions live on [−1, 1]; the agent
 maps them affinely to the env's bounds, which shifts log π by a constant only.
 
 :func:`backward` gives ∂L/∂(μ, log σ) for a loss L(a, log π) in closed form, so the actor's
@@ -45,19 +45,18 @@ class Sample:
         return Sample(*(head for head, _ in parts)), Sample(*(tail for _, tail in parts))
 
 
-def log_one_minus_tanh_sq(u: Tensor) -> Tensor:
-    """log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u)), exact and finite for every u."""
-    return 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
-
-
 def sample(mean: Tensor, log_std: Tensor, generator: torch.Generator | None) -> Sample:
-    """a = tanh(μ + σ ε) and its log-density."""
-    in_range = (log_std >= LOG_STD_MIN) & (log_std <= LOG_STD_MAX)
-    log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
-    std = log_std.exp()
+    """a = tanh(μ + σ ε) and its log-density, in few passes (SAC draws twice per gradient step)::
+
+    log N(u; μ, σ) − log(1 − tanh² u) = −½ε² − log σ − ½ log 2π − 2 log 2 + 2 (u + softplus(−2u))
+    """
+    clamped = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+    in_range = clamped == log_std  # the clamp left it as it was
+    std = clamped.exp()
     noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
-    u = mean + std * noise
-    log_prob = (-0.5 * noise.square() - log_std - HALF_LOG_2PI - log_one_minus_tanh_sq(u)).sum(-1)
+    u = torch.addcmul(mean, std, noise)
+    per_dim = (u + F.softplus(-2.0 * u)).mul_(2.0).addcmul_(noise, noise, value=-0.5).sub_(clamped)
+    log_prob = per_dim.sum(-1).sub_(mean.shape[-1] * (HALF_LOG_2PI + 2 * math.log(2.0)))
     return Sample(torch.tanh(u), log_prob, noise, std, in_range)
 
 
