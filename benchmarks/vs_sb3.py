@@ -6,6 +6,7 @@ and sb3-contrib for ``trpo-cartpole``, whose SB3 rows show as failed without it)
     python benchmarks/vs_sb3.py                            # all benchmarks, seeds 0 1 2
     python benchmarks/vs_sb3.py --only cartpole-zoo        # one benchmark (repeatable)
     python benchmarks/vs_sb3.py --seeds 0 --quick --out /tmp/smoke.json   # smoke run: steps / 10
+    python benchmarks/vs_sb3.py --only td3-pendulum --matmul-precision medium  # bfloat16 products, both
 
 (``--out`` keeps a smoke run's results out of ``benchmarks/results/vs_sb3.json``, where they would
 replace the full runs' entries of the same benchmarks.)
@@ -49,7 +50,9 @@ Benchmarks (the same hyperparameters in both libraries, from one setting per ben
 What is timed: only training, ``train(cfg, learner=...)`` in advantage and ``model.learn()`` in
 SB3 (``time.perf_counter``). Imports, building the envs / networks / optimizer
 (``build_learner``, ``PPO(...)`` / ``A2C(...)`` / ``TRPO(...)``) and evaluation are outside the
-timing. Both libraries run with ``torch.set_num_threads(1)`` on the CPU, and each (library,
+timing. Both libraries run with ``torch.set_num_threads(1)`` on the CPU and the same float32
+matmul precision (``--matmul-precision``, torch's "highest" by default: IEEE float32; results of
+another precision are stored as ``BENCH@PRECISION``), and each (library,
 seed) job runs in a fresh subprocess of this script (``--worker LIB BENCH SEED``, printing one
 JSON line), so neither warms the other's caches; jobs run one after another, alternating
 libraries seed by seed. Both libraries' policies are scored by the same function
@@ -299,13 +302,14 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
     return "trpo", trpo.train, cfg
 
 
-def run_advantage(s: Setting, seed: int) -> dict[str, Any]:
+def run_advantage(s: Setting, seed: int, precision: str) -> dict[str, Any]:
     """Train advantage's algorithm with ``s``; returns timings and the evaluation returns."""
     from advantage import algos
     from advantage.envs.make import env_factory
     from advantage.run.evaluate import evaluate
 
     algo, train, cfg = advantage_config(s, seed)
+    cfg = dataclasses.replace(cfg, matmul_precision=precision)  # set by the run's configure_torch
     t0 = time.perf_counter()
     learner = algos.get(algo).build(cfg)
     setup_s = time.perf_counter() - t0
@@ -390,9 +394,12 @@ def sb3_model(s: Setting, seed: int, env: Any) -> Any:
     )
 
 
-def run_sb3(s: Setting, seed: int) -> dict[str, Any]:
+def run_sb3(s: Setting, seed: int, precision: str) -> dict[str, Any]:
     """Train the Stable-Baselines3 / sb3-contrib model for ``s``; returns timings and the eval returns."""
+    import torch
     from stable_baselines3.common.env_util import make_vec_env
+
+    torch.set_float32_matmul_precision(precision)
 
     from advantage.envs.make import env_factory
     from advantage.run.evaluate import evaluate
@@ -415,13 +422,13 @@ def run_sb3(s: Setting, seed: int) -> dict[str, Any]:
     return out
 
 
-def worker(lib: str, bench: str, seed: int, quick: bool) -> None:
+def worker(lib: str, bench: str, seed: int, quick: bool, precision: str) -> None:
     """``--worker`` mode: run one job and print its result as one JSON line on stdout."""
     import torch
 
     torch.set_num_threads(1)
     run = {"advantage": run_advantage, "sb3": run_sb3}[lib]
-    print(json.dumps(run(setting_for(bench, quick), seed)), flush=True)
+    print(json.dumps(run(setting_for(bench, quick), seed, precision)), flush=True)
 
 
 # --------------------------------------------------------------------------- driver
@@ -434,9 +441,10 @@ def _last_line(text: str) -> str:
     return lines[-1].strip()[:300] if lines else ""
 
 
-def run_job(lib: str, bench: str, seed: int, quick: bool) -> dict[str, Any]:
+def run_job(lib: str, bench: str, seed: int, quick: bool, precision: str) -> dict[str, Any]:
     """One (library, benchmark, seed) job in a fresh subprocess; failures become a failed row."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", lib, bench, str(seed)]
+    cmd += ["--matmul-precision", precision]
     if quick:
         cmd.append("--quick")
     print(f"  {lib:9s} {bench} seed {seed} ...", end="", file=sys.stderr, flush=True)
@@ -465,14 +473,14 @@ def cli_quick_steps() -> int:
     return total // QUICK_DIVISOR
 
 
-def run_cli(seed: int, quick: bool) -> dict[str, Any]:
+def run_cli(seed: int, quick: bool, precision: str) -> dict[str, Any]:
     """Wall clock of the whole ``advantage train ppo CartPole-v1 --quiet`` process for ``seed``."""
     print(f"  {'adv-cli':9s} cartpole-cli seed {seed} ...", end="", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory(prefix="vs_sb3_") as tmp:
         run_dir = Path(tmp) / "run"
         cmd = [
             sys.executable, "-m", "advantage", "train", "ppo", "CartPole-v1", "--quiet",
-            "--seed", str(seed), "--run-dir", str(run_dir),
+            "--seed", str(seed), "--run-dir", str(run_dir), "--set", f"matmul_precision={precision}",
         ]
         if quick:
             cmd += ["--total-steps", str(cli_quick_steps())]
@@ -643,19 +651,19 @@ def machine_info() -> dict[str, Any]:
 
 
 def run_benchmark(
-    bench: str, seeds: list[int], quick: bool, zoo_sb3: dict[int, dict[str, Any]]
+    bench: str, seeds: list[int], quick: bool, precision: str, zoo_sb3: dict[int, dict[str, Any]]
 ) -> tuple[list[dict[str, Any]], tuple[str, str]]:
     """All jobs of one benchmark, alternating libraries seed by seed; returns rows and the two libs."""
     rows: list[dict[str, Any]] = []
     if bench == "cartpole-cli":
         for seed in seeds:
-            rows.append(run_cli(seed, quick))
-            sb3 = zoo_sb3.get(seed) or run_job("sb3", "cartpole-zoo", seed, quick)
+            rows.append(run_cli(seed, quick, precision))
+            sb3 = zoo_sb3.get(seed) or run_job("sb3", "cartpole-zoo", seed, quick, precision)
             rows.append(sb3)
         return rows, ("advantage-cli", "sb3")
     for seed in seeds:
         for lib in LIBS:
-            rows.append(run_job(lib, bench, seed, quick))
+            rows.append(run_job(lib, bench, seed, quick, precision))
     if bench == "cartpole-zoo":
         zoo_sb3.update({r["seed"]: r for r in rows if r["lib"] == "sb3" and r["ok"]})
     return rows, LIBS
@@ -684,12 +692,16 @@ def main(argv: list[str] | None = None) -> None:
         "--quick", action="store_true", help=f"divide step counts by {QUICK_DIVISOR} (smoke run)"
     )
     parser.add_argument("--out", type=Path, default=RESULTS, help="JSON file the raw results are merged into")
+    parser.add_argument(
+        "--matmul-precision", choices=("highest", "high", "medium"), default="highest",
+        help="torch.set_float32_matmul_precision for both libraries (medium: bfloat16 products on AMX CPUs)",
+    )  # fmt: skip
     parser.add_argument("--worker", nargs=3, metavar=("LIB", "BENCH", "SEED"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
     if args.worker:
         lib, bench, seed = args.worker
-        worker(lib, bench, int(seed), args.quick)
+        worker(lib, bench, int(seed), args.quick, args.matmul_precision)
         return
 
     benches = [b for b in BENCHMARKS if b in (args.only or BENCHMARKS)]
@@ -699,20 +711,24 @@ def main(argv: list[str] | None = None) -> None:
         f"machine: {cpu}, {machine['cpu_count']} CPUs, "
         f"torch {machine['torch']}, stable-baselines3 {machine['stable_baselines3']}, "
         f"sb3-contrib {machine['sb3_contrib'] or 'not installed'}"
-        + (" (--quick: steps / 10)" if args.quick else ""),
+        + (" (--quick: steps / 10)" if args.quick else "")
+        + (f" (matmul precision {args.matmul_precision})" if args.matmul_precision != "highest" else ""),
         file=sys.stderr,
     )
     zoo_sb3: dict[int, dict[str, Any]] = {}
     tables: list[str] = []
     entries: dict[str, Any] = {}
     for bench in benches:
-        rows, libs = run_benchmark(bench, args.seeds, args.quick, zoo_sb3)
+        precision = args.matmul_precision
+        rows, libs = run_benchmark(bench, args.seeds, args.quick, precision, zoo_sb3)
         summary = summarize(rows, libs)
-        tables.append(markdown_table(TITLES[bench], rows, summary, libs))
-        entries[bench] = {
+        title = TITLES[bench] + ("" if precision == "highest" else f", matmul precision {precision} in both")
+        tables.append(markdown_table(title, rows, summary, libs))
+        entries[bench if precision == "highest" else f"{bench}@{precision}"] = {
             "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "algo": ALGOS[bench],
             "quick": args.quick,
+            "matmul_precision": precision,
             "seeds": args.seeds,
             # cartpole-cli: the SB3 side's setting (the CLI uses its own tuned preset)
             "setting": dataclasses.asdict(setting_for(bench, args.quick)),

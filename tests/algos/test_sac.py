@@ -110,9 +110,11 @@ def test_smoke_run_logs_and_evaluates(tmp_path):
 
 
 @pytest.mark.slow
-def test_sac_learns_pendulum():
-    """rl-zoo's Pendulum setting (lr 1e-3, SB3's defaults otherwise), 20k steps: about 150 s."""
-    model = SAC("Pendulum-v1", seed=0, learning_rate=1e-3, eval_episodes=0).learn(20_000)
+@pytest.mark.parametrize("precision", ["highest", "medium"])  # medium: bfloat16 products on AMX CPUs
+def test_sac_learns_pendulum(precision):
+    """rl-zoo's Pendulum setting (lr 1e-3, SB3's defaults otherwise), 20k steps: about 130 s."""
+    model = SAC("Pendulum-v1", seed=0, learning_rate=1e-3, eval_episodes=0, matmul_precision=precision)
+    model.learn(20_000)
     returns = evaluate(model.predict, env_factory("Pendulum-v1"), 10, seed=0)
     assert returns.mean() >= -200, returns
 

@@ -132,10 +132,12 @@ def test_predictions_are_within_bounds_and_deterministic():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["TD3", "DDPG"])
-def test_learns_pendulum(name):
-    """rl-zoo-style Pendulum: lr 1e-3, SB3's defaults, N(0, 0.1) noise; 20k steps (minutes)."""
-    model = {"TD3": TD3, "DDPG": DDPG}[name]("Pendulum-v1", seed=0, eval_episodes=0).learn(20_000)
+@pytest.mark.parametrize(("name", "precision"), [("TD3", "highest"), ("DDPG", "highest"), ("TD3", "medium")])
+def test_learns_pendulum(name, precision):
+    """rl-zoo-style Pendulum: lr 1e-3, SB3's defaults, N(0, 0.1) noise; 20k steps (minutes).
+    ``medium``: bfloat16 matmul products, where the CPU has them."""
+    cls = {"TD3": TD3, "DDPG": DDPG}[name]
+    model = cls("Pendulum-v1", seed=0, eval_episodes=0, matmul_precision=precision).learn(20_000)
     returns = evaluate(model.predict, env_factory("Pendulum-v1"), 10, seed=0)
     assert returns.mean() >= -200, returns
 

@@ -1,5 +1,6 @@
-"""The process-wide settings of a training run: SAC's updates reuse freed memory instead of
-faulting in fresh pages (glibc), measured in a fresh interpreter with and without them."""
+"""The process-wide settings of a training run: the float32 matmul precision, checked and set on
+every run; SAC's updates reuse freed memory instead of faulting in fresh pages (glibc),
+measured in a fresh interpreter with and without them."""
 
 import platform
 import subprocess
@@ -37,3 +38,19 @@ def test_updates_reuse_freed_memory_instead_of_faulting_in_pages():
     kept, default = faults_per_update("keep"), faults_per_update("default")
     assert kept < 20, f"{kept} page faults per SAC update with freed memory kept"
     assert default > 5 * kept  # what the setting is for: glibc alone faults hundreds per update
+
+
+def test_matmul_precision_is_set_on_every_run_and_checked():
+    import torch
+
+    from advantage.algos import sac
+    from advantage.errors import UsageError
+    from advantage.nets.device import configure_torch
+
+    learner = sac.build(sac.SACConfig(total_steps=300, buffer_size=1000, matmul_precision="medium"))
+    learner.envs.close()
+    assert torch.get_float32_matmul_precision() == "medium"
+    configure_torch(1)  # the next run's default: back to IEEE float32
+    assert torch.get_float32_matmul_precision() == "highest"
+    with pytest.raises(UsageError, match="matmul_precision must be one of highest, high, medium"):
+        sac.build(sac.SACConfig(matmul_precision="bf16"))

@@ -170,7 +170,7 @@ class DQNLearner:
 
 def build(cfg: DQNConfig) -> DQNLearner:
     """Envs, networks, optimizer and the preallocated replay buffer; bad input raises UsageError."""
-    configure_torch(cfg.torch_threads)
+    configure_torch(cfg.torch_threads, cfg.matmul_precision)
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     envs = VecEnv(make, cfg.num_envs, cfg.seed)
     try:

@@ -173,7 +173,7 @@ class ActorCriticParts:
 
 def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) -> ActorCriticParts:
     """The parts for a fresh run; bad input raises UsageError (and closes the envs)."""
-    configure_torch(cfg.torch_threads)
+    configure_torch(cfg.torch_threads, cfg.matmul_precision)
     envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     try:

@@ -134,7 +134,7 @@ class Learner:
 
 def build_learner(cfg: Any, algo: str) -> Learner:
     """Envs, agent, optimizer and generator for a fresh run; bad input raises UsageError."""
-    configure_torch(cfg.torch_threads)
+    configure_torch(cfg.torch_threads, cfg.matmul_precision)
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     envs = VecEnv(make, cfg.num_envs, cfg.seed)
     try:

@@ -116,7 +116,8 @@ def critic_targets(
     rewards: Tensor, terminated: Tensor, q_next: Tensor, log_prob_next: Tensor, alpha: float, gamma: float
 ) -> Tensor:
     """y = r + γ (1 − terminated) (min_k Q̄_k(s', ã') − α log π(ã'|s')); ``q_next`` is ``[K, B]``."""
-    return rewards + gamma * (1.0 - terminated) * (q_next.amin(0) - alpha * log_prob_next)
+    soft_value = q_next.amin(0).sub_(log_prob_next, alpha=alpha)
+    return torch.addcmul(rewards, 1.0 - terminated, soft_value, value=gamma)
 
 
 @torch.no_grad()

@@ -140,7 +140,7 @@ def explore(learner: TD3Learner, obs: np.ndarray) -> np.ndarray:
 
 def critic_targets(rewards: Tensor, terminated: Tensor, q_next: Tensor, gamma: float) -> Tensor:
     """y = r + γ (1 − terminated) min_k Q̄_k(s', ã'); ``q_next`` is ``[K, B]`` (K = 1: DDPG)."""
-    return rewards + gamma * (1.0 - terminated) * q_next.amin(0)
+    return torch.addcmul(rewards, 1.0 - terminated, q_next.amin(0), value=gamma)
 
 
 def smoothed_target_actions(learner: TD3Learner, next_obs: Tensor) -> Tensor:

@@ -19,14 +19,29 @@ TRIM_THRESHOLD = 1 << 30
 TOP_PAD = 64 << 20
 
 
-def configure_torch(threads: int) -> None:
-    """CPU threads, denormal floats flushed to zero, and freed memory kept for reuse.
+MATMUL_PRECISIONS = ("highest", "high", "medium")
+
+
+def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
+    """CPU threads, float32 matmul precision, denormal floats flushed to zero, and freed
+    memory kept for reuse.
+
+    ``matmul_precision`` is ``torch.set_float32_matmul_precision``'s: below "highest" the
+    products inside a float32 matmul may be rounded to TF32 or bfloat16 (sums stay float32,
+    and so do every tensor and every other op), where the hardware has a faster unit for
+    them; elsewhere it is ignored. Set on every run, so one run's choice never leaks into
+    the next in the same process.
 
     Adam's second moments of tiny gradients decay into the denormal range, where every CPU
     op on them runs tens of times slower. Results stay exact and deterministic; nothing a
     policy computes depends on values below 1e-38.
     """
+    if matmul_precision not in MATMUL_PRECISIONS:
+        raise UsageError(
+            f"matmul_precision must be one of {', '.join(MATMUL_PRECISIONS)}, got '{matmul_precision}'"
+        )
     torch.set_num_threads(threads)
+    torch.set_float32_matmul_precision(matmul_precision)
     torch.set_flush_denormal(True)
     keep_freed_memory()
 

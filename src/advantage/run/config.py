@@ -40,6 +40,11 @@ class RunConfig:
     eval_episodes: int = hp(10, "deterministic evaluation episodes at the end of training (0: none)")
     checkpoint_every: int = hp(0, "env steps between checkpoints; 0 means 10 per run")
     torch_threads: int = hp(1, "torch CPU threads; 1 is fastest for small networks")
+    matmul_precision: str = hp(
+        "highest",
+        "float32 matmuls: highest (IEEE) | high (TF32 on NVIDIA GPUs) | medium (bfloat16 products "
+        "summed in float32, on GPUs and on CPUs with AMX or AVX512-BF16)",
+    )
 
     def require_positive(self, *names: str) -> None:
         """UsageError naming the first of ``names`` that is not > 0."""
