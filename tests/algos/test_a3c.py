@@ -39,7 +39,8 @@ def test_a3c_learns_cartpole_from_the_cli(tmp_path):
         "a3c",
         "CartPole-v1",
         "--total-steps",
-        "80000",  # asynchronous, so not seed-exact: at 40k some runs had not yet left ~100
+        "120000",  # asynchronous, so not seed-exact: at 40k some runs had not yet left ~100; 80k
+        # reached 148.6 once with another process on the second core
         "--set",
         "learning_rate=1e-3",
         "--set",
