@@ -42,9 +42,14 @@ ACTIVATION_GRADS = {
 # A layer's three products for all K towers at once, as batched GEMMs. A width-1 layer (a
 # critic's head) is the exception: MKL's batched GEMM runs its products 2-6× slower than K
 # plain matrix-vector products, so it goes tower by tower, or as a broadcast product.
+def _one_column_towers(w: Tensor) -> bool:
+    """Whether ``w`` ``[K, in, out]`` is a width-1 layer of several towers."""
+    return w.shape[-1] == 1 and w.shape[0] > 1
+
+
 def _plus_times(b: Tensor, x: Tensor, w: Tensor) -> Tensor:
     """b + x W for ``[K, 1, out]``, ``[K, B, in]``, ``[K, in, out]``."""
-    if w.shape[-1] > 1 or w.shape[0] == 1:
+    if not _one_column_towers(w):
         return torch.baddbmm(b, x, w)
     return torch.stack([torch.addmm(b[k], x[k], w[k]) for k in range(w.shape[0])])
 
@@ -56,7 +61,7 @@ def _times_transposed(d: Tensor, w: Tensor) -> Tensor:
 
 def _transposed_times(out: Tensor, x: Tensor, d: Tensor) -> None:
     """out ← xᵀ d for ``[K, in, out]``, ``[K, B, in]``, ``[K, B, out]`` (a weight's gradient)."""
-    if out.shape[-1] > 1 or out.shape[0] == 1:
+    if not _one_column_towers(out):
         torch.bmm(x.transpose(1, 2), d, out=out)
         return
     for k in range(out.shape[0]):

@@ -7,8 +7,9 @@ the change of variables (eq. 21 of the paper)
 
 with log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u)) evaluated in that stable form: no ε
 inside the log (as in the approximate 1 − a² + 1e-6 form), finite however far tanh saturates.
-log σ is clamped to [LOG_STD_MIN, LOG_STD_MAX] (gradient 0 outside). The actions live on [−1, 1]; the agent
-maps them affinely to the env's bounds, which shifts log π by a constant only.
+log σ is clamped to [LOG_STD_MIN, LOG_STD_MAX] (gradient 0 outside). The actions live on
+[−1, 1]; the agent maps them affinely to the env's bounds, which shifts log π by a constant
+only.
 
 :func:`backward` gives ∂L/∂(μ, log σ) for a loss L(a, log π) in closed form, so the actor's
 update back-propagates by hand like every other network here; ``tests/nets/test_squashed_gaussian.py``
