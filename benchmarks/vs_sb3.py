@@ -7,6 +7,7 @@ and sb3-contrib for ``trpo-cartpole``, whose SB3 rows show as failed without it)
     python benchmarks/vs_sb3.py --only cartpole-zoo        # one benchmark (repeatable)
     python benchmarks/vs_sb3.py --seeds 0 --quick --out /tmp/smoke.json   # smoke run: steps / 10
     python benchmarks/vs_sb3.py --only td3-pendulum --matmul-precision medium  # bfloat16 products, both
+    python benchmarks/vs_sb3.py --only sac-pendulum --threads 2    # both libraries on two CPU threads
 
 (``--out`` keeps a smoke run's results out of ``benchmarks/results/vs_sb3.json``, where they would
 replace the full runs' entries of the same benchmarks.)
@@ -50,12 +51,13 @@ Benchmarks (the same hyperparameters in both libraries, from one setting per ben
 What is timed: only training, ``train(cfg, learner=...)`` in advantage and ``model.learn()`` in
 SB3 (``time.perf_counter``). Imports, building the envs / networks / optimizer
 (``build_learner``, ``PPO(...)`` / ``A2C(...)`` / ``TRPO(...)``) and evaluation are outside the
-timing. Both libraries run with ``torch.set_num_threads(1)`` on the CPU and the same float32
-matmul precision (``--matmul-precision``, torch's "highest" by default: IEEE float32; results of
-another precision are stored as ``BENCH@PRECISION``), and each (library,
-seed) job runs in a fresh subprocess of this script (``--worker LIB BENCH SEED``, printing one
-JSON line), so neither warms the other's caches; jobs run one after another, alternating
-libraries seed by seed. Both libraries' policies are scored by the same function
+timing. Both libraries run with the same number of torch CPU threads (``--threads``, 1 by
+default) and the same float32 matmul precision (``--matmul-precision``, torch's "highest" by
+default: IEEE float32); results of other settings are stored as ``BENCH@PRECISION``,
+``BENCH@Nthreads`` or ``BENCH@PRECISION@Nthreads``. Each (library, seed) job runs in a fresh
+subprocess of this script (``--worker LIB BENCH SEED``, printing one JSON line), so neither
+warms the other's caches; jobs run one after another, alternating libraries seed by seed. Both
+libraries' policies are scored by the same function
 (``advantage.run.evaluate.evaluate``, same episode seeds); the eval return is the mean over the
 episodes.
 
@@ -91,6 +93,29 @@ LIBS = ("advantage", "sb3")
 QUICK_DIVISOR = 10
 JOB_TIMEOUT_S = 3600
 SB3_A2C_RMS_ALPHA = 0.99  # SB3's A2C builds RMSprop with this alpha unless policy_kwargs say otherwise
+
+
+@dataclass(frozen=True)
+class TorchSettings:
+    """What both libraries' torch runs with: CPU threads and the float32 matmul precision."""
+
+    threads: int = 1
+    precision: str = "highest"
+
+    def key(self, bench: str) -> str:
+        """The results-file entry: ``BENCH``, or ``BENCH@PRECISION`` / ``BENCH@Nthreads`` / both."""
+        parts = [bench] + ([self.precision] if self.precision != "highest" else [])
+        return "@".join(parts + ([f"{self.threads}threads"] if self.threads != 1 else []))
+
+    def described(self) -> str:
+        """The non-default settings in words, e.g. ", matmul precision medium, 2 threads in both"."""
+        words = ([f"matmul precision {self.precision}"] if self.precision != "highest" else []) + (
+            [f"{self.threads} threads"] if self.threads != 1 else []
+        )
+        return f", {', '.join(words)} in both" if words else ""
+
+    def argv(self) -> list[str]:
+        return ["--threads", str(self.threads), "--matmul-precision", self.precision]
 
 
 @dataclass(frozen=True)
@@ -254,7 +279,7 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
             env=s.env, seed=seed, total_steps=s.total_steps, num_envs=s.num_envs, num_steps=s.num_steps,
             batch_size=s.batch_size, epochs=s.epochs, learning_rate=s.learning_rate, anneal_lr=s.anneal_lr,
             gamma=s.gamma, gae_lambda=s.gae_lambda, clip_range=s.clip_range, anneal_clip=s.anneal_clip,
-            ent_coef=s.ent_coef, device="cpu", torch_threads=1,
+            ent_coef=s.ent_coef, device="cpu",
         )
         return "ppo", ppo.train, cfg
     if isinstance(s, A2CSetting):
@@ -265,7 +290,6 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
             learning_rate=s.learning_rate, anneal_lr=s.anneal_lr, optimizer="rmsprop", rms_alpha=s.rms_alpha,
             optim_eps=s.optim_eps, gamma=s.gamma, gae_lambda=s.gae_lambda, ent_coef=s.ent_coef,
             vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm, norm_adv=s.norm_adv, device="cpu",
-            torch_threads=1,
         )
         return "a2c", a2c.train, cfg
     if isinstance(s, ContinuousSetting):
@@ -275,7 +299,7 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
         extra = {"action_noise_std": s.action_noise_std} if s.algo == "td3" else {}
         cfg = module.Config(
             env=s.env, seed=seed, total_steps=s.total_steps, learning_rate=s.learning_rate, device="cpu",
-            torch_threads=1, **extra,
+            **extra,
         )
         return s.algo, module.train, cfg
     if isinstance(s, DQNSetting):
@@ -286,7 +310,7 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
             batch_size=s.batch_size, buffer_size=s.buffer_size, learning_starts=s.learning_starts,
             gamma=s.gamma, target_update_interval=s.target_update_interval, train_freq=s.train_freq,
             gradient_steps=s.gradient_steps, exploration_fraction=s.exploration_fraction,
-            epsilon_final=s.exploration_final_eps, hidden_sizes=s.net_arch, device="cpu", torch_threads=1,
+            epsilon_final=s.exploration_final_eps, hidden_sizes=s.net_arch, device="cpu",
         )
         return "dqn", dqn.train, cfg
     from advantage.algos import trpo
@@ -297,19 +321,21 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
         gamma=s.gamma, gae_lambda=s.gae_lambda, max_kl=s.target_kl, cg_iters=s.cg_max_steps,
         cg_damping=s.cg_damping, line_search_decay=s.line_search_shrinking_factor,
         line_search_steps=s.line_search_max_iter, norm_adv=s.normalize_advantage, device="cpu",
-        torch_threads=1,
     )
     return "trpo", trpo.train, cfg
 
 
-def run_advantage(s: Setting, seed: int, precision: str) -> dict[str, Any]:
+def run_advantage(s: Setting, seed: int, torch_settings: TorchSettings) -> dict[str, Any]:
     """Train advantage's algorithm with ``s``; returns timings and the evaluation returns."""
     from advantage import algos
     from advantage.envs.make import env_factory
     from advantage.run.evaluate import evaluate
 
     algo, train, cfg = advantage_config(s, seed)
-    cfg = dataclasses.replace(cfg, matmul_precision=precision)  # set by the run's configure_torch
+    # applied by the run's configure_torch
+    cfg = dataclasses.replace(
+        cfg, torch_threads=torch_settings.threads, matmul_precision=torch_settings.precision
+    )
     t0 = time.perf_counter()
     learner = algos.get(algo).build(cfg)
     setup_s = time.perf_counter() - t0
@@ -394,12 +420,12 @@ def sb3_model(s: Setting, seed: int, env: Any) -> Any:
     )
 
 
-def run_sb3(s: Setting, seed: int, precision: str) -> dict[str, Any]:
+def run_sb3(s: Setting, seed: int, torch_settings: TorchSettings) -> dict[str, Any]:
     """Train the Stable-Baselines3 / sb3-contrib model for ``s``; returns timings and the eval returns."""
     import torch
     from stable_baselines3.common.env_util import make_vec_env
 
-    torch.set_float32_matmul_precision(precision)
+    torch.set_float32_matmul_precision(torch_settings.precision)
 
     from advantage.envs.make import env_factory
     from advantage.run.evaluate import evaluate
@@ -422,13 +448,13 @@ def run_sb3(s: Setting, seed: int, precision: str) -> dict[str, Any]:
     return out
 
 
-def worker(lib: str, bench: str, seed: int, quick: bool, precision: str) -> None:
+def worker(lib: str, bench: str, seed: int, quick: bool, torch_settings: TorchSettings) -> None:
     """``--worker`` mode: run one job and print its result as one JSON line on stdout."""
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(torch_settings.threads)
     run = {"advantage": run_advantage, "sb3": run_sb3}[lib]
-    print(json.dumps(run(setting_for(bench, quick), seed, precision)), flush=True)
+    print(json.dumps(run(setting_for(bench, quick), seed, torch_settings)), flush=True)
 
 
 # --------------------------------------------------------------------------- driver
@@ -441,10 +467,10 @@ def _last_line(text: str) -> str:
     return lines[-1].strip()[:300] if lines else ""
 
 
-def run_job(lib: str, bench: str, seed: int, quick: bool, precision: str) -> dict[str, Any]:
+def run_job(lib: str, bench: str, seed: int, quick: bool, torch_settings: TorchSettings) -> dict[str, Any]:
     """One (library, benchmark, seed) job in a fresh subprocess; failures become a failed row."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", lib, bench, str(seed)]
-    cmd += ["--matmul-precision", precision]
+    cmd += torch_settings.argv()
     if quick:
         cmd.append("--quick")
     print(f"  {lib:9s} {bench} seed {seed} ...", end="", file=sys.stderr, flush=True)
@@ -473,14 +499,16 @@ def cli_quick_steps() -> int:
     return total // QUICK_DIVISOR
 
 
-def run_cli(seed: int, quick: bool, precision: str) -> dict[str, Any]:
+def run_cli(seed: int, quick: bool, torch_settings: TorchSettings) -> dict[str, Any]:
     """Wall clock of the whole ``advantage train ppo CartPole-v1 --quiet`` process for ``seed``."""
     print(f"  {'adv-cli':9s} cartpole-cli seed {seed} ...", end="", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory(prefix="vs_sb3_") as tmp:
         run_dir = Path(tmp) / "run"
         cmd = [
             sys.executable, "-m", "advantage", "train", "ppo", "CartPole-v1", "--quiet",
-            "--seed", str(seed), "--run-dir", str(run_dir), "--set", f"matmul_precision={precision}",
+            "--seed", str(seed), "--run-dir", str(run_dir),
+            "--set", f"matmul_precision={torch_settings.precision}",
+            "--set", f"torch_threads={torch_settings.threads}",
         ]
         if quick:
             cmd += ["--total-steps", str(cli_quick_steps())]
@@ -651,19 +679,23 @@ def machine_info() -> dict[str, Any]:
 
 
 def run_benchmark(
-    bench: str, seeds: list[int], quick: bool, precision: str, zoo_sb3: dict[int, dict[str, Any]]
+    bench: str,
+    seeds: list[int],
+    quick: bool,
+    torch_settings: TorchSettings,
+    zoo_sb3: dict[int, dict[str, Any]],
 ) -> tuple[list[dict[str, Any]], tuple[str, str]]:
     """All jobs of one benchmark, alternating libraries seed by seed; returns rows and the two libs."""
     rows: list[dict[str, Any]] = []
     if bench == "cartpole-cli":
         for seed in seeds:
-            rows.append(run_cli(seed, quick, precision))
-            sb3 = zoo_sb3.get(seed) or run_job("sb3", "cartpole-zoo", seed, quick, precision)
+            rows.append(run_cli(seed, quick, torch_settings))
+            sb3 = zoo_sb3.get(seed) or run_job("sb3", "cartpole-zoo", seed, quick, torch_settings)
             rows.append(sb3)
         return rows, ("advantage-cli", "sb3")
     for seed in seeds:
         for lib in LIBS:
-            rows.append(run_job(lib, bench, seed, quick, precision))
+            rows.append(run_job(lib, bench, seed, quick, torch_settings))
     if bench == "cartpole-zoo":
         zoo_sb3.update({r["seed"]: r for r in rows if r["lib"] == "sb3" and r["ok"]})
     return rows, LIBS
@@ -696,12 +728,19 @@ def main(argv: list[str] | None = None) -> None:
         "--matmul-precision", choices=("highest", "high", "medium"), default="highest",
         help="torch.set_float32_matmul_precision for both libraries (medium: bfloat16 products on AMX CPUs)",
     )  # fmt: skip
+    parser.add_argument(
+        "--threads", type=int, default=1,
+        help="torch CPU threads for both libraries (default 1; this machine's core count to use all of it)",
+    )  # fmt: skip
     parser.add_argument("--worker", nargs=3, metavar=("LIB", "BENCH", "SEED"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.threads < 1:
+        parser.error(f"--threads must be 1 or more, got {args.threads}")
+    torch_settings = TorchSettings(args.threads, args.matmul_precision)
 
     if args.worker:
         lib, bench, seed = args.worker
-        worker(lib, bench, int(seed), args.quick, args.matmul_precision)
+        worker(lib, bench, int(seed), args.quick, torch_settings)
         return
 
     benches = [b for b in BENCHMARKS if b in (args.only or BENCHMARKS)]
@@ -712,23 +751,23 @@ def main(argv: list[str] | None = None) -> None:
         f"torch {machine['torch']}, stable-baselines3 {machine['stable_baselines3']}, "
         f"sb3-contrib {machine['sb3_contrib'] or 'not installed'}"
         + (" (--quick: steps / 10)" if args.quick else "")
-        + (f" (matmul precision {args.matmul_precision})" if args.matmul_precision != "highest" else ""),
+        + torch_settings.described(),
         file=sys.stderr,
     )
     zoo_sb3: dict[int, dict[str, Any]] = {}
     tables: list[str] = []
     entries: dict[str, Any] = {}
     for bench in benches:
-        precision = args.matmul_precision
-        rows, libs = run_benchmark(bench, args.seeds, args.quick, precision, zoo_sb3)
+        rows, libs = run_benchmark(bench, args.seeds, args.quick, torch_settings, zoo_sb3)
         summary = summarize(rows, libs)
-        title = TITLES[bench] + ("" if precision == "highest" else f", matmul precision {precision} in both")
+        title = TITLES[bench] + torch_settings.described()
         tables.append(markdown_table(title, rows, summary, libs))
-        entries[bench if precision == "highest" else f"{bench}@{precision}"] = {
+        entries[torch_settings.key(bench)] = {
             "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "algo": ALGOS[bench],
             "quick": args.quick,
-            "matmul_precision": precision,
+            "matmul_precision": torch_settings.precision,
+            "torch_threads": torch_settings.threads,
             "seeds": args.seeds,
             # cartpole-cli: the SB3 side's setting (the CLI uses its own tuned preset)
             "setting": dataclasses.asdict(setting_for(bench, args.quick)),

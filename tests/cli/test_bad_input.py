@@ -34,6 +34,14 @@ CASES = [
     (["train", "ppo", "CartPole-v1", "--set", "objective=trust"], "objective must be clip or kl"),
     (["train", "ppo", "CartPole-v1", "--config", "missing.yaml"], "config file missing.yaml does not exist"),
     (["train", "ppo", "CartPole-v1", "--device", "tpu"], "device must be auto, cpu or cuda"),
+    (
+        ["train", "sac", "Pendulum-v1", "--set", "torch_threads=0"],
+        "torch_threads must be a whole number, 1 or more, got 0",
+    ),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "matmul_precision=bf16"],
+        "matmul_precision must be one of highest, high, medium",
+    ),
     (["train", "ppo"], "name an environment"),
     (["eval", "nowhere"], "nowhere does not exist"),
 ]

@@ -1,6 +1,6 @@
-"""The process-wide settings of a training run: the float32 matmul precision, checked and set on
-every run; SAC's updates reuse freed memory instead of faulting in fresh pages (glibc),
-measured in a fresh interpreter with and without them."""
+"""The process-wide settings of a training run: the CPU threads and the float32 matmul
+precision, checked and set on every run; SAC's updates reuse freed memory instead of faulting
+in fresh pages (glibc), measured in a fresh interpreter with and without them."""
 
 import platform
 import subprocess
@@ -44,17 +44,22 @@ def test_updates_reuse_freed_memory_instead_of_faulting_in_pages():
     assert sum(default) / 3 > 5 * max(min(kept), 1.0), (kept, default)
 
 
-def test_matmul_precision_is_set_on_every_run_and_checked():
+def test_threads_and_matmul_precision_are_set_on_every_run_and_checked():
     import torch
 
     from advantage.algos import sac
     from advantage.errors import UsageError
     from advantage.nets.device import configure_torch
 
-    learner = sac.build(sac.SACConfig(total_steps=300, buffer_size=1000, matmul_precision="medium"))
-    learner.envs.close()
-    assert torch.get_float32_matmul_precision() == "medium"
-    configure_torch(1)  # the next run's default: back to IEEE float32
-    assert torch.get_float32_matmul_precision() == "highest"
+    cfg = sac.SACConfig(total_steps=300, buffer_size=1000, torch_threads=2, matmul_precision="medium")
+    try:
+        sac.build(cfg).envs.close()
+        assert torch.get_num_threads() == 2 and torch.get_float32_matmul_precision() == "medium"
+    finally:
+        configure_torch(1)  # the next run's defaults: one thread, IEEE float32
+    assert torch.get_num_threads() == 1 and torch.get_float32_matmul_precision() == "highest"
     with pytest.raises(UsageError, match="matmul_precision must be one of highest, high, medium"):
         sac.build(sac.SACConfig(matmul_precision="bf16"))
+    for threads in (0, -1, 1.5, True):
+        with pytest.raises(UsageError, match="torch_threads must be a whole number, 1 or more"):
+            configure_torch(threads)

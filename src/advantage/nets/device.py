@@ -36,6 +36,8 @@ def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
     op on them runs tens of times slower. Results stay exact and deterministic; nothing a
     policy computes depends on values below 1e-38.
     """
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise UsageError(f"torch_threads must be a whole number, 1 or more, got {threads!r}")
     if matmul_precision not in MATMUL_PRECISIONS:
         raise UsageError(
             f"matmul_precision must be one of {', '.join(MATMUL_PRECISIONS)}, got '{matmul_precision}'"

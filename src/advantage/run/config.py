@@ -39,7 +39,11 @@ class RunConfig:
     device: str = hp("auto", "auto | cpu | cuda; auto keeps small MLPs on the CPU, where they are fastest")
     eval_episodes: int = hp(10, "deterministic evaluation episodes at the end of training (0: none)")
     checkpoint_every: int = hp(0, "env steps between checkpoints; 0 means 10 per run")
-    torch_threads: int = hp(1, "torch CPU threads; 1 is fastest for small networks")
+    torch_threads: int = hp(
+        1,
+        "torch CPU threads; 1 is fastest for small networks and for runs sharing the cores; "
+        "SAC/TD3/DDPG's 256-wide ones gain from 2 on an idle 2-core machine (1.3-1.5x)",
+    )
     matmul_precision: str = hp(
         "highest",
         "float32 matmuls: highest (IEEE) | high (TF32 on NVIDIA GPUs) | medium (bfloat16 products "
