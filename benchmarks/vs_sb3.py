@@ -102,16 +102,22 @@ class TorchSettings:
     threads: int = 1
     precision: str = "highest"
 
+    def _changed(self) -> list[tuple[str, str]]:
+        """(results-key part, words) for each setting off its default."""
+        changed = []
+        if self.precision != "highest":
+            changed.append((self.precision, f"matmul precision {self.precision}"))
+        if self.threads != 1:
+            changed.append((f"{self.threads}threads", f"{self.threads} threads"))
+        return changed
+
     def key(self, bench: str) -> str:
         """The results-file entry: ``BENCH``, or ``BENCH@PRECISION`` / ``BENCH@Nthreads`` / both."""
-        parts = [bench] + ([self.precision] if self.precision != "highest" else [])
-        return "@".join(parts + ([f"{self.threads}threads"] if self.threads != 1 else []))
+        return "@".join([bench, *(part for part, _ in self._changed())])
 
     def described(self) -> str:
         """The non-default settings in words, e.g. ", matmul precision medium, 2 threads in both"."""
-        words = ([f"matmul precision {self.precision}"] if self.precision != "highest" else []) + (
-            [f"{self.threads} threads"] if self.threads != 1 else []
-        )
+        words = [w for _, w in self._changed()]
         return f", {', '.join(words)} in both" if words else ""
 
     def argv(self) -> list[str]:
