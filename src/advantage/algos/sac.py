@@ -178,19 +178,20 @@ def gradient_step(learner: SACLearner) -> dict[str, Tensor]:
     }
 
 
+def explore(learner: SACLearner, obs: np.ndarray) -> np.ndarray:
+    """Actions a = tanh(μ + σ ε) on [−1, 1], ε ~ N(0, I) from the learner's generator."""
+    agent = learner.agent
+    with torch.inference_mode():
+        return agent.act(agent.observe(obs), learner.generator).cpu().numpy()
+
+
 def train(cfg: SACConfig, run: Run | None = None, learner: SACLearner | None = None) -> SACLearner:
     """Train as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build(cfg)
-    agent = learner.agent
-
-    def explore(obs: np.ndarray) -> np.ndarray:
-        with torch.inference_mode():
-            return agent.act(agent.observe(obs), learner.generator).cpu().numpy()
-
     train_loop(
         learner,
         run or Run.silent(),
-        explore,
+        lambda obs: explore(learner, obs),
         lambda: gradient_step(learner),
         lambda: checkpoint(learner),
         after_step=lambda: update_obs_stats(learner),
