@@ -26,20 +26,16 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import statistics
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
+from vs_sb3 import advantage_config, setting_for  # this folder's: the settings of the Pendulum benchmarks
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from vs_sb3 import advantage_config, setting_for  # noqa: E402
-
-from advantage import algos  # noqa: E402
-from advantage.algos.offpolicy import act_and_store, random_actions  # noqa: E402
+from advantage import algos
+from advantage.algos.offpolicy import act_and_store, random_actions
 
 PRODUCTS = {
     torch.ops.aten.mm.default, torch.ops.aten.mm.out, torch.ops.aten.bmm.default, torch.ops.aten.bmm.out,
