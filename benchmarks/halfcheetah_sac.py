@@ -2,7 +2,8 @@
 
 Both run rl-baselines3-zoo's HalfCheetah SAC settings (SB3's defaults with learning starts
 10,000: buffer 1M, batch 256, learning rate 3e-4, τ 0.005, γ 0.99, one gradient step per env
-step, MLPs [256, 256], tuned temperature) with ``torch.set_num_threads(1)``.
+step, MLPs [256, 256], tuned temperature). SB3 runs with ``torch.set_num_threads(1)``;
+advantage with its run's ``torch_threads`` (the 1M-step run in the README: 2).
 
 - advantage: the preset, ``advantage train sac HalfCheetah-v5 --seed S --save-replay``; a run
   stopped with Ctrl-C continues with ``advantage train --resume DIR``. Its ``progress.csv``
@@ -17,7 +18,7 @@ The plot (``results/halfcheetah/curve.png``) draws both curves and the published
 figures (CleanRL SAC HalfCheetah-v4 9635 ± 1424; rl-zoo SAC HalfCheetah 9535)::
 
     python benchmarks/halfcheetah_sac.py --sb3-steps 200000 --seed 0
-    python benchmarks/halfcheetah_sac.py --copy-advantage /work/runs/sac-halfcheetah-s0 --seed 0
+    python benchmarks/halfcheetah_sac.py --copy-advantage runs/sac-halfcheetah-s0 --seed 0
     python benchmarks/halfcheetah_sac.py --plot-only
 """
 
