@@ -117,9 +117,10 @@ def measure(algo: str, threads: int, blocks: int, block_updates: int) -> dict[st
         return run
 
     explore = algos.get(algo).explore
+    act = lambda obs: explore(learner, obs)  # noqa: E731  (one closure, as train builds it)
 
     def loop_step() -> None:  # what train_loop does per env step: act, store, one update
-        act_and_store(learner, lambda obs: explore(learner, obs))
+        act_and_store(learner, act)
         update()
 
     # alternating blocks of the four (updates per call: the recordings hold two)
