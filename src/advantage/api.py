@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from advantage import algos
-from advantage.run.checkpoint import load_checkpoint, save_checkpoint
-from advantage.run.config import apply_overrides, config_from_json, presets
+from advantage.run.checkpoint import save_checkpoint
+from advantage.run.config import apply_overrides, presets
 
 
 class Model:
@@ -40,7 +40,7 @@ class Model:
 
     def learn(self, total_steps: int, progress: bool = False) -> Model:
         """Train for ``total_steps`` more environment steps; returns self."""
-        from advantage.run.run import Run
+        from advantage.run.run import Run, lock_folder
 
         done = self.learner.step if self.learner is not None else 0
         self.config = apply_overrides(self.config, {"total_steps": done + total_steps}, "learn()")
@@ -49,10 +49,13 @@ class Model:
         else:
             self.learner.cfg = self.config
         run = Run(self.run_dir, self.config.checkpoint_every, show_progress=progress, description=self.algo)
-        if self.run_dir is not None:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.run_dir is None:
+            self.learner = self._module.train(self.config, run, self.learner)
+            return self
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with lock_folder(self.run_dir):  # one process at a time in a run folder
             run.write_config(self.algo, dataclasses.asdict(self.config))
-        self.learner = self._module.train(self.config, run, self.learner)
+            self.learner = self._module.train(self.config, run, self.learner)
         return self
 
     @property
@@ -74,20 +77,30 @@ class Model:
         save_checkpoint(path, tensors, meta)
 
     @classmethod
-    def load(cls, path: str | Path) -> Model:
-        """Load a checkpoint file (or a run folder's latest); training can continue with learn()."""
+    def load(cls, path: str | Path, env: str | None = None) -> Model:
+        """Load a checkpoint file (or a run folder's latest); training can continue with learn().
+
+        A checkpoint is data: it is checked whole before anything is built from it, and an env
+        of the form ``package.module:Name`` is used only if ``env`` names it too (importing a
+        module runs its code, which a file from elsewhere must not be able to make happen).
+        """
+        from advantage.run.schema import read_checkpoint, restore_checked
+
         path = Path(path)
         if path.is_dir():
             path = path / "checkpoints" / "latest.safetensors"
-        tensors, meta = load_checkpoint(path)
-        module = algos.get(meta["algo"])
+        module, config, tensors, meta = read_checkpoint(path, env, f"{cls.__name__}.load(path, env='NAME')")
         target = cls if cls.algo == meta["algo"] else _class_for(meta["algo"])
         model = target.__new__(target)
         model._module = module
-        model.config = config_from_json(module.Config, meta["config"])
+        model.config = config
         model.run_dir = None
         model.learner = module.build(model.config)
-        module.restore(model.learner, tensors, meta)
+        try:
+            restore_checked(module, model.learner, tensors, meta)
+        except Exception:
+            model.learner.envs.close()
+            raise
         return model
 
 

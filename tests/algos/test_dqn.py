@@ -247,6 +247,7 @@ def test_progress_csv_gains_the_loss_columns_when_training_starts(tmp_path):
 
     with (run_dir / "progress.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
-    assert [int(r["step"]) for r in rows] == [500, 1000, 1500, 2000, 2500, 3000]
+    # rows every log_every steps and at each checkpoint (every 300: a tenth of the run)
+    assert [int(r["step"]) for r in rows] == sorted({*range(500, 3001, 500), *range(300, 3001, 300)})
     assert rows[0]["loss"] == "" and rows[-1]["loss"] != "" and float(rows[-1]["q_mean"]) != 0
     assert (run_dir / "learning_curve.png").is_file()

@@ -28,7 +28,7 @@ CASES = [
     (["train", "ppo", "CartPole-v1", "--set", "num_envs=abc"], "num_envs must be int, got 'abc'"),
     (["train", "ppo", "CartPole-v1", "--set", "hidden_sizes=64"], "hidden_sizes must be a list"),
     (["train", "ppo", "CartPole-v1", "--set", "clip_range"], "--set takes KEY=VALUE"),
-    (["train", "ppo", "CartPole-v1", "--total-steps", "0"], "total_steps must be positive, got 0"),
+    (["train", "ppo", "CartPole-v1", "--total-steps", "0"], "total_steps must lie in [1, 1e+12], got 0"),
     (["train", "ppo", "CartPole-v1", "--set", "num_steps=-5"], "num_steps must be positive, got -5"),
     (["train", "ppo", "CartPole-v1", "--total-steps", "many"], "invalid int value: 'many'"),
     (["train", "ppo", "CartPole-v1", "--set", "objective=trust"], "objective must be clip or kl"),

@@ -8,7 +8,7 @@ import pytest
 from toy_envs import CountEnv
 
 from advantage.envs.vec import VecEnv, episode_seed
-from advantage.errors import TrainingError
+from advantage.errors import CheckpointError, TrainingError
 
 
 def cartpole():
@@ -78,5 +78,5 @@ def test_restore_detects_a_nondeterministic_env():
 def test_restore_rejects_a_different_number_of_envs():
     a = VecEnv(cartpole, 2, seed=0)
     a.reset()
-    with pytest.raises(TrainingError, match="num_envs"):
+    with pytest.raises(CheckpointError, match="num_envs"):
         VecEnv(cartpole, 3, seed=0).restore(a.state())

@@ -36,7 +36,6 @@ from advantage.algos.onpolicy import (
     end_iteration,
     estimate_advantages,
     learner_checkpoint,
-    new_rollout,
     restore_learner,
     start_iteration,
 )
@@ -68,6 +67,7 @@ class A2CConfig(ActorCriticConfig):
     max_grad_norm: float = hp(0.5, "clip the global gradient norm to this")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self.require_positive("total_steps", "num_envs", "num_steps")
         if self.optimizer not in ("rmsprop", "adam"):
             raise UsageError(f"optimizer must be rmsprop or adam, got '{self.optimizer}'")
@@ -85,7 +85,7 @@ def train(cfg: A2CConfig, run: Run | None = None, learner: Learner | None = None
     """Train A2C as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build_learner(cfg, ALGO)
     run = run or Run.silent()
-    rollout = new_rollout(cfg, learner.agent)
+    rollout = learner.rollout
     with run.progress(learner.step, cfg.total_steps):
         while learner.step < cfg.total_steps and not run.stop_requested:
             remaining = start_iteration(learner)
@@ -146,3 +146,4 @@ build = partial(build_learner, algo=ALGO)
 checkpoint = partial(learner_checkpoint, algo=ALGO)
 load_agent = partial(onpolicy.load_agent, algo=ALGO)
 restore = restore_learner
+META = onpolicy.META

@@ -38,9 +38,9 @@ from advantage.algos.onpolicy import (
     collect_rollout,
     estimate_advantages,
     learner_checkpoint,
-    new_rollout,
     restore_learner,
 )
+from advantage.core.memory import require_memory
 from advantage.envs.vec import EpisodeStats
 from advantage.errors import TrainingError, UsageError
 from advantage.run.config import hp
@@ -155,7 +155,7 @@ def _worker(
             cfg, seed=cfg.seed + 1000 * (index + 1), hidden_sizes=tuple(cfg.hidden_sizes)
         )
         local = build_learner(cfg, ALGO)  # own envs, local θ' and gradient buffer, own generator
-        rollout = new_rollout(cfg, local.agent)
+        rollout = local.rollout
         net = local.agent.net
         while global_step.value < cfg.total_steps:
             local.optim.params.copy_(shared_params)  # θ' ← θ
@@ -189,7 +189,18 @@ def _shared_rmsprop(
 
 
 Config = A3CConfig
-build = partial(build_learner, algo=ALGO)
+WORKER_BYTES = 256 << 20  # what one spawned worker process (Python, torch, its envs) takes, about
+
+
+def build(cfg: A3CConfig) -> Learner:
+    """The shared model's learner, once the workers are known to fit in memory."""
+    require_memory(
+        cfg.num_workers * WORKER_BYTES, f"{cfg.num_workers:,} worker processes", "lower num_workers"
+    )
+    return build_learner(cfg, ALGO)
+
+
 checkpoint = partial(learner_checkpoint, algo=ALGO)
 load_agent = partial(onpolicy.load_agent, algo=ALGO)
 restore = restore_learner
+META = onpolicy.META

@@ -14,7 +14,7 @@ from typing import Any
 
 from torch import Tensor
 
-from advantage.algos import td3
+from advantage.algos import offpolicy, td3
 from advantage.algos.offpolicy import ContinuousAgent, OffPolicyConfig
 from advantage.run.config import hp
 from advantage.run.run import Run
@@ -42,7 +42,7 @@ class DDPGConfig(OffPolicyConfig):
     target_noise_clip = 0.0
 
     def __post_init__(self) -> None:
-        self.check_common()
+        super().__post_init__()
         td3.check_noise(self)
 
 
@@ -67,3 +67,4 @@ def load_agent(cfg: DDPGConfig, tensors: dict[str, Tensor]) -> ContinuousAgent:
 
 
 Config = DDPGConfig
+META = offpolicy.META

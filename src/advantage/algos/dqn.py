@@ -36,6 +36,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.algos import offpolicy
 from advantage.algos.offpolicy import (
     OffPolicyConfig,
     checkpoint_common,
@@ -53,6 +54,7 @@ from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.mlp import MLP
+from advantage.run.checkpoint import seed_global_rngs
 from advantage.run.config import hp
 from advantage.run.run import Run
 
@@ -81,15 +83,13 @@ class DQNConfig(OffPolicyConfig):
     ortho_init: bool = hp(False, "orthogonal init (gain √2, head 1) instead of nn.Linear's uniform")
 
     def __post_init__(self) -> None:
-        self.check_common()
+        super().__post_init__()
         self.require_positive("target_update_interval")
         for name in ("epsilon_start", "epsilon_final", "exploration_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise UsageError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         if self.loss not in ("huber", "mse"):
             raise UsageError(f"loss must be huber or mse, got '{self.loss}'")
-        if self.activation not in ("tanh", "relu"):
-            raise UsageError(f"activation must be tanh or relu, got '{self.activation}'")
 
 
 # ---------------------------------------------------------------------------- the agent
@@ -171,6 +171,7 @@ class DQNLearner:
 def build(cfg: DQNConfig) -> DQNLearner:
     """Envs, networks, optimizer and the preallocated replay buffer; bad input raises UsageError."""
     configure_torch(cfg.torch_threads, cfg.matmul_precision)
+    seed_global_rngs(cfg.seed)
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     envs = VecEnv(make, cfg.num_envs, cfg.seed)
     try:
@@ -299,3 +300,4 @@ def load_agent(cfg: DQNConfig, tensors: dict[str, Tensor]) -> QAgent:
 
 
 Config = DQNConfig
+META = offpolicy.META

@@ -41,7 +41,6 @@ from advantage.algos.onpolicy import (
     estimate_advantages,
     fit_critic,
     learner_checkpoint,
-    new_rollout,
     restore_learner,
     start_iteration,
 )
@@ -72,6 +71,7 @@ class NPGConfig(ActorCriticConfig):
     critic_batch_size: int = hp(128, "minibatch size of the critic regression")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self.require_positive(
             "total_steps", "num_envs", "num_steps", "cg_iters", "critic_epochs", "critic_batch_size"
         )
@@ -99,7 +99,7 @@ def natural_gradient_loop(
     """The iteration loop of NPG and TRPO, which differ only in ``policy_update``."""
     learner = learner or build_learner(cfg, algo)
     run = run or Run.silent()
-    rollout = new_rollout(cfg, learner.agent)
+    rollout = learner.rollout
     with run.progress(learner.step, cfg.total_steps):
         while learner.step < cfg.total_steps and not run.stop_requested:
             remaining = start_iteration(learner)
@@ -173,3 +173,4 @@ build = partial(build_learner, algo=ALGO)
 checkpoint = partial(learner_checkpoint, algo=ALGO)
 load_agent = partial(onpolicy.load_agent, algo=ALGO)
 restore = restore_learner
+META = onpolicy.META

@@ -39,9 +39,10 @@ from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import squashed_gaussian
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.mlp import MLP
-from advantage.run.checkpoint import restore_rng, rng_state
+from advantage.run.checkpoint import restore_rng, rng_state, seed_global_rngs
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
+from advantage.run.schema import BIT_GENERATOR, TORCH_RNG, count, nullable, record, training_meta
 
 
 @dataclass
@@ -60,7 +61,9 @@ class OffPolicyConfig(RunConfig):
     save_replay: bool = hp(False, "put the replay buffer in checkpoints, for an exact resume")
     log_every: int = hp(1000, "environment steps between progress.csv rows")
 
-    def check_common(self) -> None:
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.check_network()
         self.require_positive("total_steps", "num_envs", "buffer_size", "batch_size", "learning_rate")
         self.require_positive("train_freq", "gradient_steps", "log_every")
         if self.learning_starts < 0:
@@ -69,6 +72,10 @@ class OffPolicyConfig(RunConfig):
             raise UsageError(f"gamma must lie in [0, 1], got {self.gamma}")
         if not 0 < self.tau <= 1:
             raise UsageError(f"tau must lie in (0, 1], got {self.tau}")
+        if self.batch_size > self.buffer_size:
+            raise UsageError(
+                f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})"
+            )
 
 
 # ------------------------------------------------------- the actor of SAC, TD3 and DDPG
@@ -174,6 +181,7 @@ class ActorCriticParts:
 def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) -> ActorCriticParts:
     """The parts for a fresh run; bad input raises UsageError (and closes the envs)."""
     configure_torch(cfg.torch_threads, cfg.matmul_precision)
+    seed_global_rngs(cfg.seed)
     envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     try:
@@ -303,7 +311,8 @@ def train_loop(
     after_step: Callable[[], None] | None = None,
     extra_stats: Callable[[], dict[str, float]] | None = None,
 ) -> None:
-    """The loop of the module docstring; logs every ``log_every`` steps and checkpoints there."""
+    """The loop of the module docstring; logs at every multiple of ``log_every`` steps and at each
+    checkpoint, which comes every ``checkpoint_every`` steps, however the two compare."""
     cfg, n = learner.cfg, learner.cfg.num_envs
     with run.progress(learner.step, cfg.total_steps):
         while learner.step < cfg.total_steps and not run.stop_requested:
@@ -313,9 +322,7 @@ def train_loop(
             # stacked in one tensor, one add per update, and how many updates gave that set
             sums: dict[tuple[str, ...], Tensor] = {}
             counts: dict[tuple[str, ...], int] = {}
-            for _ in range(max(1, cfg.log_every // n)):
-                if learner.step >= cfg.total_steps:
-                    break
+            while learner.step < cfg.total_steps:
                 episodes = act_and_store(learner, explore)
                 finished.returns += episodes.returns
                 finished.lengths += episodes.lengths
@@ -329,6 +336,8 @@ def train_loop(
                         sums[keys] = sums[keys] + values if keys in sums else values
                         counts[keys] = counts.get(keys, 0) + 1
                         learner.updates += 1
+                if crossed(learner.step, n, cfg.log_every) or run.checkpoint_due(learner.step):
+                    break
             stats = mean_stats(sums, counts)
             if not all(math.isfinite(v) for v in stats.values()):
                 raise TrainingError(
@@ -372,6 +381,15 @@ def checkpoint_common(learner: Any, algo: str, tensors: dict[str, Tensor]) -> tu
         "replay": replay_meta,
     }
     return tensors, meta
+
+
+# the schema of checkpoint_common's meta
+META = training_meta(
+    updates=count,
+    rng=TORCH_RNG,
+    explore_rng=BIT_GENERATOR,
+    replay=nullable(record(pos=count, size=count)),
+)
 
 
 def restore_common(learner: Any, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:

@@ -29,9 +29,10 @@ from advantage.errors import TrainingError, UsageError
 from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.distributions import distribution_for
-from advantage.run.checkpoint import restore_rng, rng_state
+from advantage.run.checkpoint import restore_rng, rng_state, seed_global_rngs
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
+from advantage.run.schema import TORCH_RNG, mapping, real, training_meta
 
 
 @dataclass
@@ -44,6 +45,12 @@ class ActorCriticConfig(RunConfig):
     log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
     norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
     norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.check_network()
+        if getattr(self, "max_grad_norm", 1.0) <= 0:
+            raise UsageError(f"max_grad_norm must be positive, got {self.max_grad_norm}")
 
 
 @dataclass
@@ -127,6 +134,7 @@ class Learner:
     obs: np.ndarray  # raw observations to continue from
     reward_scale: RewardScaler | None
     generator: torch.Generator
+    rollout: Rollout | None = None  # the T × N storage each iteration refills
     step: int = 0
     iteration: int = 0
     extra: dict = dataclasses.field(default_factory=dict)  # algorithm-specific scalars (e.g. KL β)
@@ -135,10 +143,12 @@ class Learner:
 def build_learner(cfg: Any, algo: str) -> Learner:
     """Envs, agent, optimizer and generator for a fresh run; bad input raises UsageError."""
     configure_torch(cfg.torch_threads, cfg.matmul_precision)
+    seed_global_rngs(cfg.seed)
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     envs = VecEnv(make, cfg.num_envs, cfg.seed)
     try:
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space)
+        rollout = new_rollout(cfg, agent) if hasattr(cfg, "num_steps") else None  # REINFORCE: episodes
     except UsageError:
         envs.close()
         raise
@@ -148,7 +158,7 @@ def build_learner(cfg: Any, algo: str) -> Learner:
     if agent.obs_norm is not None:
         agent.obs_norm.stats.update(obs)
     reward_scale = RewardScaler(cfg.num_envs, cfg.gamma) if cfg.norm_reward else None
-    return Learner(cfg, agent, optim, envs, obs, reward_scale, generator)
+    return Learner(cfg, agent, optim, envs, obs, reward_scale, generator, rollout)
 
 
 def learner_checkpoint(learner: Learner, algo: str) -> tuple[dict[str, Tensor], dict[str, Any]]:
@@ -168,6 +178,9 @@ def learner_checkpoint(learner: Learner, algo: str) -> tuple[dict[str, Tensor], 
         "rng": rng_meta,
     }
     return tensors, meta
+
+
+META = training_meta(extra=mapping(real), rng=TORCH_RNG)  # the schema of learner_checkpoint's meta
 
 
 def restore_learner(learner: Learner, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:

@@ -41,7 +41,6 @@ from advantage.algos.onpolicy import (
     end_iteration,
     estimate_advantages,
     learner_checkpoint,
-    new_rollout,
     restore_learner,
     start_iteration,
 )
@@ -89,6 +88,7 @@ class PPOConfig(ActorCriticConfig):
         return {"method": "adam", "eps": self.adam_eps}
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self.require_positive("total_steps", "num_envs", "num_steps", "batch_size", "epochs")
         if self.objective not in ("clip", "kl"):
             raise UsageError(f"objective must be clip or kl, got '{self.objective}'")
@@ -96,6 +96,13 @@ class PPOConfig(ActorCriticConfig):
             raise UsageError("gamma and gae_lambda must lie in [0, 1]")
         if self.learning_rate <= 0 or self.clip_range <= 0 or self.kl_target <= 0:
             raise UsageError("learning_rate, clip_range and kl_target must be positive")
+        if self.target_kl is not None and self.target_kl <= 0:
+            raise UsageError(f"target_kl must be positive (or None: no early stop), got {self.target_kl}")
+        if self.batch_size > self.num_envs * self.num_steps:
+            raise UsageError(
+                f"batch_size ({self.batch_size}) is larger than a rollout of num_envs × num_steps = "
+                f"{self.num_envs * self.num_steps} transitions; lower it or collect more per iteration"
+            )
 
 
 def train(cfg: PPOConfig, run: Run | None = None, learner: Learner | None = None) -> Learner:
@@ -103,7 +110,7 @@ def train(cfg: PPOConfig, run: Run | None = None, learner: Learner | None = None
     learner = learner or build_learner(cfg, ALGO)
     learner.extra.setdefault("beta", cfg.kl_beta)
     run = run or Run.silent()
-    rollout = new_rollout(cfg, learner.agent)
+    rollout = learner.rollout
     with run.progress(learner.step, cfg.total_steps):
         while learner.step < cfg.total_steps and not run.stop_requested:
             remaining = start_iteration(learner)
@@ -234,3 +241,4 @@ build = partial(build_learner, algo=ALGO)
 checkpoint = partial(learner_checkpoint, algo=ALGO)
 load_agent = partial(onpolicy.load_agent, algo=ALGO)
 restore = restore_learner
+META = onpolicy.META

@@ -28,11 +28,14 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from advantage.algos.offpolicy import crossed
 from advantage.envs.make import env_factory
 from advantage.envs.vec import EpisodeStats, VecEnv
 from advantage.errors import UsageError
+from advantage.run.checkpoint import seed_global_rngs
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
+from advantage.run.schema import BIT_GENERATOR, training_meta
 
 ALGO = "q-learning"
 
@@ -54,6 +57,7 @@ class QLearningConfig(RunConfig):
     log_every: int = hp(1000, "environment steps between progress.csv rows")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self.require_positive("total_steps", "num_envs", "log_every")
         for name in ("learning_rate", "learning_rate_final"):
             if not 0 < getattr(self, name) <= 1:
@@ -89,6 +93,7 @@ class QLearner:
 
 
 def build(cfg: QLearningConfig) -> QLearner:
+    seed_global_rngs(cfg.seed)
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
     envs = VecEnv(make, cfg.num_envs, cfg.seed)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
@@ -120,7 +125,7 @@ def train(cfg: QLearningConfig, run: Run | None = None, learner: QLearner | None
             learner.iteration += 1
             finished = EpisodeStats()
             errors = []
-            for _ in range(max(1, cfg.log_every // n)):
+            while learner.step < cfg.total_steps:
                 epsilon, alpha = schedules(cfg, learner.step)
                 s = learner.obs
                 explore = rng.random(n) < epsilon  # ACT: ε-greedy
@@ -138,6 +143,8 @@ def train(cfg: QLearningConfig, run: Run | None = None, learner: QLearner | None
                 finished.lengths += episodes.lengths
                 learner.obs = obs
                 learner.step += n
+                if crossed(learner.step, n, cfg.log_every) or run.checkpoint_due(learner.step):
+                    break
             epsilon, alpha = schedules(cfg, learner.step)
             stats = {"epsilon": epsilon, "learning_rate": alpha, "td_error": float(np.mean(errors))}
             run.log(learner.step, stats, finished)
@@ -183,3 +190,4 @@ def load_agent(cfg: QLearningConfig, tensors: dict[str, torch.Tensor]) -> Tabula
 
 
 Config = QLearningConfig
+META = training_meta(rng=BIT_GENERATOR)

@@ -76,6 +76,7 @@ class ReinforceConfig(ActorCriticConfig):
     critic_batch_size: int = hp(256, "minibatch size of the value regression")
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         self.require_positive(
             "total_steps", "num_envs", "episodes_per_update", "critic_epochs", "critic_batch_size"
         )
@@ -210,3 +211,4 @@ build = partial(build_learner, algo=ALGO)
 checkpoint = partial(learner_checkpoint, algo=ALGO)
 load_agent = partial(onpolicy.load_agent, algo=ALGO)
 restore = restore_learner
+META = onpolicy.META

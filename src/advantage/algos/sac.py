@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from advantage.algos import offpolicy
 from advantage.algos.offpolicy import (
     ContinuousAgent,
     OffPolicyConfig,
@@ -65,7 +66,7 @@ class SACConfig(OffPolicyConfig):
     norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
 
     def __post_init__(self) -> None:
-        self.check_common()
+        super().__post_init__()
         self.require_positive("target_update_interval", "alpha_init")
         if self.alpha is not None and self.alpha < 0:
             raise UsageError(f"alpha must be 0 or more (or None to tune it), got {self.alpha}")
@@ -220,3 +221,4 @@ def load_agent(cfg: SACConfig, tensors: dict[str, Tensor]) -> ContinuousAgent:
 
 
 Config = SACConfig
+META = offpolicy.META

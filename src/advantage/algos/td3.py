@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.algos import offpolicy
 from advantage.algos.offpolicy import (
     ContinuousAgent,
     OffPolicyConfig,
@@ -68,7 +69,7 @@ class TD3Config(OffPolicyConfig):
     n_critics = 2  # what DDPG changes: one critic, no delay, no smoothing
 
     def __post_init__(self) -> None:
-        self.check_common()
+        super().__post_init__()
         self.require_positive("policy_delay")
         check_noise(self)
         if self.target_policy_noise < 0 or self.target_noise_clip < 0:
@@ -222,3 +223,4 @@ def load_agent(cfg: Any, tensors: dict[str, Tensor], algo: str = ALGO) -> Contin
 
 
 Config = TD3Config
+META = offpolicy.META

@@ -87,3 +87,4 @@ build = partial(build_learner, algo=ALGO)
 checkpoint = partial(learner_checkpoint, algo=ALGO)
 load_agent = partial(onpolicy.load_agent, algo=ALGO)
 restore = restore_learner
+META = onpolicy.META

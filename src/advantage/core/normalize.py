@@ -10,17 +10,26 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from advantage.errors import TrainingError
+
 
 class RunningMeanStd:
     """Mean and variance of a stream of batches (Chan et al. parallel update), float64."""
 
-    def __init__(self, shape: tuple[int, ...] = ()):
+    def __init__(self, shape: tuple[int, ...] = (), what: str = "observation"):
         self.mean = np.zeros(shape, dtype=np.float64)
         self.var = np.ones(shape, dtype=np.float64)
         self.count = 1e-4  # a tiny prior count keeps the first update well defined
+        self.what = what  # what the statistics are of, for the error a non-finite value gets
 
     def update(self, batch: np.ndarray) -> None:
-        """Fold in ``batch`` of shape ``[B, *shape]``."""
+        """Fold in ``batch`` of shape ``[B, *shape]``; TrainingError if it holds inf or NaN, which
+        would make every later normalized value NaN."""
+        if not np.isfinite(batch).all():
+            raise TrainingError(
+                f"the environment gave a non-finite {self.what} (inf or NaN), which the running "
+                "normalization cannot use; fix the env (or clip its values), or turn normalization off"
+            )
         batch_mean = batch.mean(axis=0)
         batch_var = batch.var(axis=0)
         n = batch.shape[0]
@@ -67,7 +76,7 @@ class RewardScaler:
     """
 
     def __init__(self, num_envs: int, gamma: float, clip: float = 10.0, eps: float = 1e-8):
-        self.stats = RunningMeanStd(())
+        self.stats = RunningMeanStd((), "reward")
         self.returns = np.zeros(num_envs, dtype=np.float64)
         self.gamma = gamma
         self.clip = clip

@@ -13,7 +13,6 @@ apart: ``terminated`` stops the bootstrap, ``truncated`` (a time limit) does not
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,24 +20,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.core.memory import available_memory
 from advantage.errors import UsageError
 
 FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
-
-
-def available_memory() -> int | None:
-    """Bytes of memory the system can give without swapping (Linux MemAvailable), if known."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 @dataclass

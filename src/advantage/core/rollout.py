@@ -9,6 +9,7 @@ estimators in :mod:`advantage.core.returns` stop their recursions there.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -16,6 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.core.memory import require_memory
 from advantage.core.normalize import ObsNormalizer, RewardScaler
 from advantage.envs.vec import EpisodeStats, VecEnv
 
@@ -48,8 +50,14 @@ class Rollout:
         action_dtype: torch.dtype,
         param_dim: int,
     ) -> Rollout:
-        """Zeroed storage on the CPU (see :func:`collect`)."""
+        """Zeroed storage on the CPU (see :func:`collect`), after checking that it fits in memory."""
         t, n = num_steps, num_envs
+        per_step = (
+            4 * (math.prod(obs_shape) + param_dim + 5) + 2 + action_dtype.itemsize * math.prod(action_shape)
+        )
+        require_memory(
+            t * n * per_step, f"a rollout of {t:,} steps × {n:,} envs", "lower num_steps or num_envs"
+        )
 
         def z(*shape: int, dtype: torch.dtype = torch.float32) -> Tensor:
             return torch.zeros(shape, dtype=dtype)

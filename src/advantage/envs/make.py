@@ -2,10 +2,17 @@
 
 One syntax names an environment everywhere (CLI, config files, Python):
 
-- a registered Gymnasium id: ``CartPole-v1``, ``Hopper-v5`` (and Gymnasium's own
-  ``module:Id-v0`` form, which imports ``module`` and makes the registered id);
+- a registered Gymnasium id: ``CartPole-v1``, ``Hopper-v5``;
 - ``package.module:ClassName``: a ``gymnasium.Env`` subclass, constructed with the
-  ``env_kwargs`` of the config.
+  ``env_kwargs`` of the config;
+- ``package.module:Id-v0``: Gymnasium's form, which imports ``package.module`` (where the id
+  is registered) and makes the id.
+
+The last two import a module, and importing a module runs its code. A name read from a
+checkpoint or a run folder is therefore never imported on its own: :func:`trusted_env`
+lets it through only when the user names the same module themselves (``--env`` on the
+command line, ``env=`` in Python). Registered ids need no import beyond what is already
+loaded, so checkpoints of them load as they are.
 """
 
 from __future__ import annotations
@@ -17,28 +24,82 @@ from typing import Any
 
 import gymnasium as gym
 
-from advantage.errors import UsageError
+from advantage.errors import UsageError, one_line
+
+FORMS = (
+    "a registered Gymnasium id (`advantage list --envs`), package.module:ClassName or package.module:Id-v0"
+)
+
+
+def shown(name: str, limit: int = 80) -> str:
+    """``name`` as an error message may print it: one line, escaped, not too long."""
+    text = ascii(name)[1:-1] if not name.isprintable() or not name.isascii() else name
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def env_module(name: str) -> str | None:
+    """The module that ``name`` imports (``package.module`` of ``package.module:Thing``), or None
+    for a registered id; UsageError for a name of neither form."""
+    if not isinstance(name, str) or not name.strip():
+        raise UsageError(f"an environment name must be {FORMS}, got {name!r}")
+    if ":" not in name:
+        return None
+    module, _, rest = name.partition(":")
+    if ":" in rest or not rest:
+        raise UsageError(f"environment '{shown(name)}' is not of the form package.module:Name; use {FORMS}")
+    if not all(part.isidentifier() and part.isascii() for part in module.split(".")):
+        raise UsageError(
+            f"'{shown(module)}' in environment '{shown(name)}' is not a module name; use {FORMS}"
+        )
+    return module
+
+
+def trusted_env(saved: str, named: str | None, how: str) -> None:
+    """Refuse an environment read from a checkpoint that would import a module the user did not name.
+
+    ``named`` is what the user gave (None: nothing); ``how`` tells them how to name it, e.g.
+    ``--env NAME``. A registered id passes as it is: making it imports nothing new.
+    """
+    if named is not None and named != saved:
+        raise UsageError(f"the checkpoint trains '{shown(saved)}', not '{shown(named)}'; name its own env")
+    module = env_module(saved)
+    if module is not None and named != saved:
+        raise UsageError(
+            f"the checkpoint's env '{shown(saved)}' would import module '{shown(module)}', and a checkpoint "
+            f"never makes advantage import code on its own; if you trust that module, name it: "
+            f"{how.replace('NAME', saved)}"
+        )
+
+
+def _import(module_name: str, name: str) -> Any:
+    try:
+        return importlib.import_module(module_name)
+    except ImportError as exc:
+        raise UsageError(
+            f"cannot import module '{shown(module_name)}' for env '{shown(name)}' ({exc}); "
+            "check the spelling and that the package is installed in this environment"
+        ) from None
 
 
 def resolve_env(name: str) -> type[gym.Env] | None:
-    """The class that ``name`` names in ``module:Class`` form, else None (a Gymnasium id)."""
-    if ":" not in name:
+    """The class that ``name`` names in ``module:Class`` form, else None (a Gymnasium id).
+
+    Imports the module of ``package.module:Name`` (for ``Id-v0`` its import registers the id).
+    """
+    module_name = env_module(name)
+    if module_name is None:
         return None
-    module_name, _, attr = name.partition(":")
+    attr = name.partition(":")[2]
+    module = _import(module_name, name)
     if not attr.isidentifier():
-        return None  # Gymnasium's "module:Env-v0": the module registers the id
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise UsageError(
-            f"cannot import module '{module_name}' for env '{name}' ({exc}); "
-            "check the spelling and that the package is installed in this environment"
-        ) from None
+        return None  # Gymnasium's "module:Env-v0": the import registered the id
     cls = getattr(module, attr, None)
     if cls is None:
-        raise UsageError(f"module '{module_name}' has no attribute '{attr}'; name an Env class in it")
+        raise UsageError(f"module '{module_name}' has no attribute '{shown(attr)}'; name an Env class in it")
     if not (isinstance(cls, type) and issubclass(cls, gym.Env)):
-        raise UsageError(f"'{name}' is not a gymnasium.Env subclass; pass an Env class or a registered id")
+        raise UsageError(
+            f"'{shown(name)}' is not a gymnasium.Env subclass; pass an Env class or a registered id"
+        )
     return cls
 
 
@@ -57,6 +118,7 @@ def env_factory(
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
     cls = resolve_env(name)
+    env_id = name.partition(":")[2] if cls is None and ":" in name else name  # the import registered it
 
     def make() -> gym.Env:
         if cls is not None:
@@ -65,21 +127,30 @@ def env_factory(
                 env = gym.wrappers.TimeLimit(env, max_episode_steps)
             return env
         # The passive checker re-validates every step's output; spaces are checked here instead.
-        return gym.make(name, max_episode_steps=max_episode_steps, disable_env_checker=True, **kwargs)
+        return gym.make(env_id, max_episode_steps=max_episode_steps, disable_env_checker=True, **kwargs)
 
     try:
         make().close()
     except gym.error.NameNotFound:
-        raise UsageError(_unknown_id_message(name)) from None
-    except gym.error.VersionNotFound as exc:
-        raise UsageError(f"{exc}; `advantage list --envs` shows the registered ids") from None
+        raise UsageError(_unknown_id_message(env_id)) from None
+    except (gym.error.VersionNotFound, gym.error.NamespaceNotFound) as exc:
+        raise UsageError(f"{one_line(exc)}; `advantage list --envs` shows the registered ids") from None
     except gym.error.DependencyNotInstalled as exc:
         raise UsageError(
-            f"environment '{name}' needs an extra package ({exc}); "
+            f"environment '{shown(name)}' needs an extra package ({one_line(exc)}); "
             "for MuJoCo tasks: pip install 'advantage[mujoco]'"
         ) from None
+    except gym.error.Error as exc:  # e.g. a malformed id
+        raise UsageError(f"environment '{shown(name)}': {shown(one_line(exc), 200)}; use {FORMS}") from None
     except TypeError as exc:
-        raise UsageError(f"environment '{name}' rejected its arguments ({exc}); fix env_kwargs") from None
+        raise UsageError(
+            f"environment '{shown(name)}' rejected its arguments ({one_line(exc)}); fix env_kwargs"
+        ) from None
+    except Exception as exc:  # the env's own code failed: say where, in one line
+        raise UsageError(
+            f"making environment '{shown(name)}' failed ({type(exc).__name__}: {one_line(exc)}); "
+            "fix the env or its env_kwargs"
+        ) from None
     return make
 
 
@@ -87,6 +158,6 @@ def _unknown_id_message(name: str) -> str:
     close = difflib.get_close_matches(name, list(gym.registry), n=3)
     hint = f"did you mean {', '.join(close)}? " if close else ""
     return (
-        f"unknown environment '{name}': {hint}pass a registered Gymnasium id "
+        f"unknown environment '{shown(name)}': {hint}pass a registered Gymnasium id "
         "(`advantage list --envs`) or an Env class as package.module:ClassName"
     )

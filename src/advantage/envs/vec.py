@@ -26,7 +26,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from advantage.errors import TrainingError
+from advantage.core.memory import require_memory, resident_memory
+from advantage.errors import CheckpointError, TrainingError, one_line
+
+MIN_ENV_BYTES = 64 << 10  # the least one env is taken to cost when its own cost cannot be seen
 
 
 def episode_seed(seed: int, env_index: int, episode: int) -> int:
@@ -48,7 +51,14 @@ class VecEnv:
     def __init__(self, make_env: Callable[[], gym.Env], num_envs: int, seed: int):
         if num_envs < 1:
             raise ValueError("num_envs must be at least 1")
-        self.envs = [make_env() for _ in range(num_envs)]
+        self.envs = [make_env()]
+        if num_envs > 2:  # the second env's cost (the first one's includes one-time imports)
+            before = resident_memory()
+            self.envs.append(make_env())
+            after = resident_memory()
+            each = max(MIN_ENV_BYTES, after - before) if before is not None and after is not None else 0
+            require_memory(each * (num_envs - 2), f"{num_envs:,} environments", "lower num_envs")
+        self.envs += [make_env() for _ in range(num_envs - len(self.envs))]
         self.num_envs = num_envs
         self.seed = seed
         self.single_observation_space = self.envs[0].observation_space
@@ -72,7 +82,10 @@ class VecEnv:
         return self._obs.copy()
 
     def _reset_one(self, i: int) -> np.ndarray:
-        obs, _ = self.envs[i].reset(seed=episode_seed(self.seed, i, self.episode_index[i]))
+        try:
+            obs, _ = self.envs[i].reset(seed=episode_seed(self.seed, i, self.episode_index[i]))
+        except Exception as exc:
+            raise _env_failed(exc, i, "reset()", self.episode_index[i], 0) from exc
         self._episode_start[i] = self._step
         self.episode_return[i] = 0.0
         self.episode_length[i] = 0
@@ -99,7 +112,10 @@ class VecEnv:
         final_obs = None
         finished = EpisodeStats()
         for i, env in enumerate(self.envs):
-            o, r, term, trunc, _ = env.step(actions[i])
+            try:
+                o, r, term, trunc, _ = env.step(actions[i])
+            except Exception as exc:
+                raise _env_failed(exc, i, "step()", self.episode_index[i], self.episode_length[i]) from exc
             rewards[i] = r
             self.episode_return[i] += r
             self.episode_length[i] += 1
@@ -143,20 +159,21 @@ class VecEnv:
         observations differ from the saved ones (resumed, but not bit-for-bit).
         """
         if len(state["envs"]) != self.num_envs:
-            raise TrainingError(
+            raise CheckpointError(
                 f"checkpoint has {len(state['envs'])} envs but this run has {self.num_envs}; "
                 "resume with the run's own num_envs"
             )
         self.seed = int(state["seed"])
         self._actions, self._first_step, self._step = [], 0, 0
         dtype = self.single_action_space.dtype
+        histories = [self._saved_actions(i, saved["actions"]) for i, saved in enumerate(state["envs"])]
         obs = []
         for i, saved in enumerate(state["envs"]):
             self.episode_index[i] = int(saved["episode"])
             o = self._reset_one(i)
             self._episode_start[i] = 0
-            for a in saved["actions"]:
-                o, r, term, trunc, _ = self.envs[i].step(np.asarray(a, dtype=dtype)[()])  # 0-d: a scalar
+            for a in histories[i]:
+                o, r, term, trunc, _ = self.envs[i].step(a[()])  # 0-d: a scalar
                 self.episode_return[i] += r
                 self.episode_length[i] += 1
                 if term or trunc:
@@ -172,12 +189,29 @@ class VecEnv:
             self._episode_start[i] = longest - len(saved["actions"])
         blank = np.zeros((self.num_envs, *self.single_action_space.shape), dtype=dtype)
         self._actions = [blank.copy() for _ in range(longest)]
-        for i, saved in enumerate(state["envs"]):
-            for k, a in enumerate(saved["actions"]):
-                self._actions[self._episode_start[i] + k][i] = np.asarray(a, dtype=dtype)
+        for i, history in enumerate(histories):
+            for k, a in enumerate(history):
+                self._actions[self._episode_start[i] + k][i] = a
         self._obs = np.stack(obs)
         self.exact = self._checksum() == state.get("obs_checksum")
         return self._obs.copy()
+
+    def _saved_actions(self, i: int, actions: list) -> np.ndarray:
+        """A checkpoint's actions for env ``i`` as an array ``[steps, *action_shape]``; CheckpointError
+        unless every one is an action of this env's space."""
+        space = self.single_action_space
+        try:
+            raw = np.asarray(actions)
+            history = raw.astype(space.dtype).reshape(len(actions), *space.shape)
+            valid = _actions_of(space, raw, history)
+        except (TypeError, ValueError, OverflowError):
+            valid = False
+        if not valid:
+            raise CheckpointError(
+                f"checkpoint's saved actions of env {i} are not actions of {one_line(space, 80)}; "
+                "the file was edited or belongs to another env"
+            )
+        return history
 
     def _checksum(self) -> str:
         return hashlib.sha256(np.ascontiguousarray(self._obs).tobytes()).hexdigest()[:16]
@@ -185,3 +219,28 @@ class VecEnv:
     def close(self) -> None:
         for env in self.envs:
             env.close()
+
+
+def _actions_of(space: gym.Space, raw: np.ndarray, history: np.ndarray) -> bool:
+    """Whether every row of ``history`` (``raw`` as parsed, before the cast) is an action of ``space``.
+
+    Box actions need only be finite: the agents clip them to the bounds in float arithmetic whose
+    last bit may round past a bound, which a Box env takes anyway. Integer spaces need integers.
+    """
+    if len(history) == 0:
+        return True
+    if isinstance(space, gym.spaces.Box):
+        return bool(np.isfinite(history).all())
+    if raw.dtype.kind not in "iub":
+        return False
+    if isinstance(space, gym.spaces.Discrete | gym.spaces.MultiDiscrete):
+        high = space.start + (space.n if isinstance(space, gym.spaces.Discrete) else space.nvec)
+        return bool(((raw >= space.start) & (raw < high)).all())
+    return all(space.contains(a[()]) for a in history)
+
+
+def _env_failed(exc: Exception, i: int, call: str, episode: int, t: int) -> TrainingError:
+    return TrainingError(
+        f"the environment raised {type(exc).__name__} in {call} (env {i}, episode {episode}, "
+        f"step {t}): {one_line(exc, 200)}"
+    )

@@ -1,12 +1,16 @@
 """Checkpoints: one safetensors file of tensors plus JSON metadata, written atomically.
 
-Nothing here unpickles. A checkpoint holds named tensors (weights, optimizer moments,
-normalization statistics, the torch generator state) and, in the safetensors header,
-a JSON document (config, counters, schedules, Python/NumPy RNG states, environment
-state). A SHA-256 digest over both is stored with them and checked on load, so a
-truncated, corrupt or edited file is refused with a clear message instead of being
-half-loaded. Writes go to a temporary file that is fsynced and renamed over the old
-one: a kill at any moment leaves either the old or the new checkpoint, never a mix.
+Nothing here unpickles, and nothing here runs code a file names: a checkpoint is data.
+It holds named tensors (weights, optimizer moments, normalization statistics, the torch
+generator state) and, in the safetensors header, a JSON document (config, counters,
+schedules, Python/NumPy RNG states, environment state). A SHA-256 digest over both is
+stored with them and checked on load, so a truncated, corrupt or damaged file is refused
+with a clear message instead of being half-loaded. The digest guards against damage, not
+against a forger (anyone can recompute it), so what a file holds is also bounded before it
+is parsed (:data:`HEADER_LIMIT`, the tensor index, the metadata keys) and checked against a
+schema before a run is built from it (:mod:`advantage.run.schema`). Writes go to a temporary
+file that is fsynced and renamed over the old one: a kill at any moment leaves either the
+old or the new checkpoint, never a mix.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import hashlib
 import json
 import os
 import random
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -24,14 +29,16 @@ import torch
 from safetensors.torch import load as load_tensors
 from safetensors.torch import save as save_tensors
 
-from advantage.errors import UsageError
+from advantage.errors import CheckpointError, one_line
 
 FORMAT = "advantage-checkpoint"
 VERSION = 1
-
-
-class CheckpointError(UsageError):
-    """A checkpoint that cannot be trusted or read."""
+HEADER_LIMIT = 64 << 20  # bytes of safetensors header: the JSON metadata, then the tensor index
+INDEX_LIMIT = 1 << 20  # bytes of the header outside its strings: the tensors' names, shapes, offsets
+MAX_DIMS = 8
+DTYPES = {"F64", "F32", "F16", "BF16", "I64", "I32", "I16", "I8", "U8", "BOOL"}
+# One JSON string, possibly escaped: a loop over runs of plain characters (fast in re).
+_JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.DOTALL)
 
 
 def _digest(tensors: dict[str, torch.Tensor], meta_json: str) -> str:
@@ -76,34 +83,95 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
-    """Read and verify a checkpoint; raises CheckpointError naming the problem and the fix."""
+    """Read and verify a checkpoint; raises CheckpointError naming the problem and the fix.
+
+    Checks, in order and before anything is parsed into large objects: the header's size, the
+    size of its tensor index, its structure (only the two metadata keys the digest covers,
+    tensors of known dtypes and at most :data:`MAX_DIMS` dimensions); then the tensors, the
+    digest over tensors and metadata, the format and version, and that the metadata is an object.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}; pass a run folder or a .safetensors checkpoint file")
-    data = path.read_bytes()
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise CheckpointError(f"cannot read {path} ({exc.strerror or exc})") from None
     fix = "restore it from a copy, or resume from another checkpoint of the run"
+    meta_json, header_digest = _check_header(data, path, fix)
     try:
         tensors = load_tensors(data)
-        header = _read_header(data)
     except Exception as exc:  # safetensors raises its own error types for every malformation
-        raise CheckpointError(f"checkpoint {path} is truncated or corrupt ({exc}); {fix}") from None
-    meta_json = header.get("advantage")
-    if meta_json is None:
-        raise CheckpointError(f"{path} is a safetensors file but not an advantage checkpoint")
-    if header.get("sha256") != _digest(tensors, meta_json):
+        raise CheckpointError(f"checkpoint {path} is truncated or corrupt ({one_line(exc)}); {fix}") from None
+    if header_digest != _digest(tensors, meta_json):
         raise CheckpointError(f"checkpoint {path} fails its integrity check (modified or damaged); {fix}")
-    meta = json.loads(meta_json)
+    try:
+        meta = json.loads(meta_json)
+    except (ValueError, RecursionError):
+        raise CheckpointError(f"checkpoint {path} has metadata that is not valid JSON; {fix}") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"checkpoint {path} has metadata that is not a JSON object; {fix}")
     if meta.get("format") != FORMAT or meta.get("version") != VERSION:
         raise CheckpointError(
-            f"checkpoint {path} has format {meta.get('format')} v{meta.get('version')}; "
-            f"this advantage reads {FORMAT} v{VERSION}"
+            f"checkpoint {path} has format {one_line(str(meta.get('format')), 40)} "
+            f"v{one_line(str(meta.get('version')), 20)}; this advantage reads {FORMAT} v{VERSION}"
         )
     return tensors, meta
 
 
-def _read_header(data: bytes) -> dict[str, str]:
+def _check_header(data: bytes, path: Path, fix: str) -> tuple[str, str]:
+    """The header's bounds and structure; returns the JSON metadata string and the digest."""
+    corrupt = f"checkpoint {path} is truncated or corrupt"
+    if len(data) < 8:
+        raise CheckpointError(f"{corrupt} (only {len(data)} bytes); {fix}")
     n = int.from_bytes(data[:8], "little")
-    return json.loads(data[8 : 8 + n]).get("__metadata__", {})
+    if n > HEADER_LIMIT:
+        raise CheckpointError(
+            f"{corrupt}: its header claims {n:,} bytes, more than the {HEADER_LIMIT:,} an advantage "
+            f"checkpoint may have; {fix}"
+        )
+    if 8 + n > len(data):
+        raise CheckpointError(f"{corrupt} (its header runs past the end of the file); {fix}")
+    try:
+        text = data[8 : 8 + n].decode("utf-8")
+    except UnicodeDecodeError:
+        raise CheckpointError(f"{corrupt} (its header is not UTF-8 text); {fix}") from None
+    index = len(_JSON_STRING.sub('""', text))
+    if index > INDEX_LIMIT:
+        raise CheckpointError(
+            f"{corrupt}: its tensor index takes {index:,} bytes, more than the {INDEX_LIMIT:,} an advantage "
+            f"checkpoint may have; {fix}"
+        )
+    try:
+        header = json.loads(text)
+    except (ValueError, RecursionError):
+        raise CheckpointError(f"{corrupt} (its header is not valid JSON); {fix}") from None
+    if not isinstance(header, dict):
+        raise CheckpointError(f"{corrupt} (its header is not a JSON object); {fix}")
+    metadata = header.pop("__metadata__", None)
+    if not isinstance(metadata, dict) or "advantage" not in metadata:
+        raise CheckpointError(f"{path} is a safetensors file but not an advantage checkpoint")
+    if set(metadata) != {"advantage", "sha256"} or not all(isinstance(v, str) for v in metadata.values()):
+        extra = sorted(set(metadata) - {"advantage", "sha256"})
+        raise CheckpointError(
+            f"checkpoint {path} has metadata its digest does not cover ({', '.join(map(repr, extra))[:200]}) "
+            f"or a malformed digest; {fix}"
+        )
+    for name, entry in header.items():
+        ok = (
+            isinstance(entry, dict)
+            and set(entry) == {"dtype", "shape", "data_offsets"}
+            and entry["dtype"] in DTYPES
+            and isinstance(entry["shape"], list)
+            and len(entry["shape"]) <= MAX_DIMS
+            and all(type(d) is int and d >= 0 for d in entry["shape"])
+        )
+        if not ok:
+            raise CheckpointError(
+                f"checkpoint {path} describes tensor '{one_line(name, 60)}' in a way advantage never "
+                f"writes (a dtype of {sorted(DTYPES)}, at most {MAX_DIMS} dimensions); {fix}"
+            )
+    return metadata["advantage"], metadata["sha256"]
 
 
 def rng_state(generator: torch.Generator) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -117,6 +185,14 @@ def rng_state(generator: torch.Generator) -> tuple[dict[str, torch.Tensor], dict
         "numpy": [np_name, np_keys.tolist(), int(np_pos), int(np_has_gauss), float(np_gauss)],
     }
     return tensors, meta
+
+
+def seed_global_rngs(seed: int) -> None:
+    """Seed Python's, NumPy's and torch's global generators from the run's seed, before its envs
+    are made: a user env that draws from ``random`` or ``np.random`` repeats with the seed too."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
 
 
 def restore_rng(generator: torch.Generator, tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> None:

@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shutil
 import sys
 import time
 import warnings
@@ -19,9 +20,10 @@ from typing import Any, NoReturn
 import numpy as np
 
 from advantage import algos
-from advantage.errors import ResumeWarning, TrainingError, UsageError
-from advantage.run.checkpoint import atomic_write_bytes, load_checkpoint
+from advantage.errors import ResumeWarning, TrainingError, UsageError, one_line
+from advantage.run.checkpoint import atomic_write_bytes
 from advantage.run.config import (
+    MAX_SEED,
     apply_overrides,
     config_fields,
     config_from_json,
@@ -79,6 +81,11 @@ def _parser() -> _Parser:
     ev.add_argument("--video", type=Path, metavar="OUT.mp4", help="record one episode to this file")
     ev.add_argument("--checkpoint", default="latest", help="latest | best (default latest)")
     ev.add_argument("--seed", type=int, default=0, help="seed of the evaluation episodes")
+    ev.add_argument(
+        "--env",
+        metavar="NAME",
+        help="the run's env if it is package.module:Name (a checkpoint imports no module you did not name)",
+    )
 
     solve = sub.add_parser("solve", help="solve a known MDP exactly (dynamic programming)")
     solve.add_argument("method", choices=sorted(SOLVERS), help="the DP method")
@@ -140,13 +147,53 @@ def cmd_train(args: argparse.Namespace) -> int:
         args.run_dir
         or Path("runs") / f"{args.algo}-{_slug(cfg.env)}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     )
-    if folder.exists() and any(folder.iterdir()):
+    try:
+        lock = _claim_new_folder(folder)
+    except UsageError:
         learner.envs.close()
-        raise UsageError(f"run folder {folder} already exists; choose another --run-dir or --resume {folder}")
-    folder.mkdir(parents=True, exist_ok=True)
+        raise
     run = _make_run(folder, args.algo, cfg, args)
     run.write_config(args.algo, dataclasses.asdict(cfg))
-    return _train_and_report(module, args.algo, cfg, run, learner, args)
+    with lock:
+        return _train_and_report(module, args.algo, cfg, run, learner, args)
+
+
+def _claim_new_folder(folder: Path) -> Any:
+    """Create (or take an empty) run folder and lock it; UsageError if it is taken or unusable.
+
+    The lock comes before the check for contents, so two runs started at once on one folder
+    cannot both find it empty. A folder this call created is removed again if it fails.
+    """
+    from advantage.run.run import lock_folder
+
+    def refuse_if_taken() -> None:
+        if any(p.name != ".lock" for p in folder.iterdir()):
+            raise UsageError(
+                f"run folder {folder} already exists; choose another --run-dir or --resume {folder}"
+            )
+
+    created = not folder.exists()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(
+            f"cannot create run folder {folder} ({exc.strerror}); choose another --run-dir"
+        ) from None
+    if not folder.is_dir():
+        raise UsageError(f"run folder {folder} is a file; choose another --run-dir")
+    refuse_if_taken()  # before the lock: a folder of other files is left as it was
+    try:
+        lock = lock_folder(folder)
+        try:
+            refuse_if_taken()  # a run started at the same moment may have taken it
+        except UsageError:
+            lock.close()
+            raise
+    except UsageError:
+        if created:
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
+    return lock
 
 
 def resolve_config(module: Any, algo: str, env: str, args: argparse.Namespace) -> Any:
@@ -180,46 +227,81 @@ def _save_replay_flag(cfg: Any, algo: str, args: argparse.Namespace) -> bool | N
 
 
 def _resume(args: argparse.Namespace) -> int:
+    """Continue the run in ``args.resume`` from its latest checkpoint; a run stopped before its
+    first checkpoint starts over from its config.json (the same seed gives the same run)."""
+    from advantage.run.run import lock_folder
+    from advantage.run.schema import read_checkpoint, restore_checked
+
     folder: Path = args.resume
     ckpt = folder / "checkpoints" / "latest.safetensors"
-    if not (folder / "config.json").is_file() or not ckpt.is_file():
+    if not (folder / "config.json").is_file():
         raise UsageError(
-            f"{folder} is not a run folder with a checkpoint (it needs config.json and "
-            "checkpoints/latest.safetensors); pass the folder an `advantage train` run wrote"
+            f"{folder} is not a run folder (it has no config.json); "
+            "pass the folder an `advantage train` run wrote"
         )
     if args.set or args.config:
         raise UsageError("a resumed run keeps its config; drop --set/--config, or start a new run")
-    tensors, meta = load_checkpoint(ckpt)
-    algo = meta["algo"]
-    if args.algo not in (None, algo):
-        raise UsageError(f"{folder} is a {algo} run, not {args.algo}; drop the algorithm or name {algo}")
-    module = algos.get(algo)
-    saved = meta["config"]
-    if args.env not in (None, saved["env"]):
-        raise UsageError(f"{folder} trains {saved['env']}, not {args.env}")
-    changes = {"total_steps": args.total_steps} if args.total_steps else {}
-    if args.device:
-        changes["device"] = args.device
-    if _save_replay_flag(module.Config(), algo, args):
-        changes["save_replay"] = True
-    cfg = apply_overrides(config_from_json(module.Config, saved), changes, "the command line")
-    learner = module.build(cfg)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ResumeWarning)
-        module.restore(learner, tensors, meta)
-    for warning in caught:
-        print(f"advantage: warning: {warning.message}", file=sys.stderr)
-    if not learner.envs.exact:
-        print(
-            "advantage: warning: the environment did not replay identically; the resumed run "
-            "continues but will not match an uninterrupted one bit for bit",
-            file=sys.stderr,
-        )
-    run = _make_run(folder, algo, cfg, args)
-    run.restore(meta)
-    if dataclasses.asdict(cfg) != dataclasses.asdict(config_from_json(module.Config, saved)):
-        run.write_config(algo, dataclasses.asdict(cfg))
-    return _train_and_report(module, algo, cfg, run, learner, args)
+    how = f"`advantage train ALGO NAME --resume {folder}`"
+    with lock_folder(folder):
+        if ckpt.is_file():
+            module, saved, tensors, meta = read_checkpoint(ckpt, args.env, how)
+        else:
+            algo, module, saved = _read_config_json(folder, args.env, how)
+            tensors, meta = None, {"algo": algo, "step": 0, "run": None}
+        algo = meta["algo"]
+        if args.algo not in (None, algo):
+            raise UsageError(f"{folder} is a {algo} run, not {args.algo}; drop the algorithm or name {algo}")
+        changes = {"total_steps": args.total_steps} if args.total_steps else {}
+        if args.device:
+            changes["device"] = args.device
+        if _save_replay_flag(module.Config(), algo, args):
+            changes["save_replay"] = True
+        cfg = apply_overrides(saved, changes, "the command line")
+        learner = module.build(cfg)
+        if tensors is None:
+            print(
+                f"advantage: {folder} has no checkpoint yet: starting the run over from step 0",
+                file=sys.stderr,
+            )
+        else:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ResumeWarning)
+                try:
+                    restore_checked(module, learner, tensors, meta)
+                except UsageError:
+                    learner.envs.close()
+                    raise
+            for warning in caught:
+                print(f"advantage: warning: {warning.message}", file=sys.stderr)
+            if not learner.envs.exact:
+                print(
+                    "advantage: warning: the environment did not replay identically; the resumed run "
+                    "continues but will not match an uninterrupted one bit for bit",
+                    file=sys.stderr,
+                )
+        run = _make_run(folder, algo, cfg, args)
+        run.restore(meta)
+        if dataclasses.asdict(cfg) != dataclasses.asdict(saved):
+            run.write_config(algo, dataclasses.asdict(cfg))
+        return _train_and_report(module, algo, cfg, run, learner, args)
+
+
+def _read_config_json(folder: Path, env: str | None, how: str) -> tuple[str, Any, Any]:
+    """(algorithm, module, config) of a run folder's config.json, checked like a checkpoint's."""
+    from advantage.envs.make import trusted_env
+
+    try:
+        saved = json.loads((folder / "config.json").read_text())
+        algo, config = saved["algo"], saved["config"]
+        module = algos.get(algo)
+        cfg = config_from_json(module.Config, config)
+    except (OSError, ValueError, RecursionError, KeyError, TypeError, UsageError) as exc:
+        raise UsageError(
+            f"{folder}/config.json cannot be read as a run's config ({one_line(exc)}); "
+            "it has no checkpoint either: start a new run"
+        ) from None
+    trusted_env(cfg.env, env, how.replace("ALGO", algo))
+    return algo, module, cfg
 
 
 def _make_run(folder: Path, algo: str, cfg: Any, args: argparse.Namespace):
@@ -238,8 +320,8 @@ def _train_and_report(
     start = time.perf_counter()
     try:
         learner = module.train(cfg, run, learner)
-    except TrainingError as exc:
-        raise TrainingError(f"{exc}; the last good checkpoint is in {run.checkpoints}") from None
+    except (TrainingError, OSError) as exc:
+        raise TrainingError(f"{_what_failed(exc, run)}; {_what_is_kept(run)}") from None
     finally:
         learner.envs.close()
     seconds = time.perf_counter() - start
@@ -264,6 +346,33 @@ def _train_and_report(
         print(line)
         print(f"run folder: {run.folder}")
     return 0
+
+
+def _what_failed(exc: BaseException, run: Any) -> str:
+    """The error in one line; an exception from the user's env leaves its traceback in the folder."""
+    if isinstance(exc, OSError):
+        return f"could not write {exc.filename or 'a log'} ({exc.strerror or exc})"
+    cause = exc.__cause__
+    if cause is None:
+        return str(exc)
+    import traceback
+
+    log = run.folder / "error.log"
+    try:
+        log.write_text("".join(traceback.format_exception(cause)))
+    except OSError:
+        return str(exc)
+    return f"{exc} (traceback in {log})"
+
+
+def _what_is_kept(run: Any) -> str:
+    latest = run.checkpoints / "latest.safetensors"
+    if latest.is_file():
+        return (
+            f"the last good checkpoint, {latest}, is intact: fix the cause, "
+            f"then `advantage train --resume {run.folder}`"
+        )
+    return f"no checkpoint was written before it stopped ({run.folder} keeps its logs)"
 
 
 def _slug(env: str) -> str:
@@ -309,17 +418,20 @@ def _show(value: Any) -> str:
 def cmd_eval(args: argparse.Namespace) -> int:
     from advantage.envs.make import env_factory
     from advantage.run.evaluate import evaluate, record_video
+    from advantage.run.schema import read_checkpoint, with_checks
 
     if args.episodes <= 0:
         raise UsageError("--episodes must be positive")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise UsageError(f"--seed must lie in [0, {MAX_SEED}], got {args.seed}")
     if args.video is not None and not os.environ.get("DISPLAY"):
         # MuJoCo reads this when it is first imported: render off-screen through EGL.
         os.environ.setdefault("MUJOCO_GL", "egl")
     path = _checkpoint_path(args.run_dir, args.checkpoint)
-    tensors, meta = load_checkpoint(path)
-    module = algos.get(meta["algo"])
-    cfg = config_from_json(module.Config, meta["config"])
-    agent = module.load_agent(cfg, tensors)
+    module, cfg, tensors, meta = read_checkpoint(
+        path, args.env, f"`advantage eval {args.run_dir} --env NAME`"
+    )
+    agent = with_checks(lambda: module.load_agent(cfg, tensors))
     import torch
 
     generator = torch.Generator(device=agent.device).manual_seed(args.seed)

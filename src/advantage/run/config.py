@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import types
 import typing
 from dataclasses import dataclass, fields
@@ -18,6 +19,9 @@ from typing import Any
 import yaml
 
 from advantage.errors import UsageError
+
+MAX_SEED = 2**32 - 1  # NumPy's global generator takes seeds below 2^32
+MAX_STEPS = 10**12
 
 
 def hp(default: Any, help: str) -> Any:
@@ -49,6 +53,34 @@ class RunConfig:
         "float32 matmuls: highest (IEEE) | high (TF32 on NVIDIA GPUs) | medium (bfloat16 products "
         "summed in float32, on GPUs and on CPUs with AMX or AVX512-BF16)",
     )
+
+    def __post_init__(self) -> None:
+        """The checks every run's fields need; each algorithm's config adds its own after these."""
+        from advantage.envs.make import env_module
+
+        env_module(self.env)  # the name's form; nothing is imported here
+        if not all(isinstance(k, str) and k.isidentifier() for k in self.env_kwargs):
+            raise UsageError(
+                f"env_kwargs keys must be argument names, got {sorted(map(str, self.env_kwargs))}"
+            )
+        if not 0 <= self.seed <= MAX_SEED:
+            raise UsageError(f"seed must lie in [0, {MAX_SEED}] (2^32 - 1), got {self.seed}")
+        if not 0 < self.total_steps <= MAX_STEPS:
+            raise UsageError(f"total_steps must lie in [1, {MAX_STEPS:.0e}], got {self.total_steps:g}")
+        if self.max_episode_steps is not None and self.max_episode_steps < 1:
+            raise UsageError(f"max_episode_steps must be 1 or more (or None), got {self.max_episode_steps}")
+        for name in ("eval_episodes", "checkpoint_every"):
+            if getattr(self, name) < 0:
+                raise UsageError(f"{name} must be 0 or more, got {getattr(self, name)}")
+
+    def check_network(self) -> None:
+        """``hidden_sizes`` (and ``activation``, where a config has one) of the MLPs it builds."""
+        if not self.hidden_sizes or min(self.hidden_sizes) < 1:
+            widths = list(self.hidden_sizes)
+            raise UsageError(f"hidden_sizes must be one or more positive widths, e.g. [64, 64], got {widths}")
+        activation = getattr(self, "activation", "relu")
+        if activation not in ("tanh", "relu"):
+            raise UsageError(f"activation must be tanh or relu, got '{activation}'")
 
     def require_positive(self, *names: str) -> None:
         """UsageError naming the first of ``names`` that is not > 0."""
@@ -99,16 +131,26 @@ def coerce(name: str, tp: Any, value: Any) -> Any:
         if isinstance(value, bool):
             return value
     elif tp is float:
+        number = None
         if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
-        if isinstance(value, str):  # YAML 1.1 reads "1e-3" (no dot) as a string
+            number = float(value) if abs(value) < 1e308 else math.inf
+        elif isinstance(value, str):  # YAML 1.1 reads "1e-3" (no dot) as a string
             try:
-                return float(value)
+                number = float(value)
             except ValueError:
                 pass
+        if number is not None:
+            if not math.isfinite(number):
+                raise UsageError(f"{name} must be a finite number (e.g. 1e9 for 'no limit'), got {value!r}")
+            return number
     elif tp is int:
         if isinstance(value, int) and not isinstance(value, bool):
             return value
+        if isinstance(value, str):  # "1e6" (YAML 1.1 reads it as a string)
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, float) and value.is_integer():
             return int(value)
     elif tp is str:
@@ -165,9 +207,16 @@ def load_yaml_file(path: str) -> dict[str, Any]:
     if not p.is_file():
         raise UsageError(f"config file {path} does not exist")
     try:
-        data = yaml.safe_load(p.read_text()) or {}
+        data = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError:
+        raise UsageError(f"config file {path} is not a text file; write it in YAML") from None
+    except OSError as exc:
+        raise UsageError(f"cannot read config file {path} ({exc.strerror})") from None
     except yaml.YAMLError as exc:
-        raise UsageError(f"config file {path} is not valid YAML: {exc}") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise UsageError(f"config file {path} is not valid YAML ({where}{problem})") from None
     if not isinstance(data, dict):
         raise UsageError(f"config file {path} must be a mapping of hyperparameter: value")
     return data

@@ -11,10 +11,13 @@ a second one stops at once).
 from __future__ import annotations
 
 import csv
+import fcntl
 import io
 import json
 import math
+import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -28,6 +31,7 @@ import numpy as np
 import torch
 
 from advantage.envs.vec import EpisodeStats
+from advantage.errors import TrainingError, UsageError
 from advantage.run.checkpoint import atomic_write_bytes, save_checkpoint
 from advantage.run.tensorboard import EventWriter
 
@@ -58,6 +62,7 @@ class Run:
         self.stop_requested = False
         self.last_checkpoint_step = 0
         self.last_logged_step = -1
+        self._purge_step: int | None = None  # a resumed run's TensorBoard file hides later points
         self._csv_file = None
         self._csv: csv.DictWriter | None = None
         self._tb: EventWriter | None = None
@@ -79,14 +84,17 @@ class Run:
         atomic_write_bytes(self.folder / "config.json", text.encode())
 
     def restore(self, meta: dict[str, Any]) -> None:
-        """Take over the bookkeeping saved in a checkpoint (resume)."""
-        saved = meta["run"]
+        """Take over the bookkeeping saved in a checkpoint (resume); the logs of steps after it
+        are dropped (progress.csv) or hidden (TensorBoard), as the resumed run writes them again.
+        A checkpoint saved by ``Model.save`` has none (``run: null``): counting starts afresh."""
+        saved = meta["run"] or {"returns": [], "lengths": [], "episodes": 0, "best_return": None}
         self.returns.extend(saved["returns"])
         self.lengths.extend(saved["lengths"])
         self.episodes = saved["episodes"]
         self.best_return = saved["best_return"] if saved["best_return"] is not None else -math.inf
-        self.elapsed_before = saved["elapsed_s"]
+        self.elapsed_before = saved.get("elapsed_s", 0.0)
         self.last_checkpoint_step = meta["step"]
+        self._purge_step = meta["step"] + 1
         if self.folder is not None:
             _truncate_csv(self.folder / "progress.csv", meta["step"])
 
@@ -101,7 +109,7 @@ class Run:
             path = self.folder / "progress.csv"
             self._csv_file = path.open("a", newline="")
             self._csv = None
-            self._tb = EventWriter(self.folder)
+            self._tb = EventWriter(self.folder, self._purge_step)
         previous = signal.getsignal(signal.SIGINT)
         is_main = _in_main_thread()
         if is_main:
@@ -209,10 +217,14 @@ class Run:
         self._bar.start()
 
     # --------------------------------------------------------------- checkpoints
+    def checkpoint_due(self, step: int) -> bool:
+        """Whether :meth:`maybe_checkpoint` would write one at ``step`` (also: a stop was asked for)."""
+        return self.folder is not None and (
+            self.stop_requested or step - self.last_checkpoint_step >= self.checkpoint_every
+        )
+
     def maybe_checkpoint(self, step: int, payload: Payload) -> None:
-        if self.folder is None:
-            return
-        if self.stop_requested or step - self.last_checkpoint_step >= self.checkpoint_every:
+        if self.checkpoint_due(step):
             self.checkpoint(step, payload)
 
     def checkpoint(self, step: int, payload: Payload) -> None:
@@ -231,10 +243,16 @@ class Run:
             "best_return": None if self.best_return == -math.inf else self.best_return,
             "elapsed_s": self.elapsed,
         }
-        save_checkpoint(self.checkpoints / "latest.safetensors", tensors, meta)
-        if improved:  # for evaluation: without the replay buffer, which only a resume needs
-            policy = {k: v for k, v in tensors.items() if not k.startswith("replay.")}
-            save_checkpoint(self.checkpoints / "best.safetensors", policy, meta | {"replay": None})
+        try:
+            save_checkpoint(self.checkpoints / "latest.safetensors", tensors, meta)
+            if improved:  # for evaluation: without the replay buffer, which only a resume needs
+                policy = {k: v for k, v in tensors.items() if not k.startswith("replay.")}
+                best = meta | {"replay": None} if "replay" in meta else meta
+                save_checkpoint(self.checkpoints / "best.safetensors", policy, best)
+        except OSError as exc:  # e.g. a full disk: the write went to a temporary file, now removed
+            raise TrainingError(
+                f"could not write the checkpoint at step {step:,} ({exc.strerror or exc})"
+            ) from None
         self.last_checkpoint_step = step
 
     def finish(self, step: int, payload: Payload) -> None:
@@ -248,6 +266,38 @@ class Run:
         plot_learning_curve(
             self.folder / "progress.csv", self.folder / "learning_curve.png", self.description
         )
+
+
+def lock_folder(folder: Path) -> Any:
+    """Hold ``folder/.lock`` for as long as the returned file stays open (the process's life, at
+    most: the kernel releases the lock of a killed process), so that no two processes run in one
+    folder; then remove the temporary files of saves that a kill interrupted.
+
+    UsageError naming the holder if another process has the folder; its files are not touched.
+    """
+    try:
+        handle = open(folder / ".lock", "a+")  # noqa: SIM115 - kept open on purpose
+    except OSError as exc:
+        raise UsageError(
+            f"cannot write in run folder {folder} ({exc.strerror}); choose another --run-dir"
+        ) from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = " ".join(handle.read().split())[:100] or "unknown"
+        handle.close()
+        raise UsageError(
+            f"run folder {folder} is in use by another advantage process ({holder}); wait for it to end "
+            "or stop it, or choose another --run-dir"
+        ) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"pid {os.getpid()} on {socket.gethostname()}\n")
+    handle.flush()
+    for stale in [*folder.glob(".*.tmp"), *folder.glob("checkpoints/.*.tmp")]:
+        stale.unlink(missing_ok=True)
+    return handle
 
 
 def _fmt(v: Any) -> Any:

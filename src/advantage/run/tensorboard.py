@@ -4,6 +4,10 @@ An event file is a sequence of TFRecords: uint64 little-endian payload length, u
 masked CRC-32C of those 8 bytes, the payload, uint32 masked CRC-32C of the payload.
 Each payload is a serialized ``tensorflow.Event`` protobuf (encoded by hand here): the
 first carries ``file_version="brain.Event:2"``, later ones a Summary of simple_values.
+
+A resumed run starts a new file with a ``SessionLog`` START event at the first step it will
+log again: TensorBoard then drops the points of earlier files from that step on (what the
+interrupted session logged after its last checkpoint), so every step is shown once.
 """
 
 from __future__ import annotations
@@ -68,13 +72,16 @@ def _event(wall_time: float, step: int, body: bytes) -> bytes:
 class EventWriter:
     """Appends TensorBoard scalar events to a new event file in an existing folder."""
 
-    def __init__(self, folder: str | os.PathLike[str]) -> None:
-        """Create the event file in ``folder`` and write the file-version event."""
+    def __init__(self, folder: str | os.PathLike[str], purge_step: int | None = None) -> None:
+        """Create the event file in ``folder`` and write the file-version event; with
+        ``purge_step``, also the START event that hides earlier files' points from that step on."""
         host, pid = socket.gethostname(), os.getpid()
         name = f"events.out.tfevents.{int(time.time())}.{host}.{pid}.advantage"
         self.path = os.path.join(folder, name)
         self._file = open(self.path, "ab")
         self._write(_event(time.time(), 0, _length_delimited(3, b"brain.Event:2")))
+        if purge_step is not None:  # SessionLog{status: START} (Event field 7)
+            self._write(_event(time.time(), purge_step, _length_delimited(7, b"\x08\x01")))
         self.flush()
 
     def add_scalars(
