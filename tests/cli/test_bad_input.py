@@ -36,7 +36,7 @@ CASES = [
     (["train", "ppo", "CartPole-v1", "--device", "tpu"], "device must be auto, cpu or cuda"),
     (
         ["train", "sac", "Pendulum-v1", "--set", "torch_threads=0"],
-        "torch_threads must be a whole number, 1 or more, got 0",
+        "torch_threads must be a whole number from 1 to 1024, got 0",
     ),
     (
         ["train", "ppo", "CartPole-v1", "--set", "matmul_precision=bf16"],
@@ -44,6 +44,74 @@ CASES = [
     ),
     (["train", "ppo"], "name an environment"),
     (["eval", "nowhere"], "nowhere does not exist"),
+    # names that are neither an id nor a module reference, or name nothing that exists
+    (
+        ["train", "ppo", "Cart\u200bPole-v1\U0001f4a5"],
+        "environment 'Cart\\u200bPole-v1\\U0001f4a5': Malformed",
+    ),
+    (["train", "ppo", "nosuch:Foo-v0"], "cannot import module 'nosuch' for env 'nosuch:Foo-v0'"),
+    (["train", "ppo", "a:b:c"], "environment 'a:b:c' is not of the form package.module:Name"),
+    (["train", "ppo", "1x:Env"], "'1x' in environment '1x:Env' is not a module name"),
+    (["train", "ppo", "toy_envs:NoSuchEnv"], "module 'toy_envs' has no attribute 'NoSuchEnv'"),
+    (["train", "ppo", "toy_envs:np"], "'toy_envs:np' is not a gymnasium.Env subclass"),
+    (["train", "ppo", "CartPole-v1", "--set", "env_kwargs={1: 2}"], "env_kwargs keys must be argument names"),
+    (["train", "ppo", "CartPole-v1", "--set", "env_kwargs={bogus: 2}"], "rejected its arguments"),
+    # values out of range or of no meaning
+    (["train", "ppo", "CartPole-v1", "--set", "activation=sigmoid"], "activation must be tanh or relu"),
+    (["train", "dqn", "CartPole-v1", "--set", "activation=sigmoid"], "activation must be tanh or relu"),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "hidden_sizes=[-5]"],
+        "hidden_sizes must be one or more positive",
+    ),
+    (
+        ["train", "sac", "Pendulum-v1", "--set", "hidden_sizes=[]"],
+        "hidden_sizes must be one or more positive",
+    ),
+    (["train", "ppo", "CartPole-v1", "--set", "max_episode_steps=0"], "max_episode_steps must be 1 or more"),
+    (["train", "ppo", "CartPole-v1", "--set", "max_episode_steps=-3"], "max_episode_steps must be 1 or more"),
+    (["train", "ppo", "CartPole-v1", "--seed", "-1"], "seed must lie in [0, 4294967295]"),
+    (["train", "ppo", "CartPole-v1", "--seed", str(2**70)], "seed must lie in [0, 4294967295]"),
+    (["train", "ppo", "CartPole-v1", "--set", "learning_rate=.nan"], "learning_rate must be a finite number"),
+    (["train", "ppo", "CartPole-v1", "--set", "clip_range=.nan"], "clip_range must be a finite number"),
+    (["train", "ppo", "CartPole-v1", "--set", "max_grad_norm=.nan"], "max_grad_norm must be a finite number"),
+    (["train", "ppo", "CartPole-v1", "--set", "ent_coef=.inf"], "ent_coef must be a finite number"),
+    (["train", "a2c", "CartPole-v1", "--set", "max_grad_norm=0"], "max_grad_norm must be positive"),
+    (["train", "ppo", "CartPole-v1", "--set", "total_steps=1e30"], "total_steps must lie in [1, 1e+12]"),
+    (["train", "ppo", "CartPole-v1", "--checkpoint-every", "-5"], "checkpoint_every must be 0 or more"),
+    (["train", "ppo", "CartPole-v1", "--set", "eval_episodes=-1"], "eval_episodes must be 0 or more"),
+    (["train", "ppo", "CartPole-v1", "--set", "target_kl=-0.01"], "target_kl must be positive"),
+    (
+        [
+            "train",
+            "ppo",
+            "CartPole-v1",
+            "--set",
+            "num_envs=1",
+            "--set",
+            "num_steps=64",
+            "--set",
+            "batch_size=65",
+        ],
+        "batch_size (65) is larger than a rollout of num_envs × num_steps = 64",
+    ),
+    (
+        ["train", "dqn", "CartPole-v1", "--set", "buffer_size=10"],
+        "batch_size (64) must not exceed buffer_size (10)",
+    ),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "torch_threads=100000"],
+        "torch_threads must be a whole number",
+    ),
+    # sizes checked against memory before anything is allocated
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "num_steps=1000000000"],
+        "a rollout of 1,000,000,000 steps × 16 envs needs",
+    ),
+    (["train", "ppo", "CartPole-v1", "--set", "num_envs=1000000000"], "1,000,000,000 environments needs"),
+    (["train", "ppo", "CartPole-v1", "--set", "hidden_sizes=[1000000, 1000000]"], "a network of"),
+    (["train", "dqn", "CartPole-v1", "--set", "buffer_size=100000000000"], "a replay buffer of"),
+    (["train", "a3c", "CartPole-v1", "--set", "num_workers=1000000"], "1,000,000 worker processes needs"),
+    (["eval", "nowhere", "--seed", "-1"], "--seed must lie in [0, 4294967295], got -1"),
 ]
 
 
@@ -115,3 +183,51 @@ def test_the_installed_command_exits_2_without_a_traceback(tmp_path):
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [proc.stderr.strip()]
     assert not (tmp_path / "r").exists()
+
+
+def _refused(argv, capsys) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("advantage: error: ")
+    return err
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe", "is not a text file"),
+        (b"clip_range: [0.1\nepochs: 3\n", "is not valid YAML (line 2, column"),
+        (b"- 1\n- 2\n", "must be a mapping of hyperparameter: value"),
+    ],
+)
+def test_a_config_file_that_is_not_a_yaml_mapping(tmp_path, capsys, content, message):
+    (tmp_path / "c.yaml").write_bytes(content)
+    argv = [
+        "train",
+        "ppo",
+        "CartPole-v1",
+        "--config",
+        str(tmp_path / "c.yaml"),
+        "--run-dir",
+        str(tmp_path / "r"),
+    ]
+    assert message in _refused(argv, capsys)
+    assert not (tmp_path / "r").exists()
+
+
+def test_run_dirs_that_cannot_be_run_folders(tmp_path, capsys):
+    (tmp_path / "file").write_text("not a folder")
+    assert "is a file" in _refused(
+        ["train", "ppo", "CartPole-v1", "--run-dir", str(tmp_path / "file")], capsys
+    )
+    under = tmp_path / "file" / "run"
+    assert "cannot create run folder" in _refused(
+        ["train", "ppo", "CartPole-v1", "--run-dir", str(under)], capsys
+    )
+    assert (tmp_path / "file").read_text() == "not a folder"
+    if os.geteuid() != 0:  # root writes anywhere
+        locked = tmp_path / "ro"
+        locked.mkdir(mode=0o500)
+        assert "cannot write in run folder" in _refused(
+            ["train", "ppo", "CartPole-v1", "--run-dir", str(locked)], capsys
+        )

@@ -101,3 +101,51 @@ class NanRewardEnv(CountEnv):
         NanRewardEnv.steps += 1
         obs, reward, term, trunc, info = super().step(action)
         return obs, float("nan") if NanRewardEnv.steps > self.after else reward, term, trunc, info
+
+
+class FaultyEnv(gym.Env):
+    """CartPole-shaped observations; raises in ``step`` after ``fail_after`` steps (``mode="raise"``)
+    or returns an infinite observation from then on (``mode="inf"``): envs gone wrong."""
+
+    def __init__(self, fail_after: int = 50, mode: str = "raise"):
+        self.fail_after = fail_after
+        self.mode = mode
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+        self.t = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(4, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        obs = np.full(4, 0.1 * (self.t % 7), np.float32)
+        if self.t > self.fail_after:
+            if self.mode == "raise":
+                raise ValueError("the simulator lost its state")
+            obs[0] = np.inf
+        return obs, 1.0, self.t % 20 == 0, False, {}
+
+
+class GlobalRandomEnv(gym.Env):
+    """Draws its observations from Python's and NumPy's *global* generators, as user envs do."""
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+        self.t = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {}
+
+    def _obs(self):
+        import random
+
+        return np.array([np.random.rand(), random.random()], np.float32)
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), float(action), self.t >= 10, False, {}

@@ -41,7 +41,6 @@ from advantage.algos.offpolicy import (
     OffPolicyConfig,
     checkpoint_common,
     crossed,
-    load_weights,
     restore_common,
     soft_update,
     train_loop,
@@ -54,7 +53,7 @@ from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.mlp import MLP
-from advantage.run.checkpoint import seed_global_rngs
+from advantage.run.checkpoint import load_weights, seed_global_rngs
 from advantage.run.config import hp
 from advantage.run.run import Run
 

@@ -39,7 +39,7 @@ from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import squashed_gaussian
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.mlp import MLP
-from advantage.run.checkpoint import restore_rng, rng_state, seed_global_rngs
+from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
 from advantage.run.schema import BIT_GENERATOR, TORCH_RNG, count, nullable, record, training_meta
@@ -410,16 +410,3 @@ def restore_common(learner: Any, tensors: dict[str, Tensor], meta: dict[str, Any
             ),
             stacklevel=3,
         )
-
-
-def load_weights(module: torch.nn.Module, tensors: dict[str, Tensor], prefix: str) -> None:
-    """Copy ``prefix.*`` tensors of a checkpoint into ``module``; UsageError on any mismatch."""
-    own = {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
-    with torch.no_grad():
-        for name, param in module.state_dict().items():
-            if name not in own or own[name].shape != param.shape:
-                raise UsageError(
-                    f"checkpoint does not match this network at '{prefix}.{name}'; "
-                    "load it with the config it was trained with"
-                )
-            param.copy_(own[name])

@@ -29,7 +29,7 @@ from advantage.errors import TrainingError, UsageError
 from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.distributions import distribution_for
-from advantage.run.checkpoint import restore_rng, rng_state, seed_global_rngs
+from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
 from advantage.run.schema import TORCH_RNG, mapping, real, training_meta
@@ -93,15 +93,7 @@ class Agent:
         return tensors
 
     def load_state_dict(self, tensors: dict[str, Tensor]) -> None:
-        own = {k[len("agent.") :]: v for k, v in tensors.items() if k.startswith("agent.")}
-        with torch.no_grad():
-            for name, param in self.net.state_dict().items():
-                if name not in own or own[name].shape != param.shape:
-                    raise UsageError(
-                        f"checkpoint does not match this network at '{name}'; "
-                        "load it with the config it was trained with"
-                    )
-                param.copy_(own[name])
+        load_weights(self.net, tensors, "agent")
         if self.obs_norm is not None:
             self.obs_norm.stats.load_state_dict(tensors, "obs_norm")
 

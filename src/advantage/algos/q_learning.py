@@ -31,7 +31,7 @@ import torch
 from advantage.algos.offpolicy import crossed
 from advantage.envs.make import env_factory
 from advantage.envs.vec import EpisodeStats, VecEnv
-from advantage.errors import UsageError
+from advantage.errors import CheckpointError, UsageError
 from advantage.run.checkpoint import seed_global_rngs
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
@@ -186,7 +186,10 @@ def restore(learner: QLearner, tensors: dict[str, torch.Tensor], meta: dict[str,
 
 
 def load_agent(cfg: QLearningConfig, tensors: dict[str, torch.Tensor]) -> TabularAgent:
-    return TabularAgent(tensors["q"].numpy().copy())
+    q = tensors.get("q")
+    if q is None or q.dtype != torch.float64 or q.dim() != 2:
+        raise CheckpointError("checkpoint's Q table 'q' is not a float64 [states, actions] table")
+    return TabularAgent(q.numpy().copy())
 
 
 Config = QLearningConfig

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from advantage.errors import TrainingError
+from advantage.errors import CheckpointError, TrainingError
 
 
 class RunningMeanStd:
@@ -48,6 +48,13 @@ class RunningMeanStd:
         }
 
     def load_state_dict(self, tensors: dict[str, torch.Tensor], prefix: str) -> None:
+        for name, shape in (("mean", self.mean.shape), ("var", self.var.shape), ("count", (1,))):
+            saved = tensors.get(f"{prefix}.{name}")
+            if saved is None or saved.dtype != torch.float64 or tuple(saved.shape) != shape:
+                raise CheckpointError(
+                    f"checkpoint's '{prefix}.{name}' is not float64 of shape {list(shape)}; "
+                    "load it with the config and env it was trained with"
+                )
         self.mean = tensors[f"{prefix}.mean"].numpy().astype(np.float64)
         self.var = tensors[f"{prefix}.var"].numpy().astype(np.float64)
         self.count = float(tensors[f"{prefix}.count"][0])

@@ -20,6 +20,7 @@ TOP_PAD = 64 << 20
 
 
 MATMUL_PRECISIONS = ("highest", "high", "medium")
+MAX_THREADS = 1024
 
 
 def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
@@ -36,8 +37,8 @@ def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
     op on them runs tens of times slower. Results stay exact and deterministic; nothing a
     policy computes depends on values below 1e-38.
     """
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise UsageError(f"torch_threads must be a whole number, 1 or more, got {threads!r}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
+        raise UsageError(f"torch_threads must be a whole number from 1 to {MAX_THREADS}, got {threads!r}")
     if matmul_precision not in MATMUL_PRECISIONS:
         raise UsageError(
             f"matmul_precision must be one of {', '.join(MATMUL_PRECISIONS)}, got '{matmul_precision}'"

@@ -174,6 +174,21 @@ def _check_header(data: bytes, path: Path, fix: str) -> tuple[str, str]:
     return metadata["advantage"], metadata["sha256"]
 
 
+def load_weights(module: torch.nn.Module, tensors: dict[str, torch.Tensor], prefix: str) -> None:
+    """Copy the ``prefix.*`` tensors of a checkpoint into ``module``'s parameters; CheckpointError
+    unless each one is there with the parameter's own shape and dtype (nothing is cast)."""
+    own = {k[len(prefix) + 1 :]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+    with torch.no_grad():
+        for name, param in module.state_dict().items():
+            saved = own.get(name)
+            if saved is None or saved.shape != param.shape or saved.dtype != param.dtype:
+                raise CheckpointError(
+                    f"checkpoint does not match this network at '{prefix}.{name}'; "
+                    "load it with the config it was trained with"
+                )
+            param.copy_(saved)
+
+
 def rng_state(generator: torch.Generator) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """The state of every RNG a run draws from: the run's torch generator as a tensor,
     torch's, Python's and NumPy's global generators (user envs may use them) as JSON."""

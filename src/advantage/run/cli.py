@@ -173,14 +173,14 @@ def _claim_new_folder(folder: Path) -> Any:
             )
 
     created = not folder.exists()
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"run folder {folder} is a file; choose another --run-dir")
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(
             f"cannot create run folder {folder} ({exc.strerror}); choose another --run-dir"
         ) from None
-    if not folder.is_dir():
-        raise UsageError(f"run folder {folder} is a file; choose another --run-dir")
     refuse_if_taken()  # before the lock: a folder of other files is left as it was
     try:
         lock = lock_folder(folder)
