@@ -209,3 +209,24 @@ def test_tensorboard_shows_each_step_once_after_a_resume(tmp_path):
     acc.Reload()
     steps = [e.step for e in acc.Scalars("fps")]
     assert steps == sorted(set(steps)) == list(range(64, 1025, 64))
+
+
+def test_a_module_env_is_imported_on_load_only_when_the_user_names_it(tmp_path, capsys):
+    from advantage import PPO
+    from advantage.errors import UsageError
+
+    run_dir = tmp_path / "run"
+    assert train(run_dir, env="toy_envs:TargetEnv", steps=256) == 0
+    ckpt = run_dir / "checkpoints" / "latest.safetensors"
+    assert main(["eval", str(run_dir), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert one_line(err) and "would import module 'toy_envs'" in err and "--env toy_envs:TargetEnv" in err
+    assert main(["eval", str(run_dir), "--episodes", "1", "--env", "toy_envs:TargetEnv"]) == 0
+    assert main(["eval", str(run_dir), "--env", "toy_envs:CountEnv"]) == 2
+    assert "not 'toy_envs:CountEnv'" in capsys.readouterr().err
+    assert main(["train", "--resume", str(run_dir), "--quiet"]) == 2
+    assert "advantage train ppo toy_envs:TargetEnv --resume" in capsys.readouterr().err
+    assert main(["train", "ppo", "toy_envs:TargetEnv", "--resume", str(run_dir), "--quiet"]) == 0
+    with pytest.raises(UsageError, match=r"PPO.load\(path, env='toy_envs:TargetEnv'\)"):
+        PPO.load(ckpt)
+    assert PPO.load(ckpt, env="toy_envs:TargetEnv").learner.step == 256

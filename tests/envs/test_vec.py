@@ -8,7 +8,7 @@ import pytest
 from toy_envs import CountEnv
 
 from advantage.envs.vec import VecEnv, episode_seed
-from advantage.errors import CheckpointError, TrainingError
+from advantage.errors import CheckpointError
 
 
 def cartpole():
@@ -71,7 +71,7 @@ def test_restore_detects_a_nondeterministic_env():
     a.step(np.zeros(1, int))
     a.step(np.zeros(1, int))
     b = VecEnv(lambda: Flaky(5), 1, seed=0)
-    with pytest.raises(TrainingError, match="not deterministic"):
+    with pytest.raises(CheckpointError, match="not deterministic"):
         b.restore(a.state())
 
 

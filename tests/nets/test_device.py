@@ -61,5 +61,5 @@ def test_threads_and_matmul_precision_are_set_on_every_run_and_checked():
     with pytest.raises(UsageError, match="matmul_precision must be one of highest, high, medium"):
         sac.build(sac.SACConfig(matmul_precision="bf16"))
     for threads in (0, -1, 1.5, True):
-        with pytest.raises(UsageError, match="torch_threads must be a whole number, 1 or more"):
+        with pytest.raises(UsageError, match="torch_threads must be a whole number from 1 to 1024"):
             configure_torch(threads)

@@ -118,3 +118,56 @@ def test_rng_state_round_trip():
     got = (torch.rand(3, generator=g2), torch.rand(2), random.random(), np.random.rand())
     assert torch.equal(expected[0], got[0]) and torch.equal(expected[1], got[1])
     assert expected[2:] == got[2:]
+
+
+def _with_header(header: dict, body: bytes = b"") -> bytes:
+    text = json.dumps(header).encode()
+    return len(text).to_bytes(8, "little") + text + body
+
+
+@pytest.mark.parametrize(
+    ("header", "message"),
+    [
+        # a tensor index far larger than any checkpoint's: refused before it is parsed
+        ({"__metadata__": {"advantage": "{}", "sha256": "0"}, "t": {"shape": [1] * 600_000}}, "tensor index"),
+        ({"__metadata__": {"advantage": "{}", "sha256": "0", "more": "x"}}, "digest does not cover"),
+        (
+            {
+                "__metadata__": {"advantage": "{}", "sha256": "0"},
+                "t": {"dtype": "F32", "shape": [1] * 9, "data_offsets": [0, 4]},
+            },
+            "at most 8 dimensions",
+        ),
+        (
+            {
+                "__metadata__": {"advantage": "{}", "sha256": "0"},
+                "t": {"dtype": "O", "shape": [1], "data_offsets": [0, 4]},
+            },
+            "a dtype of",
+        ),
+        ([1, 2], "not a JSON object"),
+    ],
+)
+def test_headers_advantage_never_writes_are_refused_before_parsing(tmp_path, header, message):
+    path = tmp_path / "c.safetensors"
+    path.write_bytes(_with_header(header, b"\0" * 4))
+    with pytest.raises(CheckpointError, match=message):
+        load_checkpoint(path)
+
+
+def test_a_header_past_the_limit_is_refused_without_reading_it(tmp_path):
+    path = tmp_path / "c.safetensors"
+    path.write_bytes((ck.HEADER_LIMIT + 1).to_bytes(8, "little") + b" " * 100)
+    with pytest.raises(CheckpointError, match="header claims"):
+        load_checkpoint(path)
+
+
+def test_global_rngs_are_seeded_from_the_run_seed():
+    import random
+
+    import numpy as np
+
+    ck.seed_global_rngs(7)
+    first = (random.random(), np.random.rand(), torch.rand(1))
+    ck.seed_global_rngs(7)
+    assert first == (random.random(), np.random.rand(), torch.rand(1))

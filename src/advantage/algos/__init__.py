@@ -1,8 +1,9 @@
 """The algorithms, by the name the CLI and configs use. Each module provides:
 
 ``Config`` (a dataclass), ``build(cfg) -> learner``, ``train(cfg, run=None, learner=None)``,
-``restore(learner, tensors, meta)``, ``checkpoint(learner) -> (tensors, meta)`` and
-``load_agent(cfg, tensors) -> agent`` (an object with ``predict(obs, deterministic)``).
+``restore(learner, tensors, meta)``, ``checkpoint(learner) -> (tensors, meta)``,
+``load_agent(cfg, tensors) -> agent`` (an object with ``predict(obs, deterministic)``) and
+``META``, the schema of the metadata ``checkpoint`` writes (:mod:`advantage.run.schema`).
 """
 
 from __future__ import annotations

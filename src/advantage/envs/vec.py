@@ -154,7 +154,7 @@ class VecEnv:
     def restore(self, state: dict[str, Any]) -> np.ndarray:
         """Rebuild the saved episodes by reset-with-seed and replay; returns the observations.
 
-        Raises TrainingError if the replay ends an episode early (the env is not
+        Raises CheckpointError if the replay ends an episode early (the env is not
         deterministic under its seed); sets ``self.exact`` to False if the replayed
         observations differ from the saved ones (resumed, but not bit-for-bit).
         """
@@ -177,9 +177,10 @@ class VecEnv:
                 self.episode_return[i] += r
                 self.episode_length[i] += 1
                 if term or trunc:
-                    raise TrainingError(
+                    raise CheckpointError(
                         f"replaying env {i} ended its episode early: the environment is not "
-                        "deterministic under its seed, so this run cannot be resumed exactly"
+                        "deterministic under its seed (or the checkpoint was edited), so this run "
+                        "cannot be resumed exactly"
                     )
             obs.append(o)
         # Rebuild the shared action log, aligned so that every env's history ends now.

@@ -35,6 +35,8 @@ FORMAT = "advantage-checkpoint"
 VERSION = 1
 HEADER_LIMIT = 64 << 20  # bytes of safetensors header: the JSON metadata, then the tensor index
 INDEX_LIMIT = 1 << 20  # bytes of the header outside its strings: the tensors' names, shapes, offsets
+MAX_CONTAINERS = 1 << 20  # JSON arrays and objects in the metadata (~60 bytes each once parsed)
+MAX_VALUES = 4 << 20  # JSON items in the metadata (up to ~32 bytes each once parsed)
 MAX_DIMS = 8
 DTYPES = {"F64", "F32", "F16", "BF16", "I64", "I32", "I16", "I8", "U8", "BOOL"}
 # One JSON string, possibly escaped: a loop over runs of plain characters (fast in re).
@@ -88,7 +90,8 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], d
     Checks, in order and before anything is parsed into large objects: the header's size, the
     size of its tensor index, its structure (only the two metadata keys the digest covers,
     tensors of known dtypes and at most :data:`MAX_DIMS` dimensions); then the tensors, the
-    digest over tensors and metadata, the format and version, and that the metadata is an object.
+    digest over tensors and metadata, the metadata's count of lists and values (which bounds
+    what parsing it takes), the format and version, and that the metadata is an object.
     """
     path = Path(path)
     if not path.is_file():
@@ -105,18 +108,32 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], d
         raise CheckpointError(f"checkpoint {path} is truncated or corrupt ({one_line(exc)}); {fix}") from None
     if header_digest != _digest(tensors, meta_json):
         raise CheckpointError(f"checkpoint {path} fails its integrity check (modified or damaged); {fix}")
-    try:
-        meta = json.loads(meta_json)
-    except (ValueError, RecursionError):
-        raise CheckpointError(f"checkpoint {path} has metadata that is not valid JSON; {fix}") from None
-    if not isinstance(meta, dict):
-        raise CheckpointError(f"checkpoint {path} has metadata that is not a JSON object; {fix}")
+    skeleton = _JSON_STRING.sub('""', meta_json)  # parsed, its lists and numbers take ~10-30x their text
+    containers, values = skeleton.count("[") + skeleton.count("{"), skeleton.count(",")
+    if containers > MAX_CONTAINERS or values > MAX_VALUES:
+        raise CheckpointError(
+            f"checkpoint {path} has metadata of {containers:,} lists and {values:,} values, more than an "
+            f"advantage checkpoint may have ({MAX_CONTAINERS:,} and {MAX_VALUES:,}); {fix}"
+        )
+    del skeleton
+    meta = _json_object(meta_json, f"the metadata of checkpoint {path}", fix)
     if meta.get("format") != FORMAT or meta.get("version") != VERSION:
         raise CheckpointError(
             f"checkpoint {path} has format {one_line(str(meta.get('format')), 40)} "
             f"v{one_line(str(meta.get('version')), 20)}; this advantage reads {FORMAT} v{VERSION}"
         )
     return tensors, meta
+
+
+def _json_object(text: str, what: str, fix: str) -> dict[str, Any]:
+    """``text`` parsed; CheckpointError unless it is a JSON object (nesting too deep included)."""
+    try:
+        value = json.loads(text)
+    except (ValueError, RecursionError):
+        raise CheckpointError(f"{what} is not valid JSON; {fix}") from None
+    if not isinstance(value, dict):
+        raise CheckpointError(f"{what} is not a JSON object; {fix}")
+    return value
 
 
 def _check_header(data: bytes, path: Path, fix: str) -> tuple[str, str]:
@@ -142,12 +159,7 @@ def _check_header(data: bytes, path: Path, fix: str) -> tuple[str, str]:
             f"{corrupt}: its tensor index takes {index:,} bytes, more than the {INDEX_LIMIT:,} an advantage "
             f"checkpoint may have; {fix}"
         )
-    try:
-        header = json.loads(text)
-    except (ValueError, RecursionError):
-        raise CheckpointError(f"{corrupt} (its header is not valid JSON); {fix}") from None
-    if not isinstance(header, dict):
-        raise CheckpointError(f"{corrupt} (its header is not a JSON object); {fix}")
+    header = _json_object(text, f"the header of checkpoint {path}", fix)
     metadata = header.pop("__metadata__", None)
     if not isinstance(metadata, dict) or "advantage" not in metadata:
         raise CheckpointError(f"{path} is a safetensors file but not an advantage checkpoint")

@@ -268,7 +268,7 @@ def _resume(args: argparse.Namespace) -> int:
                 warnings.simplefilter("always", ResumeWarning)
                 try:
                     restore_checked(module, learner, tensors, meta)
-                except UsageError:
+                except BaseException:
                     learner.envs.close()
                     raise
             for warning in caught:
@@ -384,7 +384,8 @@ def train_help(algo: str | None) -> str:
         "usage: advantage train ALGO ENV [--set KEY=VALUE]... [--config FILE] [--seed N] [--total-steps N]",
         "                       [--run-dir DIR] [--checkpoint-every STEPS] [--device auto|cpu|cuda]",
         "                       [--quiet] [--save-replay]",
-        "       advantage train --resume RUN_DIR [--total-steps N] [--save-replay]",
+        "       advantage train [ALGO ENV] --resume RUN_DIR [--total-steps N] [--save-replay]",
+        "       (name ENV with --resume when it is package.module:Name: a checkpoint imports nothing itself)",
         "",
         "ENV is a registered Gymnasium id (CartPole-v1) or package.module:ClassName of a gymnasium.Env.",
         "Hyperparameters come from the defaults, then the algorithm's tuned preset for ENV, then",
