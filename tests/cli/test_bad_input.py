@@ -33,7 +33,8 @@ CASES = [
     (["train", "ppo", "CartPole-v1", "--total-steps", "many"], "invalid int value: 'many'"),
     (["train", "ppo", "CartPole-v1", "--set", "objective=trust"], "objective must be clip or kl"),
     (["train", "ppo", "CartPole-v1", "--config", "missing.yaml"], "config file missing.yaml does not exist"),
-    (["train", "ppo", "CartPole-v1", "--device", "tpu"], "device must be auto, cpu or cuda"),
+    (["train", "ppo", "CartPole-v1", "--device", "tpu"], "device must be auto, cpu, cuda or cuda:N"),
+    (["train", "ppo", "CartPole-v1", "--device", "cuda:x"], "device must be auto, cpu, cuda or cuda:N"),
     (
         ["train", "sac", "Pendulum-v1", "--set", "torch_threads=0"],
         "torch_threads must be a whole number from 1 to 1024, got 0",

@@ -76,10 +76,17 @@ def resolve_device(name: str, num_params: int) -> torch.device:
     if name == "auto":
         use_cuda = torch.cuda.is_available() and num_params >= LARGE_NETWORK
         return torch.device("cuda" if use_cuda else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise UsageError(
-            "--device cuda was asked for but torch sees no CUDA device; use --device cpu or auto"
-        )
-    if name not in ("cpu", "cuda") and not name.startswith("cuda:"):
-        raise UsageError(f"device must be auto, cpu or cuda, got '{name}'")
+    index = name.partition(":")[2]
+    if name not in ("cpu", "cuda") and not (name.startswith("cuda:") and index.isdigit()):
+        raise UsageError(f"device must be auto, cpu, cuda or cuda:N, got '{name}'")
+    if name.startswith("cuda"):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise UsageError(
+                f"--device {name} was asked for but torch sees no CUDA device; use --device cpu or auto"
+            )
+        if index and int(index) >= count:
+            raise UsageError(
+                f"--device {name}: torch sees {count} CUDA device(s), cuda:0 to cuda:{count - 1}"
+            )
     return torch.device(name)

@@ -307,14 +307,19 @@ def _fmt(v: Any) -> Any:
 
 
 def _truncate_csv(path: Path, step: int) -> None:
-    """Drop rows after ``step``: a resumed run recomputes them exactly."""
+    """Drop rows after ``step``: a resumed run recomputes them exactly. Rows that are not ours (a
+    line edited or cut short by a kill mid-write) are dropped too."""
     if not path.exists():
         return
-    lines = path.read_text().splitlines(keepends=True)
+    lines = path.read_text(errors="replace").splitlines(keepends=True)
     if not lines:
         return
-    kept = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(ln.split(",", 1)[0]) <= step]
-    atomic_write_bytes(path, "".join(kept).encode())
+
+    def before(line: str) -> bool:
+        head = line.split(",", 1)[0]
+        return line.endswith("\n") and head.isdigit() and int(head) <= step
+
+    atomic_write_bytes(path, "".join([lines[0], *filter(before, lines[1:])]).encode())
 
 
 def _in_main_thread() -> bool:
