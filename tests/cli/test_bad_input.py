@@ -68,8 +68,14 @@ CASES = [
         ["train", "sac", "Pendulum-v1", "--set", "hidden_sizes=[]"],
         "hidden_sizes must be one or more positive",
     ),
-    (["train", "ppo", "CartPole-v1", "--set", "max_episode_steps=0"], "max_episode_steps must be 1 or more"),
-    (["train", "ppo", "CartPole-v1", "--set", "max_episode_steps=-3"], "max_episode_steps must be 1 or more"),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "max_episode_steps=0"],
+        "max_episode_steps must lie in [1, 1e+12]",
+    ),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "max_episode_steps=-3"],
+        "max_episode_steps must lie in [1, 1e+12]",
+    ),
     (["train", "ppo", "CartPole-v1", "--seed", "-1"], "seed must lie in [0, 4294967295]"),
     (["train", "ppo", "CartPole-v1", "--seed", str(2**70)], "seed must lie in [0, 4294967295]"),
     (["train", "ppo", "CartPole-v1", "--set", "learning_rate=.nan"], "learning_rate must be a finite number"),

@@ -37,7 +37,9 @@ class RunConfig:
 
     env: str = hp("CartPole-v1", "Gymnasium id, or package.module:ClassName of a gymnasium.Env")
     env_kwargs: dict = hp({}, "keyword arguments for the env constructor, e.g. {map_name: 8x8}")
-    max_episode_steps: int | None = hp(None, "time limit added on top of the env's own (truncation)")
+    max_episode_steps: int | None = hp(
+        None, "time limit (truncation); replaces a registered id's own, is added to an Env class"
+    )
     seed: int = hp(0, "seeds network init, action sampling and every env episode")
     total_steps: int = hp(100_000, "environment steps to train for (summed over parallel envs)")
     device: str = hp("auto", "auto | cpu | cuda; auto keeps small MLPs on the CPU, where they are fastest")
@@ -67,8 +69,10 @@ class RunConfig:
             raise UsageError(f"seed must lie in [0, {MAX_SEED}] (2^32 - 1), got {self.seed}")
         if not 0 < self.total_steps <= MAX_STEPS:
             raise UsageError(f"total_steps must lie in [1, {MAX_STEPS:.0e}], got {self.total_steps:g}")
-        if self.max_episode_steps is not None and self.max_episode_steps < 1:
-            raise UsageError(f"max_episode_steps must be 1 or more (or None), got {self.max_episode_steps}")
+        if self.max_episode_steps is not None and not 1 <= self.max_episode_steps <= MAX_STEPS:
+            raise UsageError(
+                f"max_episode_steps must lie in [1, {MAX_STEPS:.0e}] (or None), got {self.max_episode_steps}"
+            )
         for name in ("eval_episodes", "checkpoint_every"):
             if getattr(self, name) < 0:
                 raise UsageError(f"{name} must be 0 or more, got {getattr(self, name)}")
