@@ -251,7 +251,6 @@ def test_damaged_and_hostile_checkpoints_are_refused_in_one_line(corpus, tmp_pat
     print(f"\n{tally}")
 
 
-@pytest.mark.slow
 def test_every_metadata_field_edited_is_refused_or_loads(corpus, tmp_path, capsys, monkeypatch):
     runs, _, _ = corpus
     files = [(n, a, b, r) for a, f in runs.items() for n, b, r in grid_variants(_latest(f))]

@@ -203,7 +203,8 @@ class VecEnv:
         space = self.single_action_space
         try:
             raw = np.asarray(actions)
-            history = raw.astype(space.dtype).reshape(len(actions), *space.shape)
+            with np.errstate(invalid="ignore"):  # NaN or inf cast to an int: refused just below
+                history = raw.astype(space.dtype).reshape(len(actions), *space.shape)
             valid = _actions_of(space, raw, history)
         except (TypeError, ValueError, OverflowError):
             valid = False
