@@ -171,6 +171,8 @@ def test_dqn_learns_cartpole():
 
 def test_save_load_predict_and_continue(tmp_path):
     model = DQN("CartPole-v1", seed=3, preset=False, **FAST).learn(1500)
+    # one update every train_freq = 4 steps once step > learning_starts = 500: steps 504, 508, ..., 1500
+    assert model.learner.updates == model.learner.optim.steps == (1500 - 504) // 4 + 1
     obs = np.random.default_rng(0).normal(size=(16, 4)).astype(np.float32)
     path = tmp_path / "dqn.safetensors"
     model.save(path)
@@ -182,6 +184,7 @@ def test_save_load_predict_and_continue(tmp_path):
     assert loaded.predict(obs[0]).shape == ()
     loaded.learn(1000)  # refills the buffer, then trains on
     assert loaded.learner.step == 2500 and loaded.learner.updates > model.learner.updates
+    assert loaded.learner.updates == loaded.learner.optim.steps
     saved = DQN("CartPole-v1", seed=3, preset=False, save_replay=True, **FAST).learn(1500)
     saved.save(path)
     tensors, meta = load_checkpoint(path)

@@ -244,7 +244,6 @@ def gradient_step(learner: DQNLearner) -> tuple[Tensor, Tensor]:
     net.backward(inputs, d_out)
     optim.clip_grad_norm(cfg.max_grad_norm)
     optim.step()
-    learner.updates += 1
     return loss, q.mean()
 
 
