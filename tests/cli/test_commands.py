@@ -86,3 +86,17 @@ def test_set_accepts_the_usual_number_spellings():
     values = parse_set(["learning_rate=1e-3", "total_steps=100_000", "clip_range=.1", "gamma=1"])
     cfg = apply_overrides(PPOConfig(), values, "--set")
     assert (cfg.learning_rate, cfg.total_steps, cfg.clip_range, cfg.gamma) == (1e-3, 100_000, 0.1, 1.0)
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        f"{sys.executable} -m advantage train ppo --help | head -1",
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.stdout.startswith("usage: advantage train") and proc.stderr == ""

@@ -127,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("advantage: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `advantage list | head`: the reader left; stop writing quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 # --------------------------------------------------------------------------- train
