@@ -68,7 +68,7 @@ class A2CConfig(ActorCriticConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("total_steps", "num_envs", "num_steps")
+        self.require_positive("total_steps", "num_envs", "num_steps", "max_grad_norm")
         if self.optimizer not in ("rmsprop", "adam"):
             raise UsageError(f"optimizer must be rmsprop or adam, got '{self.optimizer}'")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:

@@ -83,7 +83,7 @@ class DQNConfig(OffPolicyConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("target_update_interval")
+        self.require_positive("target_update_interval", "max_grad_norm")
         for name in ("epsilon_start", "epsilon_final", "exploration_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise UsageError(f"{name} must lie in [0, 1], got {getattr(self, name)}")

@@ -49,8 +49,6 @@ class ActorCriticConfig(RunConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         self.check_network()
-        if getattr(self, "max_grad_norm", 1.0) <= 0:
-            raise UsageError(f"max_grad_norm must be positive, got {self.max_grad_norm}")
 
 
 @dataclass

@@ -89,7 +89,7 @@ class PPOConfig(ActorCriticConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("total_steps", "num_envs", "num_steps", "batch_size", "epochs")
+        self.require_positive("total_steps", "num_envs", "num_steps", "batch_size", "epochs", "max_grad_norm")
         if self.objective not in ("clip", "kl"):
             raise UsageError(f"objective must be clip or kl, got '{self.objective}'")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:

@@ -78,7 +78,12 @@ class ReinforceConfig(ActorCriticConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         self.require_positive(
-            "total_steps", "num_envs", "episodes_per_update", "critic_epochs", "critic_batch_size"
+            "total_steps",
+            "num_envs",
+            "episodes_per_update",
+            "critic_epochs",
+            "critic_batch_size",
+            "max_grad_norm",
         )
         if self.returns not in RETURNS:
             raise UsageError(f"returns must be one of {', '.join(RETURNS)}, got '{self.returns}'")

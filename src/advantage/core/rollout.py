@@ -52,9 +52,8 @@ class Rollout:
     ) -> Rollout:
         """Zeroed storage on the CPU (see :func:`collect`), after checking that it fits in memory."""
         t, n = num_steps, num_envs
-        per_step = (
-            4 * (math.prod(obs_shape) + param_dim + 5) + 2 + action_dtype.itemsize * math.prod(action_shape)
-        )
+        floats = math.prod(obs_shape) + param_dim + 4  # obs, π's parameters, log π, V, r, V(s')
+        per_step = 4 * floats + 2 + action_dtype.itemsize * math.prod(action_shape)  # + two flags
         require_memory(
             t * n * per_step, f"a rollout of {t:,} steps × {n:,} envs", "lower num_steps or num_envs"
         )

@@ -20,13 +20,12 @@ from typing import Any, NoReturn
 import numpy as np
 
 from advantage import algos
-from advantage.errors import ResumeWarning, TrainingError, UsageError, one_line
+from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.run.checkpoint import atomic_write_bytes
 from advantage.run.config import (
     MAX_SEED,
     apply_overrides,
     config_fields,
-    config_from_json,
     load_yaml_file,
     parse_set,
     presets,
@@ -233,7 +232,7 @@ def _resume(args: argparse.Namespace) -> int:
     """Continue the run in ``args.resume`` from its latest checkpoint; a run stopped before its
     first checkpoint starts over from its config.json (the same seed gives the same run)."""
     from advantage.run.run import lock_folder
-    from advantage.run.schema import read_checkpoint, restore_checked
+    from advantage.run.schema import read_checkpoint, read_run_config, restore_checked
 
     folder: Path = args.resume
     ckpt = folder / "checkpoints" / "latest.safetensors"
@@ -249,7 +248,7 @@ def _resume(args: argparse.Namespace) -> int:
         if ckpt.is_file():
             module, saved, tensors, meta = read_checkpoint(ckpt, args.env, how)
         else:
-            algo, module, saved = _read_config_json(folder, args.env, how)
+            algo, module, saved = read_run_config(folder, args.env, how)
             tensors, meta = None, {"algo": algo, "step": 0, "run": None}
         algo = meta["algo"]
         if args.algo not in (None, algo):
@@ -287,24 +286,6 @@ def _resume(args: argparse.Namespace) -> int:
         if dataclasses.asdict(cfg) != dataclasses.asdict(saved):
             run.write_config(algo, dataclasses.asdict(cfg))
         return _train_and_report(module, algo, cfg, run, learner, args)
-
-
-def _read_config_json(folder: Path, env: str | None, how: str) -> tuple[str, Any, Any]:
-    """(algorithm, module, config) of a run folder's config.json, checked like a checkpoint's."""
-    from advantage.envs.make import trusted_env
-
-    try:
-        saved = json.loads((folder / "config.json").read_text())
-        algo, config = saved["algo"], saved["config"]
-        module = algos.get(algo)
-        cfg = config_from_json(module.Config, config)
-    except (OSError, ValueError, RecursionError, KeyError, TypeError, UsageError) as exc:
-        raise UsageError(
-            f"{folder}/config.json cannot be read as a run's config ({one_line(exc)}); "
-            "it has no checkpoint either: start a new run"
-        ) from None
-    trusted_env(cfg.env, env, how.replace("ALGO", algo))
-    return algo, module, cfg
 
 
 def _make_run(folder: Path, algo: str, cfg: Any, args: argparse.Namespace):

@@ -24,6 +24,7 @@ dtypes, shapes) before putting any of them in place. Whatever fails is one
 
 from __future__ import annotations
 
+import json
 import math
 import random
 from collections.abc import Callable
@@ -201,25 +202,12 @@ def read_checkpoint(
 ) -> tuple[Any, Any, dict[str, torch.Tensor], dict[str, Any]]:
     """(algorithm module, config, tensors, meta) of a checkpoint that passed every check
     that needs nothing built; ``env`` is the environment the user named (see module docstring)."""
-    from advantage.envs.make import trusted_env
     from advantage.run.checkpoint import load_checkpoint
-    from advantage.run.config import config_from_json
 
     tensors, meta = load_checkpoint(path)
-    algo = meta.get("algo")
-    if not isinstance(algo, str) or algo not in algos.ALGOS:
-        raise CheckpointError(
-            f"checkpoint {path} names no algorithm advantage has ({_short(algo)}); {EDITED}"
-        )
-    module = algos.get(algo)
+    module = _algorithm(meta.get("algo"), f"checkpoint {path}")
     module.META(meta, "")
-    try:
-        cfg = config_from_json(module.Config, meta["config"])
-    except UsageError as exc:
-        raise CheckpointError(
-            f"checkpoint {path} has a config advantage cannot use ({exc}); {EDITED}"
-        ) from None
-    trusted_env(cfg.env, env, how.replace("ALGO", algo))
+    cfg = _trusted_config(module, meta["algo"], meta["config"], env, how, f"checkpoint {path}")
     if len(meta["env_state"]["envs"]) != cfg.num_envs:
         _fail("env_state.envs", f"must hold one state per env (num_envs = {cfg.num_envs})")
     replay = meta.get("replay")
@@ -230,6 +218,38 @@ def read_checkpoint(
         if t.is_floating_point() and not bool(torch.isfinite(t).all()):
             raise CheckpointError(f"checkpoint {path} holds NaN or infinite values in '{name}'; {EDITED}")
     return module, cfg, tensors, meta
+
+
+def read_run_config(folder: Path, env: str | None = None, how: str = "--env NAME") -> tuple[str, Any, Any]:
+    """(algorithm, module, config) of a run folder's ``config.json``, read as untrusted as a
+    checkpoint's metadata (a run stopped before its first checkpoint has only this)."""
+    where = f"{folder}/config.json"
+    try:
+        saved = json.loads((folder / "config.json").read_text())
+    except (OSError, ValueError, RecursionError) as exc:
+        raise CheckpointError(f"{where} cannot be read ({one_line(exc)}); start a new run") from None
+    record(algo=text, config=mapping(anything))(saved, "")
+    module = _algorithm(saved["algo"], where)
+    return saved["algo"], module, _trusted_config(module, saved["algo"], saved["config"], env, how, where)
+
+
+def _algorithm(algo: Any, where: str) -> Any:
+    if not isinstance(algo, str) or algo not in algos.ALGOS:
+        raise CheckpointError(f"{where} names no algorithm advantage has ({_short(algo)}); {EDITED}")
+    return algos.get(algo)
+
+
+def _trusted_config(module: Any, algo: str, config: dict, env: str | None, how: str, where: str) -> Any:
+    """The saved config, checked like ``--set`` values; its env only if it imports nothing unnamed."""
+    from advantage.envs.make import trusted_env
+    from advantage.run.config import config_from_json
+
+    try:
+        cfg = config_from_json(module.Config, config)
+    except UsageError as exc:
+        raise CheckpointError(f"{where} has a config advantage cannot use ({exc}); {EDITED}") from None
+    trusted_env(cfg.env, env, how.replace("ALGO", algo))
+    return cfg
 
 
 def _check_network_size(cfg: Any, tensors: dict[str, torch.Tensor], path: Path) -> None:
