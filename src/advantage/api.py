@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from advantage import algos
+from advantage.nets.encoders import class_path
 from advantage.run.checkpoint import save_checkpoint
 from advantage.run.config import apply_overrides, presets
 
@@ -31,8 +32,12 @@ class Model:
         **overrides: Any,
     ):
         """``overrides`` are hyperparameters (see ``advantage train ALGO --help``); ``preset``
-        applies the tuned preset for ``env`` first; ``run_dir`` logs and checkpoints there."""
+        applies the tuned preset for ``env`` first; ``run_dir`` logs and checkpoints there.
+        ``encoder`` may be an ``nn.Module`` class (see :mod:`advantage.nets.encoders`) as well as
+        a name; the config (and every checkpoint) keeps its ``package.module:Class``."""
         self._module = algos.get(self.algo)
+        if isinstance(overrides.get("encoder"), type):
+            overrides["encoder"] = class_path(overrides["encoder"])
         values = (presets(self.algo).get(env, {}) if preset else {}) | overrides | {"env": env, "seed": seed}
         self.config = apply_overrides(self._module.Config(), values, f"{type(self).__name__}(...)")
         self.run_dir = Path(run_dir) if run_dir is not None else None
@@ -77,19 +82,24 @@ class Model:
         save_checkpoint(path, tensors, meta)
 
     @classmethod
-    def load(cls, path: str | Path, env: str | None = None) -> Model:
+    def load(cls, path: str | Path, env: str | None = None, encoder: str | type | None = None) -> Model:
         """Load a checkpoint file (or a run folder's latest); training can continue with learn().
 
         A checkpoint is data: it is checked whole before anything is built from it, and an env
-        of the form ``package.module:Name`` is used only if ``env`` names it too (importing a
-        module runs its code, which a file from elsewhere must not be able to make happen).
+        or encoder of the form ``package.module:Name`` is used only if ``env`` or ``encoder``
+        (a name or the class) names it too (importing a module runs its code, which a file from
+        elsewhere must not be able to make happen).
         """
-        from advantage.run.schema import read_checkpoint, restore_checked
+        from advantage.run.schema import Named, read_checkpoint, restore_checked
 
         path = Path(path)
         if path.is_dir():
             path = path / "checkpoints" / "latest.safetensors"
-        module, config, tensors, meta = read_checkpoint(path, env, f"{cls.__name__}.load(path, env='NAME')")
+        if isinstance(encoder, type):
+            encoder = class_path(encoder)
+        name = cls.__name__
+        named = Named(env, encoder, f"{name}.load(path, env='NAME')", f"{name}.load(path, encoder='NAME')")
+        module, config, tensors, meta = read_checkpoint(path, named)
         target = cls if cls.algo == meta["algo"] else _class_for(meta["algo"])
         model = target.__new__(target)
         model._module = module

@@ -9,8 +9,8 @@ from advantage.algos import a2c
 from advantage.algos.onpolicy import Batch
 from advantage.core.optim import FlatOptimizer
 from advantage.envs.make import env_factory
-from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.distributions import Categorical, DiagGaussian
+from advantage.nets.policy import ActorCritic
 from advantage.run.evaluate import evaluate
 from advantage.run.run import Run
 

@@ -86,13 +86,13 @@ def test_gradient_step_is_adam_on_the_autograd_loss(double):
     learner.rng.bit_generator.state = state  # gradient_step draws the same minibatch
 
     with torch.no_grad():
-        q_next = target.tower(0, batch.next_obs)
+        q_next = target(batch.next_obs)
         if double:
-            next_value = q_next.gather(1, reference.tower(0, batch.next_obs).argmax(1, keepdim=True))[:, 0]
+            next_value = q_next.gather(1, reference(batch.next_obs).argmax(1, keepdim=True))[:, 0]
         else:
             next_value = q_next.max(1).values
         y = batch.rewards + learner.cfg.gamma * (1 - batch.terminated) * next_value
-    q = reference.tower(0, batch.obs).gather(1, batch.actions[:, None])[:, 0]
+    q = reference(batch.obs).gather(1, batch.actions[:, None])[:, 0]
     loss = F.smooth_l1_loss(q, y)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(reference.parameters(), learner.cfg.max_grad_norm)
@@ -219,7 +219,7 @@ def test_resume_without_the_replay_warns_and_goes_on(tmp_path, capsys):
     ("args", "message"),
     [
         (["Pendulum-v1"], "dqn needs Discrete actions"),
-        (["FrozenLake-v1"], "tabular q-learning handles Discrete states"),
+        (["CartPole-v1", "--set", "encoder=nature_cnn"], "encoder nature_cnn reads images"),
         (["CartPole-v1", "--set", "buffer_size=100000000000"], "lower buffer_size"),
         (["CartPole-v1", "--set", "tau=0"], "tau must lie in (0, 1]"),
         (["CartPole-v1", "--set", "loss=l1"], "loss must be huber or mse"),

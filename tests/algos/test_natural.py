@@ -31,25 +31,32 @@ def test_trpo_step_respects_the_kl_bound_and_improves():
     assert stats["step_fraction"] == cfg.line_search_decay ** (stats["line_search_tries"] - 1)
 
 
-def test_a_failed_line_search_keeps_the_old_policy():
-    cfg = small(trpo.TRPOConfig, norm_adv=False)
+def test_a_failed_line_search_keeps_the_old_policy(monkeypatch):
+    cfg = small(trpo.TRPOConfig)
     learner, batch = one_batch(cfg, "trpo")
-    batch.advantages.zero_()  # nothing can improve the surrogate
+    natural_step = npg.natural_step
+
+    def downhill(*args):  # −Δ: every fraction of it lowers the surrogate, so the search fails
+        step, expected, surrogate_old = natural_step(*args)
+        assert step.abs().max() > 0
+        return -step, -expected, surrogate_old
+
+    monkeypatch.setattr(npg, "natural_step", downhill)
     before = learner.optim.params.clone()
     stats = trpo.policy_update(learner, batch)
     assert stats["line_search_failed"] == 1.0 and stats["step_fraction"] == 0.0
     assert stats["line_search_tries"] == cfg.line_search_steps
-    assert torch.equal(learner.optim.params, before)
+    assert torch.equal(learner.optim.params, before)  # the last tried θ_old − α^(L−1) Δ was undone
 
 
 def test_npg_takes_the_full_natural_step():
     cfg = small(npg.NPGConfig, max_kl=0.01)
     learner, batch = one_batch(cfg, "npg")
-    critic_before = [w[1].clone() for w in learner.agent.net.weights]
+    critic_before = [w[1].clone() for w in learner.agent.net.body.weights]
     stats = npg.natural_policy_update(learner, batch)
     # the quadratic model predicts KL = δ for the full step; the measured KL is close to it
     assert 0.3 * cfg.max_kl < stats["kl"] < 3 * cfg.max_kl
-    for w, old in zip(learner.agent.net.weights, critic_before, strict=True):
+    for w, old in zip(learner.agent.net.body.weights, critic_before, strict=True):
         assert torch.equal(w[1], old)  # the natural step leaves the critic alone
 
 

@@ -109,7 +109,7 @@ def test_box_log_probs_are_of_the_unclipped_actions():
     from advantage.core.rollout import Rollout, collect
 
     dist = learner.agent.net.dist
-    rollout = Rollout.empty(16, 1, (3,), dist.action_shape, dist.action_dtype, dist.param_dim)
+    rollout = Rollout.empty(16, 1, learner.envs.layout, dist.action_shape, dist.action_dtype, dist.param_dim)
     with torch.inference_mode():
         collect(
             learner.envs,

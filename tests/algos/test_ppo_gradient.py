@@ -6,8 +6,8 @@ import torch
 from advantage.algos.onpolicy import Batch
 from advantage.algos.ppo import PPOConfig, loss_and_gradient
 from advantage.core.optim import FlatOptimizer
-from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.distributions import Categorical, DiagGaussian, MultiCategorical
+from advantage.nets.policy import ActorCritic
 
 
 def reference_loss(net, mb, cfg, clip_range, beta):

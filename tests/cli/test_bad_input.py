@@ -19,7 +19,7 @@ CASES = [
     ),
     (["train", "ppo", "CartPol-v1"], "unknown environment 'CartPol-v1': did you mean CartPole-v1"),
     (["train", "ppo", "no_such_module:Env"], "cannot import module 'no_such_module'"),
-    (["train", "ppo", "toy_envs:DictObsEnv"], "ppo needs Box observations"),
+    (["train", "ppo", "toy_envs:SequenceObsEnv"], "no encoder handles observation 'path'"),
     (["train", "ppo", "toy_envs:TupleActionEnv"], "ppo cannot handle Tuple actions"),
     (
         ["train", "ppo", "CartPole-v1", "--set", "clip_rnage=0.1"],
@@ -62,11 +62,11 @@ CASES = [
     (["train", "dqn", "CartPole-v1", "--set", "activation=sigmoid"], "activation must be tanh or relu"),
     (
         ["train", "ppo", "CartPole-v1", "--set", "hidden_sizes=[-5]"],
-        "hidden_sizes must be one or more positive",
+        "hidden_sizes must be positive widths",
     ),
     (
-        ["train", "sac", "Pendulum-v1", "--set", "hidden_sizes=[]"],
-        "hidden_sizes must be one or more positive",
+        ["train", "sac", "Pendulum-v1", "--set", "hidden_sizes=[64, 0]"],
+        "hidden_sizes must be positive widths",
     ),
     (
         ["train", "ppo", "CartPole-v1", "--set", "max_episode_steps=0"],
@@ -177,7 +177,7 @@ def test_the_installed_command_exits_2_without_a_traceback(tmp_path):
             "advantage",
             "train",
             "ppo",
-            "toy_envs:DictObsEnv",
+            "toy_envs:SequenceObsEnv",
             "--run-dir",
             str(tmp_path / "r"),
         ],

@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
 from advantage.core.normalize import ObsNormalizer, RewardScaler, RunningMeanStd
+from advantage.envs.spaces import ObsLayout
+
+
+def box(n: int) -> ObsLayout:
+    return ObsLayout(gym.spaces.Box(-np.inf, np.inf, (n,)))
+
 
 PRIOR = 1e-4  # RunningMeanStd's prior count (mean 0, var 1)
 
@@ -104,7 +111,7 @@ def test_running_mean_std_state_dict_round_trip():
 def test_obs_normalizer_standardizes_seen_data():
     rng = np.random.default_rng(6)
     loc, scale = np.array([10.0, -3.0, 0.0, 100.0]), np.array([2.0, 0.5, 1.0, 30.0])
-    norm = ObsNormalizer((4,))
+    norm = ObsNormalizer(box(4))
     chunks = [rng.normal(loc, scale, size=(n, 4)) for n in (1000, 3000, 1000)]
     for c in chunks:
         norm(c, update=True)
@@ -116,20 +123,20 @@ def test_obs_normalizer_standardizes_seen_data():
 
 def test_obs_normalizer_known_values_and_frozen_without_update():
     # Seen [0] and [2]: mean ≈ 1, var ≈ 1, so 3 ↦ ≈ 2 and 0 ↦ ≈ −1.
-    norm = ObsNormalizer((1,))
+    norm = ObsNormalizer(box(1))
     norm(np.array([[0.0], [2.0]]), update=True)
     np.testing.assert_allclose(norm(np.array([[3.0], [0.0]])), [[2.0], [-1.0]], atol=1e-3)
     # Without update=True the statistics stay frozen.
-    mean, var, count = norm.stats.mean.copy(), norm.stats.var.copy(), norm.stats.count
+    mean, var, count = norm.stats[""].mean.copy(), norm.stats[""].var.copy(), norm.stats[""].count
     norm(np.array([[1000.0]]))
-    assert norm.stats.count == count
-    np.testing.assert_array_equal(norm.stats.mean, mean)
-    np.testing.assert_array_equal(norm.stats.var, var)
+    assert norm.stats[""].count == count
+    np.testing.assert_array_equal(norm.stats[""].mean, mean)
+    np.testing.assert_array_equal(norm.stats[""].var, var)
 
 
 def test_obs_normalizer_update_uses_new_batch_before_scaling():
     # The batch passed with update=True is folded in first, then scaled with the new stats.
-    norm = ObsNormalizer((2,))
+    norm = ObsNormalizer(box(2))
     batch = np.array([[1.0, 10.0], [3.0, 30.0], [5.0, 50.0]])
     out = norm(batch, update=True)
     mean, var = prior_moments(batch)
@@ -138,12 +145,12 @@ def test_obs_normalizer_update_uses_new_batch_before_scaling():
 
 def test_obs_normalizer_clip():
     rng = np.random.default_rng(7)
-    norm = ObsNormalizer((3,), clip=1.5)
+    norm = ObsNormalizer(box(3), clip=1.5)
     data = rng.normal(size=(2000, 3))
     norm(data, update=True)
     out = norm(data)
     assert out.min() == pytest.approx(-1.5) and out.max() == pytest.approx(1.5)
-    unclipped = (data - norm.stats.mean) / np.sqrt(norm.stats.var + 1e-8)
+    unclipped = (data - norm.stats[""].mean) / np.sqrt(norm.stats[""].var + 1e-8)
     inside = np.abs(unclipped) < 1.5
     assert 0 < inside.mean() < 1  # both cases occur
     np.testing.assert_allclose(out[inside], unclipped[inside], rtol=1e-6)

@@ -1,16 +1,23 @@
 """The replay buffer: ring order, sampling bounds, end flags, dtypes, memory check, round trip."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
 from advantage.core import replay
 from advantage.core.replay import ReplayBuffer
+from advantage.envs.spaces import ObsLayout
 from advantage.errors import UsageError
 
 
+def layout(shape, dtype=np.float32) -> ObsLayout:
+    high = 255 if dtype == np.uint8 else np.inf
+    return ObsLayout(gym.spaces.Box(0, high, shape, dtype))
+
+
 def buffer(capacity=5, obs_shape=(2,), obs_dtype=np.float32):
-    return ReplayBuffer(capacity, obs_shape, obs_dtype, (), np.int64)
+    return ReplayBuffer(capacity, layout(obs_shape, obs_dtype), (), np.int64)
 
 
 def add_rows(buf, start, n):
@@ -71,8 +78,8 @@ def test_uint8_observations_stay_uint8_and_others_become_float32():
 def test_refuses_a_buffer_larger_than_free_memory(monkeypatch):
     monkeypatch.setattr(replay, "available_memory", lambda: 2**30)
     with pytest.raises(UsageError, match=r"needs 5\.3 GiB but only 1\.0 GiB.*buffer_size"):
-        ReplayBuffer(100_000, (4, 84, 84), np.uint8, (), np.int64)
-    ReplayBuffer(1_000, (4, 84, 84), np.uint8, (), np.int64)  # 0.05 GiB fits
+        ReplayBuffer(100_000, layout((4, 84, 84), np.uint8), (), np.int64)
+    ReplayBuffer(1_000, layout((4, 84, 84), np.uint8), (), np.int64)  # 0.05 GiB fits
 
 
 def test_state_dict_round_trip_continues_identically():

@@ -23,7 +23,7 @@ def act(obs):
 def run(num_envs, length, terminal, steps):
     envs = VecEnv(lambda: CountEnv(length, terminal), num_envs, seed=0)
     obs = envs.reset()
-    rollout = Rollout.empty(steps, num_envs, (1,), (), torch.int64, 2)
+    rollout = Rollout.empty(steps, num_envs, envs.layout, (), torch.int64, 2)
     with torch.inference_mode():
         obs, finished = collect(envs, act, V, rollout, obs, lambda a: a.numpy())
     return rollout, obs, finished
@@ -76,7 +76,7 @@ def test_envs_ending_at_different_times_stay_apart():
     lengths = iter([2, 4])
     envs = VecEnv(lambda: CountEnv(next(lengths), False), 2, seed=0)
     obs = envs.reset()
-    rollout = Rollout.empty(6, 2, (1,), (), torch.int64, 2)
+    rollout = Rollout.empty(6, 2, envs.layout, (), torch.int64, 2)
     with torch.inference_mode():
         collect(envs, act, V, rollout, obs, lambda a: a.numpy())
     assert rollout.obs[:, 0, 0].tolist() == [0, 1, 0, 1, 0, 1]
@@ -92,13 +92,13 @@ def test_reward_scaling_and_obs_normalization_are_applied_in_the_collector():
 
     envs = VecEnv(lambda: CountEnv(3, False), 2, seed=0)
     obs = envs.reset()
-    norm = ObsNormalizer((1,))
-    norm.stats.update(obs)
+    norm = ObsNormalizer(envs.layout)
+    norm.update(obs)
     scale = RewardScaler(2, gamma=0.9)
-    rollout = Rollout.empty(6, 2, (1,), (), torch.int64, 2)
+    rollout = Rollout.empty(6, 2, envs.layout, (), torch.int64, 2)
     with torch.inference_mode():
         collect(envs, act, V, rollout, obs, lambda a: a.numpy(), norm, scale)
     # obs stats saw the reset plus six steps of both envs
-    assert norm.stats.count == pytest.approx(2 * 7 + 1e-4)
+    assert norm.stats[""].count == pytest.approx(2 * 7 + 1e-4)
     assert not np.allclose(rollout.rewards.numpy(), [[1, 1], [2, 2], [3, 3]] * 2)
     assert (rollout.obs.abs() <= 10).all()

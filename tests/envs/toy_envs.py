@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 
 class CountEnv(gym.Env):
@@ -62,17 +63,19 @@ class TargetEnv(gym.Env):
         return self._obs(), -abs(self.pos - self.target), False, self.t >= 20, {}
 
 
-class DictObsEnv(gym.Env):
-    """An observation space PPO does not take (for the bad-input tests)."""
+class SequenceObsEnv(gym.Env):
+    """An observation space no encoder takes (for the bad-input tests): a Dict holding a Sequence."""
 
-    observation_space = gym.spaces.Dict({"x": gym.spaces.Box(0, 1, (1,))})
+    observation_space = gym.spaces.Dict(
+        {"x": gym.spaces.Box(0, 1, (1,)), "path": gym.spaces.Sequence(gym.spaces.Discrete(4))}
+    )
     action_space = gym.spaces.Discrete(2)
 
     def reset(self, *, seed=None, options=None):
-        return {"x": np.zeros(1, np.float32)}, {}
+        return {"x": np.zeros(1, np.float32), "path": (1, 2)}, {}
 
     def step(self, action):
-        return {"x": np.zeros(1, np.float32)}, 0.0, True, False, {}
+        return {"x": np.zeros(1, np.float32), "path": (1, 2)}, 0.0, True, False, {}
 
 
 class TupleActionEnv(gym.Env):
@@ -149,3 +152,111 @@ class GlobalRandomEnv(gym.Env):
     def step(self, action):
         self.t += 1
         return self._obs(), float(action), self.t >= 10, False, {}
+
+
+class GoalSideEnv(gym.Env):
+    """A track of 5 cells; the goal is at one end, chosen at random each episode, and only the
+    observation says which: reaching it pays 1, the other end −1, each step −0.05 (≤ 10 steps).
+
+    ``obs="image"``: a 36×36 RGB picture (goal red, agent green; ``channels_last`` or not), so a
+    policy must read pixels to choose its direction; ``obs="dict"``: the agent's position as a
+    vector, a picture of the track without the goal, and the goal side as an instruction string
+    ("go left" / "go right"), which it must read. An optimal policy returns 1 − 0.05 · 2 = 0.9.
+    """
+
+    SIDE = 36
+    CELLS = 5
+
+    def __init__(self, obs: str = "image", channels_last: bool = False):
+        self.kind = obs
+        self.channels_last = channels_last
+        shape = (self.SIDE, self.SIDE, 3) if channels_last else (3, self.SIDE, self.SIDE)
+        image = gym.spaces.Box(0, 255, shape, np.uint8)
+        if obs == "image":
+            self.observation_space = image
+        else:
+            self.observation_space = gym.spaces.Dict(
+                {
+                    "image": image,
+                    "position": gym.spaces.Box(0, self.CELLS - 1, (1,), np.float32),
+                    "mission": gym.spaces.Text(12, charset="gorightlef "),
+                }
+            )
+        self.action_space = gym.spaces.Discrete(2)  # 0: left, 1: right
+
+    def _obs(self):
+        picture = np.zeros((3, self.SIDE, self.SIDE), np.uint8)
+        width = self.SIDE // self.CELLS
+        if self.kind == "image":
+            goal = 0 if self.goal == 0 else self.CELLS - 1
+            picture[0, 10:26, goal * width : (goal + 1) * width] = 255
+        picture[1, 12:24, self.pos * width : (self.pos + 1) * width] = 255
+        if self.channels_last:
+            picture = picture.transpose(1, 2, 0).copy()
+        if self.kind == "image":
+            return picture
+        mission = "go left" if self.goal == 0 else "go right"
+        return {"image": picture, "position": np.array([self.pos], np.float32), "mission": mission}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.goal = int(self.np_random.integers(2))  # 0: the left end, 1: the right end
+        self.pos, self.t = self.CELLS // 2, 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.pos = int(np.clip(self.pos + (1 if action == 1 else -1), 0, self.CELLS - 1))
+        self.t += 1
+        reward, done = -0.05, False
+        if self.pos in (0, self.CELLS - 1):
+            reward += 1.0 if (self.pos == 0) == (self.goal == 0) else -1.0
+            done = True
+        return self._obs(), reward, done, self.t >= 10, {}
+
+
+class TinyEncoder(torch.nn.Module):
+    """A user's encoder for the custom-module tests: one linear layer and tanh, F = 8."""
+
+    def __init__(self, observation_space, cfg):
+        super().__init__()
+        self.linear = torch.nn.Linear(int(np.prod(observation_space.shape)), 8)
+
+    def forward(self, obs):
+        return torch.tanh(self.linear(obs.reshape(obs.shape[0], -1).float()))
+
+
+class WrongShapeEncoder(torch.nn.Module):
+    """Returns one number per sample without the feature axis: refused when it is built."""
+
+    def __init__(self, observation_space, cfg):
+        super().__init__()
+        self.linear = torch.nn.Linear(int(np.prod(observation_space.shape)), 1)
+
+    def forward(self, obs):
+        return self.linear(obs.float()).squeeze(1)
+
+
+class NotAModule:
+    """An ``encoder=`` that is not an ``nn.Module``."""
+
+    def __init__(self, observation_space, cfg):
+        pass
+
+
+class MaskedCartPole(gym.Wrapper):
+    """CartPole-v1 without its velocities: the observation is (cart position, pole angle), so a
+    policy must remember past observations to act well (a POMDP; rl-zoo's CartPoleNoVel)."""
+
+    def __init__(self):
+        super().__init__(gym.make("CartPole-v1"))
+        self.observation_space = gym.spaces.Box(
+            self.env.observation_space.low[[0, 2]], self.env.observation_space.high[[0, 2]], dtype=np.float32
+        )
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return obs[[0, 2]], info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs[[0, 2]], reward, terminated, truncated, info

@@ -41,7 +41,7 @@ from advantage.algos.onpolicy import (
 )
 from advantage.core import losses
 from advantage.errors import UsageError
-from advantage.nets.actor_critic import ActorCritic
+from advantage.nets.policy import ActorCritic
 from advantage.run.config import hp
 from advantage.run.run import Run
 
@@ -93,9 +93,9 @@ def train(cfg: A2CConfig, run: Run | None = None, learner: Learner | None = None
 
             episodes = collect_rollout(learner, rollout)  # COLLECT: n steps in N envs
             advantages, returns = estimate_advantages(rollout, cfg)  # ADVANTAGE: n-step / GAE(λ)
-            batch = Batch.of(rollout, advantages, returns, learner.agent.device)
+            batch = Batch.of(rollout, advantages, returns, learner.agent.device, cfg.seq_len)
 
-            learner.optim.zero_grad()  # UPDATE: one gradient step
+            # UPDATE: one gradient step
             policy_loss, value_loss, entropy = loss_and_gradient(learner.agent.net, batch, cfg)
             learner.optim.clip_grad_norm(cfg.max_grad_norm)
             learner.optim.step()
@@ -120,8 +120,8 @@ def loss_and_gradient(net: ActorCritic, batch: Batch, cfg: A2CConfig) -> tuple[T
     ``tests/algos/test_a2c.py``). Returns (policy loss, value loss, mean entropy).
     """
     dist = net.dist
-    m = batch.obs.shape[0]
-    out, values, inputs = net.forward_keep(batch.obs)
+    m = batch.size
+    out, values, cache = net.forward_keep(batch.obs, batch.recurrence)
     params = dist.params(out)
     log_prob, d_log_prob = dist.log_prob_grad(params, batch.actions)
     adv = batch.advantages
@@ -137,7 +137,7 @@ def loss_and_gradient(net: ActorCritic, batch: Batch, cfg: A2CConfig) -> tuple[T
     if cfg.ent_coef != 0.0:
         d_params -= (cfg.ent_coef / m) * d_entropy
 
-    net.backward(inputs, dist.backward_params(params, d_params), d_values)
+    net.backward(cache, dist.backward_params(params, d_params), d_values)
     return policy_loss, value_loss, entropy.mean()
 
 

@@ -41,6 +41,7 @@ from advantage.algos.onpolicy import (
     restore_learner,
 )
 from advantage.core.memory import require_memory
+from advantage.core.optim import rmsprop_step
 from advantage.envs.vec import EpisodeStats
 from advantage.errors import TrainingError, UsageError
 from advantage.run.config import hp
@@ -62,6 +63,8 @@ class A3CConfig(a2c.A2CConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         self.require_positive("num_workers")
+        if self.memory != "none":
+            raise UsageError("a3c takes feed-forward policies; memory is for ppo, a2c and reinforce")
         if self.optimizer != "rmsprop":
             raise UsageError("A3C applies its updates with the paper's shared RMSprop; set optimizer=rmsprop")
 
@@ -165,11 +168,11 @@ def _worker(
                 step = global_step.value
             advantages, returns = estimate_advantages(rollout, cfg)
             batch = Batch.of(rollout, advantages, returns, local.agent.device)
-            local.optim.zero_grad()
             policy_loss, value_loss, entropy = a2c.loss_and_gradient(net, batch, cfg)
             local.optim.clip_grad_norm(cfg.max_grad_norm)
             lr = cfg.learning_rate * (max(0.0, 1.0 - step / cfg.total_steps) if cfg.anneal_lr else 1.0)
-            _shared_rmsprop(shared_params, shared_sq, local.optim.grads, lr, cfg)
+            # the paper's "Shared RMSProp": statistics shared by all workers, applied lock-free
+            rmsprop_step(shared_params, shared_sq, local.optim.grads, lr, cfg.rms_alpha, cfg.optim_eps)
             with updates.get_lock():
                 updates.value += 1
             loss = (float(policy_loss), float(value_loss), float(entropy))
@@ -177,15 +180,6 @@ def _worker(
         local.envs.close()
     except Exception as exc:  # surfaced by the main process as a TrainingError
         reports.put(("error", f"worker {index}: {type(exc).__name__}: {exc}"))
-
-
-@torch.no_grad()
-def _shared_rmsprop(
-    params: torch.Tensor, square_avg: torch.Tensor, grads: torch.Tensor, lr: float, cfg
-) -> None:
-    """RMSprop with statistics shared by all workers (the paper's "Shared RMSProp"), lock-free."""
-    square_avg.mul_(cfg.rms_alpha).addcmul_(grads, grads, value=1 - cfg.rms_alpha)
-    params.addcdiv_(grads, square_avg.sqrt().add_(cfg.optim_eps), value=-lr)
 
 
 Config = A3CConfig

@@ -45,14 +45,18 @@ from advantage.algos.offpolicy import (
     soft_update,
     train_loop,
 )
+from advantage.core import tree
 from advantage.core.losses import td_loss
 from advantage.core.optim import FlatOptimizer, flat_parameters
 from advantage.core.replay import ReplayBuffer
+from advantage.core.tree import Tree
 from advantage.envs.make import env_factory
+from advantage.envs.spaces import ObsLayout
 from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
+from advantage.nets import encoders
 from advantage.nets.device import configure_torch, resolve_device
-from advantage.nets.mlp import MLP
+from advantage.nets.policy import QNetwork, build_front
 from advantage.run.checkpoint import load_weights, seed_global_rngs
 from advantage.run.config import hp
 from advantage.run.run import Run
@@ -80,9 +84,13 @@ class DQNConfig(OffPolicyConfig):
     hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the Q-network")
     activation: str = hp("relu", "tanh | relu")
     ortho_init: bool = hp(False, "orthogonal init (gain √2, head 1) instead of nn.Linear's uniform")
+    encoder: str = hp("auto", encoders.ENCODER_HELP)
+    discrete_embedding: int = hp(0, encoders.EMBEDDING_HELP)
+    text_hidden: int = hp(64, encoders.TEXT_HELP)
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        encoders.check_fields(self)
         self.require_positive("target_update_interval", "max_grad_norm")
         for name in ("epsilon_start", "epsilon_final", "exploration_fraction"):
             if not 0 <= getattr(self, name) <= 1:
@@ -94,10 +102,10 @@ class DQNConfig(OffPolicyConfig):
 # ---------------------------------------------------------------------------- the agent
 @dataclass
 class QAgent:
-    """A Q-network over Box observations and Discrete actions; acts greedily (or ε-greedily)."""
+    """A Q-network and how observations reach it; acts greedily (or ε-greedily)."""
 
-    net: MLP
-    obs_shape: tuple[int, ...]
+    net: QNetwork
+    layout: ObsLayout
     num_actions: int
     epsilon: float  # of stochastic predictions
     device: torch.device
@@ -105,24 +113,36 @@ class QAgent:
     def to_env(self, actions: np.ndarray) -> np.ndarray:
         return actions
 
-    def q_values(self, obs: np.ndarray) -> Tensor:
-        x = torch.as_tensor(np.asarray(obs), device=self.device).float()
-        return self.net.tower(0, x)
+    def q_values(self, obs: Tree) -> Tensor:
+        """Q(s, ·) ``[B, A]`` for the vector env's observations (leaves ``[B, ...]``)."""
+        return self.net(tree.to_tensor(self.layout.stored(obs), self.device))
 
     @torch.inference_mode()
-    def predict(self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None):
-        """Greedy actions for a batch ``[B, *obs_shape]`` or one observation; ``deterministic=False``
-        takes a uniformly random action with probability ``epsilon`` instead."""
-        obs = np.asarray(obs)
-        single = obs.shape == self.obs_shape
-        batch = obs[None] if single else obs
-        actions = self.q_values(batch).argmax(1)
+    def actions(self, obs: Tree, deterministic: bool = True, generator: torch.Generator | None = None):
+        """Greedy actions for a batch as the vector env holds it (leaves ``[B, ...]``);
+        ``deterministic=False`` takes a uniformly random action with probability ``epsilon`` instead."""
+        actions = self.q_values(obs).argmax(1)
         if not deterministic:
-            explore = torch.rand(len(batch), generator=generator, device=self.device) < self.epsilon
-            random = torch.randint(self.num_actions, (len(batch),), generator=generator, device=self.device)
+            n = len(actions)
+            explore = torch.rand(n, generator=generator, device=self.device) < self.epsilon
+            random = torch.randint(self.num_actions, (n,), generator=generator, device=self.device)
             actions = torch.where(explore, random, actions)
-        out = actions.cpu().numpy()
+        return actions.cpu().numpy()
+
+    def predict(self, obs: Any, deterministic: bool = True, generator: torch.Generator | None = None):
+        """:meth:`actions` for one raw observation (as ``env.step`` returns it) or a batch of them."""
+        batch, single = self.layout.batch(obs)
+        out = self.actions(batch, deterministic, generator)
         return out[0] if single else out
+
+
+def q_network(cfg: DQNConfig, layout: ObsLayout, num_actions: int) -> QNetwork:
+    """Q(s, ·; w): the encoder ``cfg`` names, then the MLP, initialized from torch's global RNG."""
+    front = build_front(layout, cfg, towers=1)
+    net = QNetwork(front, num_actions, tuple(cfg.hidden_sizes), cfg.activation)
+    if cfg.ortho_init:
+        net.body.init_orthogonal(np.sqrt(2), (1.0,))
+    return net
 
 
 def build_agent(cfg: DQNConfig, observation_space: gym.Space, action_space: gym.Space) -> QAgent:
@@ -130,21 +150,12 @@ def build_agent(cfg: DQNConfig, observation_space: gym.Space, action_space: gym.
         raise UsageError(
             f"dqn needs Discrete actions; {cfg.env} has {action_space}. For continuous actions use sac or ppo"
         )
-    if not isinstance(observation_space, gym.spaces.Box):
-        hint = (
-            " (tabular q-learning handles Discrete states)"
-            if isinstance(observation_space, gym.spaces.Discrete)
-            else ""
-        )
-        raise UsageError(f"dqn needs Box observations; {cfg.env} has {observation_space}{hint}")
+    layout = ObsLayout(observation_space)
     torch.manual_seed(cfg.seed)
-    obs_dim = int(np.prod(observation_space.shape))
-    net = MLP([obs_dim, *cfg.hidden_sizes, int(action_space.n)], activation=cfg.activation)
-    if cfg.ortho_init:
-        net.init_orthogonal(np.sqrt(2), (1.0,))
-    device = resolve_device(cfg.device, sum(p.numel() for p in net.parameters()))
+    net = q_network(cfg, layout, int(action_space.n))
+    device = resolve_device(cfg.device, net)
     net.to(device)
-    return QAgent(net, tuple(observation_space.shape), int(action_space.n), cfg.epsilon_final, device)
+    return QAgent(net, layout, int(action_space.n), cfg.epsilon_final, device)
 
 
 # ------------------------------------------------------------------------- the learner
@@ -154,12 +165,12 @@ class DQNLearner:
 
     cfg: DQNConfig
     agent: QAgent
-    target: MLP
+    target: QNetwork
     target_params: Tensor  # the target network's weights as one flat buffer
     optim: FlatOptimizer
     replay: ReplayBuffer
     envs: VecEnv
-    obs: np.ndarray
+    obs: Tree
     rng: np.random.Generator  # exploration and minibatch sampling
     generator: torch.Generator
     step: int = 0
@@ -175,15 +186,12 @@ def build(cfg: DQNConfig) -> DQNLearner:
     envs = VecEnv(make, cfg.num_envs, cfg.seed)
     try:
         agent = build_agent(cfg, envs.single_observation_space, envs.single_action_space)
-        obs_space = envs.single_observation_space
-        replay = ReplayBuffer(cfg.buffer_size, obs_space.shape, obs_space.dtype, (), np.int64, agent.device)
+        replay = ReplayBuffer(cfg.buffer_size, agent.layout, (), np.int64, agent.device)
     except UsageError:
         envs.close()
         raise
     optim = FlatOptimizer(agent.net, cfg.learning_rate, eps=cfg.optim_eps)
-    target = MLP(
-        [agent.net.weights[0].shape[1], *cfg.hidden_sizes, agent.num_actions], activation=cfg.activation
-    )
+    target = q_network(cfg, agent.layout, agent.num_actions)
     target.to(agent.device).requires_grad_(False)
     target_params = flat_parameters(target)
     target_params.copy_(optim.params)
@@ -231,17 +239,13 @@ def gradient_step(learner: DQNLearner) -> tuple[Tensor, Tensor]:
     """One SGD step on a replayed minibatch; returns (loss, mean Q(s, a)) as 0-d tensors."""
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
     batch = learner.replay.sample(cfg.batch_size, learner.rng)
-    next_obs = batch.next_obs.float()
-    q_next_online = net.tower(0, next_obs) if cfg.double_dqn else None
-    y = q_targets(
-        batch.rewards, batch.terminated, learner.target.tower(0, next_obs), cfg.gamma, q_next_online
-    )
-    q_all, inputs = net.forward_keep(batch.obs.float())
+    q_next_online = net(batch.next_obs) if cfg.double_dqn else None
+    y = q_targets(batch.rewards, batch.terminated, learner.target(batch.next_obs), cfg.gamma, q_next_online)
+    q_all, cache = net.forward_keep(batch.obs)
     a = batch.actions.unsqueeze(1)
-    q = q_all[0].gather(1, a).squeeze(1)
+    q = q_all.gather(1, a).squeeze(1)
     loss, d_q = td_loss(q, y, cfg.loss)
-    d_out = torch.zeros_like(q_all).scatter_(2, a.unsqueeze(0), d_q.reshape(1, -1, 1))
-    net.backward(inputs, d_out)
+    net.backward(cache, torch.zeros_like(q_all).scatter_(1, a, d_q.unsqueeze(1)))
     optim.clip_grad_norm(cfg.max_grad_norm)
     optim.step()
     return loss, q.mean()
@@ -274,6 +278,7 @@ def train(cfg: DQNConfig, run: Run | None = None, learner: DQNLearner | None = N
 # --------------------------------------------------------------------------- checkpoints
 def checkpoint(learner: DQNLearner) -> tuple[dict[str, Tensor], dict[str, Any]]:
     tensors = {f"agent.{k}": v for k, v in learner.agent.net.state_dict().items()}
+    tensors |= learner.agent.layout.state_dict("observations")
     tensors["target.params"] = learner.target_params
     tensors |= learner.optim.state_dict("optim")
     return checkpoint_common(learner, ALGO, tensors)
@@ -281,6 +286,7 @@ def checkpoint(learner: DQNLearner) -> tuple[dict[str, Tensor], dict[str, Any]]:
 
 def restore(learner: DQNLearner, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
     """Put a freshly built learner into the saved state; the replay buffer too if it was saved."""
+    learner.agent.layout.check_state_dict(tensors, "observations")
     load_weights(learner.agent.net, tensors, "agent")
     learner.target_params.copy_(tensors["target.params"])
     learner.optim.load_state_dict(tensors, "optim")
@@ -293,6 +299,7 @@ def load_agent(cfg: DQNConfig, tensors: dict[str, Tensor]) -> QAgent:
         agent = build_agent(cfg, env.observation_space, env.action_space)
     finally:
         env.close()
+    agent.layout.check_state_dict(tensors, "observations")
     load_weights(agent.net, tensors, "agent")
     return agent
 

@@ -69,12 +69,17 @@ class NPGConfig(ActorCriticConfig):
     adam_eps: float = hp(1e-8, "Adam ε of the critic regression")
     critic_epochs: int = hp(10, "passes of the critic regression over each batch")
     critic_batch_size: int = hp(128, "minibatch size of the critic regression")
+    share_encoder: bool = hp(
+        False, "one encoder for actor and critic; off, so that the critic's regression cannot move π"
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
         self.require_positive(
             "total_steps", "num_envs", "num_steps", "cg_iters", "critic_epochs", "critic_batch_size"
         )
+        if self.memory != "none":
+            raise UsageError("npg and trpo take feed-forward policies; memory is for ppo, a2c and reinforce")
         if self.max_kl <= 0 or self.cg_damping < 0 or self.learning_rate <= 0:
             raise UsageError("max_kl and learning_rate must be positive, cg_damping non-negative")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:

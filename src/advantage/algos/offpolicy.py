@@ -30,10 +30,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.core import tree
 from advantage.core.normalize import ObsNormalizer
 from advantage.core.optim import FlatOptimizer, flat_parameters
 from advantage.core.replay import ReplayBuffer
+from advantage.core.tree import Tree
 from advantage.envs.make import env_factory
+from advantage.envs.spaces import ObsLayout
 from advantage.envs.vec import EpisodeStats, VecEnv
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import squashed_gaussian
@@ -91,20 +94,20 @@ class ContinuousAgent:
     actor: MLP
     stochastic: bool
     obs_norm: ObsNormalizer | None
-    obs_shape: tuple[int, ...]
+    layout: ObsLayout
     low: np.ndarray
     high: np.ndarray
     device: torch.device
 
-    def observe(self, obs: np.ndarray | Tensor) -> Tensor:
-        """Raw observations → the networks' input (normalized with the current, frozen statistics)."""
-        x = torch.as_tensor(obs, device=self.device).float()
+    def observe(self, obs: Tree) -> Tensor:
+        """Observations (NumPy or tensors, leaves ``[B, ...]``) → the networks' input ``[B, D]``:
+        normalized with the current, frozen statistics, a Dict's vectors concatenated in key order."""
+        x = tree.tree_map(lambda v: torch.as_tensor(v, device=self.device).float(), obs)
         if self.obs_norm is not None:
-            stats, eps, clip = self.obs_norm.stats, self.obs_norm.eps, self.obs_norm.clip
-            mean = torch.as_tensor(stats.mean, dtype=torch.float32, device=self.device)
-            std = torch.as_tensor(np.sqrt(stats.var + eps), dtype=torch.float32, device=self.device)
-            x = ((x - mean) / std).clamp(-clip, clip)
-        return x
+            x = self.obs_norm.tensor(x)
+        if not isinstance(x, dict):
+            return x.reshape(x.shape[0], -1)
+        return torch.cat([v.reshape(v.shape[0], -1) for v in x.values()], 1)
 
     def act(self, x: Tensor, generator: torch.Generator | None, deterministic: bool = False) -> Tensor:
         """Actions on [−1, 1]: SAC's tanh(μ + σ ε) (tanh(μ) when ``deterministic``), or TD3's
@@ -121,13 +124,15 @@ class ContinuousAgent:
         return scaled.astype(self.low.dtype, copy=False)
 
     @torch.inference_mode()
-    def predict(self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None):
-        """Env actions for a batch ``[B, *obs_shape]`` or one observation. Deterministic: tanh(μ)
-        for SAC; TD3 and DDPG are deterministic either way (their exploration noise is training's)."""
-        obs = np.asarray(obs)
-        single = obs.shape == self.obs_shape
-        batch = obs[None] if single else obs
-        out = self.to_env(self.act(self.observe(batch), generator, deterministic).cpu().numpy())
+    def actions(self, obs: Tree, deterministic: bool = True, generator: torch.Generator | None = None):
+        """Env actions for a batch as the vector env holds it (leaves ``[B, ...]``). Deterministic:
+        tanh(μ) for SAC; TD3 and DDPG are deterministic either way (their exploration noise is training's)."""
+        return self.to_env(self.act(self.observe(obs), generator, deterministic).cpu().numpy())
+
+    def predict(self, obs: Any, deterministic: bool = True, generator: torch.Generator | None = None):
+        """:meth:`actions` for one raw observation (as ``env.step`` returns it) or a batch of them."""
+        batch, single = self.layout.batch(obs)
+        out = self.actions(batch, deterministic, generator)
         return out[0] if single else out
 
 
@@ -143,8 +148,12 @@ def continuous_spaces(algo: str, env: str, observation_space: gym.Space, action_
             f"{algo} squashes actions into the env's bounds, but {env}'s are unbounded "
             f"({action_space}); wrap the env to give its actions finite bounds"
         )
-    if not isinstance(observation_space, gym.spaces.Box):
-        raise UsageError(f"{algo} needs Box observations; {env} has {observation_space}")
+    layout = ObsLayout(observation_space)
+    if any(leaf.kind != "vector" for leaf in layout.leaves):
+        raise UsageError(
+            f"{algo} takes float vectors (a Box, or a Dict of Boxes); {env} has {layout}. "
+            "For images, text or Discrete observations use ppo or dqn"
+        )
 
 
 def build_continuous_agent(
@@ -152,15 +161,16 @@ def build_continuous_agent(
 ) -> ContinuousAgent:
     """The actor MLP (ReLU, ``cfg.hidden_sizes``) seeded by ``cfg.seed``, on ``cfg.device``."""
     continuous_spaces(algo, cfg.env, observation_space, action_space)
+    layout = ObsLayout(observation_space)
     torch.manual_seed(cfg.seed)
-    obs_dim, act_dim = int(np.prod(observation_space.shape)), int(np.prod(action_space.shape))
+    obs_dim, act_dim = sum(leaf.size for leaf in layout.leaves), int(np.prod(action_space.shape))
     actor = MLP([obs_dim, *cfg.hidden_sizes, (2 if stochastic else 1) * act_dim], activation="relu")
-    device = resolve_device(cfg.device, sum(p.numel() for p in actor.parameters()))
+    device = resolve_device(cfg.device, actor)
     actor.to(device)
-    obs_norm = ObsNormalizer(observation_space.shape) if cfg.norm_obs else None
+    obs_norm = ObsNormalizer(layout) if cfg.norm_obs else None
     # in the space's own dtype: the env state in checkpoints replays exactly these actions
     low, high = (np.asarray(b, dtype=action_space.dtype) for b in (action_space.low, action_space.high))
-    return ContinuousAgent(actor, stochastic, obs_norm, tuple(observation_space.shape), low, high, device)
+    return ContinuousAgent(actor, stochastic, obs_norm, layout, low, high, device)
 
 
 @dataclass
@@ -183,16 +193,14 @@ def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) ->
     configure_torch(cfg.torch_threads, cfg.matmul_precision)
     seed_global_rngs(cfg.seed)
     envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
-    obs_space, act_space = envs.single_observation_space, envs.single_action_space
+    act_space = envs.single_action_space
     try:
-        agent = build_continuous_agent(cfg, algo, obs_space, act_space, stochastic)
-        replay = ReplayBuffer(
-            cfg.buffer_size, obs_space.shape, obs_space.dtype, act_space.shape, np.float32, agent.device
-        )
+        agent = build_continuous_agent(cfg, algo, envs.single_observation_space, act_space, stochastic)
+        replay = ReplayBuffer(cfg.buffer_size, agent.layout, act_space.shape, np.float32, agent.device)
     except UsageError:
         envs.close()
         raise
-    sizes = [int(np.prod(obs_space.shape)) + int(np.prod(act_space.shape)), *cfg.hidden_sizes, 1]
+    sizes = [agent.actor.weights[0].shape[1] + int(np.prod(act_space.shape)), *cfg.hidden_sizes, 1]
     critic = MLP(sizes, towers=n_critics, activation="relu").to(agent.device)
     critic_target = MLP(sizes, towers=n_critics, activation="relu").to(agent.device).requires_grad_(False)
     actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
@@ -201,7 +209,7 @@ def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) ->
     target_params.copy_(critic_optim.params)
     obs = envs.reset()
     if agent.obs_norm is not None:
-        agent.obs_norm.stats.update(obs)
+        agent.obs_norm.update(obs)
     return ActorCriticParts(
         envs, agent, replay, critic, critic_target, target_params, actor_optim, critic_optim, obs
     )
@@ -210,7 +218,7 @@ def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) ->
 def update_obs_stats(learner: Any) -> None:
     """Fold the newest observations into the agent's normalizer, if it has one (``after_step``)."""
     if learner.agent.obs_norm is not None:
-        learner.agent.obs_norm.stats.update(learner.obs)
+        learner.agent.obs_norm.update(learner.obs)
 
 
 def continuous_checkpoint(learner: Any, algo: str, tensors: dict[str, Tensor]) -> tuple[dict, dict]:
@@ -222,7 +230,7 @@ def continuous_checkpoint(learner: Any, algo: str, tensors: dict[str, Tensor]) -
     tensors["critic_target.params"] = learner.target_params
     tensors |= learner.actor_optim.state_dict("actor_optim") | learner.critic_optim.state_dict("critic_optim")
     if agent.obs_norm is not None:
-        tensors |= agent.obs_norm.stats.state_dict("obs_norm")
+        tensors |= agent.obs_norm.state_dict("obs_norm")
     return checkpoint_common(learner, algo, tensors)
 
 
@@ -233,7 +241,7 @@ def continuous_restore(learner: Any, tensors: dict[str, Tensor], meta: dict[str,
     learner.actor_optim.load_state_dict(tensors, "actor_optim")
     learner.critic_optim.load_state_dict(tensors, "critic_optim")
     if learner.agent.obs_norm is not None:
-        learner.agent.obs_norm.stats.load_state_dict(tensors, "obs_norm")
+        learner.agent.obs_norm.load_state_dict(tensors, "obs_norm")
     restore_common(learner, tensors, meta)
 
 
@@ -247,7 +255,7 @@ def load_continuous_agent(
         env.close()
     load_weights(agent.actor, tensors, "actor")
     if agent.obs_norm is not None:
-        agent.obs_norm.stats.load_state_dict(tensors, "obs_norm")
+        agent.obs_norm.load_state_dict(tensors, "obs_norm")
     return agent
 
 
@@ -294,8 +302,12 @@ def act_and_store(learner: Any, explore: Callable[[np.ndarray], np.ndarray]) -> 
     )
     real_next = next_obs
     if final_obs is not None:
-        ended = (terminated | truncated).reshape(-1, *[1] * (obs.ndim - 1))
-        real_next = np.where(ended, final_obs, next_obs)
+        ended = terminated | truncated
+
+        def last(final: np.ndarray, following: np.ndarray) -> np.ndarray:
+            return np.where(ended.reshape(-1, *[1] * (following.ndim - 1)), final, following)
+
+        real_next = tree.tree_map(last, final_obs, next_obs)
     learner.replay.add(obs, actions, rewards, real_next, terminated, truncated)
     learner.obs = next_obs
     learner.step += cfg.num_envs

@@ -18,17 +18,21 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from advantage.core import losses
+from advantage.core import losses, tree
 from advantage.core.normalize import ObsNormalizer, RewardScaler
 from advantage.core.optim import FlatOptimizer
 from advantage.core.returns import explained_variance, gae
-from advantage.core.rollout import Rollout, collect
+from advantage.core.rollout import Carry, Rollout, collect
+from advantage.core.tree import Tree
 from advantage.envs.make import env_factory
+from advantage.envs.spaces import ObsLayout
 from advantage.envs.vec import EpisodeStats, VecEnv
 from advantage.errors import TrainingError, UsageError
-from advantage.nets.actor_critic import ActorCritic
+from advantage.nets import encoders
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.distributions import distribution_for
+from advantage.nets.memory import MEMORY_HELP, MEMORY_KINDS, SIZE_HELP, Recurrence
+from advantage.nets.policy import ActorCritic, build_front
 from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
@@ -43,29 +47,57 @@ class ActorCriticConfig(RunConfig):
     activation: str = hp("tanh", "tanh | relu")
     ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
     log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
-    norm_obs: bool = hp(False, "normalize observations by running mean/std (saved in checkpoints)")
+    encoder: str = hp("auto", encoders.ENCODER_HELP)
+    share_encoder: bool = hp(True, encoders.SHARE_HELP)
+    discrete_embedding: int = hp(0, encoders.EMBEDDING_HELP)
+    text_hidden: int = hp(64, encoders.TEXT_HELP)
+    memory: str = hp("none", MEMORY_HELP)
+    memory_size: int = hp(128, SIZE_HELP)
+    seq_len: int = hp(0, "with memory: train on sequences of this many steps (0: whole rollouts)")
+    norm_obs: bool = hp(
+        False, "normalize float-vector observations by running mean/std (saved in checkpoints)"
+    )
     norm_reward: bool = hp(False, "scale rewards by the running std of the discounted return")
 
     def __post_init__(self) -> None:
         super().__post_init__()
         self.check_network()
+        encoders.check_fields(self)
+        if self.memory not in MEMORY_KINDS:
+            raise UsageError(f"memory must be one of {', '.join(MEMORY_KINDS)}, got '{self.memory}'")
+        if not 1 <= self.memory_size <= encoders.MAX_WIDTH:
+            raise UsageError(
+                f"memory_size must be a width from 1 to {encoders.MAX_WIDTH}, got {self.memory_size}"
+            )
+        steps = getattr(self, "num_steps", None)
+        if self.seq_len < 0 or (steps is not None and self.seq_len and steps % self.seq_len):
+            raise UsageError(
+                f"seq_len must divide num_steps ({steps}) into whole sequences (0: one per rollout), "
+                f"got {self.seq_len}"
+            )
 
 
 @dataclass
 class Agent:
-    """Policy network + observation normalizer + how actions reach the env."""
+    """Policy network + observation normalizer + how observations and actions reach it."""
 
     net: ActorCritic
     obs_norm: ObsNormalizer | None
-    obs_shape: tuple[int, ...]
+    layout: ObsLayout
     action_space: gym.Space
     device: torch.device
+    carry: Carry | None = None  # a recurrent agent's memory between calls of ``actions``
 
-    def observe(self, obs: np.ndarray) -> Tensor:
-        """Raw env observations → the network's input tensor (normalized, frozen stats)."""
+    def prepare(self, obs: Tree, update: bool = False) -> Tree:
+        """The vector env's observations → what the rollout stores and the network reads (NumPy):
+        normalized (``update``: after folding them into the statistics), in storage dtypes."""
         if self.obs_norm is not None:
-            obs = self.obs_norm(obs)
-        return torch.as_tensor(np.asarray(obs, dtype=np.float32), device=self.device)
+            obs = self.obs_norm(obs, update)
+        return self.layout.stored(obs)
+
+    def observe(self, obs: Tree) -> Tree:
+        """The vector env's observations → the network's input tensors (frozen statistics)."""
+        return tree.to_tensor(self.prepare(obs), self.device)
 
     def to_env(self, actions: Tensor) -> np.ndarray:
         """Sampled actions → what the env takes: Box actions clipped to the bounds."""
@@ -74,43 +106,77 @@ class Agent:
             return np.clip(a, self.action_space.low, self.action_space.high)
         return a
 
+    @property
+    def recurrent(self) -> bool:
+        return self.net.recurrent
+
     @torch.inference_mode()
-    def predict(self, obs: np.ndarray, deterministic: bool = True, generator: torch.Generator | None = None):
-        """Actions for a batch ``[B, *obs_shape]`` or a single observation."""
-        obs = np.asarray(obs)
-        single = obs.shape == self.obs_shape
-        batch = obs[None] if single else obs
-        actions, _, _, _ = self.net.act(self.observe(batch), generator, deterministic)
-        out = self.to_env(actions)
+    def actions(
+        self,
+        obs: Tree,
+        deterministic: bool = True,
+        generator: torch.Generator | None = None,
+        episode_start: Any = None,
+    ) -> np.ndarray:
+        """Env actions for a batch of observations as the vector env holds them (leaves ``[B, ...]``).
+
+        A recurrent agent carries its memory from call to call (a new batch size starts afresh);
+        ``episode_start`` (one bool per observation) marks the observations that begin an episode.
+        """
+        x = self.observe(obs)
+        if not self.net.recurrent:
+            actions, _, _, _ = self.net.act(x, generator, deterministic)
+            return self.to_env(actions)
+        n = tree.leading(x)
+        if self.carry is None or len(self.carry.starts) != n:
+            self.carry = Carry(self.net.initial_state(n), np.ones(n, dtype=bool))
+        elif episode_start is not None:
+            self.carry.starts = np.asarray(episode_start, dtype=bool).reshape(n).copy()
+        recurrence = self.carry.entering(self.device)
+        actions, _, _, _ = self.net.act(
+            tree.tree_map(lambda v: v.unsqueeze(0), x), generator, deterministic, recurrence
+        )
+        self.carry.state, self.carry.starts = recurrence.final, np.zeros(n, dtype=bool)
+        return self.to_env(actions)
+
+    def predict(
+        self,
+        obs: Any,
+        deterministic: bool = True,
+        generator: torch.Generator | None = None,
+        episode_start: Any = None,
+    ):
+        """Env actions for one raw observation (as ``env.step`` returns it) or a batch of them; a
+        recurrent agent carries its memory across calls (see :meth:`actions`)."""
+        batch, single = self.layout.batch(obs)
+        out = self.actions(batch, deterministic, generator, episode_start)
         return out[0] if single else out
 
     def state_dict(self) -> dict[str, Tensor]:
         tensors = {f"agent.{k}": v for k, v in self.net.state_dict().items()}
+        tensors |= self.layout.state_dict("observations")
         if self.obs_norm is not None:
-            tensors |= self.obs_norm.stats.state_dict("obs_norm")
+            tensors |= self.obs_norm.state_dict("obs_norm")
         return tensors
 
     def load_state_dict(self, tensors: dict[str, Tensor]) -> None:
+        self.layout.check_state_dict(tensors, "observations")
         load_weights(self.net, tensors, "agent")
         if self.obs_norm is not None:
-            self.obs_norm.stats.load_state_dict(tensors, "obs_norm")
+            self.obs_norm.load_state_dict(tensors, "obs_norm")
 
 
 def build_agent(cfg: Any, algo: str, observation_space: gym.Space, action_space: gym.Space) -> Agent:
     """The agent for ``cfg`` with freshly initialized weights (seeded by ``cfg.seed``)."""
-    if not isinstance(observation_space, gym.spaces.Box):
-        raise UsageError(
-            f"{algo} needs Box observations; this env has {observation_space}. "
-            "Wrap it to produce a Box (e.g. one-hot a Discrete state)"
-        )
+    layout = ObsLayout(observation_space)
     dist = distribution_for(action_space, algo, getattr(cfg, "log_std_init", 0.0))
     torch.manual_seed(cfg.seed)
-    obs_dim = int(np.prod(observation_space.shape))
-    net = ActorCritic(obs_dim, dist, tuple(cfg.hidden_sizes), cfg.activation, cfg.ortho_init)
-    device = resolve_device(cfg.device, sum(p.numel() for p in net.parameters()))
+    front = build_front(layout, cfg, towers=2)
+    net = ActorCritic(front, dist, tuple(cfg.hidden_sizes), cfg.activation, cfg.ortho_init)
+    device = resolve_device(cfg.device, net)
     net.to(device)
-    obs_norm = ObsNormalizer(observation_space.shape) if cfg.norm_obs else None
-    return Agent(net, obs_norm, tuple(observation_space.shape), action_space, device)
+    obs_norm = ObsNormalizer(layout) if cfg.norm_obs else None
+    return Agent(net, obs_norm, layout, action_space, device)
 
 
 @dataclass
@@ -121,10 +187,11 @@ class Learner:
     agent: Agent
     optim: FlatOptimizer
     envs: VecEnv
-    obs: np.ndarray  # raw observations to continue from
+    obs: Tree  # the vector env's observations to continue from
     reward_scale: RewardScaler | None
     generator: torch.Generator
     rollout: Rollout | None = None  # the T × N storage each iteration refills
+    carry: Carry | None = None  # a recurrent policy's state between steps (and iterations)
     step: int = 0
     iteration: int = 0
     extra: dict = dataclasses.field(default_factory=dict)  # algorithm-specific scalars (e.g. KL β)
@@ -146,9 +213,12 @@ def build_learner(cfg: Any, algo: str) -> Learner:
     generator = torch.Generator(device=agent.device).manual_seed(cfg.seed)
     obs = envs.reset()
     if agent.obs_norm is not None:
-        agent.obs_norm.stats.update(obs)
+        agent.obs_norm.update(obs)
     reward_scale = RewardScaler(cfg.num_envs, cfg.gamma) if cfg.norm_reward else None
-    return Learner(cfg, agent, optim, envs, obs, reward_scale, generator, rollout)
+    carry = None
+    if agent.net.recurrent:  # every env starts an episode at its first step
+        carry = Carry(agent.net.initial_state(cfg.num_envs), np.ones(cfg.num_envs, dtype=bool))
+    return Learner(cfg, agent, optim, envs, obs, reward_scale, generator, rollout, carry)
 
 
 def learner_checkpoint(learner: Learner, algo: str) -> tuple[dict[str, Tensor], dict[str, Any]]:
@@ -156,6 +226,9 @@ def learner_checkpoint(learner: Learner, algo: str) -> tuple[dict[str, Tensor], 
     tensors = learner.agent.state_dict() | learner.optim.state_dict("optim")
     if learner.reward_scale is not None:
         tensors |= learner.reward_scale.state_dict("reward_scale")
+    if learner.carry is not None:
+        tensors["carry.state"] = learner.carry.state
+        tensors["carry.starts"] = torch.from_numpy(learner.carry.starts.copy())
     rng_tensors, rng_meta = rng_state(learner.generator)
     tensors |= rng_tensors
     meta = {
@@ -179,6 +252,9 @@ def restore_learner(learner: Learner, tensors: dict[str, Tensor], meta: dict[str
     learner.optim.load_state_dict(tensors, "optim")
     if learner.reward_scale is not None:
         learner.reward_scale.load_state_dict(tensors, "reward_scale")
+    if learner.carry is not None:
+        learner.carry.state.copy_(tensors["carry.state"])
+        learner.carry.starts = tensors["carry.starts"].numpy().copy()
     restore_rng(learner.generator, tensors, meta["rng"])
     learner.step = int(meta["step"])
     learner.iteration = int(meta["iteration"])
@@ -207,10 +283,11 @@ def new_rollout(cfg: Any, agent: Agent) -> Rollout:
     return Rollout.empty(
         cfg.num_steps,
         cfg.num_envs,
-        agent.obs_shape,
+        agent.layout,
         dist.action_shape,
         dist.action_dtype,
         dist.param_dim,
+        agent.net.front.memory.state_shape if agent.net.recurrent else None,
     )
 
 
@@ -227,16 +304,17 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> EpisodeStats:
     with torch.inference_mode():
         learner.obs, episodes = collect(
             learner.envs,
-            lambda obs: agent.net.act(obs, learner.generator),
+            lambda obs, recurrence=None: agent.net.act(obs, learner.generator, recurrence=recurrence),
             agent.net.value,
             rollout,
             learner.obs,
             agent.to_env,
-            agent.obs_norm,
+            agent.prepare,
             learner.reward_scale,
             agent.device,
+            learner.carry,
         )
-    learner.step += rollout.obs.shape[0] * rollout.obs.shape[1]
+    learner.step += rollout.num_steps * rollout.num_envs
     return episodes
 
 
@@ -276,54 +354,119 @@ def end_iteration(
 
 @dataclass
 class Batch:
-    """A rollout flattened to ``[B, ...]`` with the old policy's numbers and the targets."""
+    """A rollout's transitions with the old policy's numbers and the targets, on the update's device.
 
-    obs: Tensor
+    Feed-forward policies: every field is flat ``[B, ...]`` (time and env in one axis) and a
+    minibatch is any set of rows. Recurrent ones: the rollout is cut into sequences of ``seq_len``
+    steps, ``[L, S]`` with S = (T / L) · N; ``obs`` leaves stay ``[L, S, ...]``, the other fields
+    are flat ``[L·S, ...]`` in time-major order (row l·S + s), ``recurrence`` holds each sequence's
+    stored initial state and its episode starts, and a minibatch is a set of whole sequences.
+    """
+
+    obs: Tree
     actions: Tensor
     log_prob_old: Tensor
     values_old: Tensor
     params_old: Tensor
     advantages: Tensor
     returns: Tensor
+    recurrence: Recurrence | None = None
 
     @classmethod
-    def of(cls, rollout: Rollout, advantages: Tensor, returns: Tensor, device: torch.device) -> Batch:
-        """Flatten (time, env) into one batch axis, on the device the update runs on."""
-        n = rollout.obs.shape[0] * rollout.obs.shape[1]
-        flat = (
-            rollout.obs.reshape(n, *rollout.obs.shape[2:]),
-            rollout.actions.reshape(n, *rollout.actions.shape[2:]),
-            rollout.log_probs.reshape(n),
-            rollout.values.reshape(n),
-            rollout.params.reshape(n, -1),
-            advantages.reshape(n),
-            returns.reshape(n),
+    def of(
+        cls, rollout: Rollout, advantages: Tensor, returns: Tensor, device: torch.device, seq_len: int = 0
+    ) -> Batch:
+        """The rollout laid out for the update, on the device the update runs on."""
+        t, n = rollout.num_steps, rollout.num_envs
+        if rollout.states is None:
+
+            def flat(x: Tensor) -> Tensor:
+                return x.reshape(t * n, *x.shape[2:]).to(device)
+
+            obs, recurrence = tree.tree_map(flat, rollout.obs), None
+        else:
+            length = seq_len or t
+            chunks = t // length
+
+            def sequences(x: Tensor) -> Tensor:  # [T, N, ...] → [L, C·N, ...]
+                rest = x.shape[2:]
+                x = x.reshape(chunks, length, n, *rest).transpose(0, 1)
+                return x.reshape(length, chunks * n, *rest).to(device)
+
+            def flat(x: Tensor) -> Tensor:
+                x = sequences(x)
+                return x.reshape(-1, *x.shape[2:])
+
+            shape = rollout.states.shape[2:]
+            first = rollout.states.reshape(chunks, length, n, *shape)[:, 0].reshape(chunks * n, *shape)
+            obs = tree.tree_map(sequences, rollout.obs)
+            recurrence = Recurrence(first.to(device), sequences(rollout.starts))
+        return cls(
+            obs,
+            flat(rollout.actions),
+            flat(rollout.log_probs),
+            flat(rollout.values),
+            flat(rollout.params),
+            flat(advantages),
+            flat(returns),
+            recurrence,
         )
-        return cls(*(t.to(device) for t in flat))
+
+    @property
+    def size(self) -> int:
+        """Transitions."""
+        return self.actions.shape[0]
+
+    @property
+    def units(self) -> int:
+        """What a minibatch is drawn from: transitions, or whole sequences."""
+        return self.size if self.recurrence is None else self.recurrence.starts.shape[1]
+
+    def per_minibatch(self, batch_size: int) -> int:
+        """Units in a minibatch of about ``batch_size`` transitions."""
+        return (
+            batch_size if self.recurrence is None else max(1, batch_size // self.recurrence.starts.shape[0])
+        )
 
     def select(self, idx: Tensor) -> Batch:
-        return Batch(*(t[idx] for t in vars(self).values()))
+        """The minibatch of rows (or sequences) ``idx``."""
+        fields = (
+            self.actions,
+            self.log_prob_old,
+            self.values_old,
+            self.params_old,
+            self.advantages,
+            self.returns,
+        )
+        if self.recurrence is None:
+            return Batch(tree.index(self.obs, idx), *(f[idx] for f in fields))
+        length, s = self.recurrence.starts.shape
+
+        def columns(x: Tensor) -> Tensor:
+            return x.reshape(length, s, *x.shape[1:])[:, idx].reshape(length * len(idx), *x.shape[1:])
+
+        recurrence = Recurrence(self.recurrence.state[idx], self.recurrence.starts[:, idx])
+        return Batch(tree.index(self.obs, (slice(None), idx)), *(columns(f) for f in fields), recurrence)
 
 
-def fit_critic(learner: Learner, obs: Tensor, returns: Tensor) -> float:
+def fit_critic(learner: Learner, obs: Tree, returns: Tensor) -> float:
     """Regress V_φ on the returns: minibatch Adam on Ê[(V − R)²]; returns the mean loss.
 
     ``critic_epochs`` passes in minibatches of ``critic_batch_size``. The gradient
     reaches only the critic's tower, so the policy is left as it is.
     """
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
-    n = obs.shape[0]
+    n = returns.shape[0]
     total = torch.zeros(())
     count = 0
     with torch.no_grad():
         for _ in range(cfg.critic_epochs):
-            for idx in torch.randperm(n, generator=learner.generator, device=obs.device).split(
+            for idx in torch.randperm(n, generator=learner.generator, device=returns.device).split(
                 cfg.critic_batch_size
             ):
-                optim.zero_grad()
-                out, values, inputs = net.forward_keep(obs[idx])
+                out, values, cache = net.forward_keep(tree.index(obs, idx))
                 loss, d_values = losses.value_loss(values, returns[idx])
-                net.backward(inputs, torch.zeros_like(out), d_values)
+                net.backward(cache, torch.zeros_like(out), d_values)
                 optim.step()
                 total += loss
                 count += 1

@@ -47,7 +47,7 @@ from advantage.algos.onpolicy import (
 from advantage.core import losses
 from advantage.core.rollout import Rollout
 from advantage.errors import UsageError
-from advantage.nets.actor_critic import ActorCritic
+from advantage.nets.policy import ActorCritic
 from advantage.run.config import hp
 from advantage.run.run import Run
 
@@ -135,17 +135,16 @@ def update(
     """K epochs over the rollout in shuffled minibatches; returns the iteration's statistics."""
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
     dist = net.dist
-    batch = Batch.of(rollout, advantages, returns, learner.agent.device)
-    n = batch.obs.shape[0]
+    batch = Batch.of(rollout, advantages, returns, learner.agent.device, cfg.seq_len)
+    n = batch.units  # transitions, or whole sequences for a recurrent policy
     beta = learner.extra["beta"]
 
     policy_losses, value_losses, log_ratios = [], [], []
     stopped_early = False
     for _epoch in range(cfg.epochs):
-        for idx in torch.randperm(n, generator=learner.generator, device=batch.obs.device).split(
-            cfg.batch_size
+        for idx in torch.randperm(n, generator=learner.generator, device=batch.actions.device).split(
+            batch.per_minibatch(cfg.batch_size)
         ):
-            optim.zero_grad()
             policy_loss, value_loss, log_ratio = loss_and_gradient(
                 net, batch.select(idx), cfg, clip_range, beta
             )
@@ -162,7 +161,7 @@ def update(
 
     with torch.no_grad():
         log_ratio = torch.cat(log_ratios)
-        params_new = dist.params(net(batch.obs)[0])
+        params_new = dist.params(net(batch.obs, batch.recurrence)[0])
         kl = float(dist.kl(batch.params_old, params_new).mean())
         stats = {
             "policy_loss": float(torch.stack(policy_losses).mean()),
@@ -200,8 +199,8 @@ def loss_and_gradient(
     checks it against autograd on this formula. Returns (policy loss, value loss, log r).
     """
     dist = net.dist
-    m = mb.obs.shape[0]
-    out, values, inputs = net.forward_keep(mb.obs)
+    m = mb.size
+    out, values, cache = net.forward_keep(mb.obs, mb.recurrence)
     params = dist.params(out)
     log_prob, d_log_prob = dist.log_prob_grad(params, mb.actions)
     log_ratio = log_prob - mb.log_prob_old
@@ -227,7 +226,7 @@ def loss_and_gradient(
         _, d_entropy = dist.entropy_grad(params)
         d_params -= (cfg.ent_coef / m) * d_entropy
 
-    net.backward(inputs, dist.backward_params(params, d_params), d_values)
+    net.backward(cache, dist.backward_params(params, d_params), d_values)
     return policy_loss, value_loss, log_ratio
 
 

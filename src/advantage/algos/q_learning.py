@@ -78,6 +78,8 @@ class TabularAgent:
         states = np.asarray(obs, dtype=np.int64)
         return self.Q[states].argmax(-1)
 
+    actions = predict  # the vector env holds the states as they are
+
 
 @dataclass
 class QLearner:

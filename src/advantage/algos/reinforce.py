@@ -45,6 +45,7 @@ from advantage.algos.onpolicy import (
     learner_checkpoint,
     restore_learner,
 )
+from advantage.core import tree
 from advantage.core.returns import reward_to_go
 from advantage.core.rollout import Episodes, collect_episodes
 from advantage.errors import TrainingError, UsageError
@@ -112,7 +113,7 @@ def train(cfg: ReinforceConfig, run: Run | None = None, learner: Learner | None 
                     cfg.episodes_per_update,
                     learner.obs,
                     agent.to_env,
-                    agent.obs_norm,
+                    agent.prepare,
                     learner.reward_scale,
                     agent.device,
                 )
@@ -149,7 +150,7 @@ def monte_carlo_returns(episodes: Episodes, cfg: ReinforceConfig, value) -> Tens
     ends = torch.nonzero(episodes.ends).squeeze(-1)
     if cfg.baseline == "value" and any(episodes.truncated):
         cut = torch.tensor(episodes.truncated, device=rewards.device)
-        rewards[ends[cut]] += cfg.gamma * value(episodes.final_obs[cut])
+        rewards[ends[cut]] += cfg.gamma * value(tree.index(episodes.final_obs, cut))
     to_go = reward_to_go(rewards.unsqueeze(-1), episodes.ends.unsqueeze(-1), cfg.gamma).squeeze(-1)
     if cfg.returns == "reward_to_go":
         return to_go
@@ -181,13 +182,12 @@ def update(learner: Learner, episodes: Episodes, psi: Tensor) -> dict[str, float
     if cfg.norm_adv and psi.numel() > 1:
         psi = (psi - psi.mean()) / (psi.std() + 1e-8)
     m = len(episodes.lengths)
-    out, _, inputs = net.forward_keep(episodes.obs)
+    out, _, cache = net.forward_keep(episodes.obs)
     params = dist.params(out)
     log_prob, d_log_prob = dist.log_prob_grad(params, episodes.actions)
     policy_loss = -(log_prob * psi).sum() / m
-    optim.zero_grad()
     d_params = (psi * (-1.0 / m)).unsqueeze(-1) * d_log_prob
-    net.backward(inputs, dist.backward_params(params, d_params), torch.zeros_like(log_prob))
+    net.backward(cache, dist.backward_params(params, d_params), torch.zeros_like(log_prob))
     grad_norm = optim.clip_grad_norm(cfg.max_grad_norm)
     optim.step()
     return {
@@ -201,13 +201,13 @@ def update(learner: Learner, episodes: Episodes, psi: Tensor) -> dict[str, float
 
 def _to(episodes: Episodes, device: torch.device) -> Episodes:
     return Episodes(
-        episodes.obs.to(device),
+        tree.to_device(episodes.obs, device),
         episodes.actions.to(device),
         episodes.rewards.to(device),
         episodes.ends.to(device),
         episodes.lengths,
         episodes.truncated,
-        episodes.final_obs.to(device),
+        tree.to_device(episodes.final_obs, device),
     )
 
 

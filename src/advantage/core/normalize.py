@@ -7,10 +7,16 @@ the agent: they are saved in every checkpoint and applied, frozen, at evaluation
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 
-from advantage.errors import CheckpointError, TrainingError
+from advantage.core.tree import Tree
+from advantage.errors import CheckpointError, TrainingError, UsageError
+
+if TYPE_CHECKING:
+    from advantage.envs.spaces import ObsLayout
 
 
 class RunningMeanStd:
@@ -61,18 +67,62 @@ class RunningMeanStd:
 
 
 class ObsNormalizer:
-    """o ↦ clip((o − μ) / sqrt(σ² + ε), ±clip), with μ, σ² running over all observations seen."""
+    """o ↦ clip((o − μ) / sqrt(σ² + ε), ±clip) on every float-vector leaf of the observations,
+    with μ, σ² running over all observations seen; images and integer leaves pass unchanged."""
 
-    def __init__(self, shape: tuple[int, ...], clip: float = 10.0, eps: float = 1e-8):
-        self.stats = RunningMeanStd(shape)
+    def __init__(self, layout: ObsLayout, clip: float = 10.0, eps: float = 1e-8):
+        self.keys = [leaf.key for leaf in layout.leaves if leaf.kind == "vector"]
+        if not self.keys:
+            raise UsageError(
+                f"norm_obs normalizes float vectors, and these observations have none ({layout}); "
+                "turn it off with --set norm_obs=false"
+            )
+        self.is_tree = layout.is_tree
+        shapes = {leaf.key: leaf.shape for leaf in layout.leaves}
+        self.stats = {key: RunningMeanStd(shapes[key]) for key in self.keys}
         self.clip = clip
         self.eps = eps
 
-    def __call__(self, obs: np.ndarray, update: bool = False) -> np.ndarray:
+    def update(self, obs: Tree) -> None:
+        """Fold a batch of raw observations (leading axis B) into the statistics."""
+        for key in self.keys:
+            self.stats[key].update(obs[key] if self.is_tree else obs)
+
+    def __call__(self, obs: Tree, update: bool = False) -> Tree:
         if update:
-            self.stats.update(obs)
-        scaled = (obs - self.stats.mean) / np.sqrt(self.stats.var + self.eps)
+            self.update(obs)
+        if not self.is_tree:
+            return self._scale(self.stats[""], obs)
+        return {k: self._scale(self.stats[k], v) if k in self.stats else v for k, v in obs.items()}
+
+    def _scale(self, stats: RunningMeanStd, x: np.ndarray) -> np.ndarray:
+        scaled = (x - stats.mean) / np.sqrt(stats.var + self.eps)
         return np.clip(scaled, -self.clip, self.clip).astype(np.float32)
+
+    def tensor(self, obs: Tree) -> Tree:
+        """The same on tensors (float32, on their device), e.g. a replayed minibatch."""
+
+        def scale(stats: RunningMeanStd, x: torch.Tensor) -> torch.Tensor:
+            mean = torch.as_tensor(stats.mean, dtype=torch.float32, device=x.device)
+            std = torch.as_tensor(np.sqrt(stats.var + self.eps), dtype=torch.float32, device=x.device)
+            return ((x.float() - mean) / std).clamp(-self.clip, self.clip)
+
+        if not self.is_tree:
+            return scale(self.stats[""], obs)
+        return {k: scale(self.stats[k], v) if k in self.stats else v for k, v in obs.items()}
+
+    def _prefix(self, prefix: str, key: str) -> str:
+        return f"{prefix}.{key}" if self.is_tree else prefix
+
+    def state_dict(self, prefix: str) -> dict[str, torch.Tensor]:
+        out: dict[str, torch.Tensor] = {}
+        for key, stats in self.stats.items():
+            out |= stats.state_dict(self._prefix(prefix, key))
+        return out
+
+    def load_state_dict(self, tensors: dict[str, torch.Tensor], prefix: str) -> None:
+        for key, stats in self.stats.items():
+            stats.load_state_dict(tensors, self._prefix(prefix, key))
 
 
 class RewardScaler:

@@ -87,8 +87,7 @@ class FlatOptimizer:
         self.steps += 1
         g = self.grads
         if self.method == "rmsprop":
-            self.exp_avg_sq.mul_(self.alpha).addcmul_(g, g, value=1 - self.alpha)
-            self.params.addcdiv_(g, self._sqrt_second_moment().add_(self.eps), value=-self.lr)
+            rmsprop_step(self.params, self.exp_avg_sq, g, self.lr, self.alpha, self.eps)
             return
         # torch's fused Adam kernel (what torch.optim.Adam(fused=True) runs), called on the one
         # buffer without the optimizer's per-step Python: one pass instead of eight ops.
@@ -98,16 +97,6 @@ class FlatOptimizer:
             amsgrad=False, lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0,
             eps=self.eps, maximize=False,
         )  # fmt: skip
-
-    def _sqrt_second_moment(self) -> Tensor:
-        """√v with exact zeros raised to 1e-30 first.
-
-        On x86 CPUs ``sqrt`` of an exact 0 takes a slow microcode path: a network with many
-        never-updated weights (dead ReLU units) spent 10× longer on this one op than on the
-        rest of the update. Where v = 0 every gradient so far was 0 (to float precision), so
-        the update there is unaffected.
-        """
-        return self.exp_avg_sq.clamp_min(1e-30).sqrt_()
 
     def state_dict(self, prefix: str) -> dict[str, Tensor]:
         state = {f"{prefix}.exp_avg_sq": self.exp_avg_sq, f"{prefix}.steps": torch.tensor([self.steps])}
@@ -120,6 +109,21 @@ class FlatOptimizer:
             self.exp_avg.copy_(tensors[f"{prefix}.exp_avg"])
         self.exp_avg_sq.copy_(tensors[f"{prefix}.exp_avg_sq"])
         self.steps = int(tensors[f"{prefix}.steps"][0])
+
+
+@torch.no_grad()
+def rmsprop_step(
+    params: Tensor, square_avg: Tensor, grads: Tensor, lr: float, alpha: float, eps: float
+) -> None:
+    """v ← αv + (1 − α)g², θ ← θ − lr·g / (√v + ε), in place (also A3C's shared, lock-free one).
+
+    √v is taken with exact zeros raised to 1e-30 first: on x86 CPUs ``sqrt`` of an exact 0
+    takes a slow microcode path, and a network with many never-updated weights (dead ReLU
+    units) spent 10× longer on this one op than on the rest of the update. Where v = 0 every
+    gradient so far was 0 (to float precision), so the update there is unaffected.
+    """
+    square_avg.mul_(alpha).addcmul_(grads, grads, value=1 - alpha)
+    params.addcdiv_(grads, square_avg.clamp_min(1e-30).sqrt_().add_(eps), value=-lr)
 
 
 # --------------------------------------------------------------------------------------

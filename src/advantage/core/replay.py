@@ -5,8 +5,9 @@ deep Q-learning): drawing past transitions uniformly decorrelates the samples of
 gradient step and reuses each one many times. Shared by DQN, SAC, TD3 and DDPG.
 
 Every array is allocated once, up front, after checking that it fits in the memory the
-machine has free. Observations keep the env's dtype when it is ``uint8`` (images: a
-quarter of float32's bytes); everything else is stored as float32. Each row holds the
+machine has free. Observations are trees of arrays (:mod:`advantage.envs.spaces`), each
+leaf in its storage dtype: images stay ``uint8`` (a quarter of float32's bytes), float
+vectors are float32, Discrete and Text leaves int64. Each row holds the
 real next observation s' (the final one where an episode ended) and the two end flags
 apart: ``terminated`` stops the bootstrap, ``truncated`` (a time limit) does not.
 """
@@ -21,6 +22,8 @@ import torch
 from torch import Tensor
 
 from advantage.core.memory import available_memory
+from advantage.core.tree import Tree
+from advantage.envs.spaces import ObsLayout
 from advantage.errors import UsageError
 
 FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
@@ -30,10 +33,10 @@ FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")
 class ReplayBatch:
     """A sampled minibatch as tensors on the training device: ``[B, ...]`` each."""
 
-    obs: Tensor
+    obs: Tree
     actions: Tensor
     rewards: Tensor
-    next_obs: Tensor
+    next_obs: Tree
     terminated: Tensor
 
 
@@ -41,20 +44,20 @@ class ReplayBuffer:
     def __init__(
         self,
         capacity: int,
-        obs_shape: tuple[int, ...],
-        obs_dtype: Any,
+        layout: ObsLayout,
         action_shape: tuple[int, ...],
         action_dtype: Any,
         device: torch.device | str = "cpu",
     ):
         if capacity < 1:
             raise UsageError(f"buffer_size must be positive, got {capacity}")
-        obs_dtype = np.uint8 if np.dtype(obs_dtype) == np.uint8 else np.float32
+        self.layout = layout
+        obs_fields = {leaf.key: (leaf.shape, leaf.storage_dtype) for leaf in layout.leaves}
         row = {
-            "obs": (obs_shape, obs_dtype),
+            **{_name("obs", key): spec for key, spec in obs_fields.items()},
             "actions": (action_shape, action_dtype),
             "rewards": ((), np.float32),
-            "next_obs": (obs_shape, obs_dtype),
+            **{_name("next_obs", key): spec for key, spec in obs_fields.items()},
             "terminated": ((), np.bool_),
             "truncated": ((), np.bool_),
         }
@@ -81,10 +84,10 @@ class ReplayBuffer:
 
     def add(
         self,
-        obs: np.ndarray,
+        obs: Tree,
         actions: np.ndarray,
         rewards: np.ndarray,
-        next_obs: np.ndarray,
+        next_obs: Tree,
         terminated: np.ndarray,
         truncated: np.ndarray,
     ) -> None:
@@ -92,7 +95,11 @@ class ReplayBuffer:
         n = len(rewards)
         rows = (self.pos + np.arange(n)) % self.capacity
         for name, value in zip(FIELDS, (obs, actions, rewards, next_obs, terminated, truncated), strict=True):
-            self.arrays[name][rows] = value
+            if name in ("obs", "next_obs"):
+                for key, leaf in value.items() if self.layout.is_tree else [("", value)]:
+                    self.arrays[_name(name, key)][rows] = leaf
+            else:
+                self.arrays[name][rows] = value
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
@@ -106,8 +113,13 @@ class ReplayBuffer:
         def get(name: str) -> Tensor:
             return torch.from_numpy(a[name][idx]).to(self.device)
 
+        def get_obs(name: str) -> Tree:
+            if not self.layout.is_tree:
+                return get(name)
+            return {leaf.key: get(_name(name, leaf.key)) for leaf in self.layout.leaves}
+
         return ReplayBatch(
-            get("obs"), get("actions"), get("rewards"), get("next_obs"), get("terminated").float()
+            get_obs("obs"), get("actions"), get("rewards"), get_obs("next_obs"), get("terminated").float()
         )
 
     # ------------------------------------------------------------------ checkpoints
@@ -131,3 +143,8 @@ class ReplayBuffer:
                 )
             array[:size] = saved
         self.pos, self.size = int(meta["pos"]), size
+
+
+def _name(field: str, key: str) -> str:
+    """The array of an observation leaf: ``obs`` for a single one, ``obs.KEY`` in a tree."""
+    return f"{field}.{key}" if key else field

@@ -17,20 +17,50 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.core import tree
 from advantage.core.memory import require_memory
-from advantage.core.normalize import ObsNormalizer, RewardScaler
+from advantage.core.normalize import RewardScaler
+from advantage.core.tree import Tree
+from advantage.envs.spaces import ObsLayout
 from advantage.envs.vec import EpisodeStats, VecEnv
+from advantage.nets.memory import Recurrence
 
 # act(obs [N, ...]) -> (actions [N, ...], log_probs [N], values [N], params [N, P])
-ActFn = Callable[[Tensor], tuple[Tensor, Tensor, Tensor, Tensor]]
-ValueFn = Callable[[Tensor], Tensor]
+ActFn = Callable[[Tree], tuple[Tensor, Tensor, Tensor, Tensor]]
+ValueFn = Callable[[Tree], Tensor]
+# prepare(vector env observations, update statistics?) -> what the policy reads, as NumPy
+PrepareFn = Callable[[Tree, bool], Tree]
+
+
+def _as_is(obs: Tree, update: bool) -> Tree:
+    return obs
+
+
+@dataclass
+class Carry:
+    """A recurrent policy's memory from one step to the next: its state ``[N, *state]`` (on the
+    policy's device) and which envs begin an episode at the coming step."""
+
+    state: Tensor
+    starts: np.ndarray  # [N] bool
+
+    def entering(self, device: torch.device) -> Recurrence:
+        """The state entering the coming step, zero where an episode starts, as a one-step sequence."""
+        starts = torch.as_tensor(self.starts, device=device)
+        state = self.state * (~starts).view(-1, *[1] * (self.state.dim() - 1))
+        return Recurrence(state, starts.unsqueeze(0))
+
+
+def _one_step(obs: Tree) -> Tree:
+    """Leaves ``[N, ...]`` → a sequence of length 1, ``[1, N, ...]``."""
+    return tree.tree_map(lambda x: x.unsqueeze(0), obs)
 
 
 @dataclass
 class Rollout:
     """Preallocated time-major storage, ``[T, N, ...]``."""
 
-    obs: Tensor  # [T, N, *obs_shape], as the policy saw them (normalized if enabled)
+    obs: Tree  # leaves [T, N, ...], as the policy saw them (normalized if enabled; images uint8)
     actions: Tensor  # [T, N, *action_shape], as sampled (Box: unclipped)
     log_probs: Tensor  # [T, N] log π_old(a_t|s_t)
     values: Tensor  # [T, N] V_old(s_t)
@@ -39,21 +69,27 @@ class Rollout:
     next_values: Tensor  # [T, N] V_old(s_{t+1}); final observation at an episode end, 0 if terminal
     terminated: Tensor  # [T, N] bool
     truncated: Tensor  # [T, N] bool
+    states: Tensor | None = None  # [T, N, *state]: a recurrent policy's state entering step t
+    starts: Tensor | None = None  # [T, N] bool: step t is the first of an episode (the state is 0)
 
     @classmethod
     def empty(
         cls,
         num_steps: int,
         num_envs: int,
-        obs_shape: tuple[int, ...],
+        layout: ObsLayout,
         action_shape: tuple[int, ...],
         action_dtype: torch.dtype,
         param_dim: int,
+        state_shape: tuple[int, ...] | None = None,
     ) -> Rollout:
-        """Zeroed storage on the CPU (see :func:`collect`), after checking that it fits in memory."""
+        """Zeroed storage on the CPU (see :func:`collect`), after checking that it fits in memory;
+        ``state_shape``: a recurrent policy's state per env, stored for every step."""
         t, n = num_steps, num_envs
-        floats = math.prod(obs_shape) + param_dim + 4  # obs, π's parameters, log π, V, r, V(s')
-        per_step = 4 * floats + 2 + action_dtype.itemsize * math.prod(action_shape)  # + two flags
+        obs_bytes = sum(leaf.size * leaf.storage_dtype.itemsize for leaf in layout.leaves)
+        obs_bytes += 4 * math.prod(state_shape) + 1 if state_shape is not None else 0
+        floats = param_dim + 4  # π's parameters, log π, V, r, V(s')
+        per_step = obs_bytes + 4 * floats + 2 + action_dtype.itemsize * math.prod(action_shape)  # + two flags
         require_memory(
             t * n * per_step, f"a rollout of {t:,} steps × {n:,} envs", "lower num_steps or num_envs"
         )
@@ -61,8 +97,12 @@ class Rollout:
         def z(*shape: int, dtype: torch.dtype = torch.float32) -> Tensor:
             return torch.zeros(shape, dtype=dtype)
 
+        obs = {
+            leaf.key: torch.from_numpy(np.zeros((t, n, *leaf.shape), dtype=leaf.storage_dtype))
+            for leaf in layout.leaves
+        }
         return cls(
-            obs=z(t, n, *obs_shape),
+            obs=obs if layout.is_tree else obs[""],
             actions=z(t, n, *action_shape, dtype=action_dtype),
             log_probs=z(t, n),
             values=z(t, n),
@@ -71,11 +111,17 @@ class Rollout:
             next_values=z(t, n),
             terminated=z(t, n, dtype=torch.bool),
             truncated=z(t, n, dtype=torch.bool),
+            states=None if state_shape is None else z(t, n, *state_shape),
+            starts=None if state_shape is None else z(t, n, dtype=torch.bool),
         )
 
     @property
     def num_steps(self) -> int:
-        return self.obs.shape[0]
+        return self.rewards.shape[0]
+
+    @property
+    def num_envs(self) -> int:
+        return self.rewards.shape[1]
 
 
 def collect(
@@ -83,38 +129,54 @@ def collect(
     act: ActFn,
     value: ValueFn,
     rollout: Rollout,
-    obs: np.ndarray,
+    obs: Tree,
     to_env: Callable[[Tensor], np.ndarray],
-    obs_norm: ObsNormalizer | None = None,
+    prepare: PrepareFn | None = None,
     reward_scale: RewardScaler | None = None,
     device: torch.device | None = None,
-) -> tuple[np.ndarray, EpisodeStats]:
-    """Fill ``rollout`` with T steps from ``envs`` starting at raw observations ``obs``.
+    carry: Carry | None = None,
+) -> tuple[Tree, EpisodeStats]:
+    """Fill ``rollout`` with T steps from ``envs`` starting at their observations ``obs``.
 
     ``act`` and ``value`` run the policy on ``device`` (default: the CPU); ``to_env`` turns
-    a batch of sampled actions into what the envs take (for Box: a clipped numpy copy).
-    The normalizer's statistics are updated with every observation the envs return (the
-    caller folds in the first reset's). Returns the raw observations to continue from
-    and the episodes that finished. Call under ``torch.inference_mode()``.
+    a batch of sampled actions into what the envs take (for Box: a clipped numpy copy);
+    ``prepare`` turns the envs' observations into the policy's input, updating the
+    normalizer's statistics (if any) with every observation the envs return (the caller
+    folds in the first reset's). Returns the observations to continue from and the
+    episodes that finished. Call under ``torch.inference_mode()``.
+
+    A recurrent policy passes its ``carry``: then ``act(obs, recurrence)`` and
+    ``value(obs, recurrence)`` take a one-step sequence (:class:`Recurrence`), the state entering
+    every step (zero at an episode start) and the start flags are stored in the rollout, the
+    carry is advanced in place, and a truncated episode is valued with its own final state.
     """
     device = device or torch.device("cpu")
+    prepare = prepare or _as_is
     # The rollout lives on the CPU, where the envs' data is: writing through NumPy views
     # of its tensors costs a fraction of a microsecond per field and step.
-    obs_buf, rewards_buf = rollout.obs.numpy(), rollout.rewards.numpy()
+    obs_buf, rewards_buf = tree.numpy(rollout.obs), rollout.rewards.numpy()
     terminated_buf, truncated_buf = rollout.terminated.numpy(), rollout.truncated.numpy()
     actions_buf, log_probs_buf = rollout.actions.numpy(), rollout.log_probs.numpy()
     values_buf, params_buf = rollout.values.numpy(), rollout.params.numpy()
 
-    def on_device(x: np.ndarray) -> Tensor:
-        return torch.as_tensor(x, dtype=rollout.obs.dtype).to(device)
+    def on_device(x: Tree) -> Tree:
+        return tree.to_tensor(x, device)
 
     finished = EpisodeStats()
     done_at = np.zeros(rollout.terminated.shape, dtype=bool)
     final_values = np.zeros(rollout.values.shape, dtype=np.float32)
-    seen = obs_norm(obs) if obs_norm is not None else obs  # stats already hold these
+    seen = prepare(obs, False)  # the statistics already hold these
     for t in range(rollout.num_steps):
-        obs_buf[t] = seen
-        actions, log_probs, values, params = act(rollout.obs[t].to(device))
+        tree.assign(obs_buf, t, seen)
+        obs_t = tree.to_device(tree.index(rollout.obs, t), device)
+        if carry is None:
+            actions, log_probs, values, params = act(obs_t)
+        else:
+            recurrence = carry.entering(device)
+            rollout.states[t] = recurrence.state.cpu()
+            rollout.starts[t] = torch.from_numpy(carry.starts)
+            actions, log_probs, values, params = act(_one_step(obs_t), recurrence)
+            carry.state = recurrence.final
         actions_buf[t] = actions.cpu().numpy()
         log_probs_buf[t] = log_probs.cpu().numpy()
         values_buf[t] = values.cpu().numpy()
@@ -132,16 +194,26 @@ def collect(
             done_at[t] = terminated | truncated
             if truncated.any():
                 idx = np.flatnonzero(truncated)
-                last = final_obs[idx]
-                last = obs_norm(last) if obs_norm is not None else last
-                final_values[t, idx] = value(on_device(last)).cpu().numpy()
-        seen = obs_norm(obs, update=True) if obs_norm is not None else obs
+                last = on_device(prepare(tree.index(final_obs, idx), False))
+                if carry is None:
+                    final_values[t, idx] = value(last).cpu().numpy()
+                else:  # the ended episode's own state, after its last step
+                    own = Recurrence(
+                        carry.state[idx], torch.zeros(1, len(idx), dtype=torch.bool, device=device)
+                    )
+                    final_values[t, idx] = value(_one_step(last), own).cpu().numpy()
+        if carry is not None:
+            carry.starts = terminated | truncated
+        seen = prepare(obs, True)
 
     # V(s_{t+1}): the next row's value inside an episode, the real final observation's
     # value where one ended (0 if terminal), and one more forward pass after the last step.
     next_values = rollout.next_values.numpy()
     next_values[:-1] = values_buf[1:]
-    next_values[-1] = value(on_device(seen)).cpu().numpy()
+    if carry is None:
+        next_values[-1] = value(on_device(seen)).cpu().numpy()
+    else:
+        next_values[-1] = value(_one_step(on_device(seen)), carry.entering(device)).cpu().numpy()
     np.copyto(next_values, final_values, where=done_at)
     return obs, finished
 
@@ -150,72 +222,80 @@ def collect(
 class Episodes:
     """Whole episodes, concatenated along one axis of ``sum(lengths)`` steps."""
 
-    obs: Tensor  # [S, *obs_shape], as the policy saw them
+    obs: Tree  # leaves [S, ...], as the policy saw them
     actions: Tensor  # [S, *action_shape]
     rewards: Tensor  # [S], raw (or scaled if reward scaling is on)
     ends: Tensor  # [S] bool: the last step of each episode
     lengths: list[int]
     truncated: list[bool]  # per episode: cut by a time limit rather than terminated
-    final_obs: Tensor  # [E, *obs_shape]: each episode's real final observation (normalized)
+    final_obs: Tree  # leaves [E, ...]: each episode's real final observation (as the policy sees it)
 
 
 def collect_episodes(
     envs: VecEnv,
     act: ActFn,
     episodes: int,
-    obs: np.ndarray,
+    obs: Tree,
     to_env: Callable[[Tensor], np.ndarray],
-    obs_norm: ObsNormalizer | None = None,
+    prepare: PrepareFn | None = None,
     reward_scale: RewardScaler | None = None,
     device: torch.device | None = None,
-) -> tuple[np.ndarray, Episodes, EpisodeStats, int]:
+) -> tuple[Tree, Episodes, EpisodeStats, int]:
     """Run the policy until ``episodes`` whole episodes, all begun under it, have ended.
 
     Monte-Carlo methods (REINFORCE) need complete trajectories from the current policy:
     an episode already running when collection starts began under an older policy, so
-    it is played to its end but not kept. Returns (raw observations to continue from,
-    the episodes, the statistics of every episode that ended, env steps taken).
+    it is played to its end but not kept. ``prepare`` is :func:`collect`'s. Returns (the
+    observations to continue from, the episodes, the statistics of every episode that
+    ended, env steps taken).
     """
     device = device or torch.device("cpu")
+    prepare = prepare or _as_is
     n = envs.num_envs
     fresh = [False] * n  # did env i's current episode start during this collection?
-    running: list[list[tuple]] = [[] for _ in range(n)]
-    kept: list[list[tuple]] = []
+    running: list[list[tuple[int, int, float]]] = [[] for _ in range(n)]  # (step, env, reward)
+    kept: list[list[tuple[int, int, float]]] = []
+    seen_steps: list[Tree] = []  # the policy's input of every step, leaves [N, ...]
+    actions_steps: list[Tensor] = []
     truncated_flags, finals = [], []
     stats = EpisodeStats()
     steps = 0
-    seen = obs_norm(obs) if obs_norm is not None else obs
+    seen = prepare(obs, False)
     while len(kept) < episodes:
-        obs_t = torch.as_tensor(seen, dtype=torch.float32)
-        actions, _, _, _ = act(obs_t.to(device))
+        t = len(seen_steps)
+        seen_steps.append(tree.to_tensor(seen))
+        actions, _, _, _ = act(tree.to_device(seen_steps[-1], device))
         actions = actions.cpu()
+        actions_steps.append(actions)
         obs, rewards, terminated, truncated, final_obs, finished = envs.step(to_env(actions))
         steps += n
         if reward_scale is not None:
             rewards = reward_scale(rewards, terminated | truncated)
         for i in range(n):
-            running[i].append((obs_t[i], actions[i], float(rewards[i])))
+            running[i].append((t, i, float(rewards[i])))
             if terminated[i] or truncated[i]:
                 if fresh[i] and len(kept) < episodes:
                     kept.append(running[i])
                     truncated_flags.append(bool(truncated[i]))
-                    last = final_obs[i : i + 1]
-                    finals.append(obs_norm(last)[0] if obs_norm is not None else last[0])
+                    finals.append(tree.index(final_obs, slice(i, i + 1)))
                 running[i], fresh[i] = [], True
         stats.returns += finished.returns
         stats.lengths += finished.lengths
-        seen = obs_norm(obs, update=True) if obs_norm is not None else obs
-    flat = [step for episode in kept for step in episode]
+        seen = prepare(obs, True)
+    flat = [s for episode in kept for s in episode]
+    at_step = torch.tensor([s[0] for s in flat])
+    at_env = torch.tensor([s[1] for s in flat])
     lengths = [len(e) for e in kept]
     ends = torch.zeros(len(flat), dtype=torch.bool)
     ends[torch.tensor(lengths).cumsum(0) - 1] = True
+    last = tree.tree_map(lambda *xs: np.concatenate(xs), *finals) if finals else None
     out = Episodes(
-        obs=torch.stack([s[0] for s in flat]),
-        actions=torch.stack([s[1] for s in flat]),
+        obs=tree.tree_map(lambda x: x[at_step, at_env], tree.stack(seen_steps)),
+        actions=torch.stack(actions_steps)[at_step, at_env],
         rewards=torch.tensor([s[2] for s in flat], dtype=torch.float32),
         ends=ends,
         lengths=lengths,
         truncated=truncated_flags,
-        final_obs=torch.as_tensor(np.stack(finals), dtype=torch.float32),
+        final_obs=tree.to_tensor(prepare(last, False)),
     )
     return obs, out, stats, steps

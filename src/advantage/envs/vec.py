@@ -26,8 +26,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from advantage.core import tree
 from advantage.core.memory import require_memory, resident_memory
-from advantage.errors import CheckpointError, TrainingError, one_line
+from advantage.envs.spaces import ObsLayout
+from advantage.errors import CheckpointError, TrainingError, UsageError, one_line
 
 MIN_ENV_BYTES = 64 << 10  # the least one env is taken to cost when its own cost cannot be seen
 
@@ -63,6 +65,11 @@ class VecEnv:
         self.seed = seed
         self.single_observation_space = self.envs[0].observation_space
         self.single_action_space = self.envs[0].action_space
+        try:
+            self.layout = ObsLayout(self.single_observation_space)
+        except UsageError:
+            self.close()
+            raise
         self.episode_index = [0] * num_envs
         self.episode_return = np.zeros(num_envs, dtype=np.float64)
         self.episode_length = np.zeros(num_envs, dtype=np.int64)
@@ -72,14 +79,24 @@ class VecEnv:
         self._first_step = 0
         self._step = 0
         self._episode_start = [0] * num_envs
-        self._obs: np.ndarray | None = None
+        self._obs: tree.Tree | None = None  # [N, ...] per leaf
         self.exact = True  # False after a restore whose replay did not reproduce the obs
 
-    def reset(self) -> np.ndarray:
-        """Start a fresh episode in every env; returns observations ``[N, *obs_shape]``."""
-        first = [self._reset_one(i) for i in range(self.num_envs)]
-        self._obs = np.stack(first)
-        return self._obs.copy()
+    def reset(self) -> tree.Tree:
+        """Start a fresh episode in every env; returns the observations, leaves ``[N, ...]``."""
+        self._obs = self.layout.empty(self.num_envs)
+        for i in range(self.num_envs):
+            self._write(self._obs, i, self._reset_one(i))
+        return tree.copy(self._obs)
+
+    def _write(self, target: tree.Tree, i: int, raw: Any) -> None:
+        try:
+            self.layout.write(target, i, raw)
+        except (ValueError, TypeError, KeyError, IndexError, UsageError) as exc:
+            raise TrainingError(
+                f"env {i} returned an observation that does not fit its observation_space "
+                f"({self.layout}): {one_line(exc, 200)}; make the env's observations match its space"
+            ) from None
 
     def _reset_one(self, i: int) -> np.ndarray:
         try:
@@ -93,11 +110,11 @@ class VecEnv:
 
     def step(
         self, actions: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, EpisodeStats]:
+    ) -> tuple[tree.Tree, np.ndarray, np.ndarray, np.ndarray, tree.Tree | None, EpisodeStats]:
         """Step every env; reset the ones that ended.
 
         Returns ``(obs, rewards, terminated, truncated, final_obs, finished)``: ``final_obs``
-        is None when no episode ended, else an array whose rows are valid where
+        is None when no episode ended, else a tree whose rows are valid where
         ``terminated | truncated``; ``finished`` holds those episodes' returns and lengths.
         """
         if self._obs is None:
@@ -122,15 +139,15 @@ class VecEnv:
             if term or trunc:
                 terminated[i], truncated[i] = term, trunc and not term
                 if final_obs is None:
-                    final_obs = np.zeros_like(obs)
-                final_obs[i] = o
+                    final_obs = tree.tree_map(np.zeros_like, obs)
+                self._write(final_obs, i, o)
                 finished.returns.append(float(self.episode_return[i]))
                 finished.lengths.append(int(self.episode_length[i]))
                 self.episode_index[i] += 1
                 o = self._reset_one(i)
-            obs[i] = o
+            self._write(obs, i, o)
         self._forget_finished_actions()
-        return obs.copy(), rewards, terminated, truncated, final_obs, finished
+        return tree.copy(obs), rewards, terminated, truncated, final_obs, finished
 
     def _forget_finished_actions(self) -> None:
         oldest = min(self._episode_start)
@@ -151,7 +168,7 @@ class VecEnv:
             )
         return {"seed": self.seed, "envs": running, "obs_checksum": self._checksum()}
 
-    def restore(self, state: dict[str, Any]) -> np.ndarray:
+    def restore(self, state: dict[str, Any]) -> tree.Tree:
         """Rebuild the saved episodes by reset-with-seed and replay; returns the observations.
 
         Raises CheckpointError if the replay ends an episode early (the env is not
@@ -167,7 +184,7 @@ class VecEnv:
         self._actions, self._first_step, self._step = [], 0, 0
         dtype = self.single_action_space.dtype
         histories = [self._saved_actions(i, saved["actions"]) for i, saved in enumerate(state["envs"])]
-        obs = []
+        self._obs = self.layout.empty(self.num_envs)
         for i, saved in enumerate(state["envs"]):
             self.episode_index[i] = int(saved["episode"])
             o = self._reset_one(i)
@@ -182,7 +199,7 @@ class VecEnv:
                         "deterministic under its seed (or the checkpoint was edited), so this run "
                         "cannot be resumed exactly"
                     )
-            obs.append(o)
+            self._write(self._obs, i, o)
         # Rebuild the shared action log, aligned so that every env's history ends now.
         longest = max(len(s["actions"]) for s in state["envs"])
         self._step = longest
@@ -193,9 +210,8 @@ class VecEnv:
         for i, history in enumerate(histories):
             for k, a in enumerate(history):
                 self._actions[self._episode_start[i] + k][i] = a
-        self._obs = np.stack(obs)
         self.exact = self._checksum() == state.get("obs_checksum")
-        return self._obs.copy()
+        return tree.copy(self._obs)
 
     def _saved_actions(self, i: int, actions: list) -> np.ndarray:
         """A checkpoint's actions for env ``i`` as an array ``[steps, *action_shape]``; CheckpointError
@@ -216,7 +232,10 @@ class VecEnv:
         return history
 
     def _checksum(self) -> str:
-        return hashlib.sha256(np.ascontiguousarray(self._obs).tobytes()).hexdigest()[:16]
+        digest = hashlib.sha256()
+        for leaf in tree.leaves(self._obs):
+            digest.update(np.ascontiguousarray(leaf).tobytes())
+        return digest.hexdigest()[:16]
 
     def close(self) -> None:
         for env in self.envs:

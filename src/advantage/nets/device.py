@@ -71,10 +71,13 @@ def keep_freed_memory() -> None:
     mallopt(M_TOP_PAD, TOP_PAD)
 
 
-def resolve_device(name: str, num_params: int) -> torch.device:
-    """``auto`` → CUDA only for networks large enough to gain from it; else the named device."""
+def resolve_device(name: str, network: torch.nn.Module) -> torch.device:
+    """``auto`` → CUDA only for networks that gain from it (convolutions, recurrences, or more
+    than ``LARGE_NETWORK`` parameters), the CPU for small MLPs; else the named device."""
     if name == "auto":
-        use_cuda = torch.cuda.is_available() and num_params >= LARGE_NETWORK
+        heavy = any(isinstance(m, torch.nn.Conv2d | torch.nn.RNNBase) for m in network.modules())
+        large = sum(p.numel() for p in network.parameters()) >= LARGE_NETWORK
+        use_cuda = torch.cuda.is_available() and (heavy or large)
         return torch.device("cuda" if use_cuda else "cpu")
     index = name.partition(":")[2]
     if name not in ("cpu", "cuda") and not (name.startswith("cuda:") and index.isdigit()):

@@ -32,6 +32,9 @@ from advantage.run.config import (
 )
 
 CHECKPOINT_NAMES = ("latest", "best")
+ENCODER_FLAG_HELP = (
+    "the run's encoder if it is package.module:Class (a checkpoint imports no module you did not name)"
+)
 SOLVERS = {
     "value-iteration": "value_iteration",
     "q-value-iteration": "q_value_iteration",
@@ -70,6 +73,7 @@ def _parser() -> _Parser:
     train.add_argument(
         "--resume", type=Path, metavar="RUN_DIR", help="continue a stopped run from its checkpoint"
     )
+    train.add_argument("--encoder", metavar="NAME", help=ENCODER_FLAG_HELP)
 
     ev = sub.add_parser("eval", help="evaluate a trained run")
     ev.add_argument("run_dir", type=Path, help="a run folder or a checkpoint file")
@@ -85,6 +89,7 @@ def _parser() -> _Parser:
         metavar="NAME",
         help="the run's env if it is package.module:Name (a checkpoint imports no module you did not name)",
     )
+    ev.add_argument("--encoder", metavar="NAME", help=ENCODER_FLAG_HELP)
 
     solve = sub.add_parser("solve", help="solve a known MDP exactly (dynamic programming)")
     solve.add_argument("method", choices=sorted(SOLVERS), help="the DP method")
@@ -232,7 +237,7 @@ def _resume(args: argparse.Namespace) -> int:
     """Continue the run in ``args.resume`` from its latest checkpoint; a run stopped before its
     first checkpoint starts over from its config.json (the same seed gives the same run)."""
     from advantage.run.run import lock_folder
-    from advantage.run.schema import read_checkpoint, read_run_config, restore_checked
+    from advantage.run.schema import Named, read_checkpoint, read_run_config, restore_checked
 
     folder: Path = args.resume
     ckpt = folder / "checkpoints" / "latest.safetensors"
@@ -243,12 +248,17 @@ def _resume(args: argparse.Namespace) -> int:
         )
     if args.set or args.config:
         raise UsageError("a resumed run keeps its config; drop --set/--config, or start a new run")
-    how = f"`advantage train ALGO NAME --resume {folder}`"
+    named = Named(
+        args.env,
+        args.encoder,
+        f"`advantage train ALGO NAME --resume {folder}`",
+        f"`advantage train --resume {folder} --encoder NAME`",
+    )
     with lock_folder(folder):
         if ckpt.is_file():
-            module, saved, tensors, meta = read_checkpoint(ckpt, args.env, how)
+            module, saved, tensors, meta = read_checkpoint(ckpt, named)
         else:
-            algo, module, saved = read_run_config(folder, args.env, how)
+            algo, module, saved = read_run_config(folder, named)
             tensors, meta = None, {"algo": algo, "step": 0, "run": None}
         algo = meta["algo"]
         if args.algo not in (None, algo):
@@ -315,10 +325,11 @@ def _train_and_report(
     summary = {"steps": learner.step, "train_seconds": round(seconds, 3)}
     if cfg.eval_episodes > 0:
         returns = evaluate(
-            lambda o: learner.agent.predict(o, deterministic=True),
+            lambda o, **starts: learner.agent.actions(o, deterministic=True, **starts),
             env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps),
             cfg.eval_episodes,
             cfg.seed,
+            getattr(learner.agent, "recurrent", False),
         )
         summary |= {"mean": float(returns.mean()), "std": float(returns.std()), "returns": returns.tolist()}
         atomic_write_bytes(run.folder / "eval.json", (json.dumps(summary, indent=2) + "\n").encode())
@@ -369,7 +380,9 @@ def train_help(algo: str | None) -> str:
         "                       [--run-dir DIR] [--checkpoint-every STEPS] [--device auto|cpu|cuda]",
         "                       [--quiet] [--save-replay]",
         "       advantage train [ALGO ENV] --resume RUN_DIR [--total-steps N] [--save-replay]",
-        "       (name ENV with --resume when it is package.module:Name: a checkpoint imports nothing itself)",
+        "                       [--encoder NAME]",
+        "       (name ENV, and the encoder, with --resume when they are package.module:Name: a checkpoint",
+        "       imports nothing itself)",
         "",
         "ENV is a registered Gymnasium id (CartPole-v1) or package.module:ClassName of a gymnasium.Env.",
         "Hyperparameters come from the defaults, then the algorithm's tuned preset for ENV, then",
@@ -403,7 +416,7 @@ def _show(value: Any) -> str:
 def cmd_eval(args: argparse.Namespace) -> int:
     from advantage.envs.make import env_factory
     from advantage.run.evaluate import evaluate, record_video
-    from advantage.run.schema import read_checkpoint, with_checks
+    from advantage.run.schema import Named, read_checkpoint, with_checks
 
     if args.episodes <= 0:
         raise UsageError("--episodes must be positive")
@@ -413,21 +426,28 @@ def cmd_eval(args: argparse.Namespace) -> int:
         # MuJoCo reads this when it is first imported: render off-screen through EGL.
         os.environ.setdefault("MUJOCO_GL", "egl")
     path = _checkpoint_path(args.run_dir, args.checkpoint)
-    module, cfg, tensors, meta = read_checkpoint(
-        path, args.env, f"`advantage eval {args.run_dir} --env NAME`"
+    named = Named(
+        args.env,
+        args.encoder,
+        f"`advantage eval {args.run_dir} --env NAME`",
+        f"`advantage eval {args.run_dir} --encoder NAME`",
     )
+    module, cfg, tensors, meta = read_checkpoint(path, named)
     agent = with_checks(lambda: module.load_agent(cfg, tensors))
     import torch
 
     generator = torch.Generator(device=agent.device).manual_seed(args.seed)
     deterministic = not args.stochastic
 
-    def policy(obs: np.ndarray) -> np.ndarray:
+    def policy(obs: Any, **starts: Any) -> np.ndarray:
+        return agent.actions(obs, deterministic=deterministic, generator=generator, **starts)
+
+    def play(obs: Any) -> np.ndarray:  # one raw observation, for the video
         return agent.predict(obs, deterministic=deterministic, generator=generator)
 
-    returns = evaluate(
-        policy, env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), args.episodes, args.seed
-    )
+    memory = getattr(agent, "recurrent", False)
+    make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
+    returns = evaluate(policy, make, args.episodes, args.seed, memory)
     kind = "deterministic" if deterministic else "stochastic"
     print(
         f"{meta['algo']} on {cfg.env} at step {meta['step']:,} ({path.name}): "
@@ -436,7 +456,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.video is not None:
         make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, render_mode="rgb_array")
         try:
-            total = record_video(policy, make, args.video, args.seed)
+            total = record_video(play, make, args.video, args.seed)
         except Exception as exc:  # renderers fail in many library-specific ways
             raise UsageError(
                 f"could not render {cfg.env} ({type(exc).__name__}: {exc}); on a machine without a "

@@ -79,9 +79,11 @@ class RunConfig:
 
     def check_network(self) -> None:
         """``hidden_sizes`` (and ``activation``, where a config has one) of the MLPs it builds."""
-        if not self.hidden_sizes or min(self.hidden_sizes) < 1:
+        if self.hidden_sizes and min(self.hidden_sizes) < 1:
             widths = list(self.hidden_sizes)
-            raise UsageError(f"hidden_sizes must be one or more positive widths, e.g. [64, 64], got {widths}")
+            raise UsageError(
+                f"hidden_sizes must be positive widths, e.g. [64, 64] ([] for linear heads), got {widths}"
+            )
         activation = getattr(self, "activation", "relu")
         if activation not in ("tanh", "relu"):
             raise UsageError(f"activation must be tanh or relu, got '{activation}'")

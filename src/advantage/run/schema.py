@@ -28,6 +28,7 @@ import json
 import math
 import random
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -197,17 +198,31 @@ def training_meta(**family: Spec) -> Spec:
 
 
 # ------------------------------------------------------------------------ the load paths
+@dataclass(frozen=True)
+class Named:
+    """The modules the user named when loading: the only ones a checkpoint may have advantage import.
+
+    ``env`` and ``encoder`` are what the user gave (None: nothing); ``env_how`` and ``encoder_how``
+    show how to name them, with NAME where the name goes, e.g. ``advantage eval RUN --env NAME``.
+    """
+
+    env: str | None = None
+    encoder: str | None = None
+    env_how: str = "--env NAME"
+    encoder_how: str = "--encoder NAME"
+
+
 def read_checkpoint(
-    path: Path, env: str | None = None, how: str = "--env NAME"
+    path: Path, named: Named = Named()
 ) -> tuple[Any, Any, dict[str, torch.Tensor], dict[str, Any]]:
     """(algorithm module, config, tensors, meta) of a checkpoint that passed every check
-    that needs nothing built; ``env`` is the environment the user named (see module docstring)."""
+    that needs nothing built; ``named``: what the user named (see module docstring)."""
     from advantage.run.checkpoint import load_checkpoint
 
     tensors, meta = load_checkpoint(path)
     module = _algorithm(meta.get("algo"), f"checkpoint {path}")
     module.META(meta, "")
-    cfg = _trusted_config(module, meta["algo"], meta["config"], env, how, f"checkpoint {path}")
+    cfg = _trusted_config(module, meta["algo"], meta["config"], named, f"checkpoint {path}")
     if len(meta["env_state"]["envs"]) != cfg.num_envs:
         _fail("env_state.envs", f"must hold one state per env (num_envs = {cfg.num_envs})")
     replay = meta.get("replay")
@@ -220,7 +235,7 @@ def read_checkpoint(
     return module, cfg, tensors, meta
 
 
-def read_run_config(folder: Path, env: str | None = None, how: str = "--env NAME") -> tuple[str, Any, Any]:
+def read_run_config(folder: Path, named: Named = Named()) -> tuple[str, Any, Any]:
     """(algorithm, module, config) of a run folder's ``config.json``, read as untrusted as a
     checkpoint's metadata (a run stopped before its first checkpoint has only this)."""
     where = f"{folder}/config.json"
@@ -230,7 +245,7 @@ def read_run_config(folder: Path, env: str | None = None, how: str = "--env NAME
         raise CheckpointError(f"{where} cannot be read ({one_line(exc)}); start a new run") from None
     record(algo=text, config=mapping(anything))(saved, "")
     module = _algorithm(saved["algo"], where)
-    return saved["algo"], module, _trusted_config(module, saved["algo"], saved["config"], env, how, where)
+    return saved["algo"], module, _trusted_config(module, saved["algo"], saved["config"], named, where)
 
 
 def _algorithm(algo: Any, where: str) -> Any:
@@ -239,16 +254,20 @@ def _algorithm(algo: Any, where: str) -> Any:
     return algos.get(algo)
 
 
-def _trusted_config(module: Any, algo: str, config: dict, env: str | None, how: str, where: str) -> Any:
-    """The saved config, checked like ``--set`` values; its env only if it imports nothing unnamed."""
+def _trusted_config(module: Any, algo: str, config: dict, named: Named, where: str) -> Any:
+    """The saved config, checked like ``--set`` values; its env and encoder only if they import
+    nothing the user did not name."""
     from advantage.envs.make import trusted_env
+    from advantage.nets.encoders import trusted_encoder
     from advantage.run.config import config_from_json
 
     try:
         cfg = config_from_json(module.Config, config)
     except UsageError as exc:
         raise CheckpointError(f"{where} has a config advantage cannot use ({exc}); {EDITED}") from None
-    trusted_env(cfg.env, env, how.replace("ALGO", algo))
+    trusted_env(cfg.env, named.env, named.env_how.replace("ALGO", algo))
+    if hasattr(cfg, "encoder"):
+        trusted_encoder(cfg.encoder, named.encoder, named.encoder_how.replace("ALGO", algo))
     return cfg
 
 

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from advantage.core.optim import FlatOptimizer
-from advantage.nets.actor_critic import ActorCritic
 from advantage.nets.distributions import Categorical, DiagGaussian
+from advantage.nets.policy import ActorCritic
 
 
 @pytest.mark.parametrize("activation", ["tanh", "relu"])
@@ -50,7 +50,7 @@ def test_backward_writes_into_the_flat_gradient_buffer():
 def test_towers_are_separate_and_init_gains():
     torch.manual_seed(0)
     net = ActorCritic(4, DiagGaussian(2), (64, 64))
-    w_in, w_hidden, w_out = net.weights
+    w_in, w_hidden, w_out = net.body.weights
     assert w_in.shape == (2, 4, 64) and w_hidden.shape == (2, 64, 64) and w_out.shape == (2, 64, 2)
     # orthogonal: W Wᵀ = gain² I on the smaller side
     hidden = w_hidden[0].T

@@ -1,0 +1,351 @@
+"""Encoders: a tree of observation tensors → one feature vector per sample.
+
+The contract every encoder keeps (built-in or the user's own ``nn.Module``)::
+
+    encoder = Cls(observation_space, cfg)        # the env's gymnasium space, the run's config
+    features = encoder(obs)                      # obs: tree of tensors [B, ...] as stored
+                                                 # features: float32 [B, F], F fixed
+
+``obs`` is what the rollout and the replay buffer hold (:mod:`advantage.envs.spaces`):
+images as ``uint8`` (a built-in CNN scales them to [0, 1] itself), Discrete as int64
+indices, Text as int64 tokens. :class:`ObsEncoder` gives every leaf of the layout its own
+encoder and concatenates their features in key order:
+
+=========  ==============================================  ===========================
+leaf       encoder (``encoder`` / ``discrete_embedding``)  features
+=========  ==============================================  ===========================
+vector     flattened as is                                 prod(shape)
+image      ``nature_cnn`` (Mnih et al. 2015), ``impala_cnn``  512 / 256
+           (Espeholt et al. 2018), or ``mlp``: pixels/255 flattened
+discrete   one-hot, or a learned embedding                 n / discrete_embedding
+multi      one-hot per entry                               sum(nvec)
+binary     as floats                                       n
+text       token embedding + GRU, its state after the      text_hidden
+           last token
+=========  ==============================================  ===========================
+
+``auto`` picks ``nature_cnn`` for images at least 36 pixels on a side and ``impala_cnn``
+for smaller ones (its 3×3 convolutions fit any size). The MLP towers of the policy (or
+Q-network) take the features from there. An encoder without parameters (vectors,
+one-hot, binary) is only a reshape, and the networks then run their hand-written MLP
+backward alone; one with parameters runs on autograd (:mod:`advantage.nets.policy`).
+Adding an encoder means adding a class here and its name to :data:`IMAGE_ENCODERS`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from advantage.envs.spaces import Leaf, ObsLayout
+from advantage.errors import UsageError, one_line
+
+ENCODER_HELP = (
+    "auto | mlp | nature_cnn | impala_cnn, or package.module:Class, your nn.Module "
+    "(built with the observation space and config, returning features [B, F])"
+)
+SHARE_HELP = "one encoder for actor and critic (Atari convention) rather than one each"
+EMBEDDING_HELP = "Discrete observations: 0 one-hot, else a learned embedding of this width"
+TEXT_HELP = "width of the token embedding and of the GRU that read Text observations"
+NATURE_MIN_SIDE = 36  # the smallest image side Nature CNN's three convolutions leave ≥ 1 pixel of
+MAX_WIDTH = 1 << 16
+
+
+def check_fields(cfg: Any) -> None:
+    """UsageError for an encoder setting no network could be built with."""
+    name = cfg.encoder
+    if name not in ("auto", *BUILT_IN) and not _is_class_path(name):
+        raise UsageError(f"encoder must be auto, {', '.join(BUILT_IN)} or package.module:Class, got '{name}'")
+    for field in ("discrete_embedding", "text_hidden"):
+        value = getattr(cfg, field)
+        if not 0 <= value <= MAX_WIDTH or (field == "text_hidden" and value == 0):
+            raise UsageError(
+                f"{field} must be a width from {int(field == 'text_hidden')} to {MAX_WIDTH}, got {value}"
+            )
+
+
+def _is_class_path(name: str) -> bool:
+    module, sep, cls = name.partition(":")
+    return bool(sep) and all(p.isidentifier() for p in module.split(".")) and cls.isidentifier()
+
+
+def _orthogonal(module: nn.Module, gain: float) -> None:
+    for m in module.modules():
+        if isinstance(m, nn.Conv2d | nn.Linear):
+            nn.init.orthogonal_(m.weight, gain)
+            nn.init.zeros_(m.bias)
+
+
+class _Image(nn.Module):
+    """Pixels → float in [0, 1], channels first."""
+
+    def __init__(self, leaf: Leaf):
+        super().__init__()
+        self.channels, self.height, self.width, self.channels_last = leaf.image_layout()
+        self.grey = len(leaf.shape) == 2
+
+    def pixels(self, x: Tensor) -> Tensor:
+        x = x.float().div_(255.0) if x.dtype == torch.uint8 else x.float()
+        if self.grey:
+            return x.unsqueeze(1)
+        return x.permute(0, 3, 1, 2) if self.channels_last else x
+
+
+class NatureCNN(_Image):
+    """Mnih et al. 2015: conv 32×8×8/4, 64×4×4/2, 64×3×3/1, each ReLU, then 512 ReLU units."""
+
+    def __init__(self, leaf: Leaf, ortho_init: bool):
+        super().__init__(leaf)
+        side = min(self.height, self.width)
+        if side < NATURE_MIN_SIDE:
+            raise UsageError(
+                f"nature_cnn needs images of at least {NATURE_MIN_SIDE}×{NATURE_MIN_SIDE} pixels, "
+                f"'{leaf.key or 'obs'}' is {self.height}×{self.width}; use --set encoder=impala_cnn"
+            )
+        self.convs = nn.Sequential(
+            nn.Conv2d(self.channels, 32, 8, stride=4), nn.ReLU(),
+            nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(),
+            nn.Flatten(),
+        )  # fmt: skip
+        with torch.no_grad():
+            n = self.convs(torch.zeros(1, self.channels, self.height, self.width)).shape[1]
+        self.fc = nn.Sequential(nn.Linear(n, 512), nn.ReLU())
+        self.out_dim = 512
+        if ortho_init:
+            _orthogonal(self, math.sqrt(2))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.fc(self.convs(self.pixels(x)))
+
+
+class _Residual(nn.Module):
+    def __init__(self, channels: int):
+        super().__init__()
+        self.conv0 = nn.Conv2d(channels, channels, 3, padding=1)
+        self.conv1 = nn.Conv2d(channels, channels, 3, padding=1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return x + self.conv1(torch.relu(self.conv0(torch.relu(x))))
+
+
+class ImpalaCNN(_Image):
+    """Espeholt et al. 2018 (IMPALA, Fig. 3): three stacks of conv 3×3, max-pool 3×3/2 and two
+    residual blocks, with 16, 32, 32 channels; then 256 ReLU units."""
+
+    def __init__(self, leaf: Leaf, ortho_init: bool, depths: Sequence[int] = (16, 32, 32)):
+        super().__init__(leaf)
+        layers: list[nn.Module] = []
+        channels = self.channels
+        for depth in depths:
+            layers += [
+                nn.Conv2d(channels, depth, 3, padding=1),
+                nn.MaxPool2d(3, stride=2, padding=1),
+                _Residual(depth),
+                _Residual(depth),
+            ]
+            channels = depth
+        self.convs = nn.Sequential(*layers, nn.ReLU(), nn.Flatten())
+        with torch.no_grad():
+            n = self.convs(torch.zeros(1, self.channels, self.height, self.width)).shape[1]
+        self.fc = nn.Sequential(nn.Linear(n, 256), nn.ReLU())
+        self.out_dim = 256
+        if ortho_init:
+            _orthogonal(self, math.sqrt(2))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.fc(self.convs(self.pixels(x)))
+
+
+class FlatPixels(_Image):
+    """``encoder: mlp`` on an image: pixels / 255, flattened, for the MLP towers."""
+
+    def __init__(self, leaf: Leaf, ortho_init: bool):
+        super().__init__(leaf)
+        self.out_dim = leaf.size
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.pixels(x).reshape(x.shape[0], -1)
+
+
+class Flat(nn.Module):
+    """Vectors and MultiBinary: flattened, as float32."""
+
+    def __init__(self, leaf: Leaf):
+        super().__init__()
+        self.out_dim = leaf.size
+
+    def forward(self, x: Tensor) -> Tensor:
+        return x.reshape(x.shape[0], -1).float()
+
+
+class OneHot(nn.Module):
+    """Discrete (and each entry of MultiDiscrete): one-hot vectors, concatenated."""
+
+    def __init__(self, leaf: Leaf):
+        super().__init__()
+        sizes = (
+            [int(leaf.space.n)] if leaf.kind == "discrete" else [int(n) for n in leaf.space.nvec.reshape(-1)]
+        )
+        self.register_buffer("offsets", torch.tensor([0, *sizes[:-1]]).cumsum(0), persistent=False)
+        self.out_dim = sum(sizes)
+
+    def forward(self, x: Tensor) -> Tensor:
+        index = x.reshape(x.shape[0], -1).long() + self.offsets
+        return torch.zeros(x.shape[0], self.out_dim, device=x.device).scatter_(1, index, 1.0)
+
+
+class Embedding(nn.Module):
+    """Discrete: a learned vector per state."""
+
+    def __init__(self, leaf: Leaf, width: int):
+        super().__init__()
+        self.table = nn.Embedding(int(leaf.space.n), width)
+        self.out_dim = width
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.table(x.long())
+
+
+class TextGRU(nn.Module):
+    """Text: tokens embedded and read by a GRU (Cho et al. 2014); the features are its state
+    after each text's last token (zeros for an empty one). Padding after the text cannot
+    change that state, so the padded batch runs as one sequence."""
+
+    def __init__(self, leaf: Leaf, width: int):
+        super().__init__()
+        self.embed = nn.Embedding(len(leaf.vocabulary) + 2, width, padding_idx=0)
+        self.gru = nn.GRU(width, width, batch_first=True)
+        self.out_dim = width
+
+    def forward(self, tokens: Tensor) -> Tensor:
+        lengths = (tokens != 0).sum(1)
+        out, _ = self.gru(self.embed(tokens))
+        last = out.gather(1, (lengths - 1).clamp_min(0).view(-1, 1, 1).expand(-1, 1, out.shape[2]))
+        return last.squeeze(1) * (lengths > 0).unsqueeze(1)
+
+
+BUILT_IN = ("mlp", "nature_cnn", "impala_cnn")
+IMAGE_ENCODERS = {"mlp": FlatPixels, "nature_cnn": NatureCNN, "impala_cnn": ImpalaCNN}
+
+
+def _leaf_encoder(leaf: Leaf, cfg: Any) -> nn.Module:
+    if leaf.kind == "image":
+        name = cfg.encoder
+        if name == "auto":
+            name = "nature_cnn" if min(leaf.image_layout()[1:3]) >= NATURE_MIN_SIDE else "impala_cnn"
+        return IMAGE_ENCODERS[name](leaf, cfg.ortho_init)
+    if cfg.encoder in ("nature_cnn", "impala_cnn"):
+        raise UsageError(
+            f"encoder {cfg.encoder} reads images, and observation '{leaf.key or 'obs'}' is {leaf.kind} "
+            f"{list(leaf.shape)}; use --set encoder=auto (or mlp)"
+        )
+    if leaf.kind == "discrete" and cfg.discrete_embedding > 0:
+        return Embedding(leaf, cfg.discrete_embedding)
+    if leaf.kind in ("discrete", "multi"):
+        return OneHot(leaf)
+    if leaf.kind == "text":
+        return TextGRU(leaf, cfg.text_hidden)
+    return Flat(leaf)
+
+
+class ObsEncoder(nn.Module):
+    """One encoder per leaf of the layout, features concatenated in key order."""
+
+    def __init__(self, layout: ObsLayout, cfg: Any):
+        super().__init__()
+        self.is_tree = layout.is_tree
+        self.keys = [leaf.key for leaf in layout.leaves]
+        self.parts = nn.ModuleList(_leaf_encoder(leaf, cfg) for leaf in layout.leaves)
+        self.out_dim = sum(p.out_dim for p in self.parts)
+
+    def forward(self, obs: Any) -> Tensor:
+        if not self.is_tree:
+            return self.parts[0](obs)
+        return torch.cat([part(obs[key]) for key, part in zip(self.keys, self.parts, strict=True)], 1)
+
+
+def class_path(cls: type) -> str:
+    """``package.module:Class`` of a class, the form ``encoder`` takes and checkpoints keep."""
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def trusted_encoder(saved: str, named: str | None, how: str) -> None:
+    """Refuse an encoder read from a checkpoint that would import a module the user did not name
+    (``named``: what they gave; ``how``: how to name it, NAME where the name goes)."""
+    if not _is_class_path(saved) or named == saved:
+        return
+    if named is not None:
+        raise UsageError(f"the checkpoint's encoder is '{saved}', not '{named}'; name its own encoder")
+    raise UsageError(
+        f"the checkpoint's encoder '{saved}' would import module '{saved.partition(':')[0]}', and a "
+        f"checkpoint never makes advantage import code on its own; if you trust that module, name it: "
+        f"{how.replace('NAME', saved)}"
+    )
+
+
+def user_encoder_class(path: str) -> type[nn.Module]:
+    """Import ``package.module:Class`` (only ever a name the user gave) and check it is a module class."""
+    module_name, _, cls_name = path.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # ImportError, or whatever the module's own code raises
+        raise UsageError(
+            f"cannot import encoder module '{module_name}': {type(exc).__name__}: {exc}"
+        ) from None
+    cls = getattr(module, cls_name, None)
+    if not (isinstance(cls, type) and issubclass(cls, nn.Module)):
+        raise UsageError(f"encoder {path} must name a torch.nn.Module class, got {type(cls).__name__}")
+    return cls
+
+
+def build_encoder(layout: ObsLayout, cfg: Any, user: type[nn.Module] | None = None) -> nn.Module:
+    """The encoder ``cfg.encoder`` names for ``layout`` (``user``: the class already resolved),
+    with ``out_dim`` set; a user module is probed once on a zero observation."""
+    if user is None and cfg.encoder not in ("auto", *BUILT_IN):
+        user = user_encoder_class(cfg.encoder)
+    if user is None:
+        return ObsEncoder(layout, cfg)
+    name = f"{user.__module__}:{user.__qualname__}"
+    try:
+        encoder = user(layout.space, cfg)
+    except Exception as exc:
+        raise UsageError(
+            f"encoder {name}(observation_space, cfg) failed: {type(exc).__name__}: {exc}"
+        ) from None
+    if not isinstance(encoder, nn.Module):
+        raise UsageError(f"encoder {name} must be a torch.nn.Module, got {type(encoder).__name__}")
+    probe = {leaf.key: torch.zeros((2, *leaf.shape), dtype=_torch_dtype(leaf)) for leaf in layout.leaves}
+    try:
+        with torch.no_grad():
+            out = encoder(probe if layout.is_tree else probe[""])
+    except Exception as exc:
+        raise UsageError(
+            f"encoder {name} failed on a batch of observations: {type(exc).__name__}: {exc}"
+        ) from None
+    if not isinstance(out, Tensor) or out.dim() != 2 or out.shape[0] != 2 or not out.is_floating_point():
+        shape = list(out.shape) if isinstance(out, Tensor) else type(out).__name__
+        raise UsageError(
+            f"encoder {name} must return float features of shape [batch, F]; for a batch of 2 it "
+            f"returned {shape}"
+        )
+    encoder.out_dim = int(out.shape[1])
+    return encoder
+
+
+def _failure(exc: Exception) -> str:
+    return f"{type(exc).__name__}: {one_line(exc, 200)}"
+
+
+def _torch_dtype(leaf: Leaf) -> torch.dtype:
+    return torch.from_numpy(np.zeros((), dtype=leaf.storage_dtype)).dtype
+
+
+def has_parameters(module: nn.Module | None) -> bool:
+    return module is not None and any(True for _ in module.parameters())

@@ -1,0 +1,262 @@
+"""The network contract, and the two networks built on it: the actor-critic and the Q-network.
+
+Every network is ``front`` → ``body``:
+
+- ``front`` (:class:`Front`) turns an observation tree into features: the encoder(s) of
+  :mod:`advantage.nets.encoders`, one shared by all towers or one per tower. For a single
+  ``Box`` vector it is the identity, and the network is the MLP alone.
+- ``body`` is a stacked :class:`~advantage.nets.mlp.MLP`: the actor and critic towers, or
+  the Q-network's one tower, with its hand-written backward.
+
+What every network does (``obs`` is a tree of tensors ``[B, ...]``, see
+:mod:`advantage.core.tree`):
+
+=======================================  ================================================
+call                                     contract
+=======================================  ================================================
+``forward(obs)``                         the network's outputs, differentiable by autograd
+                                         (what NPG/TRPO and the tests differentiate)
+``forward_keep(obs)`` → (outputs, cache)  the same numbers, computed for :meth:`backward`;
+                                         call it under ``torch.no_grad()``
+``backward(cache, d_outputs)``           **sets** ``.grad`` of every parameter to ∂L/∂θ from
+                                         ∂L/∂outputs: it never adds to what was there, so no
+                                         ``zero_grad`` is needed and none can be forgotten
+``act`` / ``value`` / ``q_values``       inference (call under ``torch.inference_mode()``)
+=======================================  ================================================
+
+The fast path is the MLP's own backward. When the front has parameters (a CNN, an
+embedding, a GRU, a user's module), ``forward_keep`` runs the front under autograd and
+the body on its detached features; ``backward`` runs the body's hand-written backward,
+which hands ∂L/∂features back, and autograd takes it through the front from there
+(``torch.autograd.grad``, whose result is copied into the gradient buffer: set, not
+added). ``tests/nets/test_policy.py`` checks the result against autograd on the whole
+network.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from advantage.core import tree
+from advantage.envs.spaces import ObsLayout
+from advantage.nets.distributions import Distribution
+from advantage.nets.encoders import build_encoder, has_parameters
+from advantage.nets.memory import Memory, Recurrence
+from advantage.nets.mlp import MLP
+
+
+class Front(nn.Module):
+    """Observations → the body's input: ``[B, F]`` from a shared encoder, ``[K, B, F]`` from one
+    encoder per tower, or the observation itself (``encoders`` empty: a single flat vector); then
+    the recurrent ``memory``, if any (:mod:`advantage.nets.memory`), on those features."""
+
+    def __init__(self, encoders: list[nn.Module], out_dim: int, memory: Memory | None = None):
+        super().__init__()
+        self.encoders = nn.ModuleList(encoders)
+        self.memory = memory
+        self.out_dim = memory.out_dim if memory is not None else out_dim
+        self.trains = has_parameters(self)  # whether backward must go through autograd
+
+    def encode(self, obs: Any) -> Tensor:
+        if not self.encoders:
+            return obs
+        if len(self.encoders) == 1:
+            return self.encoders[0](obs)
+        return torch.stack([encoder(obs) for encoder in self.encoders])
+
+    def forward(self, obs: Any, recurrence: Recurrence | None = None) -> Tensor:
+        """Features ``[B, F]`` (or ``[K, B, F]``); with memory, ``obs`` leaves are ``[L, M, ...]``
+        sequences that start from ``recurrence`` and the features rows are time-major, B = L·M."""
+        if self.memory is None:
+            return self.encode(obs)
+        length, m = recurrence.starts.shape
+        features = self.encode(tree.tree_map(lambda x: x.reshape(length * m, *x.shape[2:]), obs))
+        out = self.memory.sequence(features.reshape(*features.shape[:-2], length, m, -1), recurrence)
+        return out.reshape(*out.shape[:-3], length * m, out.shape[-1])
+
+    def one(self, k: int, obs: Any, recurrence: Recurrence | None = None) -> Tensor:
+        """Tower ``k``'s features alone ``[B, F]``."""
+        if self.memory is not None:
+            features = self(obs, recurrence)
+            return features[k] if features.dim() == 3 else features
+        if not self.encoders:
+            return obs
+        return self.encoders[k if len(self.encoders) > 1 else 0](obs)
+
+    def keep(self, obs: Any, recurrence: Recurrence | None = None) -> tuple[Tensor, Tensor | None]:
+        """(features to feed the body, the autograd graph's output if the front trains)."""
+        if not self.encoders and self.memory is None:
+            return obs, None
+        if not self.trains:
+            return self(obs, recurrence), None
+        with torch.enable_grad():
+            features = self(obs, recurrence)
+        return features.detach(), features
+
+    def backward(self, features: Tensor, d_features: Tensor) -> None:
+        """Set the front's gradients from ∂L/∂features (``[K, B, F]`` from the towers: features
+        shared by the towers reached every one, so their gradients add up)."""
+        if features.dim() == 2 and d_features.dim() == 3:
+            d_features = d_features.sum(0)
+        params = [p for p in self.parameters() if p.requires_grad]
+        # ∂(Σ features ⊙ d)/∂θ is the vector-Jacobian product asked for; taken from a scalar, as
+        # autograd's explicit-grad_outputs path costs a ~1 s import on its first call
+        grads = torch.autograd.grad((features * d_features).sum(), params, allow_unused=True)
+        for p, g in zip(params, grads, strict=True):
+            if g is None:
+                p.grad.zero_()
+            else:
+                p.grad.copy_(g)
+
+
+def build_front(layout: ObsLayout, cfg: Any, towers: int, user: type[nn.Module] | None = None) -> Front:
+    """The front for ``layout``: no encoder for one flat vector (unless ``cfg.encoder`` names a
+    module or ``user`` is given), else one encoder, or one per tower when ``cfg.share_encoder`` is
+    off and there is something to learn; then ``cfg.memory`` (one per encoder), if not "none"."""
+    kind = getattr(cfg, "memory", "none")
+    leaf = layout.single
+    plain = leaf is not None and leaf.kind == "vector" and len(leaf.shape) == 1
+    if plain and user is None and cfg.encoder in ("auto", "mlp"):
+        encoders, width = [], leaf.size
+    else:
+        first = build_encoder(layout, cfg, user)
+        encoders, width = [first], first.out_dim
+        separate = not getattr(cfg, "share_encoder", True) and (has_parameters(first) or kind != "none")
+        if towers > 1 and separate:
+            encoders += [build_encoder(layout, cfg, user) for _ in range(towers - 1)]
+    towers_memory = len(encoders) if len(encoders) > 1 else 1
+    if not encoders and towers > 1 and not getattr(cfg, "share_encoder", True):
+        towers_memory = towers  # a flat vector and a memory for each of actor and critic
+    memory = None if kind == "none" else Memory(kind, width, cfg.memory_size, towers_memory)
+    return Front(encoders, width, memory)
+
+
+class ActorCritic(nn.Module):
+    """The policy π_θ(a|s) and value V_φ(s): a front and two MLP towers in one batched op.
+
+    =====================  =================  =========================================
+    name                   shape              meaning
+    =====================  =================  =========================================
+    obs                    tree [B, ...]      the front turns it into features [B, F]
+    body.weights[l]        [2, in_l, out_l]   tower 0 = actor, tower 1 = critic
+    forward(obs) → out     [B, K]             actor head: logits or Gaussian mean
+                  value    [B]                critic head (column 0 of tower 1's output)
+    =====================  =================  =========================================
+
+    The towers are separate MLPs of the same hidden sizes (no shared trunk past the front,
+    as in the PPO paper's MuJoCo setup and Stable-Baselines3's default); stacked, each of
+    their layers is one ``baddbmm``. The last layer is ``[2, h, K]``: the critic uses only
+    its first column; the others start at zero, get zero gradient and stay zero.
+    """
+
+    def __init__(
+        self,
+        front: Front | int,
+        dist: Distribution,
+        hidden_sizes: tuple[int, ...] = (64, 64),
+        activation: str = "tanh",
+        ortho_init: bool = True,
+    ):
+        """``front``: the encoders, or the width of a plain observation vector."""
+        super().__init__()
+        front = Front([], front) if isinstance(front, int) else front
+        self.front = front
+        self.plain = not front.encoders and front.memory is None  # the observation is the MLP's input
+        self.dist = dist
+        self.body = MLP([front.out_dim, *hidden_sizes, dist.out_dim], towers=2, activation=activation)
+        if ortho_init:
+            # Gains √2 (hidden), 0.01 (policy head), 1 (value head): the small policy gain
+            # starts the policy near uniform / zero-mean (Andrychowicz et al. 2020, "What
+            # matters in on-policy RL", decision C57).
+            self.body.init_orthogonal(math.sqrt(2), (0.01, 1.0))
+        with torch.no_grad():
+            self.body.weights[-1][1, :, 1:].zero_()
+            self.body.biases[-1][1, :, 1:].zero_()
+
+    @property
+    def recurrent(self) -> bool:
+        return self.front.memory is not None
+
+    def initial_state(self, n: int) -> Tensor:
+        """The memory's zero state for ``n`` envs (recurrent networks only)."""
+        return self.front.memory.initial(n, self.body.weights[0].device)
+
+    def forward(self, obs: Any, recurrence: Recurrence | None = None) -> tuple[Tensor, Tensor]:
+        h = self.body(obs if self.plain else self.front(obs, recurrence))
+        return h[0], h[1, :, 0]
+
+    def policy_out(self, obs: Any, recurrence: Recurrence | None = None) -> Tensor:
+        """The actor alone, ``[B, K]``: what π depends on, at about half the cost of :meth:`forward`.
+
+        NPG/TRPO differentiate the surrogate and the KL (twice) through it; autograd
+        still reaches the full stacked weights, with zero gradient in the critic's slice.
+        """
+        return self.body.tower(0, obs if self.plain else self.front.one(0, obs, recurrence))
+
+    def forward_keep(self, obs: Any, recurrence: Recurrence | None = None) -> tuple[Tensor, Tensor, tuple]:
+        """:meth:`forward` for :meth:`backward` (call it without autograd): (out, value, cache)."""
+        x, graph = self.front.keep(obs, recurrence)
+        h, inputs = self.body.forward_keep(x)
+        return h[0], h[1, :, 0], (graph, inputs)
+
+    def backward(self, cache: tuple, d_out: Tensor, d_value: Tensor) -> None:
+        """Set ∂L/∂θ in every parameter's ``.grad`` from ∂L/∂out ``[B, K]`` and ∂L/∂value ``[B]``."""
+        graph, inputs = cache
+        d = torch.zeros(2, d_out.shape[0], d_out.shape[1], dtype=d_out.dtype, device=d_out.device)
+        d[0] = d_out
+        d[1, :, 0] = d_value
+        d_features = self.body.backward(inputs, d, need_input_grad=graph is not None)
+        if graph is not None:
+            self.front.backward(graph, d_features)
+
+    def value(self, obs: Any, recurrence: Recurrence | None = None) -> Tensor:
+        return self.forward(obs, recurrence)[1]
+
+    def act(
+        self,
+        obs: Any,
+        generator: torch.Generator | None,
+        deterministic: bool = False,
+        recurrence: Recurrence | None = None,
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Sample a ~ π(·|s). Returns (actions, log_probs [B], values [B], params [B, P]); a recurrent
+        network leaves its state after the step in ``recurrence.final``."""
+        out, value = self.forward(obs, recurrence)
+        params = self.dist.params(out)
+        if deterministic:
+            actions = self.dist.mode(params)
+            return actions, self.dist.log_prob(params, actions), value, params
+        actions, log_prob = self.dist.sample(params, generator)
+        return actions, log_prob, value, params
+
+
+class QNetwork(nn.Module):
+    """Q(s, ·; w) for Discrete actions: a front and one MLP tower, ``obs`` → ``[B, A]``."""
+
+    def __init__(self, front: Front | int, num_actions: int, hidden_sizes: tuple[int, ...], activation: str):
+        """``front``: the encoders, or the width of a plain observation vector."""
+        super().__init__()
+        front = Front([], front) if isinstance(front, int) else front
+        self.front = front
+        self.plain = not front.encoders and front.memory is None  # the observation is the MLP's input
+        self.body = MLP([front.out_dim, *hidden_sizes, num_actions], activation=activation)
+
+    def forward(self, obs: Any) -> Tensor:
+        return self.body.tower(0, obs if self.plain else self.front(obs))
+
+    def forward_keep(self, obs: Any) -> tuple[Tensor, tuple]:
+        """:meth:`forward` for :meth:`backward` (call it without autograd): (Q [B, A], cache)."""
+        x, graph = self.front.keep(obs)
+        q, inputs = self.body.forward_keep(x)
+        return q[0], (graph, inputs)
+
+    def backward(self, cache: tuple, d_q: Tensor) -> None:
+        """Set ∂L/∂w in every parameter's ``.grad`` from ∂L/∂Q ``[B, A]``."""
+        graph, inputs = cache
+        d_features = self.body.backward(inputs, d_q.unsqueeze(0), need_input_grad=graph is not None)
+        if graph is not None:
+            self.front.backward(graph, d_features)

@@ -1,0 +1,115 @@
+"""Learning from every kind of observation: pixels, a Dict with an instruction string, Discrete
+states; and the user's own encoder through the CLI and the Python API."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from toy_envs import GoalSideEnv, TinyEncoder
+
+from advantage import DQN, PPO
+from advantage.algos import a2c, dqn, ppo
+from advantage.run.cli import main
+from advantage.run.evaluate import evaluate
+
+OPTIMAL = 0.9  # GoalSideEnv: two steps to the right end
+
+
+def mean_return(agent, env_factory, episodes=20, seed=0) -> float:
+    return float(np.mean(evaluate(agent.actions, env_factory, episodes, seed)))
+
+
+PIXEL_PPO = dict(
+    num_envs=8, num_steps=32, batch_size=64, epochs=4, learning_rate=1e-3, ent_coef=0.01,
+    hidden_sizes=(), gae_lambda=0.9, eval_episodes=0,
+)  # fmt: skip
+
+
+def test_ppo_learns_from_pixels():
+    cfg = ppo.PPOConfig(env="toy_envs:GoalSideEnv", total_steps=12_000, seed=1, **PIXEL_PPO)
+    learner = ppo.train(cfg)
+    assert learner.rollout.obs.dtype == torch.uint8  # stored as the env gives them
+    assert type(learner.agent.net.front.encoders[0].parts[0]).__name__ == "NatureCNN"
+    assert mean_return(learner.agent, GoalSideEnv) >= OPTIMAL - 0.05
+
+
+def test_dqn_learns_from_channels_last_pixels():
+    cfg = dqn.DQNConfig(
+        env="toy_envs:GoalSideEnv", env_kwargs={"channels_last": True}, total_steps=3_000, seed=0,
+        buffer_size=5_000, learning_starts=300, batch_size=32, train_freq=2, target_update_interval=200,
+        exploration_fraction=0.4, learning_rate=5e-4, hidden_sizes=(64,), eval_episodes=0,
+    )  # fmt: skip
+    learner = dqn.train(cfg)
+    assert learner.replay.arrays["obs"].dtype == np.uint8
+    assert mean_return(learner.agent, lambda: GoalSideEnv(channels_last=True)) >= OPTIMAL - 0.05
+
+
+def test_ppo_learns_a_dict_of_image_vector_and_instruction():
+    # only the instruction ("go left" / "go right") says where the goal is
+    cfg = ppo.PPOConfig(
+        env="toy_envs:GoalSideEnv", env_kwargs={"obs": "dict"}, total_steps=12_000, seed=0, **PIXEL_PPO
+    )
+    learner = ppo.train(cfg)
+    stored = learner.rollout.obs
+    assert stored["image"].dtype == torch.uint8 and stored["mission"].dtype == torch.int64
+    assert mean_return(learner.agent, lambda: GoalSideEnv("dict")) >= OPTIMAL - 0.05
+
+
+@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def test_discrete_observations_frozen_lake(algo):
+    kwargs = {"map_name": "4x4", "is_slippery": False}
+    if algo == "ppo":
+        cfg = ppo.PPOConfig(
+            env="FrozenLake-v1", env_kwargs=kwargs, num_envs=8, num_steps=32, batch_size=64, epochs=4,
+            ent_coef=0.01, learning_rate=1e-3, total_steps=20_000, eval_episodes=0,
+        )  # fmt: skip
+        learner = ppo.train(cfg)
+    else:
+        cfg = dqn.DQNConfig(
+            env="FrozenLake-v1", env_kwargs=kwargs, total_steps=8_000, learning_starts=500,
+            train_freq=1, target_update_interval=200, exploration_fraction=0.5, learning_rate=1e-3,
+            buffer_size=8_000, eval_episodes=0,
+        )  # fmt: skip
+        learner = dqn.train(cfg)
+    import gymnasium as gym
+
+    assert mean_return(learner.agent, lambda: gym.make("FrozenLake-v1", **kwargs), 5) == 1.0
+
+
+def test_a2c_with_an_embedding_of_discrete_states_runs_an_update():
+    cfg = a2c.A2CConfig(
+        env="FrozenLake-v1", env_kwargs={"is_slippery": False}, discrete_embedding=4, total_steps=400,
+        eval_episodes=0,
+    )  # fmt: skip
+    learner = a2c.train(cfg)
+    table = learner.agent.net.front.encoders[0].parts[0].table.weight
+    assert table.shape == (16, 4) and learner.step >= 400
+
+
+def test_custom_encoder_from_python(tmp_path):
+    model = PPO("CartPole-v1", encoder=TinyEncoder, total_steps=2048, num_steps=256, eval_episodes=0)
+    model.learn(2048)
+    front = model.agent.net.front.encoders[0]
+    assert isinstance(front, TinyEncoder)
+    action = model.predict(np.zeros(4, np.float32))
+    model.save(tmp_path / "m.safetensors")
+    loaded = PPO.load(tmp_path / "m.safetensors", encoder=TinyEncoder)
+    assert loaded.predict(np.zeros(4, np.float32)) == action
+    for a, b in zip(loaded.agent.net.parameters(), model.agent.net.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_custom_encoder_from_the_cli_and_its_trust_rule(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    argv = ["train", "dqn", "CartPole-v1", "--set", "encoder=toy_envs:TinyEncoder", "--total-steps", "1500"]
+    assert main([*argv, "--set", "learning_starts=500", "--run-dir", str(run_dir), "--quiet"]) == 0
+    capsys.readouterr()
+    # evaluating names no module: refused, with the command that would allow it
+    assert main(["eval", str(run_dir), "--episodes", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "toy_envs:TinyEncoder" in err and "--encoder" in err and len(err.strip().splitlines()) == 1
+    assert main(["eval", str(run_dir), "--episodes", "2", "--encoder", "toy_envs:TinyEncoder"]) == 0
+    with pytest.raises(Exception, match="encoder"):
+        DQN.load(run_dir)
+    assert DQN.load(run_dir, encoder="toy_envs:TinyEncoder").predict(np.zeros(4, np.float32)) in (0, 1)

@@ -1,0 +1,219 @@
+"""Every observation space through its encoder: layout, shapes, dtypes, and the encoder path's
+gradient against autograd on the whole network."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from toy_envs import GoalSideEnv, TinyEncoder, WrongShapeEncoder
+
+from advantage.core.optim import FlatOptimizer
+from advantage.envs.spaces import ObsLayout
+from advantage.errors import CheckpointError, UsageError
+from advantage.nets.distributions import Categorical
+from advantage.nets.encoders import ImpalaCNN, NatureCNN, TextGRU, build_encoder
+from advantage.nets.policy import ActorCritic, QNetwork, build_front
+
+IMAGE_CHW = gym.spaces.Box(0, 255, (3, 40, 40), np.uint8)
+IMAGE_HWC_SMALL = gym.spaces.Box(0, 255, (12, 10, 3), np.uint8)
+TEXT = gym.spaces.Text(6, charset="abc ")
+SPACES = {
+    "vector": gym.spaces.Box(-1, 1, (2, 3), np.float64),
+    "image_chw": IMAGE_CHW,
+    "image_hwc_small": IMAGE_HWC_SMALL,
+    "grey": gym.spaces.Box(0, 255, (36, 36), np.uint8),
+    "discrete": gym.spaces.Discrete(5, start=-2),
+    "multi_binary": gym.spaces.MultiBinary(4),
+    "multi_discrete": gym.spaces.MultiDiscrete([3, 2]),
+    "text": TEXT,
+    "dict": gym.spaces.Dict(
+        {
+            "image": IMAGE_HWC_SMALL,
+            "pos": gym.spaces.Box(0, 1, (2,)),
+            "mission": TEXT,
+            "n": gym.spaces.Discrete(3),
+        }
+    ),
+    "nested": gym.spaces.Dict(
+        {
+            "a": gym.spaces.Tuple((gym.spaces.Discrete(2), gym.spaces.Box(0, 1, (1,)))),
+            "b": gym.spaces.MultiBinary(2),
+        }
+    ),
+}
+
+
+def config(**changes):
+    base = dict(encoder="auto", share_encoder=True, discrete_embedding=0, text_hidden=16, ortho_init=True)
+    return SimpleNamespace(**(base | changes))
+
+
+def batch_of(space: gym.Space, n: int, seed: int = 0):
+    """``n`` raw samples of ``space``, through the layout into a stored tree of tensors."""
+    space.seed(seed)
+    layout = ObsLayout(space)
+    stored = layout.empty(n)
+    for i in range(n):
+        layout.write(stored, i, space.sample())
+    stored = layout.stored(stored)
+    as_tensors = (
+        {k: torch.as_tensor(v) for k, v in stored.items()} if layout.is_tree else torch.as_tensor(stored)
+    )
+    return layout, as_tensors
+
+
+def test_layout_kinds_and_storage_dtypes():
+    kinds = {
+        name: [(leaf.key, leaf.kind, leaf.storage_dtype) for leaf in ObsLayout(s).leaves]
+        for name, s in SPACES.items()
+    }
+    assert kinds["vector"] == [("", "vector", np.float32)]
+    assert kinds["image_chw"] == [("", "image", np.uint8)]
+    assert kinds["discrete"] == [("", "discrete", np.int64)]
+    assert kinds["multi_binary"] == [("", "binary", np.int8)]
+    assert kinds["text"] == [("", "text", np.int64)]
+    assert [k for k, _, _ in kinds["dict"]] == ["image", "mission", "n", "pos"]  # gymnasium sorts keys
+    assert [k for k, _, _ in kinds["nested"]] == ["a/0", "a/1", "b"]
+    assert ObsLayout(IMAGE_CHW).leaves[0].image_layout() == (3, 40, 40, False)
+    assert ObsLayout(IMAGE_HWC_SMALL).leaves[0].image_layout() == (3, 12, 10, True)
+
+
+def test_discrete_start_is_removed_and_text_is_tokenized():
+    layout = ObsLayout(gym.spaces.Dict({"d": gym.spaces.Discrete(5, start=-2), "t": TEXT}))
+    stored = layout.empty(2)
+    layout.write(stored, 0, {"d": -2, "t": "ab c"})
+    layout.write(stored, 1, {"d": 2, "t": "zz"})  # z is no character of the space: unknown
+    assert stored["d"].tolist() == [0, 4]
+    # vocabulary sorted: " " → 2, "a" → 3, "b" → 4, "c" → 5; 0 pads, 1 is unknown
+    assert stored["t"].tolist() == [[3, 4, 2, 5, 0, 0], [1, 1, 0, 0, 0, 0]]
+
+
+def test_predict_input_single_or_batch():
+    layout = ObsLayout(SPACES["dict"])
+    sample = SPACES["dict"].sample()
+    one, single = layout.batch(sample)
+    assert single and one["mission"].shape == (1, 6) and one["image"].dtype == np.uint8
+    many, single = layout.batch(
+        {k: [v, v] if k == "mission" else np.stack([v, v]) for k, v in sample.items()}
+    )
+    assert not single and many["pos"].shape == (2, 2)
+    assert ObsLayout(gym.spaces.Discrete(4)).batch(3)[1] is True
+    assert ObsLayout(gym.spaces.Discrete(4)).batch(np.array([1, 2]))[1] is False
+
+
+@pytest.mark.parametrize("name", list(SPACES))
+@pytest.mark.parametrize("share", [True, False])
+def test_actor_critic_backward_equals_autograd_on_the_whole_network(name, share):
+    torch.manual_seed(0)
+    layout, obs = batch_of(SPACES[name], 6)
+    cfg = config(share_encoder=share, discrete_embedding=3 if name == "discrete" else 0)
+    net = ActorCritic(build_front(layout, cfg, towers=2), Categorical(3), (8,), "tanh", True)
+    optim = FlatOptimizer(net, 1e-3)  # .grad are views of one buffer, as in training
+    d_out, d_value = torch.randn(6, 3), torch.randn(6)
+
+    out, value = net(obs)
+    expected = torch.autograd.grad((out, value), list(net.parameters()), (d_out, d_value), allow_unused=True)
+    optim.grads.fill_(7.0)  # backward sets the gradients: whatever was there must not remain
+    with torch.no_grad():
+        out2, value2, cache = net.forward_keep(obs)
+        net.backward(cache, d_out, d_value)
+    torch.testing.assert_close(out2, out)
+    torch.testing.assert_close(value2, value)
+    reached = 0
+    for p, want in zip(net.parameters(), expected, strict=True):
+        want = torch.zeros_like(p) if want is None else want
+        torch.testing.assert_close(p.grad, want, rtol=1e-4, atol=1e-5)
+        reached += bool(p.grad.abs().sum() > 0)
+    # every parameter but the critic head's unused columns gets a gradient
+    assert reached >= len(list(net.parameters())) - 1
+
+
+@pytest.mark.parametrize("name", ["image_chw", "dict", "discrete"])
+def test_q_network_backward_equals_autograd(name):
+    torch.manual_seed(1)
+    layout, obs = batch_of(SPACES[name], 5)
+    net = QNetwork(build_front(layout, config(discrete_embedding=4), towers=1), 3, (8,), "relu")
+    FlatOptimizer(net, 1e-3)
+    d_q = torch.randn(5, 3)
+    expected = torch.autograd.grad(net(obs), list(net.parameters()), d_q)
+    with torch.no_grad():
+        _, cache = net.forward_keep(obs)
+        net.backward(cache, d_q)
+    for p, want in zip(net.parameters(), expected, strict=True):
+        torch.testing.assert_close(p.grad, want, rtol=1e-4, atol=1e-5)
+
+
+def test_automatic_encoders_by_space():
+    cnn = build_encoder(ObsLayout(IMAGE_CHW), config()).parts[0]
+    assert isinstance(cnn, NatureCNN) and cnn.out_dim == 512
+    small = build_encoder(ObsLayout(IMAGE_HWC_SMALL), config()).parts[0]
+    assert isinstance(small, ImpalaCNN) and small.out_dim == 256  # too small for Nature CNN
+    assert isinstance(build_encoder(ObsLayout(TEXT), config()).parts[0], TextGRU)
+    impala = build_encoder(ObsLayout(IMAGE_CHW), config(encoder="impala_cnn")).parts[0]
+    assert isinstance(impala, ImpalaCNN)
+    flat = build_encoder(ObsLayout(IMAGE_CHW), config(encoder="mlp"))
+    assert flat.out_dim == 3 * 40 * 40
+    # a single flat vector has no front at all: the MLP fast path; a 2-D one is flattened
+    assert not build_front(ObsLayout(gym.spaces.Box(-1, 1, (4,))), config(), towers=2).encoders
+    assert not build_front(ObsLayout(SPACES["vector"]), config(), towers=2).trains
+
+
+def test_images_are_scaled_inside_the_network():
+    layout = ObsLayout(IMAGE_CHW)
+    flat = build_encoder(layout, config(encoder="mlp"))
+    x = torch.full((1, 3, 40, 40), 255, dtype=torch.uint8)
+    assert float(flat(x).max()) == 1.0
+
+
+def test_text_features_ignore_padding_and_empty_text_is_zero():
+    torch.manual_seed(0)
+    layout = ObsLayout(TEXT)
+    gru = build_encoder(layout, config()).parts[0]
+    a = torch.tensor([[3, 4, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]])
+    out = gru(a)
+    assert float(out[1].abs().sum()) == 0.0
+    alone, _ = gru.gru(gru.embed(a[:1, :2]))
+    torch.testing.assert_close(out[0], alone[0, -1])
+
+
+def test_bad_encoders_are_one_clear_error():
+    layout = ObsLayout(gym.spaces.Box(-1, 1, (4,)))
+    with pytest.raises(UsageError, match="must return float features of shape"):
+        build_encoder(layout, config(), WrongShapeEncoder)
+    with pytest.raises(UsageError, match="must name a torch.nn.Module class"):
+        build_encoder(layout, config(encoder="toy_envs:NotAModule"))
+    with pytest.raises(UsageError, match="cannot import encoder module"):
+        build_encoder(layout, config(encoder="no_such_package.nets:Enc"))
+    with pytest.raises(UsageError, match="nature_cnn needs images of at least 36"):
+        build_encoder(ObsLayout(IMAGE_HWC_SMALL), config(encoder="nature_cnn"))
+    with pytest.raises(UsageError, match="encoder nature_cnn reads images"):
+        build_encoder(layout, config(encoder="nature_cnn"))
+    with pytest.raises(UsageError, match="no encoder handles observation 'seq'"):
+        ObsLayout(gym.spaces.Dict({"seq": gym.spaces.Sequence(gym.spaces.Discrete(2))}))
+    enc = build_encoder(layout, config(), TinyEncoder)
+    assert enc.out_dim == 8
+
+
+def test_text_vocabulary_is_checked_on_load():
+    layout = ObsLayout(TEXT)
+    saved = layout.state_dict("observations")
+    layout.check_state_dict(saved, "observations")
+    other = ObsLayout(gym.spaces.Text(6, charset="abd "))
+    with pytest.raises(CheckpointError, match="another vocabulary"):
+        other.check_state_dict(saved, "observations")
+
+
+def test_pixel_env_stays_uint8_in_the_vector_env():
+    from advantage.envs.vec import VecEnv
+
+    envs = VecEnv(lambda: GoalSideEnv("dict", channels_last=True), 2, seed=0)
+    obs = envs.reset()
+    assert obs["image"].dtype == np.uint8 and obs["image"].shape == (2, 36, 36, 3)
+    assert obs["mission"].dtype == np.int64
+    obs, *_ = envs.step(np.array([0, 1]))
+    assert obs["image"].dtype == np.uint8
+    envs.close()

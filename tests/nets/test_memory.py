@@ -1,0 +1,117 @@
+"""Recurrent memory: the episode-start reset, the stored initial states, the sequence minibatches,
+and the recurrent network's backward against autograd, each on a tiny hand-made env."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from advantage.algos import ppo
+from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages
+from advantage.core.optim import FlatOptimizer
+from advantage.nets.distributions import Categorical
+from advantage.nets.memory import Memory, Recurrence
+from advantage.nets.policy import ActorCritic, Front
+
+
+def learner_on_count_env(memory="lstm", num_envs=2, num_steps=8, **kw):
+    # CountEnv(3, terminal): obs 0, 1, 2 then the episode terminates; every 3rd step starts one
+    cfg = ppo.PPOConfig(
+        env="toy_envs:CountEnv", env_kwargs={"length": 3, "terminal": True}, num_envs=num_envs,
+        num_steps=num_steps, batch_size=num_envs * num_steps, memory=memory, memory_size=4,
+        total_steps=10_000, **kw,
+    )  # fmt: skip
+    learner = ppo.build(cfg)
+    collect_rollout(learner, learner.rollout)
+    return learner
+
+
+def test_the_state_stored_at_an_episode_start_is_zero_and_the_others_carry_on():
+    learner = learner_on_count_env()
+    rollout, net = learner.rollout, learner.agent.net
+    starts = rollout.starts[:, 0].tolist()
+    assert starts == [True, False, False] * 2 + [True, False]  # steps 0, 3, 6 start episodes
+    norms = rollout.states.flatten(2).abs().sum(-1)  # [T, N]
+    assert (norms[rollout.starts] == 0).all()  # the zero state, not the last episode's
+    assert (norms[~rollout.starts] > 0).all()
+    # the state stored for step t + 1 is the memory's output after step t (inside an episode)
+    with torch.no_grad():
+        for t in (0, 1, 3, 4):
+            rec = Recurrence(rollout.states[t], rollout.starts[t : t + 1])
+            net(rollout.obs[t : t + 1], rec)
+            torch.testing.assert_close(rec.final, rollout.states[t + 1])
+
+
+def test_replaying_the_sequences_reproduces_what_acted():
+    learner = learner_on_count_env(num_envs=3, num_steps=12, seq_len=4)
+    rollout, net = learner.rollout, learner.agent.net
+    advantages, returns = estimate_advantages(rollout, learner.cfg)
+    batch = Batch.of(rollout, advantages, returns, torch.device("cpu"), seq_len=4)
+    assert batch.units == 3 * 3 and batch.recurrence.starts.shape == (4, 9)  # 3 chunks × 3 envs
+    with torch.no_grad():
+        out, values = net(batch.obs, batch.recurrence)
+    log_probs = net.dist.log_prob(net.dist.params(out), batch.actions)
+    torch.testing.assert_close(values, batch.values_old, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(log_probs, batch.log_prob_old, rtol=1e-5, atol=1e-6)
+    # a minibatch of sequences: sequence c·N + n is steps 4c … 4c+3 of env n, from its stored state
+    mb = batch.select(torch.tensor([5, 1]))
+    for col, (c, n) in enumerate([(1, 2), (0, 1)]):
+        torch.testing.assert_close(mb.obs[:, col], rollout.obs[4 * c : 4 * c + 4, n])
+        torch.testing.assert_close(mb.recurrence.state[col], rollout.states[4 * c, n])
+        rows = torch.arange(4) * 2 + col
+        torch.testing.assert_close(mb.actions[rows], rollout.actions[4 * c : 4 * c + 4, n])
+        torch.testing.assert_close(mb.advantages[rows], advantages[4 * c : 4 * c + 4, n])
+
+
+def test_memory_resets_inside_a_sequence_known_answer():
+    torch.manual_seed(0)
+    memory = Memory("gru", 1, 3)
+    x = torch.randn(4, 1, 1)
+    state = torch.randn(1, 1, 1, 3)
+    starts = torch.tensor([[False], [False], [True], [False]])
+    rec = Recurrence(state, starts)
+    out = memory.sequence(x, rec)
+    cell = memory.cells[0]
+    h = state[:, 0, 0]
+    expected = []
+    for t in range(4):
+        h = cell(x[t], torch.zeros_like(h) if starts[t, 0] else h)
+        expected.append(h)
+    torch.testing.assert_close(out, torch.stack(expected))
+    torch.testing.assert_close(rec.final[:, 0, 0], h)
+
+
+@pytest.mark.parametrize("kind", ["lstm", "gru"])
+@pytest.mark.parametrize("towers", [1, 2])
+def test_recurrent_backward_equals_autograd(kind, towers):
+    torch.manual_seed(0)
+    front = Front([], 3, Memory(kind, 3, 5, towers))
+    net = ActorCritic(front, Categorical(2), (6,), "tanh", True)
+    FlatOptimizer(net, 1e-3)
+    obs = torch.randn(4, 3, 3)  # L = 4 steps of M = 3 sequences
+    starts = torch.rand(4, 3) < 0.3
+    state = torch.randn(3, *front.memory.state_shape)
+    d_out, d_value = torch.randn(12, 2), torch.randn(12)
+    out, value = net(obs, Recurrence(state, starts))
+    expected = torch.autograd.grad((out, value), list(net.parameters()), (d_out, d_value), allow_unused=True)
+    with torch.no_grad():
+        out2, value2, cache = net.forward_keep(obs, Recurrence(state, starts))
+        net.backward(cache, d_out, d_value)
+    torch.testing.assert_close(out2, out)
+    for p, want in zip(net.parameters(), expected, strict=True):
+        want = torch.zeros_like(p) if want is None else want
+        torch.testing.assert_close(p.grad, want, rtol=1e-4, atol=1e-5)
+
+
+def test_predict_carries_the_memory_and_episode_start_resets_it():
+    learner = learner_on_count_env()
+    agent = learner.agent
+    obs = np.array([[0.0], [0.0]], np.float32)
+    first = agent.actions(obs)
+    state = agent.carry.state.clone()
+    assert state.abs().sum() > 0 and not agent.carry.starts.any()
+    agent.actions(obs)
+    assert not torch.equal(agent.carry.state, state)  # it carried on
+    agent.actions(obs, episode_start=[True, True])  # a new episode: from the zero state again
+    assert torch.equal(agent.carry.state, state) and first.shape == (2,)
