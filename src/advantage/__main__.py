@@ -2,6 +2,6 @@
 
 import sys
 
-from advantage.run.cli import main
+from advantage.cli import main
 
 sys.exit(main())

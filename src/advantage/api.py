@@ -15,7 +15,7 @@ import numpy as np
 from advantage import algos
 from advantage.nets.encoders import class_path
 from advantage.run.checkpoint import save_checkpoint
-from advantage.run.config import apply_overrides, presets
+from advantage.run.config import apply_overrides, resolve_config
 
 
 class Model:
@@ -38,8 +38,8 @@ class Model:
         self._module = algos.get(self.algo)
         if isinstance(overrides.get("encoder"), type):
             overrides["encoder"] = class_path(overrides["encoder"])
-        values = (presets(self.algo).get(env, {}) if preset else {}) | overrides | {"env": env, "seed": seed}
-        self.config = apply_overrides(self._module.Config(), values, f"{type(self).__name__}(...)")
+        layers = [(overrides | {"seed": seed}, f"{type(self).__name__}(...)")]
+        self.config = resolve_config(self._module.Config, self.algo, env, layers, preset)
         self.run_dir = Path(run_dir) if run_dir is not None else None
         self.learner = None
 

@@ -11,10 +11,10 @@ import torch.nn.functional as F
 from advantage import DQN
 from advantage.algos import dqn
 from advantage.algos.offpolicy import crossed, soft_update
+from advantage.cli import main
 from advantage.core.losses import td_loss
 from advantage.errors import ResumeWarning, UsageError
 from advantage.run.checkpoint import load_checkpoint
-from advantage.run.cli import main
 
 FAST = {  # a few thousand steps of a small network: seconds
     "total_steps": 3000,

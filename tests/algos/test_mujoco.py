@@ -2,7 +2,7 @@
 
 import pytest
 
-from advantage.run.cli import main
+from advantage.cli import main
 from advantage.run.config import presets
 
 MUJOCO = [

@@ -1,16 +1,17 @@
 """Learning from every kind of observation: pixels, a Dict with an instruction string, Discrete
-states; and the user's own encoder through the CLI and the Python API."""
+states; the user's own encoder through the CLI and the Python API; and memory, on tasks only a
+recurrent policy can solve."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
-from toy_envs import GoalSideEnv, TinyEncoder
+from toy_envs import CueEnv, GoalSideEnv, MaskedCartPole, TinyEncoder
 
 from advantage import DQN, PPO
-from advantage.algos import a2c, dqn, ppo
-from advantage.run.cli import main
+from advantage.algos import a2c, dqn, ppo, reinforce
+from advantage.cli import main
 from advantage.run.evaluate import evaluate
 
 OPTIMAL = 0.9  # GoalSideEnv: two steps to the right end
@@ -113,3 +114,55 @@ def test_custom_encoder_from_the_cli_and_its_trust_rule(tmp_path, capsys):
     with pytest.raises(Exception, match="encoder"):
         DQN.load(run_dir)
     assert DQN.load(run_dir, encoder="toy_envs:TinyEncoder").predict(np.zeros(4, np.float32)) in (0, 1)
+
+
+CUE = dict(env="toy_envs:CueEnv", memory_size=16, eval_episodes=0, seed=0)
+
+
+def cue_return(learner, memory: bool) -> float:
+    policy = learner.agent.actions
+    return float(np.mean(evaluate(policy, CueEnv, 50, 0, memory)))
+
+
+@pytest.mark.parametrize("memory", ["lstm", "gru"])
+def test_ppo_with_memory_remembers_what_the_mlp_cannot(memory):
+    # the cue is seen once, 4 steps before the action that needs it: only memory can score 1
+    kw = dict(num_envs=8, num_steps=32, batch_size=128, epochs=4, learning_rate=3e-3, ent_coef=0.01)
+    recurrent = ppo.train(ppo.PPOConfig(memory=memory, total_steps=8192, **kw, **CUE))
+    feed_forward = ppo.train(ppo.PPOConfig(memory="none", total_steps=8192, **kw, **CUE))
+    assert cue_return(recurrent, True) == 1.0
+    assert cue_return(feed_forward, False) <= 0.5
+
+
+def test_a2c_and_reinforce_with_memory_remember_the_cue():
+    learner = a2c.train(
+        a2c.A2CConfig(
+            memory="lstm",
+            num_envs=8,
+            num_steps=10,
+            learning_rate=3e-3,
+            optimizer="adam",
+            ent_coef=0.01,
+            total_steps=16_000,
+            **CUE,
+        )  # fmt: skip
+    )
+    assert cue_return(learner, True) == 1.0
+    learner = reinforce.train(
+        reinforce.ReinforceConfig(memory="lstm", learning_rate=1e-2, total_steps=20_000, **CUE)
+    )
+    assert cue_return(learner, True) == 1.0
+
+
+@pytest.mark.slow
+def test_recurrent_ppo_balances_cartpole_without_velocities():
+    """rl-zoo's CartPoleNoVel settings for sb3-contrib's RecurrentPPO; the MLP stays far below."""
+    kw = dict(
+        env="toy_envs:MaskedCartPole", memory_size=64, num_envs=8, num_steps=32, batch_size=256,
+        gae_lambda=0.8, gamma=0.98, epochs=20, learning_rate=1e-3, anneal_clip=True, ortho_init=False,
+        activation="relu", hidden_sizes=(64,), share_encoder=False, eval_episodes=0, seed=0,
+    )  # fmt: skip
+    recurrent = ppo.train(ppo.PPOConfig(memory="lstm", total_steps=200_000, **kw))
+    feed_forward = ppo.train(ppo.PPOConfig(memory="none", total_steps=200_000, **kw))
+    assert np.mean(evaluate(recurrent.agent.actions, MaskedCartPole, 10, 0, True)) >= 475
+    assert np.mean(evaluate(feed_forward.agent.actions, MaskedCartPole, 10, 0)) < 200

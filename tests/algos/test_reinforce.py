@@ -41,12 +41,12 @@ def test_reward_to_go_credits_only_later_rewards():
 
 def test_a_time_limit_is_bootstrapped_with_the_learned_baseline():
     # τ2 truncated, V(final obs 20) = 100 + 20 = 120: its last reward becomes 5 + 0.5·120 = 65
-    value = lambda obs: 100.0 + obs[:, 0]  # noqa: E731
     eps = two_episodes(truncated=(False, True))
-    psi = reinforce.monte_carlo_returns(eps, config(returns="reward_to_go", baseline="value"), value)
+    final_values = 100.0 + eps.final_obs[:, 0]
+    psi = reinforce.monte_carlo_returns(eps, config(returns="reward_to_go", baseline="value"), final_values)
     assert psi.tolist() == [2.0, 2.0, 3 + 0.5 * (4 + 0.5 * 65), 4 + 0.5 * 65, 65.0]
     # without a learned baseline nothing is bootstrapped (pure Monte Carlo)
-    psi = reinforce.monte_carlo_returns(eps, config(returns="reward_to_go", baseline="average"), value)
+    psi = reinforce.monte_carlo_returns(eps, config(returns="reward_to_go", baseline="average"), final_values)
     assert psi[-1] == 5.0
 
 
@@ -59,9 +59,9 @@ def test_running_average_baseline():
     L.cfg = cfg
     returns = torch.tensor([2.0, 2.0, 6.0, 6.0, 6.0])
     eps = two_episodes()
-    assert reinforce.baseline(L, eps, returns) == 4.0  # first batch: its own mean
+    assert reinforce.baseline(L, eps, returns, None) == 4.0  # first batch: its own mean
     assert L.extra["average_return"] == 4.0
-    assert reinforce.baseline(L, eps, returns + 4) == 4.0  # then the average before this batch
+    assert reinforce.baseline(L, eps, returns + 4, None) == 4.0  # then the average before this batch
     assert L.extra["average_return"] == 0.5 * 4 + 0.5 * 8
 
 

@@ -10,9 +10,9 @@ import torch.nn.functional as F
 
 from advantage import SAC
 from advantage.algos import sac
+from advantage.cli import main
 from advantage.envs.make import env_factory
 from advantage.nets import squashed_gaussian
-from advantage.run.cli import main
 from advantage.run.evaluate import evaluate
 
 SMALL = {"hidden_sizes": (32, 32), "batch_size": 64, "eval_episodes": 0}

@@ -11,8 +11,8 @@ import torch.nn.functional as F
 
 from advantage import DDPG, TD3
 from advantage.algos import ddpg, td3
+from advantage.cli import main
 from advantage.envs.make import env_factory
-from advantage.run.cli import main
 from advantage.run.evaluate import evaluate
 
 SMALL = {"hidden_sizes": (32, 32), "batch_size": 64, "eval_episodes": 0}

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from advantage.run.cli import main
+from advantage.cli import main
 
 TOY_ENVS = str(Path(__file__).parents[1] / "envs")
 
@@ -20,6 +20,22 @@ CASES = [
     (["train", "ppo", "CartPol-v1"], "unknown environment 'CartPol-v1': did you mean CartPole-v1"),
     (["train", "ppo", "no_such_module:Env"], "cannot import module 'no_such_module'"),
     (["train", "ppo", "toy_envs:SequenceObsEnv"], "no encoder handles observation 'path'"),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "encoder=toy_envs:WrongShapeEncoder"],
+        "features of shape [batch, F]",
+    ),
+    (["train", "dqn", "CartPole-v1", "--set", "encoder=toy_envs:NotAModule"], "must name a torch.nn.Module"),
+    (["train", "ppo", "CartPole-v1", "--set", "encoder=nosuchpkg.nets:Enc"], "cannot import encoder module"),
+    (["train", "ppo", "CartPole-v1", "--set", "encoder=resnet"], "encoder must be auto, mlp"),
+    (["train", "a2c", "CartPole-v1", "--set", "encoder=nature_cnn"], "encoder nature_cnn reads images"),
+    (
+        ["train", "ppo", "toy_envs:GoalSideEnv", "--set", "encoder=mlp", "--set", "norm_obs=true"],
+        "norm_obs normalizes",
+    ),
+    (["train", "ppo", "CartPole-v1", "--set", "memory=transformer"], "memory must be one of none, lstm, gru"),
+    (["train", "ppo", "CartPole-v1", "--set", "memory=lstm", "--set", "seq_len=7"], "seq_len must divide"),
+    (["train", "trpo", "CartPole-v1", "--set", "memory=lstm"], "npg and trpo take feed-forward policies"),
+    (["train", "ppo", "CartPole-v1", "--set", "discrete_embedding=-1"], "discrete_embedding must be a width"),
     (["train", "ppo", "toy_envs:TupleActionEnv"], "ppo cannot handle Tuple actions"),
     (
         ["train", "ppo", "CartPole-v1", "--set", "clip_rnage=0.1"],

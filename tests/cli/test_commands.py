@@ -3,7 +3,7 @@
 import json
 
 from advantage.algos.ppo import PPOConfig
-from advantage.run.cli import main
+from advantage.cli import main
 from advantage.run.config import config_fields
 
 SHORT = [

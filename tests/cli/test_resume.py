@@ -1,5 +1,6 @@
 """A run killed (SIGKILL) or stopped (Ctrl-C) and resumed ends bit-identical to an uninterrupted one."""
 
+import os
 import signal
 import subprocess
 import sys
@@ -9,9 +10,10 @@ from pathlib import Path
 import pytest
 import torch
 
+from advantage.cli import main
 from advantage.run.checkpoint import load_checkpoint
-from advantage.run.cli import main
 
+TOY_ENVS = Path(__file__).parents[1] / "envs"
 COMMON = "--total-steps 16384 --checkpoint-every 2048 --quiet --set=eval_episodes=0".split()
 NORMALIZE = ["--set=norm_obs=true", "--set=norm_reward=true"]
 ALGO_ARGS = {  # env first, then the algorithm's own settings
@@ -81,6 +83,34 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
     ],
     # tabular Q-learning is fast: a longer run, so that the kill lands in the middle of it
     "q-learning": ["FrozenLake-v1", "--total-steps", "300000", "--set=num_envs=2", "--set=log_every=500"],
+    # the network seam: a CNN on pixels (an env module named again on resume), and an LSTM whose
+    # state is carried across rollouts and checkpoints, trained on sequences of 16 steps
+    "ppo:cnn": [
+        "toy_envs:GoalSideEnv",
+        "--total-steps=8192",
+        "--set=num_envs=4",
+        "--set=num_steps=64",
+        "--set=batch_size=128",
+        "--set=epochs=2",
+        "--set=hidden_sizes=[]",
+    ],
+    "ppo:lstm": [
+        "CartPole-v1",
+        "--set=memory=lstm",
+        "--set=memory_size=16",
+        "--set=num_envs=4",
+        "--set=num_steps=64",
+        "--set=seq_len=16",
+        "--set=batch_size=128",
+        "--set=epochs=2",
+    ],
+    "a2c:gru": [
+        "CartPole-v1",
+        "--set=memory=gru",
+        "--set=memory_size=16",
+        "--set=num_envs=4",
+        "--set=num_steps=16",
+    ],
 }
 
 
@@ -89,17 +119,25 @@ def final_state(run_dir: Path):
     return tensors, meta
 
 
-def args_for(algo):
-    env, *own = ALGO_ARGS[algo]
-    return [algo, env, *COMMON, *own]
+def args_for(case):
+    env, *own = ALGO_ARGS[case]
+    return [case.partition(":")[0], env, *COMMON, *own]
 
 
-def start(algo: str, run_dir: Path) -> subprocess.Popen:
+def resume_args(case, run_dir):
+    """``train --resume RUN``, naming the env too where it is a module (a checkpoint imports nothing)."""
+    env = ALGO_ARGS[case][0]
+    named = [case.partition(":")[0], env] if ":" in env else []
+    return ["train", *named, "--resume", str(run_dir), "--quiet"]
+
+
+def start(case: str, run_dir: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "advantage", "train", *args_for(algo), "--run-dir", str(run_dir)],
+        [sys.executable, "-m", "advantage", "train", *args_for(case), "--run-dir", str(run_dir)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env=dict(os.environ, PYTHONPATH=str(TOY_ENVS)),
     )
 
 
@@ -123,7 +161,7 @@ def uninterrupted(request, tmp_path_factory):
 def assert_same(a, b):
     ta, ma = a
     tb, mb = b
-    assert ma["step"] == mb["step"] >= 16384  # REINFORCE ends on an episode boundary past it
+    assert ma["step"] == mb["step"] >= ma["config"]["total_steps"]  # REINFORCE: an episode end past it
     assert set(ta) == set(tb)
     for name in ta:
         assert torch.equal(ta[name], tb[name]), name
@@ -139,13 +177,13 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path, uninterrupted):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     _, meta = final_state(run_dir)
-    assert meta["step"] < 16384  # really interrupted
+    assert meta["step"] < meta["config"]["total_steps"]  # really interrupted
     rows_before = (run_dir / "progress.csv").read_text().count("\n")
-    assert main(["train", "--resume", str(run_dir), "--quiet"]) == 0
+    assert main(resume_args(algo, run_dir)) == 0
     assert_same(final_state(run_dir), expected)
     lines = (run_dir / "progress.csv").read_text().splitlines()
     steps = [int(line.split(",")[0]) for line in lines[1:]]
-    assert steps == sorted(set(steps)) and steps[-1] >= 16384  # no row lost or doubled
+    assert steps == sorted(set(steps)) and steps[-1] >= meta["config"]["total_steps"]  # none lost or doubled
     assert rows_before >= 1
 
 
@@ -158,7 +196,7 @@ def test_ctrl_c_checkpoints_and_resume_is_bit_identical(tmp_path, uninterrupted)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     assert "advantage train --resume" in out
-    assert main(["train", "--resume", str(run_dir), "--quiet"]) == 0
+    assert main(resume_args(algo, run_dir)) == 0
     assert_same(final_state(run_dir), expected)
 
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from advantage.cli import main
 from advantage.run import run as run_module
 from advantage.run.checkpoint import load_checkpoint
-from advantage.run.cli import main
 from advantage.run.run import lock_folder
 
 TOY_ENVS = str(Path(__file__).parents[1] / "envs")

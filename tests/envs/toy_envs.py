@@ -260,3 +260,31 @@ class MaskedCartPole(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return obs[[0, 2]], reward, terminated, truncated, info
+
+
+class CueEnv(gym.Env):
+    """Remember a cue: the first observation shows +1 or −1, the next ``delay`` show 0 (and the
+    time left); the last action must name the cue's sign (0: −1, 1: +1) for a reward of +1, else −1.
+    A policy without memory can do no better than 0 on average; one with memory reaches 1."""
+
+    def __init__(self, delay: int = 4):
+        self.delay = delay
+        self.observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+        self.action_space = gym.spaces.Discrete(2)
+
+    def _obs(self):
+        cue = self.cue if self.t == 0 else 0.0
+        return np.array([cue, 1 - self.t / self.delay], np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.cue = float(self.np_random.choice([-1.0, 1.0]))
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        if self.t < self.delay:
+            self.t += 1
+            return self._obs(), 0.0, False, False, {}
+        reward = 1.0 if (action == 1) == (self.cue > 0) else -1.0
+        return self._obs(), reward, True, False, {}

@@ -10,9 +10,9 @@ import pytest
 
 FAULTS_PER_UPDATE = """
 import resource, sys
-import advantage.nets.device as device
+import advantage.core.memory as memory
 if sys.argv[1] == "default":
-    device.keep_freed_memory = lambda: None  # glibc's own malloc settings
+    memory.keep_freed_memory = lambda: None  # glibc's own malloc settings
 from advantage.algos import sac
 from advantage.algos.offpolicy import act_and_store
 learner = sac.build(sac.SACConfig(total_steps=300, learning_starts=300, buffer_size=1000, seed=0))

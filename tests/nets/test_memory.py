@@ -64,22 +64,32 @@ def test_replaying_the_sequences_reproduces_what_acted():
         torch.testing.assert_close(mb.advantages[rows], advantages[4 * c : 4 * c + 4, n])
 
 
-def test_memory_resets_inside_a_sequence_known_answer():
+@pytest.mark.parametrize("kind", ["lstm", "gru"])
+def test_memory_resets_inside_sequences_known_answer(kind):
+    """The packed segments give what stepping the RNN one step at a time, zeroing its state at
+    each episode start, gives."""
     torch.manual_seed(0)
-    memory = Memory("gru", 1, 3)
-    x = torch.randn(4, 1, 1)
-    state = torch.randn(1, 1, 1, 3)
-    starts = torch.tensor([[False], [False], [True], [False]])
+    memory = Memory(kind, 2, 3)
+    x = torch.randn(5, 3, 2)  # L = 5 steps of M = 3 sequences
+    state = torch.randn(3, *memory.state_shape)
+    starts = torch.tensor([[False, True, False], [False, False, False], [True, False, True],
+                           [False, False, True], [False, True, False]])  # fmt: skip
     rec = Recurrence(state, starts)
     out = memory.sequence(x, rec)
-    cell = memory.cells[0]
-    h = state[:, 0, 0]
-    expected = []
-    for t in range(4):
-        h = cell(x[t], torch.zeros_like(h) if starts[t, 0] else h)
-        expected.append(h)
-    torch.testing.assert_close(out, torch.stack(expected))
-    torch.testing.assert_close(rec.final[:, 0, 0], h)
+    rnn = memory.rnns[0]
+    for col in range(3):
+        h, c = state[col, 0, 0][None, None], state[col, 0, -1][None, None]
+        for t in range(5):
+            if starts[t, col]:
+                h, c = torch.zeros_like(h), torch.zeros_like(c)
+            if kind == "lstm":
+                step, (h, c) = rnn(x[t : t + 1, col : col + 1], (h, c))
+            else:
+                step, h = rnn(x[t : t + 1, col : col + 1], h)
+            torch.testing.assert_close(out[t, col], step[0, 0])
+        torch.testing.assert_close(rec.final[col, 0, 0], h[0, 0])
+        if kind == "lstm":
+            torch.testing.assert_close(rec.final[col, 0, 1], c[0, 0])
 
 
 @pytest.mark.parametrize("kind", ["lstm", "gru"])

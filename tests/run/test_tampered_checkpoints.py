@@ -19,9 +19,9 @@ import torch
 from safetensors.torch import save as save_tensors
 
 from advantage.api import Model
+from advantage.cli import main
 from advantage.errors import UsageError
 from advantage.run import checkpoint as ck
-from advantage.run.cli import main
 
 RUNS = {  # small real runs: one per checkpoint family (on-policy, replay with buffer, continuous, tabular)
     "ppo": "ppo CartPole-v1 --total-steps 256 --set num_envs=2 --set num_steps=64 --set batch_size=64 "
@@ -109,19 +109,27 @@ def _contents(data: bytes) -> tuple[dict[str, torch.Tensor], str, dict]:
     return load_tensors(data), meta_json, json.loads(meta_json)
 
 
-def grid_variants(data: bytes):
-    """Every metadata field of one checkpoint set to a wrong value (or deleted), re-digested. Some
+def grid_variants(data: bytes, full: bool = True):
+    """Every metadata field of one checkpoint set to a wrong value (or deleted), re-digested; with
+    ``full`` off, each field gets one of the wrong values in turn (a sixth of the files). Some
     edits leave a valid checkpoint (a deleted config field takes its default): no verdict here."""
     tensors, _, meta = _contents(data)
-    for path in _paths(meta):
-        if not path:
-            continue
+    wrong = (
+        ("null", None), ("a string", "x"), ("-1", -1), ("2^70", 2**70), ("NaN", float("nan")),
+        ("deleted", ...),
+    )  # fmt: skip
+    for i, path in enumerate(p for p in _paths(meta) if p):
         where = ".".join(map(str, path))
-        wrong = (("null", None), ("a string", "x"), ("-1", -1), ("2^70", 2**70), ("NaN", float("nan")))
-        for label, value in wrong:
-            yield f"{where} = {label}", _resave(tensors, json.dumps(_edit(meta, path, value))), None
-        if isinstance(path[-1], str):
-            yield f"{where} deleted", _resave(tensors, json.dumps(_edit(meta, path, delete=True))), None
+        for label, value in wrong if full else wrong[i % len(wrong) : i % len(wrong) + 1]:
+            if value is ...:
+                if isinstance(path[-1], str):
+                    yield (
+                        f"{where} deleted",
+                        _resave(tensors, json.dumps(_edit(meta, path, delete=True))),
+                        None,
+                    )
+            else:
+                yield f"{where} = {label}", _resave(tensors, json.dumps(_edit(meta, path, value))), None
 
 
 def variants(data: bytes, markers: Path):
@@ -252,6 +260,14 @@ def test_damaged_and_hostile_checkpoints_are_refused_in_one_line(corpus, tmp_pat
 
 
 def test_every_metadata_field_edited_is_refused_or_loads(corpus, tmp_path, capsys, monkeypatch):
+    runs, _, _ = corpus
+    files = [(n, a, b, r) for a, f in runs.items() for n, b, r in grid_variants(_latest(f), full=False)]
+    tally = run_corpus(corpus, files, tmp_path, capsys, monkeypatch)
+    print(f"\n{tally}")
+
+
+@pytest.mark.slow
+def test_every_metadata_field_with_every_wrong_value(corpus, tmp_path, capsys, monkeypatch):
     runs, _, _ = corpus
     files = [(n, a, b, r) for a, f in runs.items() for n, b, r in grid_variants(_latest(f))]
     tally = run_corpus(corpus, files, tmp_path, capsys, monkeypatch)

@@ -4,8 +4,8 @@ import json
 
 import pytest
 
+from advantage.cli import main
 from advantage.run.checkpoint import load_checkpoint
-from advantage.run.cli import main
 
 
 @pytest.mark.parametrize("method", ["value-iteration", "q-value-iteration", "policy-iteration"])

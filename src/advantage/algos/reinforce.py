@@ -45,10 +45,12 @@ from advantage.algos.onpolicy import (
     learner_checkpoint,
     restore_learner,
 )
-from advantage.core import tree
+from advantage.core import losses, tree
 from advantage.core.returns import reward_to_go
 from advantage.core.rollout import Episodes, collect_episodes
+from advantage.core.tree import Tree
 from advantage.errors import TrainingError, UsageError
+from advantage.nets.memory import Recurrence
 from advantage.run.config import hp
 from advantage.run.run import Run
 
@@ -109,23 +111,26 @@ def train(cfg: ReinforceConfig, run: Run | None = None, learner: Learner | None 
             with torch.inference_mode():  # COLLECT: m whole episodes from π_θ
                 learner.obs, episodes, finished, steps = collect_episodes(
                     learner.envs,
-                    lambda obs: agent.net.act(obs, learner.generator),
+                    lambda obs, recurrence=None: agent.net.act(obs, learner.generator, recurrence=recurrence),
                     cfg.episodes_per_update,
                     learner.obs,
                     agent.to_env,
                     agent.prepare,
                     learner.reward_scale,
                     agent.device,
+                    learner.carry,
                 )
             learner.step += steps
             episodes = _to(episodes, agent.device)
+            seen = EpisodeInput.of(episodes, agent.net.recurrent)
 
-            returns = monte_carlo_returns(episodes, cfg, agent.net.value)  # RETURNS: Ψ before baseline
-            psi = returns - baseline(learner, episodes, returns)
+            values, final_values = seen.values(agent.net) if cfg.baseline == "value" else (None, None)
+            returns = monte_carlo_returns(episodes, cfg, final_values)  # RETURNS: Ψ before baseline
+            psi = returns - baseline(learner, episodes, returns, values)
 
-            stats = update(learner, episodes, psi)  # UPDATE: one policy-gradient step ...
+            stats = update(learner, episodes, seen, psi)  # UPDATE: one policy-gradient step ...
             if cfg.baseline == "value":  # ... and the learned baseline's regression on the returns
-                stats["value_loss"] = fit_critic(learner, episodes.obs, returns)
+                stats["value_loss"] = seen.fit_critic(learner, returns)
             if cfg.baseline == "average":
                 stats["baseline"] = learner.extra["average_return"]
             if not all(math.isfinite(v) for v in stats.values()):
@@ -139,18 +144,95 @@ def train(cfg: ReinforceConfig, run: Run | None = None, learner: Learner | None 
     return learner
 
 
+@dataclass
+class EpisodeInput:
+    """What the network reads of a batch of whole episodes.
+
+    Feed-forward: their steps ``[S, ...]`` and final observations ``[E, ...]``. Recurrent: each
+    episode as one sequence from the zero state (it began during the collection, from a reset),
+    with its final observation as one step more, padded to ``[L + 1, E, ...]``; ``rows`` finds the
+    steps in the padded layout, in the episodes' order, and ``final_rows`` the final observations.
+    """
+
+    obs: Tree
+    final_obs: Tree | None = None
+    starts: Tensor | None = None  # recurrent: [L + 1, E], true at each episode's first step
+    rows: Tensor | None = None
+    final_rows: Tensor | None = None
+
+    @classmethod
+    def of(cls, episodes: Episodes, recurrent: bool) -> EpisodeInput:
+        if not recurrent:
+            return cls(episodes.obs, episodes.final_obs)
+        device = episodes.rewards.device
+        lengths = torch.tensor(episodes.lengths, device=device)
+        count, steps = len(lengths), int(lengths.sum())
+        offsets = torch.cumsum(lengths, 0) - lengths
+        t = torch.arange(int(lengths.max()) + 1, device=device).unsqueeze(1)  # [L + 1, 1]
+        inside = t < lengths  # [L + 1, E]: a step of the episode (else its final obs, or padding)
+        source = torch.where(inside, offsets + t, steps + torch.arange(count, device=device))
+        both = tree.tree_map(lambda a, b: torch.cat([a, b]), episodes.obs, episodes.final_obs)
+        obs = tree.tree_map(lambda x: x[source], both)
+        starts = torch.zeros(source.shape, dtype=torch.bool, device=device)
+        starts[0] = True
+        columns = torch.arange(count, device=device).repeat_interleave(lengths)
+        times = torch.arange(steps, device=device) - offsets.repeat_interleave(lengths)
+        every = torch.arange(count, device=device)
+        return cls(obs, None, starts, times * count + columns, lengths * count + every)
+
+    @torch.no_grad()
+    def values(self, net: Any) -> tuple[Tensor, Tensor]:
+        """V(s_t) ``[S]`` and V(final observation) ``[E]`` (a recurrent one with its episode's memory)."""
+        if self.starts is None:
+            return net.value(self.obs), net.value(self.final_obs)
+        v = net.value(self.obs, self._fresh(net))
+        return v[self.rows], v[self.final_rows]
+
+    def forward_keep(self, net: Any) -> tuple[Tensor, Tensor, tuple]:
+        if self.starts is None:
+            return net.forward_keep(self.obs)
+        out, values, cache = net.forward_keep(self.obs, self._fresh(net))
+        return out[self.rows], values[self.rows], cache
+
+    def backward(self, net: Any, cache: tuple, d_out: Tensor, d_values: Tensor) -> None:
+        if self.starts is not None:  # the padded rows get no gradient
+            padded = self.starts.numel()
+            d_out = d_out.new_zeros(padded, d_out.shape[1]).index_copy_(0, self.rows, d_out)
+            d_values = d_values.new_zeros(padded).index_copy_(0, self.rows, d_values)
+        net.backward(cache, d_out, d_values)
+
+    def fit_critic(self, learner: Learner, returns: Tensor) -> float:
+        """The value regression: minibatches of steps, or for a recurrent critic one step on whole
+        episodes per epoch (their memory must be replayed from each episode's start)."""
+        if self.starts is None:
+            return fit_critic(learner, self.obs, returns)
+        total = 0.0
+        with torch.no_grad():
+            for _ in range(learner.cfg.critic_epochs):
+                out, values, cache = self.forward_keep(learner.agent.net)
+                loss, d_values = losses.value_loss(values, returns)
+                self.backward(learner.agent.net, cache, torch.zeros_like(out), d_values)
+                learner.optim.step()
+                total += float(loss)
+        return total / learner.cfg.critic_epochs
+
+    def _fresh(self, net: Any) -> Recurrence:
+        """Every episode from the zero state: it began during the collection, from a reset."""
+        return Recurrence(net.initial_state(self.starts.shape[1]), self.starts)
+
+
 @torch.no_grad()
-def monte_carlo_returns(episodes: Episodes, cfg: ReinforceConfig, value) -> Tensor:
+def monte_carlo_returns(episodes: Episodes, cfg: ReinforceConfig, final_values: Tensor | None) -> Tensor:
     """Ψ before the baseline, per step: the trajectory's return or the reward-to-go.
 
     With the learned baseline, an episode cut by a time limit continues past the cut:
-    its last reward is bootstrapped with γ V(final observation).
+    its last reward is bootstrapped with γ V(final observation) (``final_values`` ``[E]``).
     """
     rewards = episodes.rewards.clone()
     ends = torch.nonzero(episodes.ends).squeeze(-1)
     if cfg.baseline == "value" and any(episodes.truncated):
         cut = torch.tensor(episodes.truncated, device=rewards.device)
-        rewards[ends[cut]] += cfg.gamma * value(tree.index(episodes.final_obs, cut))
+        rewards[ends[cut]] += cfg.gamma * final_values[cut]
     to_go = reward_to_go(rewards.unsqueeze(-1), episodes.ends.unsqueeze(-1), cfg.gamma).squeeze(-1)
     if cfg.returns == "reward_to_go":
         return to_go
@@ -160,13 +242,13 @@ def monte_carlo_returns(episodes: Episodes, cfg: ReinforceConfig, value) -> Tens
 
 
 @torch.no_grad()
-def baseline(learner: Learner, episodes: Episodes, returns: Tensor) -> Tensor | float:
-    """b: 0, the running average of the episode returns (before this batch), or V_φ(s_t)."""
+def baseline(learner: Learner, episodes: Episodes, returns: Tensor, values: Tensor | None) -> Tensor | float:
+    """b: 0, the running average of the episode returns (before this batch), or V_φ(s_t) (``values``)."""
     cfg = learner.cfg
     if cfg.baseline == "none":
         return 0.0
     if cfg.baseline == "value":
-        return learner.agent.net.value(episodes.obs)
+        return values
     starts = torch.cat([torch.zeros(1, dtype=torch.long), torch.tensor(episodes.lengths[:-1]).cumsum(0)])
     batch_mean = float(returns[starts.to(returns.device)].mean())  # returns from each episode's start
     b = learner.extra.get("average_return", batch_mean)
@@ -175,19 +257,19 @@ def baseline(learner: Learner, episodes: Episodes, returns: Tensor) -> Tensor | 
 
 
 @torch.no_grad()
-def update(learner: Learner, episodes: Episodes, psi: Tensor) -> dict[str, float]:
+def update(learner: Learner, episodes: Episodes, seen: EpisodeInput, psi: Tensor) -> dict[str, float]:
     """One gradient step on −(1/m) Σ_i Σ_t log π(a_it|s_it) Ψ_it (gradient in closed form)."""
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
     dist = net.dist
     if cfg.norm_adv and psi.numel() > 1:
         psi = (psi - psi.mean()) / (psi.std() + 1e-8)
     m = len(episodes.lengths)
-    out, _, cache = net.forward_keep(episodes.obs)
+    out, _, cache = seen.forward_keep(net)
     params = dist.params(out)
     log_prob, d_log_prob = dist.log_prob_grad(params, episodes.actions)
     policy_loss = -(log_prob * psi).sum() / m
     d_params = (psi * (-1.0 / m)).unsqueeze(-1) * d_log_prob
-    net.backward(cache, dist.backward_params(params, d_params), torch.zeros_like(log_prob))
+    seen.backward(net, cache, dist.backward_params(params, d_params), torch.zeros_like(log_prob))
     grad_norm = optim.clip_grad_norm(cfg.max_grad_norm)
     optim.step()
     return {

@@ -1,4 +1,5 @@
-"""Memory checks before large allocations: a clear error instead of a crash or a swap storm.
+"""Memory: checks before large allocations (a clear error instead of a crash or a swap storm),
+and the malloc setting that lets training reuse its freed memory.
 
 Whatever a config sizes (replay buffers, rollouts, networks, the number of envs) is checked
 against the memory the machine has free before it is allocated, so that a typo such as
@@ -8,11 +9,19 @@ OOM killer.
 
 from __future__ import annotations
 
+import ctypes
 import os
+import sys
 
 from advantage.errors import UsageError
 
 HEADROOM = 0.9  # of the free memory one allocation may take
+
+# glibc's mallopt parameters (malloc.h)
+M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
+MMAP_THRESHOLD = 32 << 20  # glibc's largest; bigger blocks (a replay buffer) still get their own mapping
+TRIM_THRESHOLD = 1 << 30
+TOP_PAD = 64 << 20
 
 
 def available_memory() -> int | None:
@@ -46,3 +55,25 @@ def require_memory(need: int, what: str, fix: str) -> None:
         raise UsageError(
             f"{what} needs {need / 2**30:,.1f} GiB but only {free / 2**30:.1f} GiB of memory is free; {fix}"
         )
+
+
+def keep_freed_memory() -> None:
+    """Stop glibc's malloc from handing freed tensors back to the kernel (Linux/glibc only).
+
+    A 256-wide layer's activations for a batch of 256 are 256 KiB per tower: by default glibc
+    serves such blocks from their own ``mmap`` or trims them off the heap when freed, so the
+    next step's tensors fault in fresh zeroed pages, a few hundred page faults per SAC update
+    and a cold cache. Keeping blocks under 32 MiB on the heap, untrimmed, lets every step reuse
+    the last one's memory (the effect jemalloc or tcmalloc give). The process keeps its peak
+    heap, which for training is its working size anyway.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc (e.g. musl without mallopt)
+        return
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)
+    mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD)
+    mallopt(M_TOP_PAD, TOP_PAD)

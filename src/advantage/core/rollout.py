@@ -240,12 +240,13 @@ def collect_episodes(
     prepare: PrepareFn | None = None,
     reward_scale: RewardScaler | None = None,
     device: torch.device | None = None,
+    carry: Carry | None = None,
 ) -> tuple[Tree, Episodes, EpisodeStats, int]:
     """Run the policy until ``episodes`` whole episodes, all begun under it, have ended.
 
     Monte-Carlo methods (REINFORCE) need complete trajectories from the current policy:
     an episode already running when collection starts began under an older policy, so
-    it is played to its end but not kept. ``prepare`` is :func:`collect`'s. Returns (the
+    it is played to its end but not kept. ``prepare`` and ``carry`` are :func:`collect`'s. Returns (the
     observations to continue from, the episodes, the statistics of every episode that
     ended, env steps taken).
     """
@@ -264,7 +265,12 @@ def collect_episodes(
     while len(kept) < episodes:
         t = len(seen_steps)
         seen_steps.append(tree.to_tensor(seen))
-        actions, _, _, _ = act(tree.to_device(seen_steps[-1], device))
+        if carry is None:
+            actions, _, _, _ = act(tree.to_device(seen_steps[-1], device))
+        else:
+            recurrence = carry.entering(device)
+            actions, _, _, _ = act(_one_step(tree.to_device(seen_steps[-1], device)), recurrence)
+            carry.state = recurrence.final
         actions = actions.cpu()
         actions_steps.append(actions)
         obs, rewards, terminated, truncated, final_obs, finished = envs.step(to_env(actions))
@@ -281,6 +287,8 @@ def collect_episodes(
                 running[i], fresh[i] = [], True
         stats.returns += finished.returns
         stats.lengths += finished.lengths
+        if carry is not None:
+            carry.starts = terminated | truncated
         seen = prepare(obs, True)
     flat = [s for episode in kept for s in episode]
     at_step = torch.tensor([s[0] for s in flat])

@@ -2,21 +2,12 @@
 
 from __future__ import annotations
 
-import ctypes
-import sys
-
 import torch
 
+from advantage.core import memory
 from advantage.errors import UsageError
 
 LARGE_NETWORK = 1_000_000  # parameters; from here on a GPU beats the CPU's per-op overhead
-
-
-# glibc's mallopt parameters (malloc.h)
-M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
-MMAP_THRESHOLD = 32 << 20  # glibc's largest; bigger blocks (a replay buffer) still get their own mapping
-TRIM_THRESHOLD = 1 << 30
-TOP_PAD = 64 << 20
 
 
 MATMUL_PRECISIONS = ("highest", "high", "medium")
@@ -25,7 +16,7 @@ MAX_THREADS = 1024
 
 def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
     """CPU threads, float32 matmul precision, denormal floats flushed to zero, and freed
-    memory kept for reuse.
+    memory kept for reuse (:func:`advantage.core.memory.keep_freed_memory`).
 
     ``matmul_precision`` is ``torch.set_float32_matmul_precision``'s: below "highest" the
     products inside a float32 matmul may be rounded to TF32 or bfloat16 (sums stay float32,
@@ -46,29 +37,7 @@ def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
     torch.set_num_threads(threads)
     torch.set_float32_matmul_precision(matmul_precision)
     torch.set_flush_denormal(True)
-    keep_freed_memory()
-
-
-def keep_freed_memory() -> None:
-    """Stop glibc's malloc from handing freed tensors back to the kernel (Linux/glibc only).
-
-    A 256-wide layer's activations for a batch of 256 are 256 KiB per tower: by default glibc
-    serves such blocks from their own ``mmap`` or trims them off the heap when freed, so the
-    next step's tensors fault in fresh zeroed pages, a few hundred page faults per SAC update
-    and a cold cache. Keeping blocks under 32 MiB on the heap, untrimmed, lets every step reuse
-    the last one's memory (the effect jemalloc or tcmalloc give). The process keeps its peak
-    heap, which for training is its working size anyway.
-    """
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):  # not glibc (e.g. musl without mallopt)
-        return
-    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD)
-    mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD)
-    mallopt(M_TOP_PAD, TOP_PAD)
+    memory.keep_freed_memory()
 
 
 def resolve_device(name: str, network: torch.nn.Module) -> torch.device:

@@ -51,15 +51,15 @@ class Recurrence:
 
 
 class Memory(nn.Module):
-    """One LSTM or GRU cell per tower (``towers`` = 1: shared), stepped over time with resets."""
+    """One LSTM or GRU per tower (``towers`` = 1: shared), run over time with resets."""
 
     def __init__(self, kind: str, in_dim: int, size: int, towers: int = 1):
         super().__init__()
         if kind not in ("lstm", "gru"):
             raise ValueError(f"memory must be lstm or gru, got {kind!r}")
-        cell = nn.LSTMCell if kind == "lstm" else nn.GRUCell
+        rnn = nn.LSTM if kind == "lstm" else nn.GRU
         self.kind = kind
-        self.cells = nn.ModuleList(cell(in_dim, size) for _ in range(towers))
+        self.rnns = nn.ModuleList(rnn(in_dim, size) for _ in range(towers))
         self.size = size
         self.out_dim = size
         self.state_shape = (towers, 2 if kind == "lstm" else 1, size)
@@ -71,23 +71,87 @@ class Memory(nn.Module):
     def sequence(self, features: Tensor, recurrence: Recurrence) -> Tensor:
         """Run ``features`` ``[L, M, F]`` (or ``[K, L, M, F]``, one per tower) from ``recurrence.state``,
         zeroing the state where an episode starts; returns ``[L, M, H]``, or ``[K, L, M, H]`` from K
-        cells, and sets ``recurrence.final``."""
-        per_tower = features.dim() == 4
-        keep = (~recurrence.starts).unsqueeze(-1).to(features.dtype)  # [L, M, 1]
+        memories, and sets ``recurrence.final``.
+
+        Where episodes start inside the sequences, each sequence is cut there into segments, the
+        segments are packed side by side (``pack_padded_sequence``), and each runs from its own
+        initial state (the stored one, or zeros at an episode start) in one call of the fused
+        LSTM/GRU, so that time steps run in C++ rather than one Python call each.
+        """
+        starts = recurrence.starts
+        length, m = starts.shape
+        state = recurrence.state * (~starts[0]).view(m, 1, 1, 1).to(recurrence.state.dtype)
+        inside = bool(starts[1:].any()) if length > 1 else False
+        segments = _segments(starts) if inside else None
         outs, finals = [], []
-        for k, cell in enumerate(self.cells):
-            x = features[k] if per_tower else features
-            state = recurrence.state[:, k]  # [M, S, H]
-            h, c = state[:, 0], state[:, 1] if self.kind == "lstm" else None
-            steps = []
-            for t in range(x.shape[0]):
-                h = h * keep[t]
-                if c is None:
-                    h = cell(x[t], h)
-                else:
-                    h, c = cell(x[t], (h, c * keep[t]))
-                steps.append(h)
-            outs.append(torch.stack(steps))
-            finals.append(torch.stack([h, c], 1) if c is not None else h.unsqueeze(1))
+        for k, rnn in enumerate(self.rnns):
+            x = features[k] if features.dim() == 4 else features
+            h0 = state[:, k, 0].unsqueeze(0).contiguous()
+            hidden = (h0, state[:, k, 1].unsqueeze(0).contiguous()) if self.kind == "lstm" else h0
+            if segments is None:
+                out, last = rnn(x, hidden)
+            else:
+                out, last = _run_segments(rnn, x, hidden, segments, self.kind == "lstm")
+            outs.append(out)
+            finals.append(
+                torch.stack([last[0][0], last[1][0]], 1) if self.kind == "lstm" else last[0].unsqueeze(1)
+            )
         recurrence.final = torch.stack(finals, 1)
         return torch.stack(outs) if len(outs) > 1 else outs[0]
+
+
+@dataclass
+class _Segments:
+    """Where the pieces of each sequence between episode starts go in a packed batch."""
+
+    rows: Tensor  # [L·M]: for step (t, m), its row offset·S + segment in the padded [L', S] layout
+    lengths: Tensor  # [S] (CPU) steps of each segment
+    first: Tensor  # [M]: the segment each sequence begins with
+    last: Tensor  # [M]: the segment each sequence ends with
+    fresh: Tensor  # [S] bool: the segment begins an episode (from the zero state)
+    longest: int
+
+
+def _segments(starts: Tensor) -> _Segments:
+    length, m = starts.shape
+    begins = starts.clone()
+    begins[0] = True  # every sequence's first step begins a segment
+    order = begins.t().reshape(-1)  # column by column: sequence m's steps are m·L … m·L + L − 1
+    segment = torch.cumsum(order.long(), 0) - 1  # [M·L] the segment of each step
+    count = int(segment[-1]) + 1
+    position = torch.arange(length * m, device=starts.device)
+    segment_start = torch.zeros(count, dtype=torch.long, device=starts.device)
+    segment_start[segment[order]] = position[order]
+    offset = position - segment_start[segment]
+    lengths = torch.bincount(segment, minlength=count)
+    rows_by_column = offset * count + segment  # [M·L] in column order
+    rows = rows_by_column.reshape(m, length).t().reshape(-1)  # back to time-major (t, m)
+    first = segment.reshape(m, length)[:, 0]
+    last = segment.reshape(m, length)[:, -1]
+    fresh = starts.t().reshape(-1)[order]
+    return _Segments(rows, lengths.cpu(), first, last, fresh, int(lengths.max()))
+
+
+def _run_segments(rnn: nn.Module, x: Tensor, hidden, seg: _Segments, lstm: bool):
+    """``rnn`` over the segments of ``x`` ``[L, M, F]``; returns (out ``[L, M, H]``, each sequence's
+    final state as the RNN's own (h, c) / h with a leading layer axis)."""
+    length, m, features = x.shape
+    count = len(seg.lengths)
+    padded = x.new_zeros(seg.longest * count, features).index_copy(
+        0, seg.rows, x.reshape(length * m, features)
+    )
+    padded = padded.reshape(seg.longest, count, features)
+
+    def initial(h: Tensor) -> Tensor:  # [1, M, H] per sequence → [1, S, H] per segment
+        out = h.new_zeros(1, count, h.shape[-1])
+        out = out.index_copy(1, seg.first, h)
+        return out * (~seg.fresh).view(1, count, 1).to(h.dtype)
+
+    start = (initial(hidden[0]), initial(hidden[1])) if lstm else initial(hidden)
+    packed = nn.utils.rnn.pack_padded_sequence(padded, seg.lengths, enforce_sorted=False)
+    out, last = rnn(packed, start)
+    out, _ = nn.utils.rnn.pad_packed_sequence(out, total_length=seg.longest)
+    out = out.reshape(seg.longest * count, -1).index_select(0, seg.rows).reshape(length, m, -1)
+    if lstm:
+        return out, (last[0][:, seg.last], last[1][:, seg.last])
+    return out, last[:, seg.last]

@@ -105,7 +105,9 @@ class Front(nn.Module):
         params = [p for p in self.parameters() if p.requires_grad]
         # ∂(Σ features ⊙ d)/∂θ is the vector-Jacobian product asked for; taken from a scalar, as
         # autograd's explicit-grad_outputs path costs a ~1 s import on its first call
-        grads = torch.autograd.grad((features * d_features).sum(), params, allow_unused=True)
+        with torch.enable_grad():
+            product = (features * d_features).sum()
+        grads = torch.autograd.grad(product, params, allow_unused=True)
         for p, g in zip(params, grads, strict=True):
             if g is None:
                 p.grad.zero_()

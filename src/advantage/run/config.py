@@ -183,6 +183,19 @@ def apply_overrides(config: Any, overrides: dict[str, Any], source: str) -> Any:
     return dataclasses.replace(config, **changes)
 
 
+def resolve_config(
+    config_cls: type, algo: str, env: str, layers: list[tuple[dict[str, Any], str]], preset: bool = True
+) -> Any:
+    """The one way a run's config is put together (the CLI and the Python API both use it):
+    the defaults ← the tuned preset of ``algo`` for ``env`` (unless ``preset`` is off) ← each
+    ``(overrides, source)`` of ``layers`` in turn, every value checked; ``source`` names it in errors."""
+    tuned = presets(algo).get(env, {}) if preset else {}
+    cfg = apply_overrides(config_cls(), {"env": env} | tuned, f"the {algo} preset for {env}")
+    for overrides, source in layers:
+        cfg = apply_overrides(cfg, overrides, source)
+    return cfg
+
+
 def config_from_json(config_cls: type, saved: dict[str, Any]) -> Any:
     """Rebuild a config saved as JSON (which turned tuples into lists), checking every value."""
     types = {name: tp for name, tp, _, _ in config_fields(config_cls)}

@@ -29,6 +29,7 @@ from advantage.run.config import (
     load_yaml_file,
     parse_set,
     presets,
+    resolve_config,
 )
 
 CHECKPOINT_NAMES = ("latest", "best")
@@ -148,7 +149,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     module = algos.get(args.algo)
     if args.env is None:
         raise UsageError(f"name an environment, e.g. `advantage train {args.algo} CartPole-v1`")
-    cfg = resolve_config(module, args.algo, args.env, args)
+    cfg = cli_config(module, args.algo, args.env, args)
     learner = module.build(cfg)  # validates env, spaces and config before anything touches disk
     folder = (
         args.run_dir
@@ -203,22 +204,19 @@ def _claim_new_folder(folder: Path) -> Any:
     return lock
 
 
-def resolve_config(module: Any, algo: str, env: str, args: argparse.Namespace) -> Any:
+def cli_config(module: Any, algo: str, env: str, args: argparse.Namespace) -> Any:
     """Defaults ← preset for the env ← --config file ← --set ← dedicated flags."""
-    cfg = module.Config()
-    preset = presets(algo).get(env, {})
-    cfg = apply_overrides(cfg, {"env": env} | preset, f"the {algo} preset for {env}")
-    if args.config:
-        cfg = apply_overrides(cfg, load_yaml_file(args.config), args.config)
-    cfg = apply_overrides(cfg, parse_set(args.set), "--set")
+    layers = [(load_yaml_file(args.config), args.config)] if args.config else []
+    layers.append((parse_set(args.set), "--set"))
     flags = {
         "seed": args.seed,
         "total_steps": args.total_steps,
         "checkpoint_every": args.checkpoint_every,
         "device": args.device,
-        "save_replay": _save_replay_flag(cfg, algo, args),
+        "save_replay": _save_replay_flag(module.Config(), algo, args),
     }
-    return apply_overrides(cfg, {k: v for k, v in flags.items() if v is not None}, "the command line")
+    layers.append(({k: v for k, v in flags.items() if v is not None}, "the command line"))
+    return resolve_config(module.Config, algo, env, layers)
 
 
 def _save_replay_flag(cfg: Any, algo: str, args: argparse.Namespace) -> bool | None:
