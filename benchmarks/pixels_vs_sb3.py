@@ -48,27 +48,19 @@ the median steps/s (advantage ÷ SB3).
 
 from __future__ import annotations
 
-import argparse
-import json
-import platform
-import statistics
-import subprocess
-import sys
-import time
-from pathlib import Path
 from typing import Any
 
-HERE = Path(__file__).resolve().parent
-TOY_ENVS = HERE.parent / "tests" / "envs"
-sys.path.insert(0, str(TOY_ENVS))  # toy_envs.GoalSideEnv, for both libraries (and advantage's env name)
+import sidebyside  # this folder's: what the side-by-side benchmarks share
+
+sidebyside.use_toy_envs()  # toy_envs.GoalSideEnv, for both libraries (and advantage's env name)
 
 ENV = "toy_envs:GoalSideEnv"
 LIBS = ("advantage", "sb3")
 LABELS = {"advantage": "advantage", "sb3": "SB3"}
+PACKAGES = ("advantage", "torch", "stable-baselines3", "gymnasium", "numpy")
 EVAL_EPISODES = 20
-JOB_TIMEOUT_S = 3600
 
-# The one setting both libraries get (SB3's names on the right in the translations below).
+# The one setting both libraries get (SB3's names; sidebyside translates them for advantage).
 HP: dict[str, Any] = {
     "num_envs": 8,
     "n_steps": 128,
@@ -96,214 +88,88 @@ def layer_shapes(module: Any) -> list[list[int]]:
 
 
 def run_advantage(steps: int, seed: int, threads: int) -> dict[str, Any]:
-    import torch
     from toy_envs import GoalSideEnv
 
-    from advantage.algos import ppo
     from advantage.run.evaluate import evaluate
 
-    cfg = ppo.PPOConfig(
-        env=ENV, seed=seed, total_steps=steps, eval_episodes=0, device="cpu", torch_threads=threads,
-        encoder="nature_cnn", share_encoder=True, hidden_sizes=(), activation="relu", ortho_init=True,
-        num_envs=HP["num_envs"], num_steps=HP["n_steps"], batch_size=HP["batch_size"], epochs=HP["n_epochs"],
-        learning_rate=HP["learning_rate"], anneal_lr=False, clip_range=HP["clip_range"], anneal_clip=False,
-        ent_coef=HP["ent_coef"], vf_coef=HP["vf_coef"], max_grad_norm=HP["max_grad_norm"], gamma=HP["gamma"],
-        gae_lambda=HP["gae_lambda"], norm_adv=HP["normalize_advantage"], clip_range_vf=None, target_kl=None,
+    cfg = sidebyside.advantage_ppo_config(
+        HP, ENV, steps, seed, threads, encoder="nature_cnn", share_encoder=True, hidden_sizes=(),
+        activation="relu", ortho_init=True, anneal_lr=False, anneal_clip=False,
     )
-    t0 = time.perf_counter()
-    learner = ppo.build(cfg)  # applies torch_threads (configure_torch)
-    setup_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    learner = ppo.train(cfg, learner=learner)
-    train_s = time.perf_counter() - t0
+    learner, times = sidebyside.train_advantage(cfg)
     returns = evaluate(learner.agent.actions, lambda: GoalSideEnv(), EVAL_EPISODES, seed)
-
-    net = learner.agent.net
-    raw = sum(p.numel() for p in net.parameters())
-    # The heads are one [2, 512, K] layer (tower 0: policy logits; tower 1: the value in column 0).
-    head_w, head_b = net.body.weights[-1], net.body.biases[-1]
-    padding = head_w[1, :, 1:].numel() + head_b[1, :, 1:].numel()
-    if head_w[1, :, 1:].abs().max() != 0 or head_b[1, :, 1:].abs().max() != 0:
-        raise RuntimeError("advantage's unused value-head columns moved off zero; the parameter count is off")
-    return {
-        "setup_s": setup_s, "train_s": train_s, "steps": int(learner.step), "returns": returns.tolist(),
-        "params": raw - padding, "params_stored": raw, "encoder_layers": layer_shapes(net.front),
-        "threads": torch.get_num_threads(),
-    }
+    return sidebyside.advantage_result(
+        learner, times, returns.tolist(), encoder_layers=layer_shapes(learner.agent.net.front)
+    )
 
 
 def run_sb3(steps: int, seed: int, threads: int) -> dict[str, Any]:
-    import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.preprocessing import is_image_space_channels_first
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
+    from stable_baselines3.common.vec_env import VecTransposeImage
     from toy_envs import GoalSideEnv
 
     from advantage.run.evaluate import evaluate
 
-    torch.set_num_threads(threads)
-    t0 = time.perf_counter()
-    venv = DummyVecEnv([lambda: Monitor(GoalSideEnv())] * HP["num_envs"])
-    model = PPO(
-        "CnnPolicy", venv, seed=seed, device="cpu", verbose=0,
-        n_steps=HP["n_steps"], batch_size=HP["batch_size"], n_epochs=HP["n_epochs"],
-        learning_rate=HP["learning_rate"], clip_range=HP["clip_range"], clip_range_vf=None,
-        ent_coef=HP["ent_coef"], vf_coef=HP["vf_coef"], max_grad_norm=HP["max_grad_norm"], gamma=HP["gamma"],
-        gae_lambda=HP["gae_lambda"], normalize_advantage=HP["normalize_advantage"], target_kl=None,
-        policy_kwargs={
+    def build() -> Any:
+        policy_kwargs = {
             "net_arch": [], "normalize_images": True, "share_features_extractor": True, "ortho_init": True,
             "features_extractor_kwargs": {"features_dim": 512},
-        },
-    )
-    setup_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    model.learn(steps)
-    train_s = time.perf_counter() - t0
+        }
+        venv = sidebyside.sb3_vec_env(GoalSideEnv, HP["num_envs"])
+        return PPO("CnnPolicy", venv, **sidebyside.sb3_ppo_kwargs(HP, seed, policy_kwargs=policy_kwargs))
+
+    model, times = sidebyside.train_sb3(build, steps, threads)
     returns = evaluate(
         lambda obs: model.predict(obs, deterministic=True)[0], lambda: GoalSideEnv(), EVAL_EPISODES, seed
     )
-    return {
-        "setup_s": setup_s, "train_s": train_s, "steps": int(model.num_timesteps),
-        "returns": returns.tolist(),
-        "params": sum(p.numel() for p in model.policy.parameters()),
-        "encoder_layers": layer_shapes(model.policy.features_extractor),
-        "channels_first": bool(is_image_space_channels_first(venv.observation_space)),
-        "vec_transpose_image": isinstance(model.get_env(), VecTransposeImage),
-        "threads": torch.get_num_threads(),
-    }
+    venv = model.get_env()  # the DummyVecEnv built above, or SB3's VecTransposeImage around it
+    transposed = isinstance(venv, VecTransposeImage)
+    channels_first = is_image_space_channels_first((venv.venv if transposed else venv).observation_space)
+    return sidebyside.sb3_result(
+        model, times, returns.tolist(), encoder_layers=layer_shapes(model.policy.features_extractor),
+        channels_first=bool(channels_first), vec_transpose_image=transposed,
+    )
 
 
 # --------------------------------------------------------------------------- driver
-def run_job(lib: str, steps: int, seed: int, threads: int) -> dict[str, Any]:
-    """One (library, seed) training in a fresh Python process; its result is the last stdout line."""
-    cmd = [
-        sys.executable, str(Path(__file__).resolve()), "--worker", lib, "--seed", str(seed),
-        "--steps", str(steps), "--threads", str(threads),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=JOB_TIMEOUT_S)
-    if proc.returncode != 0:
-        sys.stderr.write(proc.stderr)
-        raise SystemExit(f"{lib} seed {seed} failed (exit {proc.returncode})")
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
-    result["eval_return"] = statistics.fmean(result["returns"])
-    result["steps_per_s"] = result["steps"] / result["train_s"]
-    return result
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.partition(":")[2].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for package in ("advantage", "torch", "stable-baselines3", "gymnasium", "numpy"):
-        try:
-            out[package] = version(package)
-        except PackageNotFoundError:
-            out[package] = "missing"
-    return out
-
-
-def check_equal_networks(runs: dict[str, list[dict[str, Any]]]) -> None:
-    """Refuse to compare unless both libraries built the same encoder and parameter count."""
-    adv, sb3 = runs["advantage"][0], runs["sb3"][0]
-    if adv["encoder_layers"] != sb3["encoder_layers"] or adv["params"] != sb3["params"]:
-        raise SystemExit(
-            "the networks differ: advantage encoder "
-            f"{adv['encoder_layers']} ({adv['params']:,} params) vs SB3 {sb3['encoder_layers']} "
-            f"({sb3['params']:,} params)"
-        )
-
-
-def table(summary: dict[str, Any], runs: dict[str, list[dict[str, Any]]]) -> str:
+def table(summary: dict[str, Any], runs: sidebyside.Runs) -> str:
     med = summary["median"]
-    adv, sb3 = runs["advantage"][0], runs["sb3"][0]
-    lines = [
-        f"PPO from pixels, {summary['env']} (3×36×36 uint8, channels first), Nature CNN shared, "
-        f"{HP['num_envs']} envs × {HP['n_steps']} steps, {adv['steps']:,} steps, "
-        f"{summary['repeats']} repeat(s), {summary['threads']} torch thread(s)",
-        f"CPU: {summary['cpu']}",
-        "",
-        "| library | params | steps/s (median) | steps/s per repeat | eval return (median) "
-        "| eval per repeat |",
-        "|---|---:|---:|---:|---:|---:|",
+    sb3 = runs["sb3"][0]
+    what = f"PPO from pixels, {summary['env']} (3×36×36 uint8, channels first), Nature CNN shared"
+    columns = [
+        "library", "params", "steps/s (median)", "steps/s per repeat", "eval return (median)",
+        "eval per repeat",
     ]
-    for lib in LIBS:
-        per_sps = " ".join(f"{r['steps_per_s']:,.0f}" for r in runs[lib])
-        per_ret = " ".join(f"{r['eval_return']:.2f}" for r in runs[lib])
-        lines.append(
-            f"| {LABELS[lib]} | {runs[lib][0]['params']:,} | {med[lib]['steps_per_s']:,.0f} | {per_sps} "
-            f"| {med[lib]['eval_return']:.3f} | {per_ret} |"
-        )
-    lines += [
-        f"| **ratio advantage ÷ SB3** | | **{summary['ratio_steps_per_s']:.2f}×** | | | |",
-        "",
-        f"Eval: {EVAL_EPISODES} deterministic episodes per run, same seeds in both (best 0.9). "
+    rows = [
+        [
+            LABELS[lib], f"{runs[lib][0]['params']:,}",
+            f"{med[lib]['steps_per_s']:,.0f}", sidebyside.per_repeat(runs[lib], "steps_per_s", "{:,.0f}"),
+            f"{med[lib]['eval_return']:.3f}", sidebyside.per_repeat(runs[lib], "eval_return", "{:.2f}"),
+        ]
+        for lib in LIBS
+    ]
+    rows.append(["**ratio advantage ÷ SB3**", "", f"**{summary['ratio_steps_per_s']:.2f}×**", "", "", ""])
+    note = (
         f"SB3 obs channels-first: {sb3['channels_first']}; VecTransposeImage added: "
-        f"{sb3['vec_transpose_image']}. advantage stores {adv['params_stored']:,} parameters; the "
-        f"{adv['params_stored'] - adv['params']:,} of its value head's unused, always-zero column "
-        "are not counted.",
-    ]
-    return "\n".join(lines)
+        f"{sb3['vec_transpose_image']}. "
+    )
+    return sidebyside.printed_table(summary, what, columns, rows, EVAL_EPISODES, best=0.9, note=note)
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20_000, help="training steps per run (default 20000)")
-    parser.add_argument("--repeats", type=int, default=3, help="runs per library; medians are reported")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads in both libraries")
-    parser.add_argument("--json", type=Path, metavar="OUT", help="also write the results as JSON here")
-    parser.add_argument("--worker", choices=LIBS, help=argparse.SUPPRESS)  # one job, in a subprocess
-    parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    if args.steps < 1 or args.repeats < 1 or args.threads < 1:
-        parser.error("--steps, --repeats and --threads must be positive")
-
+    args = sidebyside.parse_args(__doc__, LIBS, 20_000, argv)
     if args.worker:
-        job = run_advantage if args.worker == "advantage" else run_sb3
-        print(json.dumps(job(args.steps, args.seed, args.threads)))
+        sidebyside.work(run_advantage if args.worker == "advantage" else run_sb3, args)
         return
 
-    runs: dict[str, list[dict[str, Any]]] = {lib: [] for lib in LIBS}
-    for seed in range(args.repeats):
-        for lib in LIBS if seed % 2 == 0 else LIBS[::-1]:  # alternate which library goes first
-            print(f"repeat {seed + 1}/{args.repeats}: {LABELS[lib]} ...", file=sys.stderr, flush=True)
-            result = run_job(lib, args.steps, seed, args.threads)
-            result["seed"] = seed
-            runs[lib].append(result)
-    check_equal_networks(runs)
-
-    median = {
-        lib: {key: statistics.median(r[key] for r in runs[lib]) for key in ("steps_per_s", "eval_return")}
-        for lib in LIBS
-    }
-    summary = {
-        "benchmark": "ppo-pixels-goalside",
-        "env": ENV,
-        "cpu": cpu_model(),
-        "machine": {"platform": platform.platform(), **versions()},
-        "steps": args.steps,
-        "repeats": args.repeats,
-        "threads": args.threads,
-        "hyperparameters": HP,
-        "median": median,
-        "ratio_steps_per_s": median["advantage"]["steps_per_s"] / median["sb3"]["steps_per_s"],
-        "runs": runs,
-    }
-    print(table(summary, runs))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2) + "\n")
-        print(f"results written to {args.json}")
+    runs = sidebyside.run_repeats(__file__, LABELS, args.steps, args.repeats, args.threads)
+    sidebyside.check_same_networks(runs, LABELS, "encoder_layers", "encoder")
+    summary = sidebyside.summary(
+        "ppo-pixels-goalside", ENV, PACKAGES, HP, runs, args,
+        median_keys=("steps_per_s", "eval_return"), ratios={"ratio_steps_per_s": "steps_per_s"},
+    )
+    sidebyside.report(table(summary, runs), summary, args.json)
 
 
 if __name__ == "__main__":

@@ -60,25 +60,17 @@ times and of the median steps/s (advantage ÷ sb3-contrib).
 
 from __future__ import annotations
 
-import argparse
-import json
-import platform
-import statistics
-import subprocess
-import sys
-import time
-from pathlib import Path
 from typing import Any
 
-HERE = Path(__file__).resolve().parent
-TOY_ENVS = HERE.parent / "tests" / "envs"
-sys.path.insert(0, str(TOY_ENVS))  # toy_envs.MaskedCartPole, for both libraries (and advantage's env name)
+import sidebyside  # this folder's: what the side-by-side benchmarks share
+
+sidebyside.use_toy_envs()  # toy_envs.MaskedCartPole, for both libraries (and advantage's env name)
 
 ENV = "toy_envs:MaskedCartPole"
 LIBS = ("advantage", "sb3_contrib")
 LABELS = {"advantage": "advantage", "sb3_contrib": "sb3-contrib"}
+PACKAGES = ("advantage", "torch", "stable-baselines3", "sb3-contrib", "gymnasium", "numpy")
 EVAL_EPISODES = 10
-JOB_TIMEOUT_S = 3600
 GOAL_WALL_RATIO = 0.5
 
 # The one setting both libraries get (sb3-contrib's names; rl-zoo ppo_lstm, CartPoleNoVel-v1).
@@ -114,41 +106,20 @@ def lstm_layers(module: Any) -> list[list[int]]:
 
 
 def run_advantage(steps: int, seed: int, threads: int) -> dict[str, Any]:
-    import torch
     from toy_envs import MaskedCartPole
 
-    from advantage.algos import ppo
     from advantage.run.evaluate import evaluate
 
-    cfg = ppo.PPOConfig(
-        env=ENV, seed=seed, total_steps=steps, eval_episodes=0, device="cpu", torch_threads=threads,
-        memory="lstm", memory_size=HP["lstm_hidden_size"], share_encoder=False,
+    cfg = sidebyside.advantage_ppo_config(
+        HP, ENV, steps, seed, threads, memory="lstm", memory_size=HP["lstm_hidden_size"], share_encoder=False,
         hidden_sizes=tuple(HP["net_arch"]), activation=HP["activation"], ortho_init=HP["ortho_init"],
-        num_envs=HP["num_envs"], num_steps=HP["n_steps"], batch_size=HP["batch_size"], epochs=HP["n_epochs"],
-        learning_rate=HP["learning_rate"], anneal_lr=True, clip_range=HP["clip_range"], anneal_clip=True,
-        ent_coef=HP["ent_coef"], vf_coef=HP["vf_coef"], max_grad_norm=HP["max_grad_norm"], gamma=HP["gamma"],
-        gae_lambda=HP["gae_lambda"], norm_adv=HP["normalize_advantage"], clip_range_vf=None, target_kl=None,
+        anneal_lr=True, anneal_clip=True,
     )
-    t0 = time.perf_counter()
-    learner = ppo.build(cfg)  # applies torch_threads (configure_torch)
-    setup_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    learner = ppo.train(cfg, learner=learner)
-    train_s = time.perf_counter() - t0
+    learner, times = sidebyside.train_advantage(cfg)
     returns = evaluate(learner.agent.actions, MaskedCartPole, EVAL_EPISODES, seed, True)
-
-    net = learner.agent.net
-    raw = sum(p.numel() for p in net.parameters())
-    # The heads are one [2, 64, K] layer (tower 0: policy logits; tower 1: the value in column 0).
-    head_w, head_b = net.body.weights[-1], net.body.biases[-1]
-    padding = head_w[1, :, 1:].numel() + head_b[1, :, 1:].numel()
-    if head_w[1, :, 1:].abs().max() != 0 or head_b[1, :, 1:].abs().max() != 0:
-        raise RuntimeError("advantage's unused value-head columns moved off zero; the parameter count is off")
-    return {
-        "setup_s": setup_s, "train_s": train_s, "steps": int(learner.step), "returns": returns.tolist(),
-        "params": raw - padding, "params_stored": raw, "lstm_layers": lstm_layers(net),
-        "threads": torch.get_num_threads(),
-    }
+    return sidebyside.advantage_result(
+        learner, times, returns.tolist(), lstm_layers=lstm_layers(learner.agent.net)
+    )
 
 
 def sb3_contrib_returns(model: Any, seed: int) -> list[float]:
@@ -181,172 +152,73 @@ def sb3_contrib_returns(model: Any, seed: int) -> list[float]:
 def run_sb3_contrib(steps: int, seed: int, threads: int) -> dict[str, Any]:
     import torch
     from sb3_contrib import RecurrentPPO
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv
     from toy_envs import MaskedCartPole
 
-    torch.set_num_threads(threads)
     lr, clip = HP["learning_rate"], HP["clip_range"]
-    t0 = time.perf_counter()
-    venv = DummyVecEnv([lambda: Monitor(MaskedCartPole())] * HP["num_envs"])
-    model = RecurrentPPO(
-        "MlpLstmPolicy", venv, seed=seed, device="cpu", verbose=0,
-        n_steps=HP["n_steps"], batch_size=HP["batch_size"], n_epochs=HP["n_epochs"],
-        learning_rate=lambda f: lr * f, clip_range=lambda f: clip * f, clip_range_vf=None,
-        ent_coef=HP["ent_coef"], vf_coef=HP["vf_coef"], max_grad_norm=HP["max_grad_norm"], gamma=HP["gamma"],
-        gae_lambda=HP["gae_lambda"], normalize_advantage=HP["normalize_advantage"], target_kl=None,
-        policy_kwargs={
+
+    def build() -> Any:
+        policy_kwargs = {
             "ortho_init": HP["ortho_init"], "activation_fn": torch.nn.ReLU,
             "lstm_hidden_size": HP["lstm_hidden_size"], "n_lstm_layers": 1,
             "enable_critic_lstm": True, "shared_lstm": False,
             "net_arch": {"pi": list(HP["net_arch"]), "vf": list(HP["net_arch"])},
-        },
+        }
+        venv = sidebyside.sb3_vec_env(MaskedCartPole, HP["num_envs"])
+        kwargs = sidebyside.sb3_ppo_kwargs(
+            HP, seed, learning_rate=lambda f: lr * f, clip_range=lambda f: clip * f,
+            policy_kwargs=policy_kwargs,
+        )
+        return RecurrentPPO("MlpLstmPolicy", venv, **kwargs)
+
+    model, times = sidebyside.train_sb3(build, steps, threads)
+    return sidebyside.sb3_result(
+        model, times, sb3_contrib_returns(model, seed), lstm_layers=lstm_layers(model.policy)
     )
-    setup_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    model.learn(steps)
-    train_s = time.perf_counter() - t0
-    return {
-        "setup_s": setup_s, "train_s": train_s, "steps": int(model.num_timesteps),
-        "returns": sb3_contrib_returns(model, seed),
-        "params": sum(p.numel() for p in model.policy.parameters()),
-        "lstm_layers": lstm_layers(model.policy),
-        "threads": torch.get_num_threads(),
-    }
 
 
 # --------------------------------------------------------------------------- driver
-def run_job(lib: str, steps: int, seed: int, threads: int) -> dict[str, Any]:
-    """One (library, seed) training in a fresh Python process; its result is the last stdout line."""
-    cmd = [
-        sys.executable, str(Path(__file__).resolve()), "--worker", lib, "--seed", str(seed),
-        "--steps", str(steps), "--threads", str(threads),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=JOB_TIMEOUT_S)
-    if proc.returncode != 0:
-        sys.stderr.write(proc.stderr)
-        raise SystemExit(f"{lib} seed {seed} failed (exit {proc.returncode})")
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
-    result["eval_return"] = statistics.fmean(result["returns"])
-    result["steps_per_s"] = result["steps"] / result["train_s"]
-    return result
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.partition(":")[2].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for package in ("advantage", "torch", "stable-baselines3", "sb3-contrib", "gymnasium", "numpy"):
-        try:
-            out[package] = version(package)
-        except PackageNotFoundError:
-            out[package] = "missing"
-    return out
-
-
-def check_equal_networks(runs: dict[str, list[dict[str, Any]]]) -> None:
-    """Refuse to compare unless both libraries built the same LSTMs and parameter count."""
-    adv, sb3 = runs["advantage"][0], runs["sb3_contrib"][0]
-    if adv["lstm_layers"] != sb3["lstm_layers"] or adv["params"] != sb3["params"]:
-        raise SystemExit(
-            "the networks differ: advantage LSTMs "
-            f"{adv['lstm_layers']} ({adv['params']:,} params) vs sb3-contrib {sb3['lstm_layers']} "
-            f"({sb3['params']:,} params)"
-        )
-
-
-def table(summary: dict[str, Any], runs: dict[str, list[dict[str, Any]]]) -> str:
+def table(summary: dict[str, Any], runs: sidebyside.Runs) -> str:
     med = summary["median"]
-    adv = runs["advantage"][0]
-    lines = [
+    what = (
         f"Recurrent PPO (LSTM {HP['lstm_hidden_size']}, separate actor and critic LSTMs), {summary['env']} "
-        f"(CartPole-v1 without velocities), {HP['num_envs']} envs × {HP['n_steps']} steps, "
-        f"{adv['steps']:,} steps, {summary['repeats']} repeat(s), {summary['threads']} torch thread(s)",
-        f"CPU: {summary['cpu']}",
-        "",
-        "| library | params | wall time s (median) | wall time per repeat | steps/s (median) "
-        "| eval return (median) | eval per repeat |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "(CartPole-v1 without velocities)"
+    )
+    columns = [
+        "library", "params", "wall time s (median)", "wall time per repeat", "steps/s (median)",
+        "eval return (median)", "eval per repeat",
     ]
-    for lib in LIBS:
-        per_wall = " ".join(f"{r['train_s']:.2f}" for r in runs[lib])
-        per_ret = " ".join(f"{r['eval_return']:.1f}" for r in runs[lib])
-        lines.append(
-            f"| {LABELS[lib]} | {runs[lib][0]['params']:,} | {med[lib]['train_s']:.2f} | {per_wall} "
-            f"| {med[lib]['steps_per_s']:,.0f} | {med[lib]['eval_return']:.1f} | {per_ret} |"
-        )
-    lines += [
-        f"| **ratio advantage ÷ sb3-contrib** | | **{summary['ratio_wall_time']:.2f}×** "
-        f"(goal ≤ {GOAL_WALL_RATIO}×) | | {summary['ratio_steps_per_s']:.2f}× | | |",
-        "",
-        f"Eval: {EVAL_EPISODES} deterministic episodes per run, same seeds in both (best 500). "
-        f"advantage stores {adv['params_stored']:,} parameters; the "
-        f"{adv['params_stored'] - adv['params']:,} of its value head's unused, always-zero column "
-        "are not counted.",
+    rows = [
+        [
+            LABELS[lib], f"{runs[lib][0]['params']:,}",
+            f"{med[lib]['train_s']:.2f}", sidebyside.per_repeat(runs[lib], "train_s", "{:.2f}"),
+            f"{med[lib]['steps_per_s']:,.0f}",
+            f"{med[lib]['eval_return']:.1f}", sidebyside.per_repeat(runs[lib], "eval_return", "{:.1f}"),
+        ]
+        for lib in LIBS
     ]
-    return "\n".join(lines)
+    wall = f"**{summary['ratio_wall_time']:.2f}×** (goal ≤ {GOAL_WALL_RATIO}×)"
+    rows.append(
+        ["**ratio advantage ÷ sb3-contrib**", "", wall, "", f"{summary['ratio_steps_per_s']:.2f}×", "", ""]
+    )
+    return sidebyside.printed_table(summary, what, columns, rows, EVAL_EPISODES, best=500)
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=100_000, help="training steps per run (default 100000)")
-    parser.add_argument("--repeats", type=int, default=3, help="runs per library; medians are reported")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads in both libraries")
-    parser.add_argument("--json", type=Path, metavar="OUT", help="also write the results as JSON here")
-    parser.add_argument("--worker", choices=LIBS, help=argparse.SUPPRESS)  # one job, in a subprocess
-    parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    if args.steps < 1 or args.repeats < 1 or args.threads < 1:
-        parser.error("--steps, --repeats and --threads must be positive")
-
+    args = sidebyside.parse_args(__doc__, LIBS, 100_000, argv)
     if args.worker:
-        job = run_advantage if args.worker == "advantage" else run_sb3_contrib
-        print(json.dumps(job(args.steps, args.seed, args.threads)))
+        sidebyside.work(run_advantage if args.worker == "advantage" else run_sb3_contrib, args)
         return
 
     steps = -(-args.steps // ROLLOUT) * ROLLOUT  # whole rollouts, the same number in both
-    runs: dict[str, list[dict[str, Any]]] = {lib: [] for lib in LIBS}
-    for seed in range(args.repeats):
-        for lib in LIBS if seed % 2 == 0 else LIBS[::-1]:  # alternate which library goes first
-            print(f"repeat {seed + 1}/{args.repeats}: {LABELS[lib]} ...", file=sys.stderr, flush=True)
-            result = run_job(lib, steps, seed, args.threads)
-            result["seed"] = seed
-            runs[lib].append(result)
-    check_equal_networks(runs)
-
-    keys = ("train_s", "steps_per_s", "eval_return")
-    median = {lib: {key: statistics.median(r[key] for r in runs[lib]) for key in keys} for lib in LIBS}
-    summary = {
-        "benchmark": "recurrent-ppo-masked-cartpole",
-        "env": ENV,
-        "cpu": cpu_model(),
-        "machine": {"platform": platform.platform(), **versions()},
-        "steps_requested": args.steps,
-        "steps": steps,
-        "repeats": args.repeats,
-        "threads": args.threads,
-        "hyperparameters": HP,
-        "median": median,
-        "ratio_wall_time": median["advantage"]["train_s"] / median["sb3_contrib"]["train_s"],
-        "ratio_steps_per_s": median["advantage"]["steps_per_s"] / median["sb3_contrib"]["steps_per_s"],
-        "goal_ratio_wall_time": GOAL_WALL_RATIO,
-        "runs": runs,
-    }
-    print(table(summary, runs))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(summary, indent=2) + "\n")
-        print(f"results written to {args.json}")
+    runs = sidebyside.run_repeats(__file__, LABELS, steps, args.repeats, args.threads)
+    sidebyside.check_same_networks(runs, LABELS, "lstm_layers", "LSTMs")
+    summary = sidebyside.summary(
+        "recurrent-ppo-masked-cartpole", ENV, PACKAGES, HP, runs, args,
+        median_keys=("train_s", "steps_per_s", "eval_return"),
+        ratios={"ratio_wall_time": "train_s", "ratio_steps_per_s": "steps_per_s"},
+        rounded_steps=steps, goal_ratio_wall_time=GOAL_WALL_RATIO,
+    )
+    sidebyside.report(table(summary, runs), summary, args.json)
 
 
 if __name__ == "__main__":

@@ -452,8 +452,9 @@ class Batch:
 def fit_critic(learner: Learner, obs: Tree, returns: Tensor) -> float:
     """Regress V_φ on the returns: minibatch Adam on Ê[(V − R)²]; returns the mean loss.
 
-    ``critic_epochs`` passes in minibatches of ``critic_batch_size``. The gradient
-    reaches only the critic's tower, so the policy is left as it is.
+    ``critic_epochs`` passes in minibatches of ``critic_batch_size``. The gradient reaches
+    only the critic's tower (and its own encoder: NPG and TRPO keep ``share_encoder`` off), so
+    the policy is left as it is.
     """
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
     n = returns.shape[0]

@@ -8,7 +8,7 @@ buffer, the normalizer and the networks never see a Gymnasium space again:
 =================  ===========  ======================  =================================
 space              kind         leaf per env            stored as
 =================  ===========  ======================  =================================
-Box, float         vector       ``shape``               float32
+Box, float         vector       ``shape``               float32 (its own float type in the env)
 Box, uint8, 2-3 D  image        ``shape`` (HWC or CHW)  uint8 (scaled to [0, 1] in the net)
 Box, other ints    vector       ``shape``               float32
 Discrete(n)        discrete     ``()``                  int64, 0 … n−1 (``start`` removed)

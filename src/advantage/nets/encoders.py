@@ -83,7 +83,7 @@ def _orthogonal(module: nn.Module, gain: float) -> None:
 
 
 class _Image(nn.Module):
-    """Pixels → float in [0, 1], channels first."""
+    """Pixels → float in [0, 1], channels first; a CNN's convolutions and its dense layer."""
 
     def __init__(self, leaf: Leaf):
         super().__init__()
@@ -95,6 +95,19 @@ class _Image(nn.Module):
         if self.grey:
             return x.unsqueeze(1)
         return x.permute(0, 3, 1, 2) if self.channels_last else x
+
+    def _head(self, convs: nn.Sequential, width: int, ortho_init: bool) -> None:
+        """``convs`` (ending in a flatten) then ``width`` ReLU units; orthogonal init with gain √2."""
+        self.convs = convs
+        with torch.no_grad():
+            n = convs(torch.zeros(1, self.channels, self.height, self.width)).shape[1]
+        self.fc = nn.Sequential(nn.Linear(n, width), nn.ReLU())
+        self.out_dim = width
+        if ortho_init:
+            _orthogonal(self, math.sqrt(2))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.fc(self.convs(self.pixels(x)))
 
 
 class NatureCNN(_Image):
@@ -108,21 +121,13 @@ class NatureCNN(_Image):
                 f"nature_cnn needs images of at least {NATURE_MIN_SIDE}×{NATURE_MIN_SIDE} pixels, "
                 f"'{leaf.key or 'obs'}' is {self.height}×{self.width}; use --set encoder=impala_cnn"
             )
-        self.convs = nn.Sequential(
+        convs = nn.Sequential(
             nn.Conv2d(self.channels, 32, 8, stride=4), nn.ReLU(),
             nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
             nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(),
             nn.Flatten(),
         )  # fmt: skip
-        with torch.no_grad():
-            n = self.convs(torch.zeros(1, self.channels, self.height, self.width)).shape[1]
-        self.fc = nn.Sequential(nn.Linear(n, 512), nn.ReLU())
-        self.out_dim = 512
-        if ortho_init:
-            _orthogonal(self, math.sqrt(2))
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.fc(self.convs(self.pixels(x)))
+        self._head(convs, 512, ortho_init)
 
 
 class _Residual(nn.Module):
@@ -151,16 +156,7 @@ class ImpalaCNN(_Image):
                 _Residual(depth),
             ]
             channels = depth
-        self.convs = nn.Sequential(*layers, nn.ReLU(), nn.Flatten())
-        with torch.no_grad():
-            n = self.convs(torch.zeros(1, self.channels, self.height, self.width)).shape[1]
-        self.fc = nn.Sequential(nn.Linear(n, 256), nn.ReLU())
-        self.out_dim = 256
-        if ortho_init:
-            _orthogonal(self, math.sqrt(2))
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.fc(self.convs(self.pixels(x)))
+        self._head(nn.Sequential(*layers, nn.ReLU(), nn.Flatten()), 256, ortho_init)
 
 
 class FlatPixels(_Image):
