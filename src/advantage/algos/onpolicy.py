@@ -132,11 +132,10 @@ class Agent:
             self.carry = Carry(self.net.initial_state(n), np.ones(n, dtype=bool))
         elif episode_start is not None:
             self.carry.starts = np.asarray(episode_start, dtype=bool).reshape(n).copy()
-        recurrence = self.carry.entering(self.device)
-        actions, _, _, _ = self.net.act(
-            tree.tree_map(lambda v: v.unsqueeze(0), x), generator, deterministic, recurrence
+        (actions, _, _, _), _ = self.carry.step(
+            lambda o, rec: self.net.act(o, generator, deterministic, rec), x, self.device
         )
-        self.carry.state, self.carry.starts = recurrence.final, np.zeros(n, dtype=bool)
+        self.carry.starts = np.zeros(n, dtype=bool)
         return self.to_env(actions)
 
     def predict(

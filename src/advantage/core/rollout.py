@@ -50,6 +50,14 @@ class Carry:
         state = self.state * (~starts).view(-1, *[1] * (self.state.dim() - 1))
         return Recurrence(state, starts.unsqueeze(0))
 
+    def step(self, act: Callable[..., tuple], obs: Tree, device: torch.device) -> tuple[tuple, Recurrence]:
+        """``act(obs as a one-step sequence, the state entering it)``, then the carry holds the state
+        after the step; returns (what ``act`` returned, the entering :class:`Recurrence`)."""
+        recurrence = self.entering(device)
+        out = act(_one_step(obs), recurrence)
+        self.state = recurrence.final
+        return out, recurrence
+
 
 def _one_step(obs: Tree) -> Tree:
     """Leaves ``[N, ...]`` → a sequence of length 1, ``[1, N, ...]``."""
@@ -172,11 +180,9 @@ def collect(
         if carry is None:
             actions, log_probs, values, params = act(obs_t)
         else:
-            recurrence = carry.entering(device)
-            rollout.states[t] = recurrence.state.cpu()
             rollout.starts[t] = torch.from_numpy(carry.starts)
-            actions, log_probs, values, params = act(_one_step(obs_t), recurrence)
-            carry.state = recurrence.final
+            (actions, log_probs, values, params), recurrence = carry.step(act, obs_t, device)
+            rollout.states[t] = recurrence.state.cpu()
         actions_buf[t] = actions.cpu().numpy()
         log_probs_buf[t] = log_probs.cpu().numpy()
         values_buf[t] = values.cpu().numpy()
@@ -268,9 +274,7 @@ def collect_episodes(
         if carry is None:
             actions, _, _, _ = act(tree.to_device(seen_steps[-1], device))
         else:
-            recurrence = carry.entering(device)
-            actions, _, _, _ = act(_one_step(tree.to_device(seen_steps[-1], device)), recurrence)
-            carry.state = recurrence.final
+            (actions, _, _, _), _ = carry.step(act, tree.to_device(seen_steps[-1], device), device)
         actions = actions.cpu()
         actions_steps.append(actions)
         obs, rewards, terminated, truncated, final_obs, finished = envs.step(to_env(actions))
