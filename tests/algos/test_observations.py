@@ -67,10 +67,12 @@ def test_discrete_observations_frozen_lake(algo):
         )  # fmt: skip
         learner = ppo.train(cfg)
     else:
+        # γ = 0.9 keeps the moves' values apart (0.9^k, not 0.99^k, for a goal k steps away):
+        # seeds 0-7 all find the goal, where γ = 0.99 leaves 2-3 of 8 looping
         cfg = dqn.DQNConfig(
-            env="FrozenLake-v1", env_kwargs=kwargs, total_steps=8_000, learning_starts=500,
-            train_freq=1, target_update_interval=200, exploration_fraction=0.5, learning_rate=1e-3,
-            buffer_size=8_000, eval_episodes=0,
+            env="FrozenLake-v1", env_kwargs=kwargs, total_steps=8_000, learning_starts=500, gamma=0.9,
+            train_freq=4, gradient_steps=4, target_update_interval=200, exploration_fraction=0.5,
+            learning_rate=1e-3, buffer_size=8_000, eval_episodes=0,
         )  # fmt: skip
         learner = dqn.train(cfg)
     import gymnasium as gym

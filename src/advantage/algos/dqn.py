@@ -19,6 +19,11 @@ y = r + γ (1 − terminated) Q(s', argmax_a' Q(s', a'; w); w⁻). Pseudocode::
             minibatch from D; y ← r + γ (1 − terminated) max_a' Q(s', a'; w⁻)
             w ← w − lr ∇_w mean ℓ(y − Q(s, a; w))
 
+Neither w⁻ nor D changes during the gradient steps of one phase, so a phase draws all its
+minibatches at once and computes their targets in a few large products
+(:func:`training_phase`): the same distribution of minibatches and the same targets as
+drawing them step by step, at a fraction of the per-step cost.
+
 A time limit (truncation) bootstraps from the stored final observation; only a true
 termination cuts the return. The step counters (``train_freq``, ``target_update_interval``,
 ``learning_starts``, the ε schedule) count environment transitions, summed over the
@@ -28,6 +33,7 @@ RNGs and env state; with ``save_replay`` also the replay buffer, and a resume is
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,7 +54,7 @@ from advantage.algos.offpolicy import (
 from advantage.core import tree
 from advantage.core.losses import td_loss
 from advantage.core.optim import FlatOptimizer, flat_parameters
-from advantage.core.replay import ReplayBuffer
+from advantage.core.replay import ReplayBatch, ReplayBuffer
 from advantage.core.tree import Tree
 from advantage.envs.make import env_factory
 from advantage.envs.spaces import ObsLayout
@@ -115,7 +121,8 @@ class QAgent:
 
     def q_values(self, obs: Tree) -> Tensor:
         """Q(s, ·) ``[B, A]`` for the vector env's observations (leaves ``[B, ...]``)."""
-        return self.net(tree.to_tensor(self.layout.stored(obs), self.device))
+        # (.forward: nn.Module's call adds ~8 µs of hook checks to a ~25 µs single-observation act)
+        return self.net.forward(tree.to_tensor(self.layout.stored(obs), self.device))
 
     @torch.inference_mode()
     def actions(self, obs: Tree, deterministic: bool = True, generator: torch.Generator | None = None):
@@ -216,31 +223,71 @@ def q_targets(
     """y = r + γ (1 − terminated) max_a' Q⁻(s', a'); with ``q_next_online``, Double DQN's
     y = r + γ (1 − terminated) Q⁻(s', argmax_a' Q(s', a')). Q tables are ``[B, A]``."""
     if q_next_online is None:
-        next_value = q_next_target.max(1).values
+        next_value = q_next_target.amax(1)
     else:
         next_value = q_next_target.gather(1, q_next_online.argmax(1, keepdim=True)).squeeze(1)
-    return rewards + gamma * (1.0 - terminated) * next_value
+    return torch.addcmul(rewards, 1.0 - terminated, next_value, value=gamma)
 
 
 def explore(learner: DQNLearner, obs: np.ndarray) -> np.ndarray:
     """ε-greedy: a uniformly random action with probability ε, else argmax_a Q(s, a)."""
     cfg, agent, rng, n = learner.cfg, learner.agent, learner.rng, learner.cfg.num_envs
-    random_actions = rng.integers(0, agent.num_actions, n)
     explore = rng.random(n) < epsilon(cfg, learner.step)
     if explore.all():
-        return random_actions
-    with torch.inference_mode():
-        greedy = agent.q_values(obs).argmax(1).cpu().numpy()
-    return np.where(explore, random_actions, greedy)
+        return rng.integers(0, agent.num_actions, n)
+    actions = agent.actions(obs)
+    if explore.any():  # (the random actions are drawn only when needed: a draw costs ~10-40 µs)
+        actions[explore] = rng.integers(0, agent.num_actions, int(explore.sum()))
+    return actions
+
+
+# A phase's draw is cut so that its observations (and next observations) take at most
+# PHASE_BYTES, and the target network runs on at most TARGET_ROWS rows at a time: larger
+# products fall out of the CPU's caches and run slower per row.
+PHASE_BYTES = 32 << 20
+TARGET_ROWS = 2048
 
 
 @torch.no_grad()
-def gradient_step(learner: DQNLearner) -> tuple[Tensor, Tensor]:
-    """One SGD step on a replayed minibatch; returns (loss, mean Q(s, a)) as 0-d tensors."""
+def training_phase(learner: DQNLearner, steps: int) -> Iterator[dict[str, Tensor]]:
+    """``steps`` gradient steps, yielding each one's loss and mean Q(s, a).
+
+    The minibatches are drawn together, ``steps × batch_size`` transitions uniformly with
+    replacement (in pieces of at most PHASE_BYTES of observations), and Q(s', ·; w⁻) of all of
+    them is computed before the first step: the target network is fixed for the phase.
+    """
+    cfg, replay, b = learner.cfg, learner.replay, learner.cfg.batch_size
+    per_draw = max(1, min(steps, PHASE_BYTES // (2 * b * max(1, replay.obs_bytes))))
+    for first in range(0, steps, per_draw):
+        n = min(per_draw, steps - first)
+        drawn = replay.sample(n * b, learner.rng)
+        q_next = torch.cat([
+            learner.target(tree.index(drawn.next_obs, slice(i, i + TARGET_ROWS)))
+            for i in range(0, n * b, TARGET_ROWS)
+        ])  # fmt: skip
+        if not cfg.double_dqn:
+            y = q_targets(drawn.rewards, drawn.terminated, q_next, cfg.gamma)
+        for g in range(n):
+            batch = drawn.rows(g * b, (g + 1) * b)
+            if cfg.double_dqn:  # the argmax by the online network, which moves every step
+                rows = slice(g * b, (g + 1) * b)
+                y_g = q_targets(
+                    batch.rewards,
+                    batch.terminated,
+                    q_next[rows],
+                    cfg.gamma,
+                    learner.agent.net(batch.next_obs),
+                )
+            else:
+                y_g = y[g * b : (g + 1) * b]
+            loss, q = gradient_step(learner, batch, y_g)
+            yield {"loss": loss, "q_mean": q}
+
+
+@torch.no_grad()
+def gradient_step(learner: DQNLearner, batch: ReplayBatch, y: Tensor) -> tuple[Tensor, Tensor]:
+    """One SGD step on ``batch`` toward its targets ``y``; returns (loss, mean Q(s, a)) as 0-d tensors."""
     cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
-    batch = learner.replay.sample(cfg.batch_size, learner.rng)
-    q_next_online = net(batch.next_obs) if cfg.double_dqn else None
-    y = q_targets(batch.rewards, batch.terminated, learner.target(batch.next_obs), cfg.gamma, q_next_online)
     q_all, cache = net.forward_keep(batch.obs)
     a = batch.actions.unsqueeze(1)
     q = q_all.gather(1, a).squeeze(1)
@@ -255,10 +302,6 @@ def train(cfg: DQNConfig, run: Run | None = None, learner: DQNLearner | None = N
     """Train as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build(cfg)
 
-    def update() -> dict[str, Tensor]:
-        loss, q = gradient_step(learner)
-        return {"loss": loss, "q_mean": q}
-
     def target_copy() -> None:  # FIXED TARGETS: every C env steps
         if crossed(learner.step, cfg.num_envs, cfg.target_update_interval):
             soft_update(learner.target_params, learner.optim.params, cfg.tau)
@@ -267,7 +310,7 @@ def train(cfg: DQNConfig, run: Run | None = None, learner: DQNLearner | None = N
         learner,
         run or Run.silent(),
         lambda obs: explore(learner, obs),
-        update,
+        lambda steps: training_phase(learner, steps),
         lambda: checkpoint(learner),
         after_step=target_copy,
         extra_stats=lambda: {"epsilon": epsilon(cfg, learner.step)},

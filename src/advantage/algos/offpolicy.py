@@ -7,7 +7,11 @@ and what one gradient step does::
         a ← uniformly random if step ≤ learning_starts else explore(s)       # ACT
         s', r ← env(a); D ← D ∪ {(s, a, r, s'_final, terminated, truncated)}  # STORE
         after_step()                                    # e.g. DQN's target copy every C steps
-        every train_freq steps, once D holds enough:   gradient_steps × update()
+        every train_freq steps, once D holds enough:   train(gradient_steps)      # TRAIN
+
+``train(n)`` is a training phase of n gradient steps, yielding each step's statistics: SAC,
+TD3 and DDPG take n single steps; DQN draws the phase's n minibatches at once, as its target
+network and the buffer stay fixed through a phase.
 
 Every counter (``train_freq``, ``learning_starts``, target intervals, schedules) counts
 environment transitions summed over the parallel envs, like ``total_steps``. Each
@@ -21,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -318,7 +322,7 @@ def train_loop(
     learner: Any,
     run: Run,
     explore: Callable[[np.ndarray], np.ndarray],
-    update: Callable[[], dict[str, Tensor]],
+    train: Callable[[int], Iterable[dict[str, Tensor]]],
     checkpoint: Callable[[], tuple[dict[str, Tensor], dict[str, Any]]],
     after_step: Callable[[], None] | None = None,
     extra_stats: Callable[[], dict[str, float]] | None = None,
@@ -342,8 +346,7 @@ def train_loop(
                     after_step()
                 ready = learner.step > cfg.learning_starts and learner.replay.size >= warmup(cfg)
                 if ready and crossed(learner.step, n, cfg.train_freq):
-                    for _ in range(cfg.gradient_steps):
-                        out = update()
+                    for out in train(cfg.gradient_steps):
                         keys, values = tuple(out), torch.stack(tuple(out.values()))
                         sums[keys] = sums[keys] + values if keys in sums else values
                         counts[keys] = counts.get(keys, 0) + 1

@@ -193,7 +193,7 @@ def train(cfg: SACConfig, run: Run | None = None, learner: SACLearner | None = N
         learner,
         run or Run.silent(),
         lambda obs: explore(learner, obs),
-        lambda: gradient_step(learner),
+        lambda n: (gradient_step(learner) for _ in range(n)),
         lambda: checkpoint(learner),
         after_step=lambda: update_obs_stats(learner),
     )

@@ -197,7 +197,7 @@ def train(
         learner,
         run or Run.silent(),
         lambda obs: explore(learner, obs),
-        lambda: gradient_step(learner),
+        lambda n: (gradient_step(learner) for _ in range(n)),
         lambda: checkpoint(learner, algo),
         after_step=lambda: update_obs_stats(learner),
     )

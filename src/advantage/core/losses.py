@@ -44,6 +44,5 @@ def td_loss(q: Tensor, targets: Tensor, kind: str = "huber") -> tuple[Tensor, Te
         return error.square().mean(), error * (2.0 / m)
     if kind != "huber":
         raise ValueError(f"loss must be huber or mse, got {kind!r}")
-    small = error.abs() <= 1.0
-    loss = torch.where(small, 0.5 * error.square(), error.abs() - 0.5).mean()
-    return loss, error.clamp(-1.0, 1.0) / m
+    loss = torch.nn.functional.huber_loss(q, targets, delta=1.0)  # one fused pass
+    return loss, error.clamp_(-1.0, 1.0).mul_(1.0 / m)

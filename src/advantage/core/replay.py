@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from advantage.core import tree
 from advantage.core.memory import available_memory
 from advantage.core.tree import Tree
 from advantage.envs.spaces import ObsLayout
@@ -38,6 +39,14 @@ class ReplayBatch:
     rewards: Tensor
     next_obs: Tree
     terminated: Tensor
+
+    def rows(self, start: int, stop: int) -> ReplayBatch:
+        """Rows ``start:stop`` (views, no copy): one minibatch of a phase's draw."""
+        s = slice(start, stop)
+        return ReplayBatch(
+            tree.index(self.obs, s), self.actions[s], self.rewards[s], tree.index(self.next_obs, s),
+            self.terminated[s],
+        )
 
 
 class ReplayBuffer:
@@ -81,6 +90,11 @@ class ReplayBuffer:
     @property
     def nbytes(self) -> int:
         return sum(a.nbytes for a in self.arrays.values())
+
+    @property
+    def obs_bytes(self) -> int:
+        """Bytes of one stored observation (all its leaves)."""
+        return sum(a[0].nbytes for name, a in self.arrays.items() if name.split(".")[0] == "obs")
 
     def add(
         self,

@@ -34,40 +34,61 @@ from advantage.core.memory import require_memory
 # and to pull through the cache (autograd handles both, as their backward needs only the output).
 ACTIVATIONS = {"tanh": torch.tanh_, "relu": torch.relu_}
 # grad ← ∂act/∂x · grad in place, expressed through the activation's output y: tanh's 1 − y²,
-# ReLU's [y > 0]
+# ReLU's [y > 0]. (The op overloads are looked up once: each lookup costs microseconds.)
+_TANH_BACKWARD = torch.ops.aten.tanh_backward.grad_input
+_THRESHOLD_BACKWARD = torch.ops.aten.threshold_backward.grad_input
 ACTIVATION_GRADS = {
-    "tanh": lambda grad, y: torch.ops.aten.tanh_backward.grad_input(grad, y, grad_input=grad),
-    "relu": lambda grad, y: torch.ops.aten.threshold_backward.grad_input(grad, y, 0.0, grad_input=grad),
+    "tanh": lambda grad, y: _TANH_BACKWARD(grad, y, grad_input=grad),
+    "relu": lambda grad, y: _THRESHOLD_BACKWARD(grad, y, 0.0, grad_input=grad),
 }
 
 
-# A layer's three products for all K towers at once, as batched GEMMs. A width-1 layer (a
-# critic's head) is the exception: MKL's batched GEMM runs its products 2-6× slower than K
-# plain matrix-vector products, so it goes tower by tower, or as a broadcast product.
+# A layer's three products for all K towers at once, as batched GEMMs, with two exceptions
+# that MKL needs, measured on an AMD EPYC (AVX2) where they cost 3-5x the alternative:
+# - a width-1 layer of several towers (a critic's head): the batched GEMM runs its products
+#   2-6x slower than K plain matrix-vector products, so it goes tower by tower, or as a
+#   broadcast product;
+# - a narrow layer (an action head, 2-8 wide) on a minibatch: x W with W [in, out] is a GEMM
+#   with 2-8 columns, which MKL computes far below its speed for the transposed problem
+#   (W^T x^T, the layout of nn.Linear's [out, in] weights); so those products are taken
+#   transposed, the same numbers in another order of the same sums.
+NARROW = 8  # widest layer computed transposed
+NARROW_ROWS = 16  # fewest rows it pays for (a single observation's product is fastest as it is)
+
+
 def _one_column_towers(w: Tensor) -> bool:
     """Whether ``w`` ``[K, in, out]`` is a width-1 layer of several towers."""
     return w.shape[-1] == 1 and w.shape[0] > 1
 
 
+def _narrow(w: Tensor, rows: int) -> bool:
+    """Whether products with ``w`` ``[K, in, out]`` over ``rows`` rows are taken transposed."""
+    return 1 < w.shape[-1] <= NARROW and rows >= NARROW_ROWS
+
+
 def _plus_times(b: Tensor, x: Tensor, w: Tensor) -> Tensor:
     """b + x W for ``[K, 1, out]``, ``[K, B, in]``, ``[K, in, out]``."""
-    if not _one_column_towers(w):
-        return torch.baddbmm(b, x, w)
-    return torch.stack([torch.addmm(b[k], x[k], w[k]) for k in range(w.shape[0])])
+    if _one_column_towers(w):
+        return torch.stack([torch.addmm(b[k], x[k], w[k]) for k in range(w.shape[0])])
+    if _narrow(w, x.shape[1]):
+        return torch.baddbmm(b.mT, w.mT, x.mT).mT
+    return torch.baddbmm(b, x, w)
 
 
 def _times_transposed(d: Tensor, w: Tensor) -> Tensor:
     """d Wᵀ for ``[K, B, out]`` × ``[K, in, out]``."""
-    return d * w.transpose(1, 2) if w.shape[-1] == 1 else torch.bmm(d, w.transpose(1, 2))
+    return d * w.mT if w.shape[-1] == 1 else torch.bmm(d, w.mT)
 
 
 def _transposed_times(out: Tensor, x: Tensor, d: Tensor) -> None:
     """out ← xᵀ d for ``[K, in, out]``, ``[K, B, in]``, ``[K, B, out]`` (a weight's gradient)."""
-    if not _one_column_towers(out):
-        torch.bmm(x.transpose(1, 2), d, out=out)
-        return
-    for k in range(out.shape[0]):
-        torch.mm(x[k].T, d[k], out=out[k])
+    if _one_column_towers(out):
+        for k in range(out.shape[0]):
+            torch.mm(x[k].T, d[k], out=out[k])
+    elif _narrow(out, x.shape[1]):
+        out.mT.copy_(torch.bmm(d.mT, x))
+    else:
+        torch.bmm(x.mT, d, out=out)
 
 
 class MLP(nn.Module):
@@ -137,7 +158,7 @@ class MLP(nn.Module):
         which sums onto b inside the GEMM, the last bit may differ.)
         """
         if self._relu and not torch.is_grad_enabled():
-            return torch.ops.aten._add_relu_(h, b)
+            return torch._add_relu_(h, b)
         return self.activation(h.add_(b))
 
     def forward(self, x: Tensor) -> Tensor:
@@ -149,6 +170,8 @@ class MLP(nn.Module):
 
     def tower(self, k: int, x: Tensor) -> Tensor:
         """Tower ``k`` alone on ``x`` ``[B, D]`` → ``[B, out]``, at 1/K of :meth:`forward`'s cost."""
+        if self.towers == 1:  # no slicing: a Parameter's slices cost microseconds each
+            return self.forward(x)[0]
         h = x.reshape(x.shape[0], -1)
         *hidden, (w_out, b_out) = self._layers
         for w, b in hidden:
