@@ -44,7 +44,10 @@ class ReplayBatch:
         """Rows ``start:stop`` (views, no copy): one minibatch of a phase's draw."""
         s = slice(start, stop)
         return ReplayBatch(
-            tree.index(self.obs, s), self.actions[s], self.rewards[s], tree.index(self.next_obs, s),
+            tree.index(self.obs, s),
+            self.actions[s],
+            self.rewards[s],
+            tree.index(self.next_obs, s),
             self.terminated[s],
         )
 
