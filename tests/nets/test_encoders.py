@@ -15,7 +15,7 @@ from advantage.core.optim import FlatOptimizer
 from advantage.envs.spaces import ObsLayout
 from advantage.errors import CheckpointError, UsageError
 from advantage.nets.distributions import Categorical
-from advantage.nets.encoders import ImpalaCNN, NatureCNN, TextGRU, build_encoder
+from advantage.nets.encoders import Conv2d, ImpalaCNN, NatureCNN, TextGRU, build_encoder
 from advantage.nets.policy import ActorCritic, QNetwork, build_front
 
 IMAGE_CHW = gym.spaces.Box(0, 255, (3, 40, 40), np.uint8)
@@ -217,3 +217,20 @@ def test_pixel_env_stays_uint8_in_the_vector_env():
     obs, *_ = envs.step(np.array([0, 1]))
     assert obs["image"].dtype == np.uint8
     envs.close()
+
+
+@pytest.mark.parametrize("side", [3, 6])  # the kernel covers the input (one GEMM), or it does not
+def test_conv2d_matches_torch_convolution(side):
+    torch.manual_seed(0)
+    conv = Conv2d(8, 4, 3)
+    x = torch.randn(5, 8, side, side, requires_grad=True)
+    out, expected = conv(x), torch.nn.functional.conv2d(x, conv.weight, conv.bias)
+    assert out.shape == expected.shape == (5, 4, side - 2, side - 2)
+    torch.testing.assert_close(out, expected)
+    d = torch.randn_like(out)
+    for mine, theirs in zip(
+        torch.autograd.grad(out, (x, conv.weight, conv.bias), d),
+        torch.autograd.grad(expected, (x, conv.weight, conv.bias), d),
+        strict=True,
+    ):
+        torch.testing.assert_close(mine, theirs)

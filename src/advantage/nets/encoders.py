@@ -82,6 +82,24 @@ def _orthogonal(module: nn.Module, gain: float) -> None:
             nn.init.zeros_(m.bias)
 
 
+class Conv2d(nn.Conv2d):
+    """``nn.Conv2d`` that computes a kernel covering its whole (unpadded) input as the linear
+    map it is: flattened input × flattened weight, one GEMM. The same parameters and sums;
+    oneDNN's convolution kernels run such a 1×1-output layer (Nature CNN's third on 36-39
+    pixel images) at a third of the GEMM's speed forward, a fifth backward (AMD EPYC, B = 256).
+    """
+
+    def forward(self, x: Tensor) -> Tensor:
+        if (
+            x.shape[-2:] != self.kernel_size
+            or self.padding != (0, 0)
+            or self.groups != 1
+            or self.dilation != (1, 1)
+        ):
+            return super().forward(x)
+        return nn.functional.linear(x.flatten(1), self.weight.flatten(1), self.bias)[..., None, None]
+
+
 class _Image(nn.Module):
     """Pixels → float in [0, 1], channels first; a CNN's convolutions and its dense layer."""
 
@@ -122,9 +140,9 @@ class NatureCNN(_Image):
                 f"'{leaf.key or 'obs'}' is {self.height}×{self.width}; use --set encoder=impala_cnn"
             )
         convs = nn.Sequential(
-            nn.Conv2d(self.channels, 32, 8, stride=4), nn.ReLU(),
-            nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
-            nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(),
+            Conv2d(self.channels, 32, 8, stride=4), nn.ReLU(),
+            Conv2d(32, 64, 4, stride=2), nn.ReLU(),
+            Conv2d(64, 64, 3, stride=1), nn.ReLU(),
             nn.Flatten(),
         )  # fmt: skip
         self._head(convs, 512, ortho_init)
