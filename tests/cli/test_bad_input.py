@@ -132,6 +132,22 @@ CASES = [
     ),
     (["train", "ppo", "CartPole-v1", "--set", "num_envs=1000000000"], "1,000,000,000 environments needs"),
     (["train", "ppo", "CartPole-v1", "--set", "hidden_sizes=[1000000, 1000000]"], "a network of"),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "memory=lstm", "--set", "memory_size=65536"],
+        "a lstm memory of",
+    ),
+    (
+        [
+            "train",
+            "ppo",
+            "toy_envs:GoalSideEnv",
+            "--set",
+            'env_kwargs={"obs": "dict"}',
+            "--set",
+            "text_hidden=65536",
+        ],
+        "a text encoder of",
+    ),
     (["train", "dqn", "CartPole-v1", "--set", "buffer_size=100000000000"], "a replay buffer of"),
     (["train", "a3c", "CartPole-v1", "--set", "num_workers=1000000"], "1,000,000 worker processes needs"),
     (["eval", "nowhere", "--seed", "-1"], "--seed must lie in [0, 4294967295], got -1"),

@@ -171,6 +171,9 @@ def variants(data: bytes, markers: Path):
         "env marker module": _edit(meta, ("config", "env"), f"{MARKER_MODULE}:Env"),
         "env marker module id": _edit(meta, ("config", "env"), f"{MARKER_MODULE}:Thing-v0"),
         "hidden_sizes 16000x16000": _edit(meta, ("config", "hidden_sizes"), [16000, 16000]),
+        "memory lstm of 60000": _edit(
+            _edit(meta, ("config", "memory"), "lstm"), ("config", "memory_size"), 60_000
+        ),
         "num_envs 1e9": _edit(meta, ("config", "num_envs"), 10**9),
         "config is a list": _edit(meta, ("config",), [1]),
         "wrong format": _edit(meta, ("format",), "other"),

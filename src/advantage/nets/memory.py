@@ -32,6 +32,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from advantage.core.memory import require_memory
+
 MEMORY_KINDS = ("none", "lstm", "gru")
 MEMORY_HELP = (
     "none | lstm | gru: a recurrent memory between the encoder and the MLP (resets at episode starts)"
@@ -58,6 +60,13 @@ class Memory(nn.Module):
         if kind not in ("lstm", "gru"):
             raise ValueError(f"memory must be lstm or gru, got {kind!r}")
         rnn = nn.LSTM if kind == "lstm" else nn.GRU
+        gates = 4 if kind == "lstm" else 3
+        numbers = towers * gates * size * (in_dim + size + 2)
+        require_memory(  # weights, their gradients and Adam's two moments, in float32
+            16 * numbers,
+            f"a {kind} memory of {numbers:,} parameters (memory_size {size})",
+            "lower memory_size",
+        )
         self.kind = kind
         self.rnns = nn.ModuleList(rnn(in_dim, size) for _ in range(towers))
         self.size = size

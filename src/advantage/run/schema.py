@@ -272,17 +272,23 @@ def _trusted_config(module: Any, algo: str, config: dict, named: Named, where: s
 
 
 def _check_network_size(cfg: Any, tensors: dict[str, torch.Tensor], path: Path) -> None:
-    """Refuse hidden layers larger than the file could hold, before a network is allocated.
+    """Refuse hidden layers or a memory larger than the file could hold, before a network is
+    allocated.
 
     A network with hidden widths h_1..h_k has at least Σ h_i h_(i+1) + Σ h_i parameters (its
-    hidden weights and biases), and every network a run trains is saved in its checkpoint.
+    hidden weights and biases), a memory of size H at least 3 H² (a GRU's recurrent weights; an
+    LSTM's are 4 H²), and every network a run trains is saved in its checkpoint.
     """
     sizes = getattr(cfg, "hidden_sizes", ())
     least = sum(a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True)) + sum(sizes)
+    what = f"hidden_sizes {list(sizes)}"
+    if getattr(cfg, "memory", "none") != "none":
+        least += 3 * cfg.memory_size**2
+        what += f" and memory_size {cfg.memory_size}"
     held = sum(t.numel() for t in tensors.values() if t.is_floating_point())
     if least > held:
         raise CheckpointError(
-            f"checkpoint {path} has a config whose hidden_sizes {list(sizes)} need at least {least:,} "
+            f"checkpoint {path} has a config whose {what} need at least {least:,} "
             f"parameters, but the file holds only {held:,} numbers; {EDITED}"
         )
 
