@@ -90,7 +90,7 @@ def test_training_phase_is_adam_on_the_autograd_loss(double):
 
     losses = []
     for g in range(3):
-        batch = drawn.rows(g * b, (g + 1) * b)
+        batch = drawn.rows(slice(g * b, (g + 1) * b))
         with torch.no_grad():
             q_next = target(batch.next_obs)
             if double:

@@ -175,7 +175,7 @@ def test_text_features_ignore_padding_and_empty_text_is_zero():
     gru = build_encoder(layout, config()).parts[0]
     a = torch.tensor([[3, 4, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]])
     out = gru(a)
-    assert float(out[1].abs().sum()) == 0.0
+    assert float(out[1].detach().abs().sum()) == 0.0
     alone, _ = gru.gru(gru.embed(a[:1, :2]))
     torch.testing.assert_close(out[0], alone[0, -1])
 

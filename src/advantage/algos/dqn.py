@@ -268,18 +268,13 @@ def training_phase(learner: DQNLearner, steps: int) -> Iterator[dict[str, Tensor
         if not cfg.double_dqn:
             y = q_targets(drawn.rewards, drawn.terminated, q_next, cfg.gamma)
         for g in range(n):
-            batch = drawn.rows(g * b, (g + 1) * b)
+            rows = slice(g * b, (g + 1) * b)
+            batch = drawn.rows(rows)
             if cfg.double_dqn:  # the argmax by the online network, which moves every step
-                rows = slice(g * b, (g + 1) * b)
-                y_g = q_targets(
-                    batch.rewards,
-                    batch.terminated,
-                    q_next[rows],
-                    cfg.gamma,
-                    learner.agent.net(batch.next_obs),
-                )
+                online = learner.agent.net(batch.next_obs)
+                y_g = q_targets(batch.rewards, batch.terminated, q_next[rows], cfg.gamma, online)
             else:
-                y_g = y[g * b : (g + 1) * b]
+                y_g = y[rows]
             loss, q = gradient_step(learner, batch, y_g)
             yield {"loss": loss, "q_mean": q}
 

@@ -40,16 +40,12 @@ class ReplayBatch:
     next_obs: Tree
     terminated: Tensor
 
-    def rows(self, start: int, stop: int) -> ReplayBatch:
-        """Rows ``start:stop`` (views, no copy): one minibatch of a phase's draw."""
-        s = slice(start, stop)
+    def rows(self, s: slice) -> ReplayBatch:
+        """The rows ``s`` (views, no copy): one minibatch of a phase's draw."""
         return ReplayBatch(
-            tree.index(self.obs, s),
-            self.actions[s],
-            self.rewards[s],
-            tree.index(self.next_obs, s),
+            tree.index(self.obs, s), self.actions[s], self.rewards[s], tree.index(self.next_obs, s),
             self.terminated[s],
-        )
+        )  # fmt: skip
 
 
 class ReplayBuffer:
