@@ -57,6 +57,12 @@ def require_memory(need: int, what: str, fix: str) -> None:
         )
 
 
+def require_parameters(numbers: int, what: str, fix: str) -> None:
+    """:func:`require_memory` for a network of ``numbers`` trained parameters: 16 bytes each
+    (weights, their gradients and Adam's two moments, in float32)."""
+    require_memory(16 * numbers, what, fix)
+
+
 def keep_freed_memory() -> None:
     """Stop glibc's malloc from handing freed tensors back to the kernel (Linux/glibc only).
 

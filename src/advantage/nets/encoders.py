@@ -43,7 +43,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from advantage.core.memory import require_memory
+from advantage.core.memory import require_parameters
 from advantage.envs.spaces import Leaf, ObsLayout
 from advantage.errors import UsageError, one_line
 
@@ -236,10 +236,8 @@ class TextGRU(nn.Module):
     def __init__(self, leaf: Leaf, width: int):
         super().__init__()
         numbers = (len(leaf.vocabulary) + 2) * width + 3 * width * (2 * width + 2)
-        require_memory(  # weights, their gradients and Adam's two moments, in float32
-            16 * numbers,
-            f"a text encoder of {numbers:,} parameters (text_hidden {width})",
-            "lower text_hidden",
+        require_parameters(
+            numbers, f"a text encoder of {numbers:,} parameters (text_hidden {width})", "lower text_hidden"
         )
         self.embed = nn.Embedding(len(leaf.vocabulary) + 2, width, padding_idx=0)
         self.gru = nn.GRU(width, width, batch_first=True)

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from advantage.core.memory import require_memory
+from advantage.core.memory import require_parameters
 
 MEMORY_KINDS = ("none", "lstm", "gru")
 MEMORY_HELP = (
@@ -62,10 +62,8 @@ class Memory(nn.Module):
         rnn = nn.LSTM if kind == "lstm" else nn.GRU
         gates = 4 if kind == "lstm" else 3
         numbers = towers * gates * size * (in_dim + size + 2)
-        require_memory(  # weights, their gradients and Adam's two moments, in float32
-            16 * numbers,
-            f"a {kind} memory of {numbers:,} parameters (memory_size {size})",
-            "lower memory_size",
+        require_parameters(
+            numbers, f"a {kind} memory of {numbers:,} parameters (memory_size {size})", "lower memory_size"
         )
         self.kind = kind
         self.rnns = nn.ModuleList(rnn(in_dim, size) for _ in range(towers))

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from advantage.core.memory import require_memory
+from advantage.core.memory import require_parameters
 
 # Activations applied in place to a layer's fresh output: one tensor less per layer to allocate
 # and to pull through the cache (autograd handles both, as their backward needs only the output).
@@ -98,8 +98,8 @@ class MLP(nn.Module):
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
         numbers = towers * sum((n_in + 1) * n_out for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True))
-        require_memory(  # weights, their gradients and Adam's two moments, in float32
-            16 * numbers, f"a network of {numbers:,} parameters (sizes {list(sizes)})", "lower hidden_sizes"
+        require_parameters(
+            numbers, f"a network of {numbers:,} parameters (sizes {list(sizes)})", "lower hidden_sizes"
         )
         self.towers = towers
         self.activation = ACTIVATIONS[activation]
