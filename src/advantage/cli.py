@@ -306,7 +306,7 @@ def _make_run(folder: Path, algo: str, cfg: Any, args: argparse.Namespace):
 def _train_and_report(
     module: Any, algo: str, cfg: Any, run: Any, learner: Any, args: argparse.Namespace
 ) -> int:
-    from advantage.envs.make import env_factory
+    from advantage.envs.make import env_maker
     from advantage.run.evaluate import evaluate
 
     start = time.perf_counter()
@@ -324,7 +324,7 @@ def _train_and_report(
     if cfg.eval_episodes > 0:
         returns = evaluate(
             lambda o, **starts: learner.agent.actions(o, deterministic=True, **starts),
-            env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps),
+            env_maker(cfg, evaluation=True),
             cfg.eval_episodes,
             cfg.seed,
             getattr(learner.agent, "recurrent", False),
@@ -412,7 +412,7 @@ def _show(value: Any) -> str:
 
 # ---------------------------------------------------------------------------- eval
 def cmd_eval(args: argparse.Namespace) -> int:
-    from advantage.envs.make import env_factory
+    from advantage.envs.make import env_factory, env_maker
     from advantage.run.evaluate import evaluate, record_video
     from advantage.run.schema import Named, read_checkpoint, with_checks
 
@@ -444,7 +444,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return agent.predict(obs, deterministic=deterministic, generator=generator)
 
     memory = getattr(agent, "recurrent", False)
-    make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
+    make = env_maker(cfg, evaluation=True)
     returns = evaluate(policy, make, args.episodes, args.seed, memory)
     kind = "deterministic" if deterministic else "stochastic"
     print(
@@ -452,7 +452,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         f"return {returns.mean():.2f} ± {returns.std():.2f} over {args.episodes} {kind} episodes"
     )
     if args.video is not None:
-        make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, render_mode="rgb_array")
+        if callable(make):  # a Gymnasium env renders itself; an Atari game has a screen of its own
+            make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, render_mode="rgb_array")
         try:
             total = record_video(play, make, args.video, args.seed)
         except Exception as exc:  # renderers fail in many library-specific ways

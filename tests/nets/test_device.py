@@ -2,6 +2,7 @@
 precision, checked and set on every run; SAC's updates reuse freed memory instead of faulting
 in fresh pages (glibc), measured in a fresh interpreter with and without them."""
 
+import os
 import platform
 import subprocess
 import sys
@@ -60,6 +61,10 @@ def test_threads_and_matmul_precision_are_set_on_every_run_and_checked():
     assert torch.get_num_threads() == 1 and torch.get_float32_matmul_precision() == "highest"
     with pytest.raises(UsageError, match="matmul_precision must be one of highest, high, medium"):
         sac.build(sac.SACConfig(matmul_precision="bf16"))
-    for threads in (0, -1, 1.5, True):
-        with pytest.raises(UsageError, match="torch_threads must be a whole number from 1 to 1024"):
+    for threads in (-1, 1.5, True, 1025):
+        with pytest.raises(
+            UsageError, match=r"torch_threads must be a whole number from 0 \(one per core\) to 1024"
+        ):
             configure_torch(threads)
+    configure_torch(0)  # one thread per core this process may run on
+    assert torch.get_num_threads() == len(os.sched_getaffinity(0))

@@ -54,11 +54,12 @@ from advantage.algos.offpolicy import (
 from advantage.core import tree
 from advantage.core.losses import td_loss
 from advantage.core.optim import FlatOptimizer, flat_parameters
-from advantage.core.replay import ReplayBatch, ReplayBuffer
+from advantage.core.replay import FrameReplay, ReplayBatch, ReplayBuffer
 from advantage.core.tree import Tree
-from advantage.envs.make import env_factory
+from advantage.envs.atari import AtariVecEnv
+from advantage.envs.make import env_maker
 from advantage.envs.spaces import ObsLayout
-from advantage.envs.vec import VecEnv
+from advantage.envs.vec import VecEnv, env_spaces, vector_env
 from advantage.errors import UsageError
 from advantage.nets import encoders
 from advantage.nets.device import configure_torch, resolve_device
@@ -175,7 +176,7 @@ class DQNLearner:
     target: QNetwork
     target_params: Tensor  # the target network's weights as one flat buffer
     optim: FlatOptimizer
-    replay: ReplayBuffer
+    replay: ReplayBuffer | FrameReplay
     envs: VecEnv
     obs: Tree
     rng: np.random.Generator  # exploration and minibatch sampling
@@ -189,11 +190,10 @@ def build(cfg: DQNConfig) -> DQNLearner:
     """Envs, networks, optimizer and the preallocated replay buffer; bad input raises UsageError."""
     configure_torch(cfg.torch_threads, cfg.matmul_precision)
     seed_global_rngs(cfg.seed)
-    make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
-    envs = VecEnv(make, cfg.num_envs, cfg.seed)
+    envs = vector_env(env_maker(cfg), cfg.num_envs, cfg.seed)
     try:
         agent = build_agent(cfg, envs.single_observation_space, envs.single_action_space)
-        replay = ReplayBuffer(cfg.buffer_size, agent.layout, (), np.int64, agent.device)
+        replay = replay_for(cfg, envs, agent)
     except UsageError:
         envs.close()
         raise
@@ -205,6 +205,15 @@ def build(cfg: DQNConfig) -> DQNLearner:
     generator = torch.Generator(device=agent.device).manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     return DQNLearner(cfg, agent, target, target_params, optim, replay, envs, envs.reset(), rng, generator)
+
+
+def replay_for(cfg: DQNConfig, envs: Any, agent: QAgent) -> ReplayBuffer | FrameReplay:
+    """A FrameReplay for an Atari game's stacked frames (each frame stored once), else a ReplayBuffer."""
+    if isinstance(envs, AtariVecEnv):
+        game = envs.game
+        every = -(-game.max_frames // game.frame_skip)  # the fewest steps a time limit can cut after
+        return FrameReplay(cfg.buffer_size, agent.layout, game.frame_stack, cfg.num_envs, every, agent.device)
+    return ReplayBuffer(cfg.buffer_size, agent.layout, (), np.int64, agent.device)
 
 
 def epsilon(cfg: DQNConfig, step: int) -> float:
@@ -332,11 +341,8 @@ def restore(learner: DQNLearner, tensors: dict[str, Tensor], meta: dict[str, Any
 
 
 def load_agent(cfg: DQNConfig, tensors: dict[str, Tensor]) -> QAgent:
-    env = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)()
-    try:
-        agent = build_agent(cfg, env.observation_space, env.action_space)
-    finally:
-        env.close()
+    observation_space, action_space = env_spaces(env_maker(cfg))
+    agent = build_agent(cfg, observation_space, action_space)
     agent.layout.check_state_dict(tensors, "observations")
     load_weights(agent.net, tensors, "agent")
     return agent

@@ -140,15 +140,16 @@ def surrogate_and_kl(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tenso
 def natural_step(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """The natural-gradient step Δ over all parameters and its expected improvement gᵀΔ.
 
-    The parameter vector includes the critic's tower, on which neither the surrogate
-    nor the KL depends: its entries of g are 0 and its block of F is 0, so with damping
-    the conjugate-gradient solution (and Δ) is exactly 0 there and only π moves.
+    The parameter vector includes the critic's tower (and its own encoder, if any), on which
+    neither the surrogate nor the KL depends: its entries of g are 0 and its block of F is 0,
+    so with damping the conjugate-gradient solution (and Δ) is exactly 0 there and only π moves.
     Returns (Δ, expected improvement, L(θ_old)).
     """
     net = learner.agent.net
     params = list(net.parameters())
     surrogate, _ = surrogate_and_kl(learner, batch, adv)
-    g = torch.cat([p.reshape(-1) for p in torch.autograd.grad(surrogate, params)])
+    grads = torch.autograd.grad(surrogate, params, materialize_grads=True)
+    g = torch.cat([p.reshape(-1) for p in grads])
 
     def mean_kl() -> Tensor:
         return surrogate_and_kl(learner, batch, adv)[1]

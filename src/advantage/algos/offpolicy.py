@@ -39,9 +39,9 @@ from advantage.core.normalize import ObsNormalizer
 from advantage.core.optim import FlatOptimizer, flat_parameters
 from advantage.core.replay import ReplayBuffer
 from advantage.core.tree import Tree
-from advantage.envs.make import env_factory
+from advantage.envs.make import env_maker
 from advantage.envs.spaces import ObsLayout
-from advantage.envs.vec import EpisodeStats, VecEnv
+from advantage.envs.vec import EpisodeStats, VecEnv, env_spaces, vector_env
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import squashed_gaussian
 from advantage.nets.device import configure_torch, resolve_device
@@ -49,7 +49,7 @@ from advantage.nets.mlp import MLP
 from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
 from advantage.run.config import RunConfig, hp
 from advantage.run.run import Run
-from advantage.run.schema import BIT_GENERATOR, TORCH_RNG, count, nullable, record, training_meta
+from advantage.run.schema import BIT_GENERATOR, TORCH_RNG, count, nullable, optional, record, training_meta
 
 
 @dataclass
@@ -196,7 +196,7 @@ def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) ->
     """The parts for a fresh run; bad input raises UsageError (and closes the envs)."""
     configure_torch(cfg.torch_threads, cfg.matmul_precision)
     seed_global_rngs(cfg.seed)
-    envs = VecEnv(env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps), cfg.num_envs, cfg.seed)
+    envs = vector_env(env_maker(cfg), cfg.num_envs, cfg.seed)
     act_space = envs.single_action_space
     try:
         agent = build_continuous_agent(cfg, algo, envs.single_observation_space, act_space, stochastic)
@@ -252,11 +252,8 @@ def continuous_restore(learner: Any, tensors: dict[str, Tensor], meta: dict[str,
 def load_continuous_agent(
     cfg: Any, algo: str, tensors: dict[str, Tensor], stochastic: bool
 ) -> ContinuousAgent:
-    env = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)()
-    try:
-        agent = build_continuous_agent(cfg, algo, env.observation_space, env.action_space, stochastic)
-    finally:
-        env.close()
+    observation_space, action_space = env_spaces(env_maker(cfg))
+    agent = build_continuous_agent(cfg, algo, observation_space, action_space, stochastic)
     load_weights(agent.actor, tensors, "actor")
     if agent.obs_norm is not None:
         agent.obs_norm.load_state_dict(tensors, "obs_norm")
@@ -403,7 +400,7 @@ META = training_meta(
     updates=count,
     rng=TORCH_RNG,
     explore_rng=BIT_GENERATOR,
-    replay=nullable(record(pos=count, size=count)),
+    replay=nullable(record(pos=count, size=count, cuts=optional(count))),  # cuts: FrameReplay's
 )
 
 

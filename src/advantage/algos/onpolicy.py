@@ -24,9 +24,9 @@ from advantage.core.optim import FlatOptimizer
 from advantage.core.returns import explained_variance, gae
 from advantage.core.rollout import Carry, Rollout, collect
 from advantage.core.tree import Tree
-from advantage.envs.make import env_factory
+from advantage.envs.make import env_maker
 from advantage.envs.spaces import ObsLayout
-from advantage.envs.vec import EpisodeStats, VecEnv
+from advantage.envs.vec import EpisodeStats, VecEnv, env_spaces, vector_env
 from advantage.errors import TrainingError, UsageError
 from advantage.nets import encoders
 from advantage.nets.device import configure_torch, resolve_device
@@ -200,8 +200,7 @@ def build_learner(cfg: Any, algo: str) -> Learner:
     """Envs, agent, optimizer and generator for a fresh run; bad input raises UsageError."""
     configure_torch(cfg.torch_threads, cfg.matmul_precision)
     seed_global_rngs(cfg.seed)
-    make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
-    envs = VecEnv(make, cfg.num_envs, cfg.seed)
+    envs = vector_env(env_maker(cfg), cfg.num_envs, cfg.seed)
     try:
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space)
         rollout = new_rollout(cfg, agent) if hasattr(cfg, "num_steps") else None  # REINFORCE: episodes
@@ -263,11 +262,8 @@ def restore_learner(learner: Learner, tensors: dict[str, Tensor], meta: dict[str
 
 def load_agent(cfg: Any, tensors: dict[str, Tensor], algo: str) -> Agent:
     """The trained agent of a checkpoint, for evaluation and prediction (no optimizer, no envs)."""
-    env = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)()
-    try:
-        agent = build_agent(cfg, algo, env.observation_space, env.action_space)
-    finally:
-        env.close()
+    observation_space, action_space = env_spaces(env_maker(cfg))
+    agent = build_agent(cfg, algo, observation_space, action_space)
     agent.load_state_dict(tensors)
     agent.net.eval()
     return agent

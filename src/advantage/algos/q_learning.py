@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from advantage.algos.offpolicy import crossed
-from advantage.envs.make import env_factory
-from advantage.envs.vec import EpisodeStats, VecEnv
+from advantage.envs.make import env_maker
+from advantage.envs.vec import EpisodeStats, VecEnv, vector_env
 from advantage.errors import CheckpointError, UsageError
 from advantage.run.checkpoint import seed_global_rngs
 from advantage.run.config import RunConfig, hp
@@ -96,8 +96,7 @@ class QLearner:
 
 def build(cfg: QLearningConfig) -> QLearner:
     seed_global_rngs(cfg.seed)
-    make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps)
-    envs = VecEnv(make, cfg.num_envs, cfg.seed)
+    envs = vector_env(env_maker(cfg), cfg.num_envs, cfg.seed)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     if not (isinstance(obs_space, gym.spaces.Discrete) and isinstance(act_space, gym.spaces.Discrete)):
         envs.close()

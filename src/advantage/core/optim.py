@@ -169,9 +169,10 @@ def fisher_vector_product(
 
     def product(v: Tensor) -> Tensor:
         kl = mean_kl()
-        grads = torch.autograd.grad(kl, params, create_graph=True)
+        # materialize_grads: zeros for the parameters π does not use (a critic's own encoder)
+        grads = torch.autograd.grad(kl, params, create_graph=True, materialize_grads=True)
         flat_grad = torch.cat([g.reshape(-1) for g in grads])
-        hvp = torch.autograd.grad(flat_grad @ v, params)
+        hvp = torch.autograd.grad(flat_grad @ v, params, materialize_grads=True)
         return torch.cat([h.reshape(-1) for h in hvp]).detach() + damping * v
 
     return product

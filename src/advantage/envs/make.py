@@ -24,6 +24,8 @@ from typing import Any
 
 import gymnasium as gym
 
+from advantage.envs.atari import FIELDS as ATARI_FIELDS
+from advantage.envs.atari import AtariGame, atari_game
 from advantage.errors import UsageError, one_line
 
 FORMS = (
@@ -108,12 +110,18 @@ def env_factory(
     env_kwargs: dict[str, Any] | None = None,
     max_episode_steps: int | None = None,
     render_mode: str | None = None,
-) -> Callable[[], gym.Env]:
-    """A zero-argument function making one environment; raises UsageError for a bad name.
+    atari: dict[str, Any] | None = None,
+) -> Callable[[], gym.Env] | AtariGame:
+    """A zero-argument function making one environment, or for an Atari game id the
+    :class:`~advantage.envs.atari.AtariGame` its native vector env is built from (with the
+    preprocessing fields ``atari``); raises UsageError for a bad name.
 
     Makes one environment right away so that an unknown id or a bad keyword fails here,
     before any run folder exists.
     """
+    game = atari_game(name, env_kwargs or {}, max_episode_steps, atari)
+    if game is not None:
+        return game
     kwargs = dict(env_kwargs or {})
     if render_mode is not None:
         kwargs["render_mode"] = render_mode
@@ -152,6 +160,13 @@ def env_factory(
             "fix the env or its env_kwargs"
         ) from None
     return make
+
+
+def env_maker(cfg: Any, evaluation: bool = False) -> Callable[[], gym.Env] | AtariGame:
+    """:func:`env_factory` of a run's config; ``evaluation`` plays an Atari game whole, scored raw."""
+    atari = {name: getattr(cfg, name) for name in ATARI_FIELDS}
+    make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, atari=atari)
+    return make.for_evaluation() if evaluation and isinstance(make, AtariGame) else make
 
 
 def _unknown_id_message(name: str) -> str:

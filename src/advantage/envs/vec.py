@@ -39,6 +39,74 @@ def episode_seed(seed: int, env_index: int, episode: int) -> int:
     return int(np.random.SeedSequence([seed, env_index, episode]).generate_state(1)[0] >> 1)
 
 
+class ActionLog:
+    """The actions each env took since its replay point (the seeded reset its state is replayed
+    from), in one shared list: ``actions[k]`` is the action vector of step ``first + k``."""
+
+    def __init__(self, num_envs: int):
+        self.actions: list[np.ndarray] = []
+        self.first = 0  # the step of actions[0]
+        self.step = 0  # steps taken
+        self.start = [0] * num_envs  # the step each env's replay point came after
+
+    def append(self, actions: np.ndarray) -> None:
+        self.actions.append(np.array(actions, copy=True))
+        self.step += 1
+
+    def restart(self, i: int) -> None:
+        """Env ``i`` has a new replay point now: its earlier actions are no longer needed."""
+        self.start[i] = self.step
+
+    def forget(self) -> None:
+        """Drop the actions no env needs any more."""
+        oldest = min(self.start)
+        if oldest > self.first:
+            del self.actions[: oldest - self.first]
+            self.first = oldest
+
+    def history(self, i: int) -> list:
+        """Env ``i``'s actions since its replay point, as JSON lists."""
+        return [a[i].tolist() for a in self.actions[self.start[i] - self.first :]]
+
+    def rebuild(self, histories: list[np.ndarray], blank: np.ndarray) -> None:
+        """The log of envs that have just replayed ``histories`` (one array each), aligned so that
+        every history ends now; ``blank`` is one step's action vector, filled where an env's
+        history had not begun."""
+        longest = max((len(h) for h in histories), default=0)
+        self.first, self.step = 0, longest
+        self.start = [longest - len(h) for h in histories]
+        self.actions = [blank.copy() for _ in range(longest)]
+        for i, history in enumerate(histories):
+            for k, a in enumerate(history):
+                self.actions[self.start[i] + k][i] = a
+
+
+def saved_actions(space: gym.Space, i: int, actions: list) -> np.ndarray:
+    """A checkpoint's actions for env ``i`` as an array ``[steps, *action_shape]``; CheckpointError
+    unless every one is an action of ``space``."""
+    try:
+        raw = np.asarray(actions)
+        with np.errstate(invalid="ignore"):  # NaN or inf cast to an int: refused just below
+            history = raw.astype(space.dtype).reshape(len(actions), *space.shape)
+        valid = _actions_of(space, raw, history)
+    except (TypeError, ValueError, OverflowError):
+        valid = False
+    if not valid:
+        raise CheckpointError(
+            f"checkpoint's saved actions of env {i} are not actions of {one_line(space, 80)}; "
+            "the file was edited or belongs to another env"
+        )
+    return history
+
+
+def checksum(obs: tree.Tree) -> str:
+    """A short digest of observations, to tell whether a replay reproduced them."""
+    digest = hashlib.sha256()
+    for leaf in tree.leaves(obs):
+        digest.update(np.ascontiguousarray(leaf).tobytes())
+    return digest.hexdigest()[:16]
+
+
 @dataclass
 class EpisodeStats:
     """Finished episodes of one ``step`` call: raw (unscaled) returns and lengths."""
@@ -73,12 +141,7 @@ class VecEnv:
         self.episode_index = [0] * num_envs
         self.episode_return = np.zeros(num_envs, dtype=np.float64)
         self.episode_length = np.zeros(num_envs, dtype=np.int64)
-        # Actions since the oldest running episode started: self._actions[k] is the
-        # action vector of global step self._first_step + k.
-        self._actions: list[np.ndarray] = []
-        self._first_step = 0
-        self._step = 0
-        self._episode_start = [0] * num_envs
+        self.log = ActionLog(num_envs)  # each running episode's actions since its reset
         self._obs: tree.Tree | None = None  # [N, ...] per leaf
         self.exact = True  # False after a restore whose replay did not reproduce the obs
 
@@ -103,7 +166,7 @@ class VecEnv:
             obs, _ = self.envs[i].reset(seed=episode_seed(self.seed, i, self.episode_index[i]))
         except Exception as exc:
             raise _env_failed(exc, i, "reset()", self.episode_index[i], 0) from exc
-        self._episode_start[i] = self._step
+        self.log.restart(i)
         self.episode_return[i] = 0.0
         self.episode_length[i] = 0
         return obs
@@ -124,8 +187,7 @@ class VecEnv:
         rewards = np.empty(n, dtype=np.float64)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
-        self._actions.append(np.array(actions, copy=True))
-        self._step += 1
+        self.log.append(actions)
         final_obs = None
         finished = EpisodeStats()
         for i, env in enumerate(self.envs):
@@ -146,27 +208,15 @@ class VecEnv:
                 self.episode_index[i] += 1
                 o = self._reset_one(i)
             self._write(obs, i, o)
-        self._forget_finished_actions()
+        self.log.forget()
         return tree.copy(obs), rewards, terminated, truncated, final_obs, finished
-
-    def _forget_finished_actions(self) -> None:
-        oldest = min(self._episode_start)
-        if oldest > self._first_step:
-            del self._actions[: oldest - self._first_step]
-            self._first_step = oldest
 
     def state(self) -> dict[str, Any]:
         """JSON-serializable state: per env, its episode index and the actions since reset."""
-        running = []
-        for i in range(self.num_envs):
-            start = self._episode_start[i] - self._first_step
-            running.append(
-                {
-                    "episode": self.episode_index[i],
-                    "actions": [a[i].tolist() for a in self._actions[start:]],
-                }
-            )
-        return {"seed": self.seed, "envs": running, "obs_checksum": self._checksum()}
+        running = [
+            {"episode": self.episode_index[i], "actions": self.log.history(i)} for i in range(self.num_envs)
+        ]
+        return {"seed": self.seed, "envs": running, "obs_checksum": checksum(self._obs)}
 
     def restore(self, state: dict[str, Any]) -> tree.Tree:
         """Rebuild the saved episodes by reset-with-seed and replay; returns the observations.
@@ -181,14 +231,12 @@ class VecEnv:
                 "resume with the run's own num_envs"
             )
         self.seed = int(state["seed"])
-        self._actions, self._first_step, self._step = [], 0, 0
-        dtype = self.single_action_space.dtype
-        histories = [self._saved_actions(i, saved["actions"]) for i, saved in enumerate(state["envs"])]
+        space = self.single_action_space
+        histories = [saved_actions(space, i, saved["actions"]) for i, saved in enumerate(state["envs"])]
         self._obs = self.layout.empty(self.num_envs)
         for i, saved in enumerate(state["envs"]):
             self.episode_index[i] = int(saved["episode"])
             o = self._reset_one(i)
-            self._episode_start[i] = 0
             for a in histories[i]:
                 o, r, term, trunc, _ = self.envs[i].step(a[()])  # 0-d: a scalar
                 self.episode_return[i] += r
@@ -200,46 +248,31 @@ class VecEnv:
                         "cannot be resumed exactly"
                     )
             self._write(self._obs, i, o)
-        # Rebuild the shared action log, aligned so that every env's history ends now.
-        longest = max(len(s["actions"]) for s in state["envs"])
-        self._step = longest
-        for i, saved in enumerate(state["envs"]):
-            self._episode_start[i] = longest - len(saved["actions"])
-        blank = np.zeros((self.num_envs, *self.single_action_space.shape), dtype=dtype)
-        self._actions = [blank.copy() for _ in range(longest)]
-        for i, history in enumerate(histories):
-            for k, a in enumerate(history):
-                self._actions[self._episode_start[i] + k][i] = a
-        self.exact = self._checksum() == state.get("obs_checksum")
+        self.log.rebuild(histories, np.zeros((self.num_envs, *space.shape), dtype=space.dtype))
+        self.exact = checksum(self._obs) == state.get("obs_checksum")
         return tree.copy(self._obs)
-
-    def _saved_actions(self, i: int, actions: list) -> np.ndarray:
-        """A checkpoint's actions for env ``i`` as an array ``[steps, *action_shape]``; CheckpointError
-        unless every one is an action of this env's space."""
-        space = self.single_action_space
-        try:
-            raw = np.asarray(actions)
-            with np.errstate(invalid="ignore"):  # NaN or inf cast to an int: refused just below
-                history = raw.astype(space.dtype).reshape(len(actions), *space.shape)
-            valid = _actions_of(space, raw, history)
-        except (TypeError, ValueError, OverflowError):
-            valid = False
-        if not valid:
-            raise CheckpointError(
-                f"checkpoint's saved actions of env {i} are not actions of {one_line(space, 80)}; "
-                "the file was edited or belongs to another env"
-            )
-        return history
-
-    def _checksum(self) -> str:
-        digest = hashlib.sha256()
-        for leaf in tree.leaves(self._obs):
-            digest.update(np.ascontiguousarray(leaf).tobytes())
-        return digest.hexdigest()[:16]
 
     def close(self) -> None:
         for env in self.envs:
             env.close()
+
+
+def vector_env(make: Any, num_envs: int, seed: int) -> Any:
+    """``num_envs`` envs of ``make`` (an ``env_factory`` result): a :class:`VecEnv`, or the
+    native vector env of a maker that builds its own (an Atari game)."""
+    build = getattr(make, "vector", None)
+    return build(num_envs, seed) if build is not None else VecEnv(make, num_envs, seed)
+
+
+def env_spaces(make: Any) -> tuple[gym.Space, gym.Space]:
+    """(observation space, action space) of one env of ``make``."""
+    if hasattr(make, "spaces"):
+        return make.spaces()
+    env = make()
+    try:
+        return env.observation_space, env.action_space
+    finally:
+        env.close()
 
 
 def _actions_of(space: gym.Space, raw: np.ndarray, history: np.ndarray) -> bool:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import torch
 
 from advantage.core import memory
@@ -28,8 +30,11 @@ def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
     op on them runs tens of times slower. Results stay exact and deterministic; nothing a
     policy computes depends on values below 1e-38.
     """
-    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
-        raise UsageError(f"torch_threads must be a whole number from 1 to {MAX_THREADS}, got {threads!r}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 0 <= threads <= MAX_THREADS:
+        raise UsageError(
+            f"torch_threads must be a whole number from 0 (one per core) to {MAX_THREADS}, got {threads!r}"
+        )
+    threads = threads or len(os.sched_getaffinity(0))
     if matmul_precision not in MATMUL_PRECISIONS:
         raise UsageError(
             f"matmul_precision must be one of {', '.join(MATMUL_PRECISIONS)}, got '{matmul_precision}'"

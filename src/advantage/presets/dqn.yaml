@@ -39,3 +39,27 @@ Acrobot-v1:
   exploration_fraction: 0.12
   epsilon_final: 0.1
   hidden_sizes: [256, 256]
+
+# Atari from pixels (every ALE game: ALE/*-v5 with sticky actions, *NoFrameskip-v4 without),
+# with the standard preprocessing of advantage.envs.atari (RunConfig's Atari fields).
+# Nature DQN as rl-baselines3-zoo runs it: replay of 100k transitions (frames stored once:
+# 0.7 GiB; 1M would be 7 GiB), learning from 100k steps, Adam 1e-4, target copied every 1k
+# steps, a gradient step of 32 every 4 steps, ε from 1 to 0.01 over the first 10%; Nature CNN
+# then a linear head; 10M steps (40M frames). Published: Nature DQN Pong 18.9, CleanRL ~20.
+"ALE/*": &dqn-atari
+  buffer_size: 100000
+  learning_starts: 100000
+  learning_rate: 1.0e-4
+  batch_size: 32
+  target_update_interval: 1000
+  train_freq: 4
+  gradient_steps: 1
+  exploration_fraction: 0.1
+  epsilon_final: 0.01
+  gamma: 0.99
+  encoder: nature_cnn
+  hidden_sizes: []
+  max_grad_norm: 10.0
+  torch_threads: 0
+  total_steps: 10000000
+"*NoFrameskip-v4": *dqn-atari

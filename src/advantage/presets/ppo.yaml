@@ -49,3 +49,31 @@ Walker2d-v5: *ppo-mujoco
 Swimmer-v5: *ppo-mujoco
 InvertedPendulum-v5: *ppo-mujoco
 InvertedDoublePendulum-v5: *ppo-mujoco
+
+# Atari from pixels (every ALE game: ALE/*-v5 with sticky actions, *NoFrameskip-v4 without),
+# with the standard preprocessing of advantage.envs.atari (RunConfig's Atari fields).
+# CleanRL ppo_atari / rl-baselines3-zoo: 8 envs × 128 steps, 4 epochs of 4 minibatches, lr 2.5e-4
+# and clip 0.1 both annealed, value clipping 0.1, entropy 0.01, Nature CNN shared by the linear
+# policy and value heads; 10M steps (40M frames). Published (CleanRL, PongNoFrameskip-v4, 10M
+# steps): Pong 20.4 ± 0.8, Breakout ~400, BeamRider ~2,800.
+"ALE/*": &ppo-atari
+  num_envs: 8
+  num_steps: 128
+  batch_size: 256
+  epochs: 4
+  learning_rate: 2.5e-4
+  anneal_lr: true
+  clip_range: 0.1
+  anneal_clip: true
+  clip_range_vf: 0.1
+  ent_coef: 0.01
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  gamma: 0.99
+  gae_lambda: 0.95
+  encoder: nature_cnn
+  share_encoder: true
+  hidden_sizes: []
+  torch_threads: 0
+  total_steps: 10000000
+"*NoFrameskip-v4": *ppo-atari

@@ -38,3 +38,25 @@ Swimmer-v5:
   gamma: 0.9999
 InvertedPendulum-v5: *trpo-mujoco
 InvertedDoublePendulum-v5: *trpo-mujoco
+
+# Atari from pixels (every ALE game: ALE/*-v5 with sticky actions, *NoFrameskip-v4 without),
+# with the standard preprocessing of advantage.envs.atari (RunConfig's Atari fields).
+# The TRPO paper's Atari table (B. Rider, Breakout, Enduro, Pong, Q*bert, Seaquest, S. Invaders)
+# as OpenAI Baselines' trpo_mpi runs it: δ = 0.001, γ 0.98, GAE λ 1, 10 CG iterations of damping
+# 1e-3, critic Adam 1e-4 for 3 passes; 8 envs × 512 steps per iteration, Nature CNN; 10M steps.
+"ALE/*": &trpo-atari
+  num_envs: 8
+  num_steps: 512
+  max_kl: 0.001
+  gamma: 0.98
+  gae_lambda: 1.0
+  cg_iters: 10
+  cg_damping: 1.0e-3
+  learning_rate: 1.0e-4
+  critic_epochs: 3
+  critic_batch_size: 256
+  encoder: nature_cnn
+  hidden_sizes: []
+  torch_threads: 0
+  total_steps: 10000000
+"*NoFrameskip-v4": *trpo-atari

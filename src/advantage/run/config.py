@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import fnmatch
 import math
 import types
 import typing
@@ -47,7 +48,8 @@ class RunConfig:
     checkpoint_every: int = hp(0, "env steps between checkpoints; 0 means 10 per run")
     torch_threads: int = hp(
         1,
-        "torch CPU threads; 1 is fastest for small networks and for runs sharing the cores; "
+        "torch CPU threads (0: one per core); 1 is fastest for small networks and for runs sharing "
+        "the cores; "
         "SAC/TD3/DDPG's 256-wide ones gain from 2 on an idle 2-core machine (1.3-1.5x)",
     )
     matmul_precision: str = hp(
@@ -55,6 +57,22 @@ class RunConfig:
         "float32 matmuls: highest (IEEE) | high (TF32 on NVIDIA GPUs) | medium (bfloat16 products "
         "summed in float32, on GPUs and on CPUs with AMX or AVX512-BF16)",
     )
+    # Atari preprocessing (ALE game ids; advantage.envs.atari), Mnih et al. 2015 / Machado et al. 2018
+    noop_max: int = hp(30, "Atari: up to noop_max - 1 random no-ops after each reset (0: none)")
+    frame_skip: int = hp(4, "Atari: emulator frames per action")
+    max_pool: bool = hp(True, "Atari: max-pool the last two frames of each action (flickering sprites)")
+    screen_size: int = hp(84, "Atari: frames resized to screen_size x screen_size")
+    grayscale: bool = hp(True, "Atari: grey frames (false: RGB)")
+    frame_stack: int = hp(4, "Atari: the observation is the last frame_stack frames")
+    episodic_life: bool = hp(True, "Atari: a lost life ends the training episode, not the game")
+    fire_reset: bool = hp(True, "Atari: press FIRE after each reset in games that have it")
+    clip_rewards: bool = hp(True, "Atari: train on sign(reward); scores are logged raw")
+    repeat_action_probability: float | None = hp(
+        None, "Atari: sticky actions; None: the id's own (0.25 for v5 ids, 0 for v4 ones)"
+    )
+    full_action_space: bool = hp(False, "Atari: all 18 joystick actions (false: the game's minimal set)")
+    max_frames: int = hp(108_000, "Atari: truncate a game at this many emulator frames (30 min)")
+    env_threads: int = hp(0, "Atari: threads stepping the emulators (0: one per core, at most num_envs)")
 
     def __post_init__(self) -> None:
         """The checks every run's fields need; each algorithm's config adds its own after these."""
@@ -73,9 +91,19 @@ class RunConfig:
             raise UsageError(
                 f"max_episode_steps must lie in [1, {MAX_STEPS:.0e}] (or None), got {self.max_episode_steps}"
             )
-        for name in ("eval_episodes", "checkpoint_every"):
+        for name in ("eval_episodes", "checkpoint_every", "noop_max", "env_threads"):
             if getattr(self, name) < 0:
                 raise UsageError(f"{name} must be 0 or more, got {getattr(self, name)}")
+        for name in ("frame_skip", "frame_stack", "max_frames"):
+            if getattr(self, name) < 1:
+                hint = " (1: the last frame alone)" if name == "frame_stack" else ""
+                raise UsageError(f"{name} must be at least 1{hint}, got {getattr(self, name)}")
+        if not 1 <= self.screen_size <= 1024:
+            raise UsageError(f"screen_size must lie in [1, 1024] pixels, got {self.screen_size}")
+        if self.repeat_action_probability is not None and not 0 <= self.repeat_action_probability <= 1:
+            raise UsageError(
+                f"repeat_action_probability must lie in [0, 1], got {self.repeat_action_probability}"
+            )
 
     def check_network(self) -> None:
         """``hidden_sizes`` (and ``activation``, where a config has one) of the MLPs it builds."""
@@ -189,7 +217,7 @@ def resolve_config(
     """The one way a run's config is put together (the CLI and the Python API both use it):
     the defaults ← the tuned preset of ``algo`` for ``env`` (unless ``preset`` is off) ← each
     ``(overrides, source)`` of ``layers`` in turn, every value checked; ``source`` names it in errors."""
-    tuned = presets(algo).get(env, {}) if preset else {}
+    tuned = preset_for(algo, env) if preset else {}
     cfg = apply_overrides(config_cls(), {"env": env} | tuned, f"the {algo} preset for {env}")
     for overrides, source in layers:
         cfg = apply_overrides(cfg, overrides, source)
@@ -239,6 +267,15 @@ def load_yaml_file(path: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise UsageError(f"config file {path} must be a mapping of hyperparameter: value")
     return data
+
+
+def preset_for(algo: str, env: str) -> dict[str, Any]:
+    """The tuned preset of ``algo`` for ``env``: its own entry, else the first pattern that
+    matches it (``ALE/*`` covers every Atari game), else none."""
+    tuned = presets(algo)
+    if env in tuned:
+        return tuned[env]
+    return next((v for k, v in tuned.items() if "*" in k and fnmatch.fnmatchcase(env, k)), {})
 
 
 def presets(algo: str) -> dict[str, dict[str, Any]]:

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from advantage.envs.vec import VecEnv, episode_seed
+from advantage.envs.atari import AtariGame, screen_frames
+from advantage.envs.vec import episode_seed, vector_env
 from advantage.errors import UsageError
 
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse the training episodes' seeds
@@ -24,7 +25,7 @@ def evaluate(
     """Returns of ``episodes`` episodes, run side by side, each from its own seed; ``policy`` takes
     a batch of observations as the vector env holds them (an agent's ``actions``), and with
     ``memory`` (a recurrent agent) also ``episode_start``, the observations that begin an episode."""
-    envs = VecEnv(make_env, episodes, seed + EVAL_SEED_OFFSET)
+    envs = vector_env(make_env, episodes, seed + EVAL_SEED_OFFSET)
     obs = envs.reset()
     returns = np.full(episodes, np.nan)
     running = np.zeros(episodes)
@@ -43,35 +44,55 @@ def evaluate(
 
 
 def record_video(
-    policy: Policy, make_env: Callable[[], gym.Env], path: Path, seed: int, fps: int | None = None
+    policy: Policy, make_env: Callable[[], gym.Env] | AtariGame, path: Path, seed: int, fps: int | None = None
 ) -> float:
     """Render one episode to ``path`` (H.264 MP4 via ffmpeg); returns its return. ``policy`` takes one
-    raw observation, as ``env.step`` returns it (an agent's ``predict``)."""
+    raw observation, as ``env.step`` returns it (an agent's ``predict``). An Atari game is filmed
+    as a person sees it: full-size colour frames, one per action."""
+    if isinstance(make_env, AtariGame):
+        frames = screen_frames(make_env, lambda obs: np.asarray([policy(obs[0])]), seed + EVAL_SEED_OFFSET)
+        fps = fps or round(60 / make_env.frame_skip)  # the Atari draws 60 frames a second
+    else:
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame-rendered envs need no display
+        env = make_env()
+        if env.render_mode != "rgb_array":
+            env.close()
+            raise UsageError("this environment cannot render rgb_array frames, so no video can be made")
+        fps = fps or int(env.metadata.get("render_fps", 30))
+        frames = _rendered(env, policy, seed)
+    return write_video(frames, path, fps)
+
+
+def _rendered(env: gym.Env, policy: Policy, seed: int) -> Iterator[tuple[np.ndarray, float]]:
+    """One episode of ``env`` as (rendered frame, reward that led to it)."""
+    try:
+        obs, _ = env.reset(seed=episode_seed(seed + EVAL_SEED_OFFSET, 0, 0))
+        yield env.render(), 0.0
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            done = terminated or truncated
+            yield env.render(), float(reward)
+    finally:
+        env.close()
+
+
+def write_video(frames: Iterator[tuple[np.ndarray, float]], path: Path, fps: int) -> float:
+    """Write ``(frame, reward)`` pairs as an MP4; returns the rewards' sum."""
     import imageio_ffmpeg
 
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame-rendered envs need no display for rgb_array
-    env = make_env()
-    if env.render_mode != "rgb_array":
-        raise UsageError("this environment cannot render rgb_array frames, so no video can be made")
-    fps = fps or int(env.metadata.get("render_fps", 30))
-    obs, _ = env.reset(seed=episode_seed(seed + EVAL_SEED_OFFSET, 0, 0))
-    frame = env.render()
+    frame, total = next(frames)
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = imageio_ffmpeg.write_frames(
         str(path), (frame.shape[1], frame.shape[0]), fps=fps, macro_block_size=1, quality=7
     )
     writer.send(None)
-    total, done = 0.0, False
     try:
-        while True:
+        writer.send(np.ascontiguousarray(frame, dtype=np.uint8))
+        for frame, reward in frames:
             writer.send(np.ascontiguousarray(frame, dtype=np.uint8))
-            if done:
-                break
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
-            total += float(reward)
-            done = terminated or truncated
-            frame = env.render()
+            total += reward
     finally:
         writer.close()
-        env.close()
+        frames.close()
     return total

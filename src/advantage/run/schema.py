@@ -106,19 +106,31 @@ def mapping(spec: Spec) -> Spec:
     return check
 
 
+def optional(spec: Spec) -> Spec:
+    """A key of a :func:`record` that may be absent (it meets ``spec`` where present)."""
+
+    def check(value: Any, where: str) -> None:
+        spec(value, where)
+
+    check.optional = True  # type: ignore[attr-defined]
+    return check
+
+
 def record(**fields: Spec) -> Spec:
-    """An object with exactly these keys, each meeting its spec."""
+    """An object with exactly these keys (less the :func:`optional` ones), each meeting its spec."""
+    required = {key for key, spec in fields.items() if not getattr(spec, "optional", False)}
 
     def check(value: Any, where: str) -> None:
         if not isinstance(value, dict):
             _fail(where or "(metadata)", f"must be an object, got {_short(value)}")
-        missing, unknown = sorted(set(fields) - set(value)), sorted(set(value) - set(fields))
+        missing, unknown = sorted(required - set(value)), sorted(set(value) - set(fields))
         if missing:
             _fail(f"{where}.{missing[0]}".lstrip("."), "is missing")
         if unknown:
             _fail(f"{where}.{one_line(unknown[0], 40)}".lstrip("."), "is not one advantage writes")
         for key, spec in fields.items():
-            spec(value[key], f"{where}.{key}".lstrip("."))
+            if key in value:
+                spec(value[key], f"{where}.{key}".lstrip("."))
 
     return check
 
@@ -163,7 +175,10 @@ TORCH_RNG = record(
 BIT_GENERATOR = accepted_by(_bit_generator, "a NumPy PCG64 state")
 ENV_STATE = record(
     seed=count,
-    envs=items(record(episode=count, actions=items(anything))),  # shapes: VecEnv.restore
+    # shapes: VecEnv.restore; an Atari env's seeding and finished games: AtariVecEnv.restore
+    envs=items(
+        record(episode=count, actions=items(anything), segment=optional(count), ended=optional(count))
+    ),
     obs_checksum=text,
 )
 
@@ -302,7 +317,8 @@ def expected_tensors(module: Any, learner: Any, meta: dict[str, Any]) -> dict[st
         rows = meta["replay"]["size"]
         for name, array in learner.replay.arrays.items():
             dtype = torch.from_numpy(array[:0]).dtype
-            expected[f"replay.{name}"] = (dtype, (rows, *array.shape[1:]))
+            held = rows if len(array) == learner.replay.capacity else len(array)  # FrameReplay's own rings
+            expected[f"replay.{name}"] = (dtype, (held, *array.shape[1:]))
     return expected
 
 
