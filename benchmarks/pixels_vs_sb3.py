@@ -60,21 +60,7 @@ LABELS = {"advantage": "advantage", "sb3": "SB3"}
 PACKAGES = ("advantage", "torch", "stable-baselines3", "gymnasium", "numpy")
 EVAL_EPISODES = 20
 
-# The one setting both libraries get (SB3's names; sidebyside translates them for advantage).
-HP: dict[str, Any] = {
-    "num_envs": 8,
-    "n_steps": 128,
-    "batch_size": 256,
-    "n_epochs": 4,
-    "learning_rate": 2.5e-4,
-    "clip_range": 0.1,
-    "ent_coef": 0.01,
-    "vf_coef": 0.5,
-    "max_grad_norm": 0.5,
-    "gamma": 0.99,
-    "gae_lambda": 0.95,
-    "normalize_advantage": True,
-}
+HP = sidebyside.PPO_ATARI  # the one setting both libraries get
 
 
 # --------------------------------------------------------------------------- worker (one job)
@@ -93,8 +79,18 @@ def run_advantage(steps: int, seed: int, threads: int) -> dict[str, Any]:
     from advantage.run.evaluate import evaluate
 
     cfg = sidebyside.advantage_ppo_config(
-        HP, ENV, steps, seed, threads, encoder="nature_cnn", share_encoder=True, hidden_sizes=(),
-        activation="relu", ortho_init=True, anneal_lr=False, anneal_clip=False,
+        HP,
+        ENV,
+        steps,
+        seed,
+        threads,
+        encoder="nature_cnn",
+        share_encoder=True,
+        hidden_sizes=(),
+        activation="relu",
+        ortho_init=True,
+        anneal_lr=False,
+        anneal_clip=False,
     )
     learner, times = sidebyside.train_advantage(cfg)
     returns = evaluate(learner.agent.actions, lambda: GoalSideEnv(), EVAL_EPISODES, seed)
@@ -113,7 +109,10 @@ def run_sb3(steps: int, seed: int, threads: int) -> dict[str, Any]:
 
     def build() -> Any:
         policy_kwargs = {
-            "net_arch": [], "normalize_images": True, "share_features_extractor": True, "ortho_init": True,
+            "net_arch": [],
+            "normalize_images": True,
+            "share_features_extractor": True,
+            "ortho_init": True,
             "features_extractor_kwargs": {"features_dim": 512},
         }
         venv = sidebyside.sb3_vec_env(GoalSideEnv, HP["num_envs"])
@@ -127,8 +126,12 @@ def run_sb3(steps: int, seed: int, threads: int) -> dict[str, Any]:
     transposed = isinstance(venv, VecTransposeImage)
     channels_first = is_image_space_channels_first((venv.venv if transposed else venv).observation_space)
     return sidebyside.sb3_result(
-        model, times, returns.tolist(), encoder_layers=layer_shapes(model.policy.features_extractor),
-        channels_first=bool(channels_first), vec_transpose_image=transposed,
+        model,
+        times,
+        returns.tolist(),
+        encoder_layers=layer_shapes(model.policy.features_extractor),
+        channels_first=bool(channels_first),
+        vec_transpose_image=transposed,
     )
 
 
@@ -138,14 +141,21 @@ def table(summary: dict[str, Any], runs: sidebyside.Runs) -> str:
     sb3 = runs["sb3"][0]
     what = f"PPO from pixels, {summary['env']} (3×36×36 uint8, channels first), Nature CNN shared"
     columns = [
-        "library", "params", "steps/s (median)", "steps/s per repeat", "eval return (median)",
+        "library",
+        "params",
+        "steps/s (median)",
+        "steps/s per repeat",
+        "eval return (median)",
         "eval per repeat",
     ]
     rows = [
         [
-            LABELS[lib], f"{runs[lib][0]['params']:,}",
-            f"{med[lib]['steps_per_s']:,.0f}", sidebyside.per_repeat(runs[lib], "steps_per_s", "{:,.0f}"),
-            f"{med[lib]['eval_return']:.3f}", sidebyside.per_repeat(runs[lib], "eval_return", "{:.2f}"),
+            LABELS[lib],
+            f"{runs[lib][0]['params']:,}",
+            f"{med[lib]['steps_per_s']:,.0f}",
+            sidebyside.per_repeat(runs[lib], "steps_per_s", "{:,.0f}"),
+            f"{med[lib]['eval_return']:.3f}",
+            sidebyside.per_repeat(runs[lib], "eval_return", "{:.2f}"),
         ]
         for lib in LIBS
     ]
@@ -166,8 +176,14 @@ def main(argv: list[str] | None = None) -> None:
     runs = sidebyside.run_repeats(__file__, LABELS, args.steps, args.repeats, args.threads)
     sidebyside.check_same_networks(runs, LABELS, "encoder_layers", "encoder")
     summary = sidebyside.summary(
-        "ppo-pixels-goalside", ENV, PACKAGES, HP, runs, args,
-        median_keys=("steps_per_s", "eval_return"), ratios={"ratio_steps_per_s": "steps_per_s"},
+        "ppo-pixels-goalside",
+        ENV,
+        PACKAGES,
+        HP,
+        runs,
+        args,
+        median_keys=("steps_per_s", "eval_return"),
+        ratios={"ratio_steps_per_s": "steps_per_s"},
     )
     sidebyside.report(table(summary, runs), summary, args.json)
 

@@ -111,9 +111,19 @@ def run_advantage(steps: int, seed: int, threads: int) -> dict[str, Any]:
     from advantage.run.evaluate import evaluate
 
     cfg = sidebyside.advantage_ppo_config(
-        HP, ENV, steps, seed, threads, memory="lstm", memory_size=HP["lstm_hidden_size"], share_encoder=False,
-        hidden_sizes=tuple(HP["net_arch"]), activation=HP["activation"], ortho_init=HP["ortho_init"],
-        anneal_lr=True, anneal_clip=True,
+        HP,
+        ENV,
+        steps,
+        seed,
+        threads,
+        memory="lstm",
+        memory_size=HP["lstm_hidden_size"],
+        share_encoder=False,
+        hidden_sizes=tuple(HP["net_arch"]),
+        activation=HP["activation"],
+        ortho_init=HP["ortho_init"],
+        anneal_lr=True,
+        anneal_clip=True,
     )
     learner, times = sidebyside.train_advantage(cfg)
     returns = evaluate(learner.agent.actions, MaskedCartPole, EVAL_EPISODES, seed, True)
@@ -158,14 +168,20 @@ def run_sb3_contrib(steps: int, seed: int, threads: int) -> dict[str, Any]:
 
     def build() -> Any:
         policy_kwargs = {
-            "ortho_init": HP["ortho_init"], "activation_fn": torch.nn.ReLU,
-            "lstm_hidden_size": HP["lstm_hidden_size"], "n_lstm_layers": 1,
-            "enable_critic_lstm": True, "shared_lstm": False,
+            "ortho_init": HP["ortho_init"],
+            "activation_fn": torch.nn.ReLU,
+            "lstm_hidden_size": HP["lstm_hidden_size"],
+            "n_lstm_layers": 1,
+            "enable_critic_lstm": True,
+            "shared_lstm": False,
             "net_arch": {"pi": list(HP["net_arch"]), "vf": list(HP["net_arch"])},
         }
         venv = sidebyside.sb3_vec_env(MaskedCartPole, HP["num_envs"])
         kwargs = sidebyside.sb3_ppo_kwargs(
-            HP, seed, learning_rate=lambda f: lr * f, clip_range=lambda f: clip * f,
+            HP,
+            seed,
+            learning_rate=lambda f: lr * f,
+            clip_range=lambda f: clip * f,
             policy_kwargs=policy_kwargs,
         )
         return RecurrentPPO("MlpLstmPolicy", venv, **kwargs)
@@ -184,15 +200,23 @@ def table(summary: dict[str, Any], runs: sidebyside.Runs) -> str:
         "(CartPole-v1 without velocities)"
     )
     columns = [
-        "library", "params", "wall time s (median)", "wall time per repeat", "steps/s (median)",
-        "eval return (median)", "eval per repeat",
+        "library",
+        "params",
+        "wall time s (median)",
+        "wall time per repeat",
+        "steps/s (median)",
+        "eval return (median)",
+        "eval per repeat",
     ]
     rows = [
         [
-            LABELS[lib], f"{runs[lib][0]['params']:,}",
-            f"{med[lib]['train_s']:.2f}", sidebyside.per_repeat(runs[lib], "train_s", "{:.2f}"),
+            LABELS[lib],
+            f"{runs[lib][0]['params']:,}",
+            f"{med[lib]['train_s']:.2f}",
+            sidebyside.per_repeat(runs[lib], "train_s", "{:.2f}"),
             f"{med[lib]['steps_per_s']:,.0f}",
-            f"{med[lib]['eval_return']:.1f}", sidebyside.per_repeat(runs[lib], "eval_return", "{:.1f}"),
+            f"{med[lib]['eval_return']:.1f}",
+            sidebyside.per_repeat(runs[lib], "eval_return", "{:.1f}"),
         ]
         for lib in LIBS
     ]
@@ -213,10 +237,16 @@ def main(argv: list[str] | None = None) -> None:
     runs = sidebyside.run_repeats(__file__, LABELS, steps, args.repeats, args.threads)
     sidebyside.check_same_networks(runs, LABELS, "lstm_layers", "LSTMs")
     summary = sidebyside.summary(
-        "recurrent-ppo-masked-cartpole", ENV, PACKAGES, HP, runs, args,
+        "recurrent-ppo-masked-cartpole",
+        ENV,
+        PACKAGES,
+        HP,
+        runs,
+        args,
         median_keys=("train_s", "steps_per_s", "eval_return"),
         ratios={"ratio_wall_time": "train_s", "ratio_steps_per_s": "steps_per_s"},
-        rounded_steps=steps, goal_ratio_wall_time=GOAL_WALL_RATIO,
+        rounded_steps=steps,
+        goal_ratio_wall_time=GOAL_WALL_RATIO,
     )
     sidebyside.report(table(summary, runs), summary, args.json)
 

@@ -1,7 +1,7 @@
 """What the side-by-side benchmarks share: advantage's PPO next to another library's, one machine.
 
-Used by ``pixels_vs_sb3.py`` (Stable-Baselines3's ``PPO``) and ``recurrent_vs_sb3_contrib.py``
-(sb3-contrib's ``RecurrentPPO``); each of them keeps its own setting (``HP``), environment,
+Used by ``pixels_vs_sb3.py`` and ``atari_vs_sb3.py`` (Stable-Baselines3's ``PPO``, and its
+``DQN``) and ``recurrent_vs_sb3_contrib.py`` (sb3-contrib's ``RecurrentPPO``); each of them keeps its own setting (``HP``), environment,
 per-library run functions, table columns and notes. What is here:
 
 - the command line both take (``--steps``, ``--repeats``, ``--threads``, ``--json``, and the hidden
@@ -32,6 +32,22 @@ from typing import Any
 
 TOY_ENVS = Path(__file__).resolve().parent.parent / "tests" / "envs"
 JOB_TIMEOUT_S = 3600
+
+# CleanRL ppo_atari's PPO setting, in SB3's names (sidebyside translates them for advantage)
+PPO_ATARI: dict[str, Any] = {
+    "num_envs": 8,
+    "n_steps": 128,
+    "batch_size": 256,
+    "n_epochs": 4,
+    "learning_rate": 2.5e-4,
+    "clip_range": 0.1,
+    "ent_coef": 0.01,
+    "vf_coef": 0.5,
+    "max_grad_norm": 0.5,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+    "normalize_advantage": True,
+}
 
 Job = Callable[[int, int, int], dict[str, Any]]  # (steps, seed, threads) -> the job's result
 Runs = dict[str, list[dict[str, Any]]]  # library -> its results, one per repeat
@@ -75,11 +91,26 @@ def advantage_ppo_config(
     from advantage.algos import ppo
 
     return ppo.PPOConfig(
-        env=env, seed=seed, total_steps=steps, eval_episodes=0, device="cpu", torch_threads=threads,
-        num_envs=hp["num_envs"], num_steps=hp["n_steps"], batch_size=hp["batch_size"], epochs=hp["n_epochs"],
-        learning_rate=hp["learning_rate"], clip_range=hp["clip_range"], ent_coef=hp["ent_coef"],
-        vf_coef=hp["vf_coef"], max_grad_norm=hp["max_grad_norm"], gamma=hp["gamma"],
-        gae_lambda=hp["gae_lambda"], norm_adv=hp["normalize_advantage"], clip_range_vf=None, target_kl=None,
+        env=env,
+        seed=seed,
+        total_steps=steps,
+        eval_episodes=0,
+        device="cpu",
+        torch_threads=threads,
+        num_envs=hp["num_envs"],
+        num_steps=hp["n_steps"],
+        batch_size=hp["batch_size"],
+        epochs=hp["n_epochs"],
+        learning_rate=hp["learning_rate"],
+        clip_range=hp["clip_range"],
+        ent_coef=hp["ent_coef"],
+        vf_coef=hp["vf_coef"],
+        max_grad_norm=hp["max_grad_norm"],
+        gamma=hp["gamma"],
+        gae_lambda=hp["gae_lambda"],
+        norm_adv=hp["normalize_advantage"],
+        clip_range_vf=None,
+        target_kl=None,
         **own,
     )
 
@@ -116,8 +147,13 @@ def advantage_result(
     if head_w[1, :, 1:].abs().max() != 0 or head_b[1, :, 1:].abs().max() != 0:
         raise RuntimeError("advantage's unused value-head columns moved off zero; the parameter count is off")
     return {
-        **times, "steps": int(learner.step), "returns": returns,
-        "params": raw - padding, "params_stored": raw, **own, "threads": torch.get_num_threads(),
+        **times,
+        "steps": int(learner.step),
+        "returns": returns,
+        "params": raw - padding,
+        "params_stored": raw,
+        **own,
+        "threads": torch.get_num_threads(),
     }
 
 
@@ -134,11 +170,23 @@ def sb3_ppo_kwargs(hp: Mapping[str, Any], seed: int, **own: Any) -> dict[str, An
     quiet, no value clipping, no target KL; ``own`` adds or replaces entries (a schedule for the
     learning rate, say)."""
     return {
-        "seed": seed, "device": "cpu", "verbose": 0, "n_steps": hp["n_steps"], "batch_size": hp["batch_size"],
-        "n_epochs": hp["n_epochs"], "learning_rate": hp["learning_rate"], "clip_range": hp["clip_range"],
-        "clip_range_vf": None, "ent_coef": hp["ent_coef"], "vf_coef": hp["vf_coef"],
-        "max_grad_norm": hp["max_grad_norm"], "gamma": hp["gamma"], "gae_lambda": hp["gae_lambda"],
-        "normalize_advantage": hp["normalize_advantage"], "target_kl": None, **own,
+        "seed": seed,
+        "device": "cpu",
+        "verbose": 0,
+        "n_steps": hp["n_steps"],
+        "batch_size": hp["batch_size"],
+        "n_epochs": hp["n_epochs"],
+        "learning_rate": hp["learning_rate"],
+        "clip_range": hp["clip_range"],
+        "clip_range_vf": None,
+        "ent_coef": hp["ent_coef"],
+        "vf_coef": hp["vf_coef"],
+        "max_grad_norm": hp["max_grad_norm"],
+        "gamma": hp["gamma"],
+        "gae_lambda": hp["gae_lambda"],
+        "normalize_advantage": hp["normalize_advantage"],
+        "target_kl": None,
+        **own,
     }
 
 
@@ -162,8 +210,11 @@ def sb3_result(model: Any, times: dict[str, float], returns: list[float], **own:
     import torch
 
     return {
-        **times, "steps": int(model.num_timesteps), "returns": returns,
-        "params": sum(p.numel() for p in model.policy.parameters()), **own,
+        **times,
+        "steps": int(model.num_timesteps),
+        "returns": returns,
+        "params": sum(p.numel() for p in model.policy.parameters()),
+        **own,
         "threads": torch.get_num_threads(),
     }
 
@@ -174,24 +225,37 @@ def work(job: Job, args: argparse.Namespace) -> None:
 
 
 # --------------------------------------------------------------------------- driver
-def run_job(script: str, lib: str, steps: int, seed: int, threads: int) -> dict[str, Any]:
-    """One (library, seed) training in a fresh Python process running ``script --worker lib``; its
-    result is the last stdout line, to which the mean evaluation return and steps/s are added."""
+def run_job(script: str | Sequence[str], lib: str, steps: int, seed: int, threads: int) -> dict[str, Any]:
+    """One (library, seed) training in a fresh Python process running ``script --worker lib``
+    (``script`` may be a list: the script and its own arguments); its result is the last stdout
+    line, to which the mean evaluation return and steps/s are added."""
+    path, *own = [script] if isinstance(script, str) else script
     cmd = [
-        sys.executable, str(Path(script).resolve()), "--worker", lib, "--seed", str(seed),
-        "--steps", str(steps), "--threads", str(threads),
+        sys.executable,
+        str(Path(path).resolve()),
+        *own,
+        "--worker",
+        lib,
+        "--seed",
+        str(seed),
+        "--steps",
+        str(steps),
+        "--threads",
+        str(threads),
     ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=JOB_TIMEOUT_S)
     if proc.returncode != 0:
         sys.stderr.write(proc.stderr)
         raise SystemExit(f"{lib} seed {seed} failed (exit {proc.returncode})")
     result = json.loads(proc.stdout.strip().splitlines()[-1])
-    result["eval_return"] = statistics.fmean(result["returns"])
+    result["eval_return"] = statistics.fmean(result["returns"]) if result["returns"] else float("nan")
     result["steps_per_s"] = result["steps"] / result["train_s"]
     return result
 
 
-def run_repeats(script: str, labels: Mapping[str, str], steps: int, repeats: int, threads: int) -> Runs:
+def run_repeats(
+    script: str | Sequence[str], labels: Mapping[str, str], steps: int, repeats: int, threads: int
+) -> Runs:
     """``repeats`` jobs per library (the keys of ``labels``, advantage first), repeat r with seed r
     in both; which library goes first alternates from one repeat to the next."""
     libs = tuple(labels)

@@ -86,7 +86,13 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "vs_sb3.json"
 BENCHMARKS = (
-    "cartpole-zoo", "cartpole-cli", "hopper", "a2c-cartpole", "trpo-cartpole", "dqn-cartpole", "sac-pendulum",
+    "cartpole-zoo",
+    "cartpole-cli",
+    "hopper",
+    "a2c-cartpole",
+    "trpo-cartpole",
+    "dqn-cartpole",
+    "sac-pendulum",
     "td3-pendulum",
 )
 LIBS = ("advantage", "sb3")
@@ -224,48 +230,118 @@ Setting = PPOSetting | A2CSetting | TRPOSetting | DQNSetting | ContinuousSetting
 SETTINGS: dict[str, Setting] = {
     # rl-baselines3-zoo hyperparams/ppo.yml, CartPole-v1
     "cartpole-zoo": PPOSetting(
-        env="CartPole-v1", total_steps=100_000, num_envs=8, num_steps=32, batch_size=256, epochs=20,
-        learning_rate=1e-3, anneal_lr=True, gamma=0.98, gae_lambda=0.8, clip_range=0.2, anneal_clip=True,
-        ent_coef=0.0, eval_episodes=20,
+        env="CartPole-v1",
+        total_steps=100_000,
+        num_envs=8,
+        num_steps=32,
+        batch_size=256,
+        epochs=20,
+        learning_rate=1e-3,
+        anneal_lr=True,
+        gamma=0.98,
+        gae_lambda=0.8,
+        clip_range=0.2,
+        anneal_clip=True,
+        ent_coef=0.0,
+        eval_episodes=20,
     ),
     # SB3's PPO defaults
     "hopper": PPOSetting(
-        env="Hopper-v5", total_steps=20_000, num_envs=1, num_steps=2048, batch_size=64, epochs=10,
-        learning_rate=3e-4, anneal_lr=False, gamma=0.99, gae_lambda=0.95, clip_range=0.2, anneal_clip=False,
-        ent_coef=0.0, eval_episodes=5,
+        env="Hopper-v5",
+        total_steps=20_000,
+        num_envs=1,
+        num_steps=2048,
+        batch_size=64,
+        epochs=10,
+        learning_rate=3e-4,
+        anneal_lr=False,
+        gamma=0.99,
+        gae_lambda=0.95,
+        clip_range=0.2,
+        anneal_clip=False,
+        ent_coef=0.0,
+        eval_episodes=5,
     ),
     # rl-baselines3-zoo hyperparams/a2c.yml, CartPole-v1: 8 envs, SB3's A2C defaults otherwise
     "a2c-cartpole": A2CSetting(
-        env="CartPole-v1", total_steps=500_000, num_envs=8, num_steps=5, learning_rate=7e-4, anneal_lr=False,
-        rms_alpha=0.99, optim_eps=1e-5, gamma=0.99, gae_lambda=1.0, ent_coef=0.0, vf_coef=0.5,
-        max_grad_norm=0.5, norm_adv=False, eval_episodes=20,
+        env="CartPole-v1",
+        total_steps=500_000,
+        num_envs=8,
+        num_steps=5,
+        learning_rate=7e-4,
+        anneal_lr=False,
+        rms_alpha=0.99,
+        optim_eps=1e-5,
+        gamma=0.99,
+        gae_lambda=1.0,
+        ent_coef=0.0,
+        vf_coef=0.5,
+        max_grad_norm=0.5,
+        norm_adv=False,
+        eval_episodes=20,
     ),
     # rl-baselines3-zoo hyperparams/trpo.yml, CartPole-v1
     "trpo-cartpole": TRPOSetting(
-        env="CartPole-v1", total_steps=100_000, num_envs=2, num_steps=512, batch_size=1024,
-        n_critic_updates=20, learning_rate=1e-3, gamma=0.99, gae_lambda=0.98, target_kl=0.005,
-        cg_max_steps=15, cg_damping=0.1, line_search_shrinking_factor=0.8, line_search_max_iter=10,
-        normalize_advantage=True, eval_episodes=20,
+        env="CartPole-v1",
+        total_steps=100_000,
+        num_envs=2,
+        num_steps=512,
+        batch_size=1024,
+        n_critic_updates=20,
+        learning_rate=1e-3,
+        gamma=0.99,
+        gae_lambda=0.98,
+        target_kl=0.005,
+        cg_max_steps=15,
+        cg_damping=0.1,
+        line_search_shrinking_factor=0.8,
+        line_search_max_iter=10,
+        normalize_advantage=True,
+        eval_episodes=20,
     ),
     # rl-baselines3-zoo hyperparams/dqn.yml, CartPole-v1
     "dqn-cartpole": DQNSetting(
-        env="CartPole-v1", total_steps=50_000, learning_rate=2.3e-3, batch_size=64, buffer_size=100_000,
-        learning_starts=1000, gamma=0.99, target_update_interval=10, train_freq=256, gradient_steps=128,
-        exploration_fraction=0.16, exploration_final_eps=0.04, net_arch=(256, 256), eval_episodes=20,
+        env="CartPole-v1",
+        total_steps=50_000,
+        learning_rate=2.3e-3,
+        batch_size=64,
+        buffer_size=100_000,
+        learning_starts=1000,
+        gamma=0.99,
+        target_update_interval=10,
+        train_freq=256,
+        gradient_steps=128,
+        exploration_fraction=0.16,
+        exploration_final_eps=0.04,
+        net_arch=(256, 256),
+        eval_episodes=20,
     ),
     # rl-baselines3-zoo hyperparams/{sac,td3}.yml, Pendulum-v1: lr 1e-3, SB3's defaults otherwise
     "sac-pendulum": ContinuousSetting(
-        algo="sac", env="Pendulum-v1", total_steps=20_000, learning_rate=1e-3, action_noise_std=0.0,
+        algo="sac",
+        env="Pendulum-v1",
+        total_steps=20_000,
+        learning_rate=1e-3,
+        action_noise_std=0.0,
         eval_episodes=10,
     ),
     "td3-pendulum": ContinuousSetting(
-        algo="td3", env="Pendulum-v1", total_steps=20_000, learning_rate=1e-3, action_noise_std=0.1,
+        algo="td3",
+        env="Pendulum-v1",
+        total_steps=20_000,
+        learning_rate=1e-3,
+        action_noise_std=0.1,
         eval_episodes=10,
     ),
 }
 ALGOS = {
-    "cartpole-zoo": "ppo", "cartpole-cli": "ppo", "hopper": "ppo",
-    "a2c-cartpole": "a2c", "trpo-cartpole": "trpo", "dqn-cartpole": "dqn", "sac-pendulum": "sac",
+    "cartpole-zoo": "ppo",
+    "cartpole-cli": "ppo",
+    "hopper": "ppo",
+    "a2c-cartpole": "a2c",
+    "trpo-cartpole": "trpo",
+    "dqn-cartpole": "dqn",
+    "sac-pendulum": "sac",
     "td3-pendulum": "td3",
 }
 
@@ -282,20 +358,44 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
         from advantage.algos import ppo
 
         cfg = ppo.PPOConfig(
-            env=s.env, seed=seed, total_steps=s.total_steps, num_envs=s.num_envs, num_steps=s.num_steps,
-            batch_size=s.batch_size, epochs=s.epochs, learning_rate=s.learning_rate, anneal_lr=s.anneal_lr,
-            gamma=s.gamma, gae_lambda=s.gae_lambda, clip_range=s.clip_range, anneal_clip=s.anneal_clip,
-            ent_coef=s.ent_coef, device="cpu",
+            env=s.env,
+            seed=seed,
+            total_steps=s.total_steps,
+            num_envs=s.num_envs,
+            num_steps=s.num_steps,
+            batch_size=s.batch_size,
+            epochs=s.epochs,
+            learning_rate=s.learning_rate,
+            anneal_lr=s.anneal_lr,
+            gamma=s.gamma,
+            gae_lambda=s.gae_lambda,
+            clip_range=s.clip_range,
+            anneal_clip=s.anneal_clip,
+            ent_coef=s.ent_coef,
+            device="cpu",
         )
         return "ppo", ppo.train, cfg
     if isinstance(s, A2CSetting):
         from advantage.algos import a2c
 
         cfg = a2c.A2CConfig(
-            env=s.env, seed=seed, total_steps=s.total_steps, num_envs=s.num_envs, num_steps=s.num_steps,
-            learning_rate=s.learning_rate, anneal_lr=s.anneal_lr, optimizer="rmsprop", rms_alpha=s.rms_alpha,
-            optim_eps=s.optim_eps, gamma=s.gamma, gae_lambda=s.gae_lambda, ent_coef=s.ent_coef,
-            vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm, norm_adv=s.norm_adv, device="cpu",
+            env=s.env,
+            seed=seed,
+            total_steps=s.total_steps,
+            num_envs=s.num_envs,
+            num_steps=s.num_steps,
+            learning_rate=s.learning_rate,
+            anneal_lr=s.anneal_lr,
+            optimizer="rmsprop",
+            rms_alpha=s.rms_alpha,
+            optim_eps=s.optim_eps,
+            gamma=s.gamma,
+            gae_lambda=s.gae_lambda,
+            ent_coef=s.ent_coef,
+            vf_coef=s.vf_coef,
+            max_grad_norm=s.max_grad_norm,
+            norm_adv=s.norm_adv,
+            device="cpu",
         )
         return "a2c", a2c.train, cfg
     if isinstance(s, ContinuousSetting):
@@ -304,7 +404,11 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
         module = algos.get(s.algo)
         extra = {"action_noise_std": s.action_noise_std} if s.algo == "td3" else {}
         cfg = module.Config(
-            env=s.env, seed=seed, total_steps=s.total_steps, learning_rate=s.learning_rate, device="cpu",
+            env=s.env,
+            seed=seed,
+            total_steps=s.total_steps,
+            learning_rate=s.learning_rate,
+            device="cpu",
             **extra,
         )
         return s.algo, module.train, cfg
@@ -312,21 +416,43 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
         from advantage.algos import dqn
 
         cfg = dqn.DQNConfig(
-            env=s.env, seed=seed, total_steps=s.total_steps, learning_rate=s.learning_rate,
-            batch_size=s.batch_size, buffer_size=s.buffer_size, learning_starts=s.learning_starts,
-            gamma=s.gamma, target_update_interval=s.target_update_interval, train_freq=s.train_freq,
-            gradient_steps=s.gradient_steps, exploration_fraction=s.exploration_fraction,
-            epsilon_final=s.exploration_final_eps, hidden_sizes=s.net_arch, device="cpu",
+            env=s.env,
+            seed=seed,
+            total_steps=s.total_steps,
+            learning_rate=s.learning_rate,
+            batch_size=s.batch_size,
+            buffer_size=s.buffer_size,
+            learning_starts=s.learning_starts,
+            gamma=s.gamma,
+            target_update_interval=s.target_update_interval,
+            train_freq=s.train_freq,
+            gradient_steps=s.gradient_steps,
+            exploration_fraction=s.exploration_fraction,
+            epsilon_final=s.exploration_final_eps,
+            hidden_sizes=s.net_arch,
+            device="cpu",
         )
         return "dqn", dqn.train, cfg
     from advantage.algos import trpo
 
     cfg = trpo.TRPOConfig(
-        env=s.env, seed=seed, total_steps=s.total_steps, num_envs=s.num_envs, num_steps=s.num_steps,
-        critic_batch_size=s.batch_size, critic_epochs=s.n_critic_updates, learning_rate=s.learning_rate,
-        gamma=s.gamma, gae_lambda=s.gae_lambda, max_kl=s.target_kl, cg_iters=s.cg_max_steps,
-        cg_damping=s.cg_damping, line_search_decay=s.line_search_shrinking_factor,
-        line_search_steps=s.line_search_max_iter, norm_adv=s.normalize_advantage, device="cpu",
+        env=s.env,
+        seed=seed,
+        total_steps=s.total_steps,
+        num_envs=s.num_envs,
+        num_steps=s.num_steps,
+        critic_batch_size=s.batch_size,
+        critic_epochs=s.n_critic_updates,
+        learning_rate=s.learning_rate,
+        gamma=s.gamma,
+        gae_lambda=s.gae_lambda,
+        max_kl=s.target_kl,
+        cg_iters=s.cg_max_steps,
+        cg_damping=s.cg_damping,
+        line_search_decay=s.line_search_shrinking_factor,
+        line_search_steps=s.line_search_max_iter,
+        norm_adv=s.normalize_advantage,
+        device="cpu",
     )
     return "trpo", trpo.train, cfg
 
@@ -365,11 +491,17 @@ def sb3_model(s: Setting, seed: int, env: Any) -> Any:
 
         lr, clip = s.learning_rate, s.clip_range
         return PPO(
-            "MlpPolicy", env, **common,
-            n_steps=s.num_steps, batch_size=s.batch_size, n_epochs=s.epochs,
+            "MlpPolicy",
+            env,
+            **common,
+            n_steps=s.num_steps,
+            batch_size=s.batch_size,
+            n_epochs=s.epochs,
             learning_rate=(lambda p: p * lr) if s.anneal_lr else lr,
             clip_range=(lambda p: p * clip) if s.anneal_clip else clip,
-            gamma=s.gamma, gae_lambda=s.gae_lambda, ent_coef=s.ent_coef,
+            gamma=s.gamma,
+            gae_lambda=s.gae_lambda,
+            ent_coef=s.ent_coef,
         )
     if isinstance(s, A2CSetting):
         from stable_baselines3 import A2C
@@ -385,11 +517,20 @@ def sb3_model(s: Setting, seed: int, env: Any) -> Any:
                 "optimizer_kwargs": {"alpha": s.rms_alpha, "eps": s.optim_eps, "weight_decay": 0},
             }
         return A2C(
-            "MlpPolicy", env, **common,
-            n_steps=s.num_steps, learning_rate=(lambda p: p * lr) if s.anneal_lr else lr,
-            use_rms_prop=True, rms_prop_eps=s.optim_eps, gamma=s.gamma, gae_lambda=s.gae_lambda,
-            ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
-            normalize_advantage=s.norm_adv, policy_kwargs=policy_kwargs,
+            "MlpPolicy",
+            env,
+            **common,
+            n_steps=s.num_steps,
+            learning_rate=(lambda p: p * lr) if s.anneal_lr else lr,
+            use_rms_prop=True,
+            rms_prop_eps=s.optim_eps,
+            gamma=s.gamma,
+            gae_lambda=s.gae_lambda,
+            ent_coef=s.ent_coef,
+            vf_coef=s.vf_coef,
+            max_grad_norm=s.max_grad_norm,
+            normalize_advantage=s.norm_adv,
+            policy_kwargs=policy_kwargs,
         )
     if isinstance(s, ContinuousSetting):
         if s.algo == "sac":
@@ -407,22 +548,39 @@ def sb3_model(s: Setting, seed: int, env: Any) -> Any:
         from stable_baselines3 import DQN
 
         return DQN(
-            "MlpPolicy", env, **common,
-            learning_rate=s.learning_rate, batch_size=s.batch_size, buffer_size=s.buffer_size,
-            learning_starts=s.learning_starts, gamma=s.gamma, target_update_interval=s.target_update_interval,
-            train_freq=s.train_freq, gradient_steps=s.gradient_steps,
-            exploration_fraction=s.exploration_fraction, exploration_final_eps=s.exploration_final_eps,
+            "MlpPolicy",
+            env,
+            **common,
+            learning_rate=s.learning_rate,
+            batch_size=s.batch_size,
+            buffer_size=s.buffer_size,
+            learning_starts=s.learning_starts,
+            gamma=s.gamma,
+            target_update_interval=s.target_update_interval,
+            train_freq=s.train_freq,
+            gradient_steps=s.gradient_steps,
+            exploration_fraction=s.exploration_fraction,
+            exploration_final_eps=s.exploration_final_eps,
             policy_kwargs={"net_arch": list(s.net_arch)},
         )
     from sb3_contrib import TRPO
 
     return TRPO(
-        "MlpPolicy", env, **common,
-        n_steps=s.num_steps, batch_size=s.batch_size, n_critic_updates=s.n_critic_updates,
-        learning_rate=s.learning_rate, gamma=s.gamma, gae_lambda=s.gae_lambda, target_kl=s.target_kl,
-        cg_max_steps=s.cg_max_steps, cg_damping=s.cg_damping,
+        "MlpPolicy",
+        env,
+        **common,
+        n_steps=s.num_steps,
+        batch_size=s.batch_size,
+        n_critic_updates=s.n_critic_updates,
+        learning_rate=s.learning_rate,
+        gamma=s.gamma,
+        gae_lambda=s.gae_lambda,
+        target_kl=s.target_kl,
+        cg_max_steps=s.cg_max_steps,
+        cg_damping=s.cg_damping,
         line_search_shrinking_factor=s.line_search_shrinking_factor,
-        line_search_max_iter=s.line_search_max_iter, normalize_advantage=s.normalize_advantage,
+        line_search_max_iter=s.line_search_max_iter,
+        normalize_advantage=s.normalize_advantage,
     )
 
 
@@ -511,10 +669,21 @@ def run_cli(seed: int, quick: bool, torch_settings: TorchSettings) -> dict[str, 
     with tempfile.TemporaryDirectory(prefix="vs_sb3_") as tmp:
         run_dir = Path(tmp) / "run"
         cmd = [
-            sys.executable, "-m", "advantage", "train", "ppo", "CartPole-v1", "--quiet",
-            "--seed", str(seed), "--run-dir", str(run_dir),
-            "--set", f"matmul_precision={torch_settings.precision}",
-            "--set", f"torch_threads={torch_settings.threads}",
+            sys.executable,
+            "-m",
+            "advantage",
+            "train",
+            "ppo",
+            "CartPole-v1",
+            "--quiet",
+            "--seed",
+            str(seed),
+            "--run-dir",
+            str(run_dir),
+            "--set",
+            f"matmul_precision={torch_settings.precision}",
+            "--set",
+            f"torch_threads={torch_settings.threads}",
         ]
         if quick:
             cmd += ["--total-steps", str(cli_quick_steps())]
@@ -540,8 +709,14 @@ def run_cli(seed: int, quick: bool, torch_settings: TorchSettings) -> dict[str, 
             pass
     print(f" {wall_s:.1f} s", file=sys.stderr)
     return {
-        "lib": "advantage-cli", "seed": seed, "ok": True, "wall_s": wall_s, "steps": steps,
-        "returns": list(ev.get("returns", [])), "eval_mean": ev.get("mean"), "eval_std": ev.get("std"),
+        "lib": "advantage-cli",
+        "seed": seed,
+        "ok": True,
+        "wall_s": wall_s,
+        "steps": steps,
+        "returns": list(ev.get("returns", [])),
+        "eval_mean": ev.get("mean"),
+        "eval_std": ev.get("std"),
         "summary_line": _last_line(proc.stdout),
     }
 

@@ -52,8 +52,8 @@ CASES = [
     (["train", "ppo", "CartPole-v1", "--device", "tpu"], "device must be auto, cpu, cuda or cuda:N"),
     (["train", "ppo", "CartPole-v1", "--device", "cuda:x"], "device must be auto, cpu, cuda or cuda:N"),
     (
-        ["train", "sac", "Pendulum-v1", "--set", "torch_threads=0"],
-        "torch_threads must be a whole number from 1 to 1024, got 0",
+        ["train", "sac", "Pendulum-v1", "--set", "torch_threads=-1"],
+        "torch_threads must be a whole number from 0 (one per core) to 1024, got -1",
     ),
     (
         ["train", "ppo", "CartPole-v1", "--set", "matmul_precision=bf16"],

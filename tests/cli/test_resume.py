@@ -107,7 +107,7 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
     # Atari: the native vector env replayed, small frames; DQN's frame replay in the checkpoint
     "ppo:atari": [
         "ALE/Breakout-v5",
-        "--total-steps=3072",
+        "--total-steps=2048",
         "--checkpoint-every=1024",
         "--set=screen_size=36",
         "--set=frame_stack=2",
@@ -120,7 +120,7 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
     "dqn:atari": [
         "ALE/Breakout-v5",
         "--save-replay",
-        "--total-steps=3072",
+        "--total-steps=2048",
         "--checkpoint-every=1024",
         "--set=screen_size=36",
         "--set=buffer_size=1000",

@@ -52,6 +52,7 @@ from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "ppo"
+PROBE_UNITS = 256
 
 
 @dataclass
@@ -161,8 +162,9 @@ def update(
 
     with torch.no_grad():
         log_ratio = torch.cat(log_ratios)
-        params_new = dist.params(net(batch.obs, batch.recurrence)[0])
-        kl = float(dist.kl(batch.params_old, params_new).mean())
+        probe = batch if cfg.objective == "kl" else batch.select(_probe_rows(batch.units))
+        params_new = dist.params(net(probe.obs, probe.recurrence)[0])
+        kl = float(dist.kl(probe.params_old, params_new).mean())
         stats = {
             "policy_loss": float(torch.stack(policy_losses).mean()),
             "value_loss": float(torch.stack(value_losses).mean()),
@@ -228,6 +230,14 @@ def loss_and_gradient(
 
     net.backward(cache, dist.backward_params(params, d_params), d_values)
     return policy_loss, value_loss, log_ratio
+
+
+def _probe_rows(units: int) -> Tensor:
+    """The rows (or sequences) on which the exact KL and entropy after an update are logged: every
+    k-th, at most PROBE_UNITS of them, spread over the rollout's steps and envs. A forward pass
+    over a whole Atari batch would cost 5% of an iteration; the adaptive KL penalty, whose β the
+    exact KL sets, still takes the whole batch."""
+    return torch.arange(0, units, -(-units // PROBE_UNITS))
 
 
 def _approx_kl(log_ratio: Tensor) -> float:

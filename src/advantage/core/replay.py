@@ -128,24 +128,41 @@ class ReplayBuffer:
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self, prefix: str) -> tuple[dict[str, Tensor], dict[str, int]]:
         """The stored rows as tensors, and (pos, size) for the JSON metadata."""
-        tensors = {f"{prefix}.{k}": torch.from_numpy(v[: self.size]) for k, v in self.arrays.items()}
-        return tensors, {"pos": self.pos, "size": self.size}
+        return _saved_rows(self.arrays, prefix, self.size, self.capacity), {
+            "pos": self.pos,
+            "size": self.size,
+        }
 
     def load_state_dict(self, tensors: dict[str, Tensor], prefix: str, meta: dict[str, int]) -> None:
-        size = int(meta["size"])
-        if size > self.capacity:
-            raise UsageError(
-                f"the checkpoint's replay buffer holds {size:,} transitions, more than this run's "
-                f"buffer_size {self.capacity:,}; resume with the run's own config"
-            )
-        for name, array in self.arrays.items():
-            saved = tensors[f"{prefix}.{name}"].numpy()
-            if saved.shape[1:] != array.shape[1:] or len(saved) != size:
-                raise UsageError(
-                    f"the checkpoint's replay '{name}' has shape {saved.shape}, not {array.shape}"
-                )
-            array[:size] = saved
-        self.pos, self.size = int(meta["pos"]), size
+        self.size = _load_rows(self.arrays, tensors, prefix, int(meta["size"]), self.capacity)
+        self.pos = int(meta["pos"])
+
+
+def _saved_rows(arrays: dict[str, np.ndarray], prefix: str, size: int, capacity: int) -> dict[str, Tensor]:
+    """The arrays as checkpoint tensors: the ``size`` stored rows of each ring of ``capacity``
+    rows, any other array whole."""
+    return {
+        f"{prefix}.{k}": torch.from_numpy(v[:size] if len(v) == capacity else v) for k, v in arrays.items()
+    }
+
+
+def _load_rows(
+    arrays: dict[str, np.ndarray], tensors: dict[str, Tensor], prefix: str, size: int, capacity: int
+) -> int:
+    """Copy what :func:`_saved_rows` wrote back into ``arrays``; returns ``size``, UsageError where a
+    tensor does not fit."""
+    if size > capacity:
+        raise UsageError(
+            f"the checkpoint's replay buffer holds {size:,} transitions, more than this run's "
+            f"buffer_size {capacity:,}; resume with the run's own config"
+        )
+    for name, array in arrays.items():
+        saved = tensors[f"{prefix}.{name}"].numpy()
+        rows = size if len(array) == capacity else len(array)
+        if saved.shape[1:] != array.shape[1:] or len(saved) != rows:
+            raise UsageError(f"the checkpoint's replay '{name}' has shape {saved.shape}, not {array.shape}")
+        array[:rows] = saved
+    return size
 
 
 def _bytes(specs: Any) -> int:
@@ -315,25 +332,11 @@ class FrameReplay:
         return ReplayBatch(obs, get("actions"), get("rewards"), next_obs, get("terminated").float())
 
     def state_dict(self, prefix: str) -> tuple[dict[str, Tensor], dict[str, int]]:
-        tensors = {f"{prefix}.{k}": torch.from_numpy(v[: self.size] if len(v) == self.capacity else v)
-                   for k, v in self.arrays.items()}  # fmt: skip
+        tensors = _saved_rows(self.arrays, prefix, self.size, self.capacity)
         return tensors, {"pos": self.pos, "size": self.size, "cuts": self.cut_count}
 
     def load_state_dict(self, tensors: dict[str, Tensor], prefix: str, meta: dict[str, int]) -> None:
-        size = int(meta["size"])
-        if size > self.capacity:
-            raise UsageError(
-                f"the checkpoint's replay buffer holds {size:,} transitions, more than this run's "
-                f"buffer_size {self.capacity:,}; resume with the run's own config"
-            )
-        for name, array in self.arrays.items():
-            saved = tensors[f"{prefix}.{name}"].numpy()
-            rows = size if len(array) == self.capacity else len(array)
-            if saved.shape[1:] != array.shape[1:] or len(saved) != rows:
-                raise UsageError(
-                    f"the checkpoint's replay '{name}' has shape {saved.shape}, not {array.shape}"
-                )
-            array[:rows] = saved
+        size = _load_rows(self.arrays, tensors, prefix, int(meta["size"]), self.capacity)
         depth, cut = self.arrays["depth"][:size], self.arrays["cut"][:size]
         if (depth >= self.k).any() or ((cut < -1) | (cut >= self.cuts)).any():
             raise UsageError(

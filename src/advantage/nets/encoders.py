@@ -105,9 +105,10 @@ class _Image(nn.Module):
     """Pixels → float in [0, 1], channels first; a CNN's convolutions and its dense layer.
 
     The pixels are laid out channels-last in memory (``torch.channels_last``: the same NCHW
-    tensor, strided NHWC), which oneDNN's CPU convolutions run 1.3-1.4x faster forward and
-    backward than NCHW (Nature CNN on 84x84x4 frames, B = 256, AMD EPYC); the weights keep
-    their layout (they are views of the optimizer's flat buffer)."""
+    tensor, strided NHWC), which oneDNN's CPU convolutions run faster, forward and above all
+    backward: Nature CNN on 84x84x4 frames, AMD EPYC, B = 256: 117 against 157 ms; its first
+    layer at B = 32: 3.2 against 5.2 ms; DQN's updates 1.1x. The weights keep their layout
+    (they are views of the optimizer's flat buffer)."""
 
     def __init__(self, leaf: Leaf):
         super().__init__()
