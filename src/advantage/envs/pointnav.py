@@ -21,8 +21,11 @@ that task (Habitat's PointNav; Anderson et al. 2018 for success and SPL) on a 2-
 - **Observations**: ``depth``, a ``1 × 64 × 64`` uint8 egocentric depth image (planar depth,
   0–``max_depth`` m as 0–255; 90° field of view; camera 0.88 m up, walls 2.5 m high), rendered by
   casting one ray per column against the walls, with floor and ceiling below and above; and
-  ``pointgoal_with_gps_compass``, the goal's distance (m) and angle (radians, left positive) in
-  the agent's frame.
+  ``pointgoal_with_gps_compass``, the goal in the agent's frame: its distance ρ (m) and angle φ
+  (radians, left positive) with ``goal_format="polar"`` (Habitat's sensor), (ρ, cos φ, sin φ) with
+  ``"cos_sin"`` (what Habitat's policies feed their goal embedding: "ahead" is linear in it, which
+  a first layer needs to learn to move forward when facing the goal), or (x ahead, y left) m with
+  ``"cartesian"``.
 - **Reward** (the notes): R_t = R_success + R_slack + R_progress, with R_success = 2.5 on STOP
   within 0.2 m (geodesic) of the goal, R_slack = −0.01 per step, and R_progress = d_{t−1} − d_t
   (``progress="delta"``: the decrease of the geodesic distance, a potential-based shaping that
@@ -57,6 +60,7 @@ DOOR = 1.0  # door width, metres
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = range(4)
 CAST_BATCH = 4  # views cast together: 16 medium-plan envs step at 5.4–5.8k/s in 4s, 2.6k in 8s
 # (the samples outgrow the caches), 4.6k one env at a time (AMD EPYC, benchmarks/README.md)
+GOAL_FORMATS = ("polar", "cos_sin", "cartesian")
 SPLIT_STREAMS = {"train": 1, "val": 2}  # plan seeds of the two splits come from separate streams
 
 
@@ -242,6 +246,7 @@ class PointNavEnv(gym.Env):
         depth_size: int = 64,
         max_depth: float = 10.0,
         depth_noise: float = 0.0,
+        goal_format: str = "polar",
         render_mode: str | None = None,
         render_depth: bool = True,
     ):
@@ -257,6 +262,8 @@ class PointNavEnv(gym.Env):
                 f"PointNav reward must be shaped or sparse and progress delta or distance, got "
                 f"'{reward}' and '{progress}'"
             )
+        if goal_format not in GOAL_FORMATS:
+            raise UsageError(f"PointNav goal_format must be one of {', '.join(GOAL_FORMATS)}, got '{goal_format}'")
         if num_plans < 0 or max_steps < 1 or depth_size < 8 or max_depth <= 0 or depth_noise < 0:
             raise UsageError(
                 "PointNav needs num_plans ≥ 0, max_steps ≥ 1, depth_size ≥ 8, max_depth > 0 and "
@@ -268,6 +275,7 @@ class PointNavEnv(gym.Env):
         self.success_distance, self.max_steps = success_distance, max_steps
         self.min_start_distance = min_start_distance
         self.depth_size, self.max_depth, self.depth_noise = depth_size, max_depth, depth_noise
+        self.goal_format = goal_format
         self.render_mode = render_mode
         self.render_depth = render_depth
         self.ended: tuple | None = None  # (walls, position, heading) where the last episode ended
@@ -275,10 +283,7 @@ class PointNavEnv(gym.Env):
         self.observation_space = gym.spaces.Dict(
             {
                 "depth": gym.spaces.Box(0, 255, (1, depth_size, depth_size), np.uint8),
-                "pointgoal_with_gps_compass": gym.spaces.Box(
-                    np.array([0.0, -math.pi], dtype=np.float32),
-                    np.array([math.hypot(*SIZES[size]), math.pi], dtype=np.float32),
-                ),
+                "pointgoal_with_gps_compass": _goal_space(goal_format, math.hypot(*SIZES[size])),
             }
         )
         self._camera = _camera(depth_size, max_depth)
@@ -390,9 +395,7 @@ class PointNavEnv(gym.Env):
 
     # --------------------------------------------------------------- observing
     def _observe(self) -> dict[str, np.ndarray]:
-        offset = self.goal - self.position
-        angle = _wrap(math.atan2(offset[1], offset[0]) - self.heading)
-        goal = np.array([math.hypot(*offset), angle], dtype=np.float32)
+        goal = self.pointgoal()
         if not self.render_depth:
             return {
                 "depth": np.zeros((1, self.depth_size, self.depth_size), np.uint8),
@@ -402,6 +405,16 @@ class PointNavEnv(gym.Env):
             "depth": self.quantized(self.depth(), self.noise_key)[None],
             "pointgoal_with_gps_compass": goal,
         }
+
+    def pointgoal(self) -> np.ndarray:
+        """The goal in the agent's frame, as ``goal_format`` says."""
+        offset = self.goal - self.position
+        rho, angle = math.hypot(*offset), _wrap(math.atan2(offset[1], offset[0]) - self.heading)
+        if self.goal_format == "polar":
+            return np.array([rho, angle], dtype=np.float32)
+        if self.goal_format == "cos_sin":
+            return np.array([rho, math.cos(angle), math.sin(angle)], dtype=np.float32)
+        return np.array([rho * math.cos(angle), rho * math.sin(angle)], dtype=np.float32)
 
     @property
     def noise_key(self) -> tuple[int, int]:
@@ -485,6 +498,16 @@ def cast_depth(
     hit[..., -1] = True  # nothing within max_depth: the farthest sample
     wall = steps[hit.argmax(2)] * np.cos(angles)  # [N, W]: planar depth of each column's wall
     return np.minimum(wall[:, None, :], planes[None, :, None])
+
+
+def _goal_space(goal_format: str, far: float) -> gym.spaces.Box:
+    """Bounds of each goal format's components; ``far``: the plan's diagonal."""
+    low, high = {
+        "polar": ([0.0, -math.pi], [far, math.pi]),
+        "cos_sin": ([0.0, -1.0, -1.0], [far, 1.0, 1.0]),
+        "cartesian": ([-far, -far], [far, far]),
+    }[goal_format]
+    return gym.spaces.Box(np.array(low, dtype=np.float32), np.array(high, dtype=np.float32))
 
 
 def _camera(size: int, max_depth: float) -> tuple[np.ndarray, ...]:
