@@ -60,7 +60,11 @@ class Model:
         main = distributed.group().is_main  # a DD-PPO rank other than 0 keeps nothing on disk
         folder = self.run_dir if main else None
         run = Run(
-            folder, self.config.checkpoint_every, show_progress=progress and main, description=self.algo
+            folder,
+            self.config.checkpoint_every,
+            show_progress=progress and main,
+            description=self.algo,
+            keep_checkpoints=self.config.keep_checkpoints,
         )
         if folder is None:
             self.learner = self._module.train(self.config, run, self.learner)

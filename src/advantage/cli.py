@@ -97,6 +97,13 @@ def _parser() -> _Parser:
         help="the run's env if it is package.module:Name (a checkpoint imports no module you did not name)",
     )
     ev.add_argument("--encoder", metavar="NAME", help=ENCODER_FLAG_HELP)
+    ev.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env arguments over the run's own, e.g. split=val (PointNav's validation plans)",
+    )
 
     solve = sub.add_parser("solve", help="solve a known MDP exactly (dynamic programming)")
     solve.add_argument("method", choices=sorted(SOLVERS), help="the DP method")
@@ -417,7 +424,13 @@ def _make_run(folder: Path, algo: str, cfg: Any, args: argparse.Namespace):
     if not distributed.group().is_main:
         return Run(None, cfg.checkpoint_every)
     interactive = sys.stdout.isatty() and not args.quiet
-    return Run(folder, cfg.checkpoint_every, show_progress=interactive, description=f"{algo} {cfg.env}")
+    return Run(
+        folder,
+        cfg.checkpoint_every,
+        show_progress=interactive,
+        description=f"{algo} {cfg.env}",
+        keep_checkpoints=cfg.keep_checkpoints,
+    )
 
 
 def _train_and_report(
@@ -562,6 +575,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         f"`advantage eval {args.run_dir} --encoder NAME`",
     )
     module, cfg, tensors, meta = read_checkpoint(path, named)
+    if args.env_kwargs:
+        cfg = _other_env_kwargs(cfg, parse_set(args.env_kwargs))
     agent = with_checks(lambda: module.load_agent(cfg, tensors))
     import torch
 
@@ -595,6 +610,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
             ) from None
         print(f"video of one episode (return {total:.2f}) written to {args.video}")
     return 0
+
+
+def _other_env_kwargs(cfg: Any, changes: dict[str, Any]) -> Any:
+    """The run's config with ``changes`` to its env_kwargs, for an env whose spaces are the run's."""
+    from advantage.envs.make import env_maker
+    from advantage.envs.vec import env_spaces
+
+    changed = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | changes)
+    before, after = env_spaces(env_maker(cfg)), env_spaces(env_maker(changed))
+    if before != after:
+        shown = " ".join(f"{k}={v}" for k, v in changes.items())
+        raise UsageError(
+            f"with --env-kwargs {shown} the env's spaces are {after[0]} and {after[1]}, and the run's "
+            f"policy takes {before[0]} and {before[1]}; change only what leaves the spaces as they are"
+        )
+    return changed
 
 
 def _checkpoint_path(target: Path, name: str) -> Path:

@@ -237,3 +237,35 @@ def test_success_and_spl_reach_the_logs_and_the_evaluation(tmp_path):
     returns, metrics = evaluate_episodes(lambda obs: np.zeros(len(obs["depth"]), dtype=np.int64), make, 3, 0)
     assert returns == pytest.approx([-0.01] * 3)
     assert metrics["success"].tolist() == [0.0] * 3 and metrics["spl"].tolist() == [0.0] * 3
+
+
+def test_the_goal_formats_are_one_goal():
+    """polar (ρ, φ), cos_sin (ρ, cos φ, sin φ), cartesian (ρ cos φ, ρ sin φ): the same goal, as
+    the same episode shows it; φ > 0 to the left."""
+    goals = {}
+    for form in ("polar", "cos_sin", "cartesian"):
+        env = PointNavEnv(goal_format=form, depth_size=8)
+        obs, _ = env.reset(seed=0, options={"plan": room(), "start": centre(10, 10), "goal": centre(15, 15)})
+        env.heading = 0.0  # facing +x: the goal is ahead and to the left
+        goals[form] = env.pointgoal()
+        assert env.observation_space["pointgoal_with_gps_compass"].contains(obs["pointgoal_with_gps_compass"])
+    rho, phi = goals["polar"]
+    assert rho == pytest.approx(math.hypot(0.5, 0.5)) and phi == pytest.approx(math.pi / 4)
+    assert goals["cos_sin"] == pytest.approx([rho, math.cos(phi), math.sin(phi)])
+    assert goals["cartesian"] == pytest.approx([0.5, 0.5])
+    with pytest.raises(UsageError, match="goal_format must be one of polar, cos_sin, cartesian"):
+        PointNavEnv(goal_format="xyz")
+
+
+@pytest.mark.parametrize("size", ["small", "medium"])
+def test_the_shortest_path_oracle_succeeds_with_spl_near_1(size):
+    """The oracle (one step of look-ahead over its 36 headings on the geodesic field) reaches
+    every goal and stops there, along a path no longer than the grid's shortest one allows."""
+    env = PointNavEnv(size=size, split="val", depth_size=8)
+    for episode in range(4):
+        env.reset(seed=episode)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(env.oracle_action())
+            done = terminated or truncated
+        assert terminated and info["success"] and info["spl"] > 0.99

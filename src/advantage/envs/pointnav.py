@@ -263,7 +263,8 @@ class PointNavEnv(gym.Env):
                 f"'{reward}' and '{progress}'"
             )
         if goal_format not in GOAL_FORMATS:
-            raise UsageError(f"PointNav goal_format must be one of {', '.join(GOAL_FORMATS)}, got '{goal_format}'")
+            formats = ", ".join(GOAL_FORMATS)
+            raise UsageError(f"PointNav goal_format must be one of {formats}, got '{goal_format}'")
         if num_plans < 0 or max_steps < 1 or depth_size < 8 or max_depth <= 0 or depth_noise < 0:
             raise UsageError(
                 "PointNav needs num_plans ≥ 0, max_steps ≥ 1, depth_size ≥ 8, max_depth > 0 and "
@@ -349,18 +350,39 @@ class PointNavEnv(gym.Env):
 
     def _move(self) -> None:
         """Forward by FORWARD metres, or to the last free point on the way (a collision)."""
-        direction = np.array([math.cos(self.heading), math.sin(self.heading)])
-        samples = np.arange(1, 6) / 5 * FORWARD  # every 5 cm
-        last = 0.0
-        for t in samples:
-            if not self._free(self.position + t * direction):
-                self.collisions += 1
-                break
-            last = t
-        if last:
-            self.position = self.position + last * direction
-            self.path_length += last
+        position, moved, collided = self._reach(self.heading)
+        self.collisions += collided
+        if moved:
+            self.position = position
+            self.path_length += moved
             self.trajectory.append(self.position.copy())
+
+    def _reach(self, heading: float) -> tuple[np.ndarray, float, bool]:
+        """Where MOVE_FORWARD along ``heading`` ends: (position, metres moved, whether a wall
+        stopped it), checked every 5 cm."""
+        direction = np.array([math.cos(heading), math.sin(heading)])
+        last = 0.0
+        for t in np.arange(1, 6) / 5 * FORWARD:
+            if not self._free(self.position + t * direction):
+                return self.position + last * direction, last, True
+            last = t
+        return self.position + last * direction, last, False
+
+    def oracle_action(self) -> int:
+        """The shortest-path follower's action (the oracle of Anderson et al. 2018's SPL): STOP
+        within ``success_distance``; else, of the 36 headings its turns can reach, the one whose
+        forward move ends nearest the goal (geodesic): move if it is the current one, else turn
+        the shorter way towards it. STOP where no move gets nearer (it cannot happen on a free
+        plan with the goal farther than success_distance)."""
+        if self.distance <= self.success_distance:
+            return STOP
+        turns = np.arange(-17, 19)  # heading + k·TURN; k > 0 is to the left
+        ends = [self.geodesic(self._reach(_wrap(self.heading + k * TURN))[0]) for k in turns]
+        best = int(np.argmin(ends))
+        if ends[best] >= self.distance:
+            return STOP
+        k = int(turns[best])
+        return MOVE_FORWARD if k == 0 else TURN_LEFT if k > 0 else TURN_RIGHT
 
     def _free(self, point: np.ndarray) -> bool:
         j, i = int(point[0] / CELL), int(point[1] / CELL)

@@ -46,6 +46,9 @@ class RunConfig:
     device: str = hp("auto", "auto | cpu | cuda; auto keeps small MLPs on the CPU, where they are fastest")
     eval_episodes: int = hp(10, "deterministic evaluation episodes at the end of training (0: none)")
     checkpoint_every: int = hp(0, "env steps between checkpoints; 0 means 10 per run")
+    keep_checkpoints: bool = hp(
+        False, "also keep each checkpoint as checkpoints/step-N.safetensors (to evaluate across training)"
+    )
     torch_threads: int = hp(
         1,
         "torch CPU threads (0: one per core); 1 is fastest for small networks and for runs sharing "

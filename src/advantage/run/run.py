@@ -50,9 +50,11 @@ class Run:
         checkpoint_every: int = 0,
         show_progress: bool = False,
         description: str = "training",
+        keep_checkpoints: bool = False,
     ):
         self.folder = folder
         self.checkpoint_every = checkpoint_every
+        self.keep_checkpoints = keep_checkpoints
         self.show_progress = show_progress
         self.description = description
         self.returns: deque[float] = deque(maxlen=WINDOW)
@@ -237,7 +239,8 @@ class Run:
             self.checkpoint(step, payload)
 
     def checkpoint(self, step: int, payload: Payload) -> None:
-        """Write ``latest`` (and ``best`` if the recent mean return improved)."""
+        """Write ``latest``, ``best`` if the recent mean return improved, and ``step-N`` with
+        ``keep_checkpoints``; the last two without the replay buffer, which only a resume needs."""
         if self.folder is None:
             return
         tensors, meta = payload()
@@ -255,10 +258,13 @@ class Run:
         }
         try:
             save_checkpoint(self.checkpoints / "latest.safetensors", tensors, meta)
-            if improved:  # for evaluation: without the replay buffer, which only a resume needs
+            if improved or self.keep_checkpoints:
                 policy = {k: v for k, v in tensors.items() if not k.startswith("replay.")}
-                best = meta | {"replay": None} if "replay" in meta else meta
-                save_checkpoint(self.checkpoints / "best.safetensors", policy, best)
+                policy_meta = meta | {"replay": None} if "replay" in meta else meta
+            if improved:
+                save_checkpoint(self.checkpoints / "best.safetensors", policy, policy_meta)
+            if self.keep_checkpoints:
+                save_checkpoint(self.checkpoints / f"step-{step}.safetensors", policy, policy_meta)
         except OSError as exc:  # e.g. a full disk: the write went to a temporary file, now removed
             raise TrainingError(
                 f"could not write the checkpoint at step {step:,} ({exc.strerror or exc})"
