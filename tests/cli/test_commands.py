@@ -41,6 +41,24 @@ def test_train_then_eval_with_video(tmp_path, capsys):
     assert "deterministic" in capsys.readouterr().out
 
 
+def test_kept_checkpoints_evaluated_on_other_env_arguments(tmp_path, capsys):
+    """keep_checkpoints leaves step-N beside latest; eval --env-kwargs changes the env's arguments
+    where the spaces stay the run's (PointNav's validation plans), and names the clash where not."""
+    run = tmp_path / "run"
+    env = ["advantage/PointNav-v0", "--set", 'env_kwargs={"size": "small", "depth_size": 8}']
+    short = ["--set", "num_steps=32", "--set", "batch_size=64", "--set", "eval_episodes=0"]
+    short += ["--set", "keep_checkpoints=true", "--set", "num_envs=2", "--checkpoint-every", "64"]
+    assert main(["train", "ppo", *env, *short, "--total-steps", "192", "--quiet", "--run-dir", str(run)]) == 0
+    kept = sorted(p.name for p in (run / "checkpoints").glob("step-*"))
+    assert kept == ["step-128.safetensors", "step-192.safetensors", "step-64.safetensors"]
+    capsys.readouterr()
+    assert main(["eval", str(run / "checkpoints" / "step-64.safetensors"), "--episodes", "2",
+                 "--env-kwargs", "split=val", "max_steps=5"]) == 0  # fmt: skip
+    assert "at step 64 (step-64.safetensors)" in capsys.readouterr().out
+    assert main(["eval", str(run), "--env-kwargs", "depth_size=16"]) == 2
+    assert "with --env-kwargs depth_size=16 the env's spaces are" in capsys.readouterr().err
+
+
 def test_train_summary_and_env_class(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     args = [

@@ -127,7 +127,7 @@ def test_ray_cast_depth_of_a_known_wall():
     assert depth[-1, middle] < depth[32, middle]  # the bottom row sees the floor, closer
     obs = env._observe()
     assert obs["depth"].dtype == np.uint8 and obs["depth"].shape == (1, 64, 64)
-    assert obs["pointgoal_with_gps_compass"] == pytest.approx([1.0, 0.0])
+    assert obs["pointgoal_with_gps_compass"] == pytest.approx([1.0, 1.0, 0.0])  # ahead, 1 m
 
 
 def test_plans_are_deterministic_and_the_splits_disjoint():

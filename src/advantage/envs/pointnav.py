@@ -21,11 +21,15 @@ that task (Habitat's PointNav; Anderson et al. 2018 for success and SPL) on a 2-
 - **Observations**: ``depth``, a ``1 × 64 × 64`` uint8 egocentric depth image (planar depth,
   0–``max_depth`` m as 0–255; 90° field of view; camera 0.88 m up, walls 2.5 m high), rendered by
   casting one ray per column against the walls, with floor and ceiling below and above; and
-  ``pointgoal_with_gps_compass``, the goal in the agent's frame: its distance ρ (m) and angle φ
-  (radians, left positive) with ``goal_format="polar"`` (Habitat's sensor), (ρ, cos φ, sin φ) with
-  ``"cos_sin"`` (what Habitat's policies feed their goal embedding: "ahead" is linear in it, which
-  a first layer needs to learn to move forward when facing the goal), or (x ahead, y left) m with
-  ``"cartesian"``.
+  ``pointgoal_with_gps_compass``, the goal in the agent's frame, from its distance ρ (m) and
+  angle φ (radians, left positive): (ρ, cos φ, sin φ) with ``goal_format="cos_sin"`` (the default:
+  what Habitat's policies make of their sensor's (ρ, φ) before embedding it), (ρ, φ) with
+  ``"polar"`` (the sensor itself), or (x ahead, y left) m with ``"cartesian"``. The default is
+  the one a network learns from: "ahead" (cos φ ≈ 1) is linear in it, and φ itself is not. From
+  (ρ, φ), PPO's first iterations see STOP's advantage (−0.01, against a random walk's slack and
+  no progress) everywhere and forward's only where |φ| is small, which a near-linear first layer
+  cannot tell apart; the policy stops at once in every episode within 20k steps and stays there
+  (small plans, Nature CNN); from (ρ, cos φ, sin φ) the same run moves towards the goal.
 - **Reward** (the notes): R_t = R_success + R_slack + R_progress, with R_success = 2.5 on STOP
   within 0.2 m (geodesic) of the goal, R_slack = −0.01 per step, and R_progress = d_{t−1} − d_t
   (``progress="delta"``: the decrease of the geodesic distance, a potential-based shaping that
@@ -246,7 +250,7 @@ class PointNavEnv(gym.Env):
         depth_size: int = 64,
         max_depth: float = 10.0,
         depth_noise: float = 0.0,
-        goal_format: str = "polar",
+        goal_format: str = "cos_sin",
         render_mode: str | None = None,
         render_depth: bool = True,
     ):
