@@ -96,6 +96,24 @@ def test_two_ranks_train_as_one_process_with_all_the_envs(tmp_path):
         torch.testing.assert_close(two[name], one[name], rtol=0, atol=1e-5, msg=name)
 
 
+def test_a_recurrent_dict_policy_on_pointnav_trains_as_one_process(tmp_path):
+    """The PointNav preset's shape of network (depth and goal, an LSTM) under DD-PPO: 2 ranks ×
+    2 envs as 1 process × 4, sequences of 16 steps dealt to the ranks as whole sequences."""
+    env = ["--set", 'env_kwargs={"size": "small", "depth_size": 8}']
+    net = ["--set=memory=lstm", "--set=memory_size=16", "--set=hidden_sizes=[16]", "--set=seq_len=16"]
+    args = ["ppo", "advantage/PointNav-v0", *env, *net, *PPO, "--set=num_steps=32", "--total-steps", "256"]
+    proc = torchrun(args, tmp_path / "dd")
+    solo(args, tmp_path / "solo")
+    code, out = finished(proc)
+    assert code == 0, out
+    rows = [r["ep_return_mean"] for r in progress(tmp_path / "solo")]
+    assert [r["ep_return_mean"] for r in progress(tmp_path / "dd")] == rows
+    one, two = weights(tmp_path / "solo"), weights(tmp_path / "dd")
+    assert one.keys() == two.keys()
+    for name in one:
+        torch.testing.assert_close(two[name], one[name], rtol=0, atol=1e-5, msg=name)
+
+
 def test_a2c_runs_distributed_too(tmp_path):
     args = ["a2c", "CartPole-v1", "--set=num_envs=4", "--set=norm_adv=true", *QUIET, "--total-steps", "320"]
     proc = torchrun(args, tmp_path / "dd")

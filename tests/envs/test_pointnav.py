@@ -115,6 +115,24 @@ def test_a_move_into_a_wall_stops_at_the_last_free_point_and_counts_a_collision(
     assert env.plan.free[10, int(env.position[0] / CELL)]
 
 
+def test_with_sliding_a_move_into_a_wall_goes_on_along_it():
+    """30° off the east wall's normal: 0.15 m along the heading to the wall (0.20 would put the
+    centre in column 37, within the wall's clearance), then the rest of the 0.25 m move slides
+    north by its component along the wall, 0.10 · sin 30° = 0.05 m."""
+    env = PointNavEnv(sliding=True)
+    start, heading = np.array(centre(10, 35)), math.radians(30)
+    options = {"plan": room(), "start": tuple(start), "goal": centre(10, 10)}
+    env.reset(seed=0, options=options | {"heading": heading})
+    env.step(MOVE_FORWARD)
+    assert env.collisions == 1
+    to_wall = 0.15 * np.array([math.cos(heading), math.sin(heading)])
+    np.testing.assert_allclose(env.position, start + to_wall + [0.0, 0.05], atol=1e-12)
+    assert env.path_length == pytest.approx(0.2)
+    env.reset(seed=0, options=options | {"heading": 0.0})
+    env.step(MOVE_FORWARD)  # head-on: nothing to slide along
+    assert env.position[0] == pytest.approx(start[0] + 0.10) and env.position[1] == start[1]
+
+
 def test_ray_cast_depth_of_a_known_wall():
     env = PointNavEnv()
     env.reset(
@@ -153,7 +171,7 @@ def test_gymnasium_checker_and_registration():
 
 
 def test_bad_settings_are_one_line():
-    with pytest.raises(UsageError, match="size must be one of small, medium, large"):
+    with pytest.raises(UsageError, match="size must be one of tiny, small, medium, large"):
         PointNavEnv(size="huge")
     with pytest.raises(UsageError, match="reward must be shaped or sparse"):
         PointNavEnv(reward="dense")
@@ -168,7 +186,7 @@ def test_ppo_with_memory_resumes_pointnav_exactly(tmp_path):
     args = [
         "train", "ppo", "advantage/PointNav-v0", "--set", 'env_kwargs={"size": "small", "depth_size": 16}',
         "--set", "num_envs=2", "--set", "num_steps=16", "--set", "batch_size=32", "--set", "epochs=2",
-        "--set", "memory=lstm", "--set", "memory_size=32", "--set", "hidden_sizes=[32]",
+        "--set", "memory=lstm", "--set", "memory_size=32", "--set", "hidden_sizes=[32]", "--set", "seq_len=8",
         "--set", "anneal_lr=false", "--set", "eval_episodes=0", "--quiet",
     ]  # fmt: skip
     assert main([*args, "--total-steps", "96", "--run-dir", str(tmp_path / "whole")]) == 0
@@ -228,6 +246,8 @@ def test_success_and_spl_reach_the_logs_and_the_evaluation(tmp_path):
         "--set",
         "batch_size=32",
         "--set",
+        "seq_len=8",
+        "--set",
         "eval_episodes=0",
     ]
     assert main([*args, "--total-steps", "64", "--quiet", "--run-dir", str(tmp_path / "r")]) == 0
@@ -269,3 +289,26 @@ def test_the_shortest_path_oracle_succeeds_with_spl_near_1(size):
             _, _, terminated, truncated, info = env.step(env.oracle_action())
             done = terminated or truncated
         assert terminated and info["success"] and info["spl"] > 0.99
+
+
+def test_ppo_learns_to_navigate_a_tiny_room(tmp_path):
+    """The short learning test: on ``tiny`` plans (one 4×4 m room with clutter) PPO goes from a
+    random walk's return (≈ −0.05: it stops within a few steps) to reaching and stopping at the
+    goal within 50k steps (~25 s): its last episodes' return and success clearly up."""
+    import csv
+
+    from advantage.cli import main
+
+    args = [
+        "train", "ppo", "advantage/PointNav-v0", "--set", 'env_kwargs={"size": "tiny", "depth_size": 8}',
+        "--set", "num_envs=16", "--set", "num_steps=128", "--set", "batch_size=512", "--set", "epochs=4",
+        "--set", "learning_rate=2.5e-4", "--set", "anneal_lr=false", "--set", "ent_coef=0.01",
+        "--set", "hidden_sizes=[128, 128]", "--set", "activation=relu", "--set", "encoder=mlp",
+        "--set", "eval_episodes=0", "--total-steps", "51200", "--quiet", "--run-dir", str(tmp_path / "r"),
+    ]  # fmt: skip
+    assert main(args) == 0
+    rows = list(csv.DictReader((tmp_path / "r" / "progress.csv").open()))
+    first, last = rows[0], rows[-1]
+    assert float(first["ep_return_mean"]) < 0.1
+    assert float(last["ep_return_mean"]) > 0.8, last
+    assert float(last["ep_success_mean"]) >= 0.1, last

@@ -6,18 +6,20 @@ that task (Habitat's PointNav; Anderson et al. 2018 for success and SPL) on a 2-
 
 - **Floor plans** from a seed: the building is split recursively into rooms (a binary space
   partition), some splits leave a corridor between the two sides, every partition wall has a
-  door, and rooms get clutter (boxes kept clear of the walls, so no door is blocked). The grid
-  has ``CELL`` = 0.1 m cells; the agent, a disc of radius 0.18 m, may stand where no wall is
-  within 0.2 m, in the largest connected region. The ``train`` and ``val`` splits draw their
-  plans from different seed streams (disjoint).
+  door, and rooms get clutter (boxes kept clear of the walls, so no door is blocked); ``size``
+  tiny (4×4 m: one room, too narrow to split), small (6×6 m), medium (10×10 m) or large
+  (16×12 m). The grid has ``CELL`` = 0.1 m cells; the agent, a disc of radius 0.18 m, may stand
+  where no wall is within 0.2 m, in the largest connected region. The ``train`` and ``val``
+  splits draw their plans from different seed streams (disjoint).
 - **Episodes**: a goal anywhere the agent may stand, a start at least ``min_start_distance``
   away along the shortest path, a random heading. ``geodesic`` distances come from one
   shortest-path field per episode over the grid (8-connected, steps of 1 and √2 cells); at a
   position between cells, the least (field + straight distance) over the four nearest cells.
 - **Actions** (Habitat's): 0 STOP, 1 MOVE_FORWARD 0.25 m, 2 TURN_LEFT 10°, 3 TURN_RIGHT 10°.
-  A move into a wall stops at the last free point along the way (no sliding along the wall) and
-  counts as a collision. STOP ends the episode (``terminated``); so does the 500th step
-  (``truncated``).
+  A move into a wall stops at the last free point along the way and counts as a collision; with
+  ``sliding=True`` (Habitat-sim's default) the rest of the move then slides along the wall (the
+  walls are axis-aligned: the component of the rest along the wall), still a collision. STOP
+  ends the episode (``terminated``); so does the 500th step (``truncated``).
 - **Observations**: ``depth``, a ``1 × 64 × 64`` uint8 egocentric depth image (planar depth,
   0–``max_depth`` m as 0–255; 90° field of view; camera 0.88 m up, walls 2.5 m high), rendered by
   casting one ray per column against the walls, with floor and ceiling below and above; and
@@ -58,7 +60,7 @@ CLEARANCE = 2  # cells (0.2 m ≥ RADIUS) between the agent's centre and any wal
 FORWARD = 0.25  # metres per MOVE_FORWARD
 TURN = math.radians(10.0)
 WALL_HEIGHT, CAMERA_HEIGHT = 2.5, 0.88
-SIZES = {"small": (6.0, 6.0), "medium": (10.0, 10.0), "large": (16.0, 12.0)}  # metres
+SIZES = {"tiny": (4.0, 4.0), "small": (6.0, 6.0), "medium": (10.0, 10.0), "large": (16.0, 12.0)}  # metres
 MIN_ROOM = 2.2  # the narrowest room a split may leave, metres
 DOOR = 1.0  # door width, metres
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = range(4)
@@ -251,6 +253,7 @@ class PointNavEnv(gym.Env):
         max_depth: float = 10.0,
         depth_noise: float = 0.0,
         goal_format: str = "cos_sin",
+        sliding: bool = False,
         render_mode: str | None = None,
         render_depth: bool = True,
     ):
@@ -280,7 +283,7 @@ class PointNavEnv(gym.Env):
         self.success_distance, self.max_steps = success_distance, max_steps
         self.min_start_distance = min_start_distance
         self.depth_size, self.max_depth, self.depth_noise = depth_size, max_depth, depth_noise
-        self.goal_format = goal_format
+        self.goal_format, self.sliding = goal_format, bool(sliding)
         self.render_mode = render_mode
         self.render_depth = render_depth
         self.ended: tuple | None = None  # (walls, position, heading) where the last episode ended
@@ -363,14 +366,33 @@ class PointNavEnv(gym.Env):
 
     def _reach(self, heading: float) -> tuple[np.ndarray, float, bool]:
         """Where MOVE_FORWARD along ``heading`` ends: (position, metres moved, whether a wall
-        stopped it), checked every 5 cm."""
+        stopped it), checked every 5 cm. With ``sliding``, the rest of a blocked move slides along
+        the wall: the walls are axis-aligned, so along the axis whose move alone to the first
+        blocked point is free, by the rest's component on it (none into a corner)."""
         direction = np.array([math.cos(heading), math.sin(heading)])
+        end, moved = self._march(self.position, direction, FORWARD)
+        if moved == FORWARD:
+            return end, moved, False
+        if self.sliding:
+            blocked = self.position + (moved + FORWARD / 5) * direction
+            x_free = self._free(np.array([blocked[0], end[1]]))
+            if x_free != self._free(np.array([end[0], blocked[1]])):
+                axis = 0 if x_free else 1
+                along = np.zeros(2)
+                along[axis] = math.copysign(1.0, direction[axis])
+                slid, length = self._march(end, along, abs(direction[axis]) * (FORWARD - moved))
+                return slid, moved + length, True
+        return end, moved, True
+
+    def _march(self, start: np.ndarray, direction: np.ndarray, length: float) -> tuple[np.ndarray, float]:
+        """The last free point of ``start`` + t·``direction``, t = ``length``·(1/5 … 5/5), the
+        first wall stopping it, and its t."""
         last = 0.0
-        for t in np.arange(1, 6) / 5 * FORWARD:
-            if not self._free(self.position + t * direction):
-                return self.position + last * direction, last, True
+        for t in np.arange(1, 6) / 5 * length:
+            if not self._free(start + t * direction):
+                break
             last = t
-        return self.position + last * direction, last, False
+        return start + last * direction, float(last)
 
     def oracle_action(self) -> int:
         """The shortest-path follower's action (the oracle of Anderson et al. 2018's SPL): STOP

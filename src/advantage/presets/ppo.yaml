@@ -77,3 +77,25 @@ InvertedDoublePendulum-v5: *ppo-mujoco
   torch_threads: 0
   total_steps: 10000000
 "*NoFrameskip-v4": *ppo-atari
+
+# PointNav (advantage/PointNav-v0, notes 000): DD-PPO's recipe (Wijmans et al. 2020: an LSTM over
+# the depth and goal features, PPO with clip 0.2, lr 2.5e-4, 128-step rollouts) on small plans,
+# scaled to a CPU: depth 16×16 read by the MLP tower (a Nature CNN over 36×36 depth trains 5×
+# slower here: benchmarks/README.md), relu, entropy 0.02 (0.01 stops at once for 140k steps and
+# more: STOP after a few steps is the best answer to a random walk). Also under torchrun.
+advantage/PointNav-v0:
+  env_kwargs: {size: small, depth_size: 16}
+  num_envs: 16
+  num_steps: 128
+  batch_size: 512
+  epochs: 4
+  learning_rate: 2.5e-4
+  anneal_lr: false
+  ent_coef: 0.02
+  encoder: mlp
+  activation: relu
+  hidden_sizes: [128]
+  memory: lstm
+  memory_size: 128
+  seq_len: 32
+  total_steps: 3000000
