@@ -1,13 +1,14 @@
 """PointNav learning figures: success and SPL on the validation plans against training steps.
 
     python benchmarks/pointnav_learning.py baselines [--size small] [--episodes 200]
-    python benchmarks/pointnav_learning.py curve RUN [RUN ...] [--episodes 100]
+    python benchmarks/pointnav_learning.py curve RUN [RUN ...] [--episodes 100] [--env-kwargs KEY=VALUE ...]
     python benchmarks/pointnav_learning.py plot RUN[=LABEL] ... --out FIG.png
 
 ``baselines``: the random agent (uniform over the four actions) and the shortest-path oracle
 (:meth:`PointNavEnv.oracle_action`) on the same validation episodes the agents are evaluated on.
 ``curve``: every checkpoint a run kept (``--set keep_checkpoints=true``) evaluated on the
-validation plans (``split=val``, the run's other env arguments as trained), sampling its actions
+validation plans (``split=val``, the run's other env arguments as trained, or as ``--env-kwargs
+KEY=VALUE ...`` says: e.g. ``sliding=false`` for a run from before sliding), sampling its actions
 (``--stochastic``, Habitat's evaluation; greedy actions can loop between two headings) or
 greedily; written to ``RUN/val_curve.json``. ``plot``: those curves beside the baselines.
 Each run of ``curve`` prints the CPU model; evaluation episodes are seeded as ``advantage eval``
@@ -32,6 +33,7 @@ from sidebyside import cpu_model  # noqa: E402
 from advantage.envs.make import env_factory, env_maker  # noqa: E402
 from advantage.envs.pointnav import PointNavEnv  # noqa: E402
 from advantage.envs.vec import episode_seed  # noqa: E402
+from advantage.run.config import parse_set  # noqa: E402
 from advantage.run.evaluate import EVAL_SEED_OFFSET, evaluate_episodes  # noqa: E402
 from advantage.run.schema import read_checkpoint, with_checks  # noqa: E402
 
@@ -69,9 +71,9 @@ def checkpoint_steps(run: Path) -> list[tuple[int, Path]]:
     return sorted(kept)
 
 
-def evaluate_checkpoint(path: Path, episodes: int, stochastic: bool) -> dict:
+def evaluate_checkpoint(path: Path, episodes: int, stochastic: bool, env_kwargs: dict) -> dict:
     module, cfg, tensors, _ = read_checkpoint(path)
-    cfg = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | {"split": "val"})
+    cfg = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | env_kwargs | {"split": "val"})
     agent = with_checks(lambda: module.load_agent(cfg, tensors))
     generator = torch.Generator().manual_seed(0)
 
@@ -84,25 +86,26 @@ def evaluate_checkpoint(path: Path, episodes: int, stochastic: bool) -> dict:
     return {"return": float(returns.mean())} | {k: float(v.mean()) for k, v in metrics.items()}
 
 
-def curve(run: Path, episodes: int, stochastic: bool) -> dict:
+def curve(run: Path, episodes: int, stochastic: bool, env_kwargs: dict) -> dict:
     out = run / "val_curve.json"
     done = json.loads(out.read_text()) if out.exists() else {"points": []}
     mode = "stochastic" if stochastic else "deterministic"
-    if done.get("mode", mode) != mode or done.get("episodes", episodes) != episodes:
+    asked = (mode, episodes, env_kwargs)
+    if (done.get("mode", mode), done.get("episodes", episodes), done.get("env_kwargs", env_kwargs)) != asked:
         done = {"points": []}  # another evaluation: start over
     seen = {p["step"] for p in done["points"]}
     for step, path in checkpoint_steps(run):
         if step in seen:
             continue
         start = time.perf_counter()
-        point = {"step": step} | evaluate_checkpoint(path, episodes, stochastic)
+        point = {"step": step} | evaluate_checkpoint(path, episodes, stochastic, env_kwargs)
         done["points"].append(point)
         print(
             f"{run.name} step {step:>9,}: success {point['success']:.3f}  SPL {point['spl']:.3f}  "
             f"return {point['return']:.2f}  ({time.perf_counter() - start:.0f} s)",
             flush=True,
         )
-        done |= {"mode": mode, "episodes": episodes, "cpu": cpu_model()}
+        done |= {"mode": mode, "episodes": episodes, "env_kwargs": env_kwargs, "cpu": cpu_model()}
         done["points"].sort(key=lambda p: p["step"])
         out.write_text(json.dumps(done, indent=1) + "\n")
     return done
@@ -153,6 +156,9 @@ def main() -> None:
     c.add_argument("runs", nargs="+", type=Path)
     c.add_argument("--episodes", type=int, default=100)
     c.add_argument("--deterministic", action="store_true", help="greedy actions (default: sampled)")
+    c.add_argument(
+        "--env-kwargs", nargs="+", default=[], metavar="KEY=VALUE", help="env arguments over the run's own"
+    )
     p = sub.add_parser("plot")
     p.add_argument("runs", nargs="+", help="RUN or RUN=LABEL")
     p.add_argument("--out", type=Path, required=True)
@@ -169,8 +175,9 @@ def main() -> None:
         out.write_text(json.dumps(result, indent=1) + "\n")
     elif args.command == "curve":
         print(f"CPU: {cpu_model()}")
+        changes = parse_set(args.env_kwargs)
         for run in args.runs:
-            curve(run, args.episodes, not args.deterministic)
+            curve(run, args.episodes, not args.deterministic, changes)
     else:
         plot(args.runs, args.out, args.baselines, args.title)
 

@@ -1,11 +1,11 @@
 """PointNav's stepping speed: env steps/s of the vector env with 1 and 16 envs, random actions.
 
     python benchmarks/pointnav_speed.py [--steps 4000] [--size medium]
-    python benchmarks/pointnav_speed.py --train [--train-steps 20480]
+    python benchmarks/pointnav_speed.py --train [--train-steps 8192] [--repeats 3]
 
 ``--train``: steps/s of PPO training with the PPO preset (small plans, depth 16×16 read by the
 MLP tower, LSTM) against the same preset with a Nature CNN over 36×36 and 64×64 depth (the
-encoder of Habitat's SimpleCNN), each a fresh process, one after another, median of 3.
+encoder of Habitat's SimpleCNN), each a fresh process, one after another, median of ``--repeats``.
 
 Actions are drawn uniformly from MOVE_FORWARD, TURN_LEFT and TURN_RIGHT, with STOP at rate
 ``--stop`` per step (a random agent that stopped 1 step in 4 would spend most of its time in
@@ -77,12 +77,13 @@ def main() -> None:
     parser.add_argument("--size", default="medium")
     parser.add_argument("--stop", type=float, default=0.02)
     parser.add_argument("--train", action="store_true", help="PPO training speed, preset vs CNNs")
-    parser.add_argument("--train-steps", type=int, default=20480)
+    parser.add_argument("--train-steps", type=int, default=8192)
+    parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     if args.train:
         print(f"CPU: {cpu_model()}; PPO on PointNav, {args.train_steps:,} steps, the PPO preset")
         for name, overrides in TRAIN_VARIANTS.items():
-            runs = [train_steps_per_s(overrides, args.train_steps) for _ in range(3)]
+            runs = [train_steps_per_s(overrides, args.train_steps) for _ in range(args.repeats)]
             shown = ", ".join(f"{r:,.0f}" for r in runs)
             print(f"{name:<40} {statistics.median(runs):7,.0f} steps/s  (runs: {shown})")
         return

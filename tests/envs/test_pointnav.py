@@ -104,7 +104,7 @@ def test_success_only_on_stop_within_the_radius():
 
 
 def test_a_move_into_a_wall_stops_at_the_last_free_point_and_counts_a_collision():
-    env = PointNavEnv()
+    env = PointNavEnv(sliding=False)
     # facing the east wall (column 39), whose clearance leaves the agent's centre columns ≤ 36
     env.reset(
         seed=0, options={"plan": room(), "start": centre(10, 35), "goal": centre(10, 10), "heading": 0.0}
@@ -312,3 +312,30 @@ def test_ppo_learns_to_navigate_a_tiny_room(tmp_path):
     assert float(first["ep_return_mean"]) < 0.1
     assert float(last["ep_return_mean"]) > 0.8, last
     assert float(last["ep_success_mean"]) >= 0.1, last
+
+
+@pytest.mark.slow
+def test_the_ppo_preset_finds_goals_on_validation_plans(tmp_path):
+    """The preset (small plans, LSTM, sliding) over 1M steps (~12 minutes on 2 cores): sampling
+    its actions, it succeeds in at least 40% of 100 episodes on the validation plans (0.0 for a
+    random agent; benchmarks/README.md has the curve)."""
+    import dataclasses
+
+    from advantage.cli import main
+    from advantage.envs.make import env_maker
+    from advantage.run.evaluate import evaluate_episodes
+    from advantage.run.schema import read_checkpoint, with_checks
+
+    run = tmp_path / "run"
+    args = ["train", "ppo", "advantage/PointNav-v0", "--total-steps", "1000000", "--set", "eval_episodes=0"]
+    assert main([*args, "--run-dir", str(run), "--quiet"]) == 0
+    module, cfg, tensors, _ = read_checkpoint(run / "checkpoints" / "latest.safetensors")
+    cfg = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | {"split": "val"})
+    agent = with_checks(lambda: module.load_agent(cfg, tensors))
+    generator = torch.Generator().manual_seed(0)
+
+    def policy(obs, **starts):
+        return agent.actions(obs, deterministic=False, generator=generator, **starts)
+
+    _, metrics = evaluate_episodes(policy, env_maker(cfg, evaluation=True), 100, 0, True)
+    assert metrics["success"].mean() >= 0.4, metrics["success"].mean()

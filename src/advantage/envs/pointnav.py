@@ -16,10 +16,11 @@ that task (Habitat's PointNav; Anderson et al. 2018 for success and SPL) on a 2-
   shortest-path field per episode over the grid (8-connected, steps of 1 and √2 cells); at a
   position between cells, the least (field + straight distance) over the four nearest cells.
 - **Actions** (Habitat's): 0 STOP, 1 MOVE_FORWARD 0.25 m, 2 TURN_LEFT 10°, 3 TURN_RIGHT 10°.
-  A move into a wall stops at the last free point along the way and counts as a collision; with
-  ``sliding=True`` (Habitat-sim's default) the rest of the move then slides along the wall (the
-  walls are axis-aligned: the component of the rest along the wall), still a collision. STOP
-  ends the episode (``terminated``); so does the 500th step (``truncated``).
+  A move into a wall goes as far as is free and counts as a collision; the rest of the move then
+  slides along the wall (``sliding=True``, Habitat-sim's default; the walls are axis-aligned: the
+  component of the rest along the wall), or with ``sliding=False`` the agent stays at the last
+  free point (PPO learns the small plans' doors ~2.5× faster with sliding: benchmarks/README.md).
+  STOP ends the episode (``terminated``); so does the 500th step (``truncated``).
 - **Observations**: ``depth``, a ``1 × 64 × 64`` uint8 egocentric depth image (planar depth,
   0–``max_depth`` m as 0–255; 90° field of view; camera 0.88 m up, walls 2.5 m high), rendered by
   casting one ray per column against the walls, with floor and ceiling below and above; and
@@ -253,7 +254,7 @@ class PointNavEnv(gym.Env):
         max_depth: float = 10.0,
         depth_noise: float = 0.0,
         goal_format: str = "cos_sin",
-        sliding: bool = False,
+        sliding: bool = True,
         render_mode: str | None = None,
         render_depth: bool = True,
     ):
