@@ -50,8 +50,8 @@ def steps_per_s(num_envs: int, steps: int, size: str, stop: float, seed: int) ->
 
 TRAIN_VARIANTS = {
     "preset: depth 16x16, MLP tower, LSTM": [],
-    "nature_cnn, depth 36x36, LSTM": ["encoder=nature_cnn", 'env_kwargs={"size": "small", "depth_size": 36}'],
-    "nature_cnn, depth 64x64, LSTM": ["encoder=nature_cnn", 'env_kwargs={"size": "small", "depth_size": 64}'],
+    "nature_cnn, depth 36x36, LSTM": ["encoder=auto", 'env_kwargs={"size": "small", "depth_size": 36}'],
+    "nature_cnn, depth 64x64, LSTM": ["encoder=auto", 'env_kwargs={"size": "small", "depth_size": 64}'],
 }
 
 

@@ -19,7 +19,8 @@ that task (Habitat's PointNav; Anderson et al. 2018 for success and SPL) on a 2-
   A move into a wall goes as far as is free and counts as a collision; the rest of the move then
   slides along the wall (``sliding=True``, Habitat-sim's default; the walls are axis-aligned: the
   component of the rest along the wall), or with ``sliding=False`` the agent stays at the last
-  free point (PPO learns the small plans' doors ~2.5× faster with sliding: benchmarks/README.md).
+  free point (PPO's validation success on small plans at 1M steps: 0.68 with sliding, 0.43
+  without; benchmarks/README.md).
   STOP ends the episode (``terminated``); so does the 500th step (``truncated``).
 - **Observations**: ``depth``, a ``1 × 64 × 64`` uint8 egocentric depth image (planar depth,
   0–``max_depth`` m as 0–255; 90° field of view; camera 0.88 m up, walls 2.5 m high), rendered by
@@ -65,8 +66,7 @@ SIZES = {"tiny": (4.0, 4.0), "small": (6.0, 6.0), "medium": (10.0, 10.0), "large
 MIN_ROOM = 2.2  # the narrowest room a split may leave, metres
 DOOR = 1.0  # door width, metres
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = range(4)
-CAST_BATCH = 4  # views cast together: 16 medium-plan envs step at 5.4–5.8k/s in 4s, 2.6k in 8s
-# (the samples outgrow the caches), 4.6k one env at a time (AMD EPYC, benchmarks/README.md)
+CAST_BATCH = 4  # views cast together: 4 stepped 16 envs faster than 8 (the samples outgrow the caches)
 GOAL_FORMATS = ("polar", "cos_sin", "cartesian")
 SPLIT_STREAMS = {"train": 1, "val": 2}  # plan seeds of the two splits come from separate streams
 
