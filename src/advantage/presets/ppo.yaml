@@ -80,9 +80,11 @@ InvertedDoublePendulum-v5: *ppo-mujoco
 
 # PointNav (advantage/PointNav-v0, notes 000): DD-PPO's recipe (Wijmans et al. 2020: an LSTM over
 # the depth and goal features, PPO with clip 0.2, lr 2.5e-4, 128-step rollouts) on small plans,
-# scaled to a CPU: depth 16×16 read by the MLP tower (a Nature CNN over 36×36 depth trains 5×
-# slower here: benchmarks/README.md), relu, entropy 0.02 (0.01 stops at once for 140k steps and
-# more: STOP after a few steps is the best answer to a random walk). Also under torchrun.
+# scaled to a CPU: depth 16×16 read by the MLP tower (a Nature CNN trains at 0.63× over 36×36
+# depth, 0.32× over 64×64: benchmarks/README.md), relu, entropy 0.02 (0.01 stops at once for 140k
+# steps and more: STOP after a few steps is the best answer to a random walk), sliding along walls
+# (the env's default). Validation success 0.68 at 1M steps, 0.72-0.80 from 1.25M to 2M.
+# Also under torchrun.
 advantage/PointNav-v0:
   env_kwargs: {size: small, depth_size: 16}
   num_envs: 16
