@@ -137,8 +137,9 @@ class Run:
                 self._tb.close()
 
     def _on_interrupt(self, signum: int, frame: Any) -> None:
-        if self.stop_requested:
-            raise KeyboardInterrupt
+        if self.stop_requested and signum == signal.SIGINT:  # a second Ctrl-C: at once
+            raise KeyboardInterrupt  # (not a second SIGTERM: torchrun passes on the one a rank
+            # already got from its process group, and a rank gone mid-all-reduce hangs the rest)
         self.stop_requested = True
         if self.show_progress:
             print("\nstopping after this iteration (Ctrl-C again to stop at once)", file=sys.stderr)
