@@ -18,7 +18,6 @@ seeds them (seed 0), so every checkpoint and baseline meets the same episodes.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -30,7 +29,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from sidebyside import cpu_model  # noqa: E402
 
-from advantage.envs.make import env_factory, env_maker  # noqa: E402
+from advantage.envs.make import env_factory, env_maker, with_env_kwargs  # noqa: E402
 from advantage.envs.pointnav import PointNavEnv  # noqa: E402
 from advantage.envs.vec import episode_seed  # noqa: E402
 from advantage.run.config import parse_set  # noqa: E402
@@ -73,7 +72,7 @@ def checkpoint_steps(run: Path) -> list[tuple[int, Path]]:
 
 def evaluate_checkpoint(path: Path, episodes: int, stochastic: bool, env_kwargs: dict) -> dict:
     module, cfg, tensors, _ = read_checkpoint(path)
-    cfg = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | env_kwargs | {"split": "val"})
+    cfg = with_env_kwargs(cfg, env_kwargs | {"split": "val"})
     agent = with_checks(lambda: module.load_agent(cfg, tensors))
     generator = torch.Generator().manual_seed(0)
 

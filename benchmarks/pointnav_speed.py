@@ -67,7 +67,8 @@ def train_steps_per_s(overrides: list[str], steps: int) -> float:
         cmd = ["advantage", "train", "ppo", "advantage/PointNav-v0", *sets, "--set", "eval_episodes=0"]
         cmd += ["--total-steps", str(steps), "--run-dir", folder, "--quiet"]
         subprocess.run(cmd, check=True)
-        rows = list(csv.DictReader(open(Path(folder) / "progress.csv")))
+        with open(Path(folder) / "progress.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
     return float(rows[-1]["step"]) / float(rows[-1]["time_s"])
 
 

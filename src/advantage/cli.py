@@ -556,7 +556,7 @@ def _show(value: Any) -> str:
 
 # ---------------------------------------------------------------------------- eval
 def cmd_eval(args: argparse.Namespace) -> int:
-    from advantage.envs.make import env_factory, env_maker
+    from advantage.envs.make import env_factory, env_maker, with_env_kwargs
     from advantage.run.evaluate import evaluate_episodes, record_video
     from advantage.run.schema import Named, read_checkpoint, with_checks
 
@@ -576,7 +576,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     )
     module, cfg, tensors, meta = read_checkpoint(path, named)
     if args.env_kwargs:
-        cfg = _other_env_kwargs(cfg, parse_set(args.env_kwargs))
+        cfg = with_env_kwargs(cfg, parse_set(args.env_kwargs))
     agent = with_checks(lambda: module.load_agent(cfg, tensors))
     import torch
 
@@ -610,22 +610,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
             ) from None
         print(f"video of one episode (return {total:.2f}) written to {args.video}")
     return 0
-
-
-def _other_env_kwargs(cfg: Any, changes: dict[str, Any]) -> Any:
-    """The run's config with ``changes`` to its env_kwargs, for an env whose spaces are the run's."""
-    from advantage.envs.make import env_maker
-    from advantage.envs.vec import env_spaces
-
-    changed = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | changes)
-    before, after = env_spaces(env_maker(cfg)), env_spaces(env_maker(changed))
-    if before != after:
-        shown = " ".join(f"{k}={v}" for k, v in changes.items())
-        raise UsageError(
-            f"with --env-kwargs {shown} the env's spaces are {after[0]} and {after[1]}, and the run's "
-            f"policy takes {before[0]} and {before[1]}; change only what leaves the spaces as they are"
-        )
-    return changed
 
 
 def _checkpoint_path(target: Path, name: str) -> Path:

@@ -319,10 +319,8 @@ def test_the_ppo_preset_finds_goals_on_validation_plans(tmp_path):
     """The preset (small plans, LSTM, sliding) over 1M steps (~12 minutes on 2 cores): sampling
     its actions, it succeeds in at least 40% of 100 episodes on the validation plans (0.0 for a
     random agent; benchmarks/README.md has the curve)."""
-    import dataclasses
-
     from advantage.cli import main
-    from advantage.envs.make import env_maker
+    from advantage.envs.make import env_maker, with_env_kwargs
     from advantage.run.evaluate import evaluate_episodes
     from advantage.run.schema import read_checkpoint, with_checks
 
@@ -330,7 +328,7 @@ def test_the_ppo_preset_finds_goals_on_validation_plans(tmp_path):
     args = ["train", "ppo", "advantage/PointNav-v0", "--total-steps", "1000000", "--set", "eval_episodes=0"]
     assert main([*args, "--run-dir", str(run), "--quiet"]) == 0
     module, cfg, tensors, _ = read_checkpoint(run / "checkpoints" / "latest.safetensors")
-    cfg = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | {"split": "val"})
+    cfg = with_env_kwargs(cfg, {"split": "val"})
     agent = with_checks(lambda: module.load_agent(cfg, tensors))
     generator = torch.Generator().manual_seed(0)
 

@@ -17,6 +17,7 @@ loaded, so checkpoints of them load as they are.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import importlib
 from collections.abc import Callable
@@ -171,6 +172,22 @@ def env_maker(cfg: Any, evaluation: bool = False) -> Callable[[], gym.Env] | Ata
     atari = {name: getattr(cfg, name) for name in ATARI_FIELDS}
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, atari=atari)
     return make.for_evaluation() if evaluation and isinstance(make, AtariGame) else make
+
+
+def with_env_kwargs(cfg: Any, changes: dict[str, Any]) -> Any:
+    """The run's config with ``changes`` to its env_kwargs (e.g. PointNav's ``split=val``), for an
+    env whose spaces are the run's; UsageError naming the clash where they are not."""
+    from advantage.envs.vec import env_spaces
+
+    changed = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | changes)
+    before, after = env_spaces(env_maker(cfg)), env_spaces(env_maker(changed))
+    if before != after:
+        shown = " ".join(f"{k}={v}" for k, v in changes.items())
+        raise UsageError(
+            f"with --env-kwargs {shown} the env's spaces are {after[0]} and {after[1]}, and the run's "
+            f"policy takes {before[0]} and {before[1]}; change only what leaves the spaces as they are"
+        )
+    return changed
 
 
 def _unknown_id_message(name: str) -> str:

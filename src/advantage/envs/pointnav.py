@@ -357,7 +357,7 @@ class PointNavEnv(gym.Env):
         return float(reward)
 
     def _move(self) -> None:
-        """Forward by FORWARD metres, or to the last free point on the way (a collision)."""
+        """Forward by FORWARD metres, or as far as :meth:`_reach` lets it (a collision)."""
         position, moved, collided = self._reach(self.heading)
         self.collisions += collided
         if moved:
