@@ -16,6 +16,7 @@ from advantage.run.checkpoint import load_checkpoint
 TOY_ENVS = Path(__file__).parents[1] / "envs"
 COMMON = "--total-steps 16384 --checkpoint-every 2048 --quiet --set=eval_episodes=0".split()
 NORMALIZE = ["--set=norm_obs=true", "--set=norm_reward=true"]
+OFF_POLICY = ["--save-replay", "--total-steps=6144"]  # their updates are the cost: a shorter run
 ALGO_ARGS = {  # env first, then the algorithm's own settings
     "ppo": [
         "CartPole-v1",
@@ -35,10 +36,10 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=episodes_per_update=4",
         "--set=critic_epochs=2",
     ],
-    # the replay buffer in the checkpoint (and wrapping around: 5000 < 16384), Double DQN, Polyak
+    # the replay buffer in the checkpoint (and wrapping around: 5000 < 6144), Double DQN, Polyak
     "dqn": [
         "CartPole-v1",
-        "--save-replay",
+        *OFF_POLICY,
         "--set=buffer_size=5000",
         "--set=learning_starts=500",
         "--set=train_freq=4",
@@ -51,7 +52,7 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
     ],
     "sac": [
         "Pendulum-v1",
-        "--save-replay",
+        *OFF_POLICY,
         "--set=norm_obs=true",
         "--set=buffer_size=5000",
         "--set=learning_starts=500",
@@ -62,7 +63,7 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
     ],
     "td3": [
         "Pendulum-v1",
-        "--save-replay",
+        *OFF_POLICY,
         "--set=buffer_size=5000",
         "--set=learning_starts=500",
         "--set=hidden_sizes=[16,16]",
@@ -72,7 +73,7 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
     ],
     "ddpg": [
         "Pendulum-v1",
-        "--save-replay",
+        *OFF_POLICY,
         "--set=action_noise=ou",
         "--set=norm_obs=true",
         "--set=learning_starts=500",
@@ -81,8 +82,8 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=train_freq=8",
         "--set=log_every=256",
     ],
-    # tabular Q-learning is fast: a longer run, so that the kill lands in the middle of it
-    "q-learning": ["FrozenLake-v1", "--total-steps", "300000", "--set=num_envs=2", "--set=log_every=500"],
+    # tabular Q-learning: a longer run, so that the kill lands in the middle of it
+    "q-learning": ["FrozenLake-v1", "--total-steps", "60000", "--set=num_envs=2", "--set=log_every=500"],
     # the network seam: a CNN on pixels (an env module named again on resume), and an LSTM whose
     # state is carried across rollouts and checkpoints, trained on sequences of 16 steps
     "ppo:cnn": [

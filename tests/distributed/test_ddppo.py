@@ -126,7 +126,7 @@ def test_a2c_runs_distributed_too(tmp_path):
 
 
 def test_a_straggler_is_cut_at_the_threshold_but_keeps_its_minimum(tmp_path):
-    """Rank 1 steps 2 ms slower: once rank 0 (half the ranks, sync_frac 0.5) has its whole rollout,
+    """Rank 1 steps 5 ms slower: once rank 0 (half the ranks, sync_frac 0.5) has its whole rollout,
     rank 1 stops, but never before min_rollout (0.25) of its 128 steps."""
     args = ["ppo", "toy_envs:SlowOnRank", *PPO, "--set=sync_frac=0.5", "--total-steps", "2048"]
     code, out = finished(torchrun(args, tmp_path / "cut"))

@@ -297,7 +297,7 @@ class SlowOnRank(gym.Wrapper):
     """CartPole-v1 whose every step takes ``delay`` seconds more in the DD-PPO rank ``rank`` (its
     ``RANK``, as torchrun sets it): a straggler, for the preemption threshold."""
 
-    def __init__(self, rank: int = 1, delay: float = 0.002):
+    def __init__(self, rank: int = 1, delay: float = 0.005):
         super().__init__(gym.make("CartPole-v1"))
         self.delay = delay if os.environ.get("RANK") == str(rank) else 0.0
 

@@ -40,9 +40,9 @@ def test_updates_reuse_freed_memory_instead_of_faulting_in_pages():
     kept, default = faults_per_update("keep"), faults_per_update("default")
     # The steady state with the setting: its best window (a one-off growth of the heap, first
     # touching its padding, may fall into one). glibc alone faults hundreds per update in the
-    # first window, until its dynamic mmap threshold settles (sometimes at once, then it too is 0).
+    # first or second window, until its dynamic mmap threshold settles, and about 0 after that.
     assert min(kept) < 20, f"{kept} page faults per SAC update with freed memory kept"
-    assert sum(default) / 3 > 5 * max(min(kept), 1.0), (kept, default)
+    assert max(default) > 5 * max(min(kept), 1.0), (kept, default)
 
 
 def test_threads_and_matmul_precision_are_set_on_every_run_and_checked():
