@@ -130,6 +130,22 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=log_every=256",
         "--set=torch_threads=1",
     ],
+    # BabyAI: a grid, a heading and an instruction, FiLM-fused, with an LSTM
+    "ppo:babyai": [
+        "BabyAI-GoToRedBallGrey-v0",
+        "--total-steps=4096",
+        "--checkpoint-every=1024",
+        "--set=fusion=film",
+        "--set=grid_channels=8",
+        "--set=text_hidden=8",
+        "--set=memory=lstm",
+        "--set=memory_size=16",
+        "--set=num_envs=4",
+        "--set=num_steps=64",
+        "--set=seq_len=16",
+        "--set=batch_size=128",
+        "--set=epochs=2",
+    ],
     "a2c:gru": [
         "CartPole-v1",
         "--set=memory=gru",

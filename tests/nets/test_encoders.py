@@ -12,10 +12,19 @@ import torch
 from toy_envs import GoalSideEnv, TinyEncoder, WrongShapeEncoder
 
 from advantage.core.optim import FlatOptimizer
-from advantage.envs.spaces import ObsLayout
+from advantage.envs.spaces import ObsLayout, Words
 from advantage.errors import CheckpointError, UsageError
 from advantage.nets.distributions import Categorical
-from advantage.nets.encoders import Conv2d, ImpalaCNN, NatureCNN, TextGRU, build_encoder
+from advantage.nets.encoders import (
+    Conv2d,
+    GridCNN,
+    Grounded,
+    ImpalaCNN,
+    Modulation,
+    NatureCNN,
+    TextGRU,
+    build_encoder,
+)
 from advantage.nets.policy import ActorCritic, QNetwork, build_front
 
 IMAGE_CHW = gym.spaces.Box(0, 255, (3, 40, 40), np.uint8)
@@ -38,6 +47,15 @@ SPACES = {
             "n": gym.spaces.Discrete(3),
         }
     ),
+    "grid": gym.spaces.MultiDiscrete(np.broadcast_to([4, 3, 2], (5, 5, 3)).copy()),
+    "words": Words(("go", "to", "the", "red", "ball", ","), 5),
+    "instruction": gym.spaces.Dict(
+        {
+            "image": gym.spaces.MultiDiscrete(np.broadcast_to([4, 3, 2], (5, 5, 3)).copy()),
+            "direction": gym.spaces.Discrete(4),
+            "mission": Words(("go", "to", "the", "red", "ball", ","), 5),
+        }
+    ),
     "nested": gym.spaces.Dict(
         {
             "a": gym.spaces.Tuple((gym.spaces.Discrete(2), gym.spaces.Box(0, 1, (1,)))),
@@ -48,7 +66,10 @@ SPACES = {
 
 
 def config(**changes):
-    base = dict(encoder="auto", share_encoder=True, discrete_embedding=0, text_hidden=16, ortho_init=True)
+    base = dict(
+        encoder="auto", share_encoder=True, discrete_embedding=0, text_hidden=16, ortho_init=True,
+        fusion="concat", grid_embedding="bow", grid_channels=8,
+    )  # fmt: skip
     return SimpleNamespace(**(base | changes))
 
 
@@ -105,12 +126,17 @@ def test_predict_input_single_or_batch():
     assert ObsLayout(gym.spaces.Discrete(4)).batch(np.array([1, 2]))[1] is False
 
 
-@pytest.mark.parametrize("name", list(SPACES))
+FUSED = [("instruction", "gated_attention"), ("instruction", "film"), ("dict", "gated_attention")]
+
+
+@pytest.mark.parametrize("name, fusion", [(name, "concat") for name in SPACES] + FUSED)
 @pytest.mark.parametrize("share", [True, False])
-def test_actor_critic_backward_equals_autograd_on_the_whole_network(name, share):
+def test_actor_critic_backward_equals_autograd_on_the_whole_network(name, fusion, share):
     torch.manual_seed(0)
     layout, obs = batch_of(SPACES[name], 6)
-    cfg = config(share_encoder=share, discrete_embedding=3 if name == "discrete" else 0)
+    cfg = config(share_encoder=share, discrete_embedding=3 if name == "discrete" else 0, fusion=fusion)
+    if name == "dict" and fusion != "concat":
+        cfg.encoder = "impala_cnn"  # the fusion acts on its last maps
     net = ActorCritic(build_front(layout, cfg, towers=2), Categorical(3), (8,), "tanh", True)
     optim = FlatOptimizer(net, 1e-3)  # .grad are views of one buffer, as in training
     d_out, d_value = torch.randn(6, 3), torch.randn(6)
@@ -234,3 +260,94 @@ def test_conv2d_matches_torch_convolution(side):
         strict=True,
     ):
         torch.testing.assert_close(mine, theirs)
+
+
+def test_words_are_tokenized_by_the_vocabulary_and_unknown_words_are_unk():
+    space = Words(("go", "to", "the", "red", "ball", ","), 7)
+    layout = ObsLayout(gym.spaces.Dict({"mission": space}))
+    stored = layout.empty(2)
+    layout.write(stored, 0, {"mission": "Go to the red ball, then"})  # "then" is not in it
+    layout.write(stored, 1, {"mission": "the ball"})
+    # the vocabulary's order: go → 2, to → 3, the → 4, red → 5, ball → 6, "," → 7; 0 pads, 1 is <unk>
+    assert stored["mission"].tolist() == [[2, 3, 4, 5, 6, 7, 1], [4, 6, 0, 0, 0, 0, 0]]
+    with pytest.raises(UsageError, match="has 8 words, more than its Words space's max_length 7"):
+        layout.write(stored, 0, {"mission": "go to the red ball , then go"})
+    assert space.contains(space.sample()) and not space.contains("go " * 8)
+    with pytest.raises(ValueError, match="one lower-case word"):
+        Words(("go to",), 3)
+
+
+def test_a_words_vocabulary_is_saved_and_checked_on_load():
+    layout = ObsLayout(Words(("go", "to"), 3))
+    saved = layout.state_dict("observations")
+    assert bytes(saved["observations.vocabulary"].numpy()) == b"go\nto"
+    with pytest.raises(CheckpointError, match="another vocabulary"):
+        ObsLayout(Words(("to", "go"), 3)).check_state_dict(saved, "observations")
+
+
+def test_gated_attention_multiplies_each_channel_by_the_instruction_gate():
+    """Chaplot et al. 2018, eq. 1: M(x_I, x_L) = σ(W x_L + b) ⊙ x_I, the gate broadcast over H×W."""
+    ga = Modulation("gated_attention", text_width=2, channels=3)
+    with torch.no_grad():
+        ga.linear.weight.copy_(torch.tensor([[1.0, 0.0], [0.0, 2.0], [-1.0, -1.0]]))
+        ga.linear.bias.copy_(torch.tensor([0.0, -1.0, 0.5]))
+    x = torch.arange(1.0, 1.0 + 3 * 2 * 2).reshape(1, 3, 2, 2)
+    e = torch.tensor([[0.5, 1.0]])
+    gate = [1 / (1 + np.exp(-v)) for v in (0.5, 1.0, -1.0)]  # W e + b = 0.5, 2 - 1, -1.5 + 0.5
+    expected = torch.stack([x[0, c] * gate[c] for c in range(3)])[None]
+    torch.testing.assert_close(ga(x, e), expected.float())
+
+
+def test_film_scales_and_shifts_each_channel():
+    """Perez et al. 2018: FiLM(x) = γ(e) x + β(e) per channel, with γ = 1 + Δγ predicted."""
+    film = Modulation("film", text_width=1, channels=2)
+    with torch.no_grad():
+        film.linear.weight.copy_(torch.tensor([[1.0], [-0.5], [2.0], [0.0]]))  # Δγ0, Δγ1, β0, β1
+        film.linear.bias.copy_(torch.tensor([0.0, 0.0, 0.0, 3.0]))
+    x = torch.ones(1, 2, 2, 2)
+    x[0, 1] = 4.0
+    out = film(x, torch.tensor([[2.0]]))  # Δγ = (2, -1), β = (4, 3)
+    torch.testing.assert_close(out[0, 0], torch.full((2, 2), 3.0 * 1 + 4.0))
+    torch.testing.assert_close(out[0, 1], torch.full((2, 2), 0.0 * 4 + 3.0))
+
+
+def test_grid_cells_are_a_bag_of_their_codes():
+    """BabyAI 1.1's image embedding: each cell the sum of one learned vector per (slot, code)."""
+    torch.manual_seed(0)
+    leaf = ObsLayout(SPACES["grid"]).leaves[0]
+    grid = GridCNN(leaf, config())
+    cells = torch.tensor([[[[3, 2, 1]] * 5] * 5])  # [1, 5, 5, 3]: codes 3, 2, 1 in every cell
+    table = grid.embed.weight
+    want = table[3] + table[4 + 2] + table[4 + 3 + 1]  # offsets 0, 4, 7
+    got = grid.embed(cells.long() + grid.offsets).sum(3)
+    torch.testing.assert_close(got[0, 2, 4], want)
+    assert grid(cells).shape == (1, 8)
+
+
+def test_the_gate_and_film_change_what_the_instruction_says_and_concat_is_the_baseline():
+    torch.manual_seed(0)
+    layout, obs = batch_of(SPACES["instruction"], 4)
+    for fusion in ("gated_attention", "film"):
+        enc = build_encoder(layout, config(fusion=fusion))
+        assert isinstance(enc, Grounded) and enc.out_dim == 8 + 4  # fused grid, one-hot direction
+        other = dict(obs, mission=torch.roll(obs["mission"], 1, 0))
+        assert not torch.allclose(enc(obs)[:, :8], enc(other)[:, :8])  # the instruction reaches the maps
+    concat = build_encoder(layout, config())
+    assert concat.out_dim == 4 + 8 + 16  # direction, grid, text side by side (key order)
+
+
+def test_fusion_needs_an_instruction_and_maps():
+    with pytest.raises(UsageError, match="fuses one text observation .* use --set fusion=concat"):
+        build_encoder(ObsLayout(SPACES["grid"]), config(fusion="film"))
+    with pytest.raises(UsageError, match="encoder mlp has none; use --set encoder=nature_cnn"):
+        build_encoder(ObsLayout(SPACES["dict"]), config(fusion="gated_attention", encoder="mlp"))
+    with pytest.raises(UsageError, match="leave fusion at concat"):
+        build_encoder(ObsLayout(SPACES["dict"]), config(fusion="film"), TinyEncoder)
+
+
+def test_text_features_do_not_depend_on_how_much_padding_follows():
+    torch.manual_seed(0)
+    gru = TextGRU(ObsLayout(SPACES["words"]).leaves[0], 8)
+    short = torch.tensor([[2, 3, 0], [4, 0, 0]])
+    long = torch.cat([short, torch.zeros(2, 5, dtype=torch.long)], 1)
+    torch.testing.assert_close(gru(short), gru(long))

@@ -94,6 +94,9 @@ class DQNConfig(OffPolicyConfig):
     encoder: str = hp("auto", encoders.ENCODER_HELP)
     discrete_embedding: int = hp(0, encoders.EMBEDDING_HELP)
     text_hidden: int = hp(64, encoders.TEXT_HELP)
+    fusion: str = hp("concat", encoders.FUSION_HELP)
+    grid_embedding: str = hp("bow", encoders.GRID_HELP)
+    grid_channels: int = hp(64, encoders.GRID_CHANNELS_HELP)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -25,6 +25,7 @@ from typing import Any
 
 import gymnasium as gym
 
+from advantage.envs import babyai
 from advantage.envs.atari import FIELDS as ATARI_FIELDS
 from advantage.envs.atari import AtariGame, atari_game
 from advantage.envs.pointnav import POINTNAV_ID, PointNav
@@ -132,6 +133,9 @@ def env_factory(
         kwargs["render_mode"] = render_mode
     cls = resolve_env(name)
     env_id = name.partition(":")[2] if cls is None and ":" in name else name  # the import registered it
+    grid = babyai.is_minigrid(name)
+    if grid:
+        babyai.register()
 
     def make() -> gym.Env:
         if cls is not None:
@@ -140,7 +144,8 @@ def env_factory(
                 env = gym.wrappers.TimeLimit(env, max_episode_steps)
             return env
         # The passive checker re-validates every step's output; spaces are checked here instead.
-        return gym.make(env_id, max_episode_steps=max_episode_steps, disable_env_checker=True, **kwargs)
+        env = gym.make(env_id, max_episode_steps=max_episode_steps, disable_env_checker=True, **kwargs)
+        return babyai.Symbolic(env) if grid else env
 
     try:
         make().close()

@@ -14,18 +14,25 @@ Box, other ints    vector       ``shape``               float32
 Discrete(n)        discrete     ``()``                  int64, 0 … n−1 (``start`` removed)
 MultiBinary        binary       ``shape``               int8
 MultiDiscrete      multi        ``nvec.shape``          int64 (``start`` removed)
+MultiDiscrete 3-D  grid         ``(H, W, C)``           int64: C codes per cell (BabyAI's)
 Text               text         ``(max_length,)``       int64 tokens, 0 = padding, 1 = unknown
+:class:`Words`     text         ``(max_length,)``       the same, one token per word
 Dict / Tuple       (their leaves, keys joined by ``/``; a Tuple's keys are 0, 1, …)
 =================  ===========  ======================  =================================
 
 A ``Text`` space's tokens are its characters: the vocabulary is its character set,
-sorted, so it is fixed by the env itself; it is saved with the agent and checked when a
-checkpoint is loaded. A character outside it becomes the unknown token, 1.
+sorted, so it is fixed by the env itself. A :class:`Words` space's tokens are words (and
+punctuation marks), from the vocabulary the env gives it (e.g. BabyAI's grammar). Either
+vocabulary is saved with the agent and checked when a checkpoint is loaded; a character or
+word outside it becomes the unknown token, 1 (``<unk>``), so a new word at evaluation time
+is read, not refused.
 """
 
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -37,6 +44,51 @@ from advantage.errors import CheckpointError, UsageError
 
 PAD, UNKNOWN = 0, 1  # the two token ids before the vocabulary's own
 IMAGE_CHANNELS = (1, 2, 3, 4)
+_WORD = re.compile(r"[a-z0-9]+|[^\sa-z0-9]")
+
+
+def words(text: str) -> list[str]:
+    """``text`` lower-cased and split into words and punctuation marks: "Go to the ball, then" →
+    go, to, the, ball, ",", then."""
+    return _WORD.findall(text.lower())
+
+
+class Words(gym.spaces.Space):
+    """Text read as words from a fixed ``vocabulary`` (:func:`words` splits it), at most
+    ``max_length`` of them: an instruction such as BabyAI's mission. A longer text is an error
+    when it is observed, never cut short in silence."""
+
+    def __init__(self, vocabulary: Iterable[str], max_length: int, seed: int | None = None):
+        self.vocabulary = tuple(vocabulary)
+        self.max_length = int(max_length)
+        if not self.vocabulary or len(set(self.vocabulary)) != len(self.vocabulary):
+            raise ValueError("a Words vocabulary needs distinct words, at least one")
+        if any(words(w) != [w] for w in self.vocabulary):
+            raise ValueError("each word of a Words vocabulary must be one lower-case word or mark")
+        if self.max_length < 1:
+            raise ValueError(f"max_length must be at least 1, got {max_length}")
+        super().__init__(None, str, seed)
+
+    def sample(self, mask=None, probability=None) -> str:
+        count = int(self.np_random.integers(1, self.max_length + 1))
+        return " ".join(self.vocabulary[i] for i in self.np_random.integers(len(self.vocabulary), size=count))
+
+    def contains(self, x) -> bool:
+        return isinstance(x, str) and len(words(x)) <= self.max_length
+
+    @property
+    def is_np_flattenable(self) -> bool:
+        return False
+
+    def __repr__(self) -> str:
+        return f"Words({len(self.vocabulary)} words, max_length={self.max_length})"
+
+    def __eq__(self, other) -> bool:
+        return (
+            isinstance(other, Words)
+            and other.vocabulary == self.vocabulary
+            and other.max_length == self.max_length
+        )
 
 
 @dataclass(frozen=True)
@@ -44,7 +96,7 @@ class Leaf:
     """One array of the tree: where it is, what it holds, and how it is stored."""
 
     key: str  # "" when the whole observation is this one leaf
-    kind: str  # vector | image | discrete | binary | multi | text
+    kind: str  # vector | image | discrete | binary | multi | grid | text
     shape: tuple[int, ...]  # per env
     dtype: np.dtype  # as the vector env holds it (a float Box keeps its own float type)
     space: gym.Space
@@ -61,10 +113,10 @@ class Leaf:
 
     @property
     def cells(self) -> int:
-        """Discrete/multi: how many values each entry takes, as one-hot widths summed."""
+        """Discrete/multi/grid: how many values each entry takes, as one-hot widths summed."""
         if self.kind == "discrete":
             return int(self.space.n)
-        if self.kind == "multi":
+        if self.kind in ("multi", "grid"):
             return int(np.sum(self.space.nvec))
         return 0
 
@@ -83,7 +135,7 @@ class Leaf:
             tokens = np.stack([self._tokens(t) for t in texts])
             return tokens if batched else tokens[0]
         value = np.asarray(raw)
-        if self.kind in ("discrete", "multi"):
+        if self.kind in ("discrete", "multi", "grid"):
             value = value.astype(np.int64) - np.asarray(self.space.start, dtype=np.int64)
         return value.astype(self.dtype, copy=False)
 
@@ -92,9 +144,17 @@ class Leaf:
             raise UsageError(
                 f"observation '{self.key or 'obs'}' should be a string, got {type(text).__name__}"
             )
-        index = _char_index(self.vocabulary)
+        index = _token_index(self.vocabulary)
+        units = text[: self.shape[0]]
+        if isinstance(self.space, Words):
+            units = words(text)
+            if len(units) > self.shape[0]:
+                raise UsageError(
+                    f"observation '{self.key or 'obs'}' has {len(units)} words, more than its Words "
+                    f"space's max_length {self.shape[0]}: '{text[:80]}'; give the space a larger max_length"
+                )
         out = np.zeros(self.shape, dtype=np.int64)
-        ids = [index.get(c, UNKNOWN) for c in text[: self.shape[0]]]
+        ids = [index.get(c, UNKNOWN) for c in units]
         out[: len(ids)] = ids
         return out
 
@@ -102,7 +162,7 @@ class Leaf:
 _INDEXES: dict[tuple[str, ...], dict[str, int]] = {}
 
 
-def _char_index(vocabulary: tuple[str, ...]) -> dict[str, int]:
+def _token_index(vocabulary: tuple[str, ...]) -> dict[str, int]:
     index = _INDEXES.get(vocabulary)
     if index is None:
         index = _INDEXES[vocabulary] = {c: i + 2 for i, c in enumerate(vocabulary)}
@@ -122,13 +182,16 @@ def _leaf(key: str, space: gym.Space) -> Leaf:
     if isinstance(space, gym.spaces.MultiBinary):
         return Leaf(key, "binary", tuple(np.atleast_1d(space.shape)), np.dtype(np.int8), space)
     if isinstance(space, gym.spaces.MultiDiscrete):
-        return Leaf(key, "multi", tuple(space.nvec.shape), np.dtype(np.int64), space)
+        kind = "grid" if space.nvec.ndim == 3 else "multi"
+        return Leaf(key, kind, tuple(space.nvec.shape), np.dtype(np.int64), space)
     if isinstance(space, gym.spaces.Text):
         vocabulary = tuple(sorted(space.character_set))
         return Leaf(key, "text", (int(space.max_length),), np.dtype(np.int64), space, vocabulary)
+    if isinstance(space, Words):
+        return Leaf(key, "text", (space.max_length,), np.dtype(np.int64), space, space.vocabulary)
     raise UsageError(
         f"no encoder handles {name}'s space {space}; advantage takes Box, Discrete, MultiBinary, "
-        "MultiDiscrete, Text and Dict/Tuple of these; wrap the env to produce one of them"
+        "MultiDiscrete, Text, Words and Dict/Tuple of these; wrap the env to produce one of them"
     )
 
 

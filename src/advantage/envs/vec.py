@@ -145,7 +145,7 @@ class VecEnv:
         self.first_env = first_env
         self.single_observation_space = self.envs[0].observation_space
         self.single_action_space = self.envs[0].action_space
-        self.metric_keys = tuple(getattr(self.envs[0].unwrapped, "episode_metrics", ()))
+        self.metric_keys = tuple(_attribute(self.envs[0], "episode_metrics", ()))
         try:
             self.layout = ObsLayout(self.single_observation_space)
         except UsageError:
@@ -318,3 +318,11 @@ def _env_failed(exc: Exception, i: int, call: str, episode: int, t: int) -> Trai
         f"the environment raised {type(exc).__name__} in {call} (env {i}, episode {episode}, "
         f"step {t}): {one_line(exc, 200)}"
     )
+
+
+def _attribute(env: gym.Env, name: str, default: Any) -> Any:
+    """``name`` of ``env``'s outermost wrapper that has it, or of the env itself; else ``default``."""
+    try:
+        return env.get_wrapper_attr(name)
+    except AttributeError:
+        return default

@@ -19,10 +19,19 @@ image      ``nature_cnn`` (Mnih et al. 2015), ``impala_cnn``  512 / 256
            (Espeholt et al. 2018), or ``mlp``: pixels/255 flattened
 discrete   one-hot, or a learned embedding                 n / discrete_embedding
 multi      one-hot per entry                               sum(nvec)
+grid       :class:`GridCNN`: a vector per cell code        grid_channels
+           (``grid_embedding``), 3×3 conv blocks, max-pool
 binary     as floats                                       n
 text       token embedding + GRU, its state after the      text_hidden
            last token
 =========  ==============================================  ===========================
+
+An instruction (a text leaf) meets the image or grid leaf as ``fusion`` says: ``concat``
+puts their features side by side (the table above); ``gated_attention`` (Chaplot et al.
+2018, eq. 1) multiplies the convolutional maps channel-wise by σ(W e + b), e the
+instruction's features; ``film`` (Perez et al. 2018) applies γ(e)·x + β(e) per channel
+inside each conv block of a grid (BabyAI 1.1, Hui et al. 2020), or to the last maps of a
+pixel CNN. Either way the fused features replace the two leaves' own (:class:`Grounded`).
 
 ``auto`` picks ``nature_cnn`` for images at least 36 pixels on a side and ``impala_cnn``
 for smaller ones (its 3×3 convolutions fit any size). The MLP towers of the policy (or
@@ -54,6 +63,19 @@ ENCODER_HELP = (
 SHARE_HELP = "one encoder for actor and critic (Atari convention) rather than one each"
 EMBEDDING_HELP = "Discrete observations: 0 one-hot, else a learned embedding of this width"
 TEXT_HELP = "width of the token embedding and of the GRU that read Text observations"
+FUSIONS = ("concat", "gated_attention", "film")
+FUSION_HELP = (
+    "how an instruction (text observation) meets the image or grid: concat (features side by side) | "
+    "gated_attention (σ(W e + b) gates the conv channels, Chaplot et al. 2018) | film (γ(e)·x + β(e) "
+    "per channel, Perez et al. 2018)"
+)
+GRID_EMBEDDINGS = ("bow", "onehot")
+GRID_HELP = (
+    "grid observations (BabyAI's cells of object, colour, state codes): bow, a learned vector per "
+    "code summed per cell (BabyAI 1.1) | onehot planes; then 3×3 convolutions"
+)
+GRID_CHANNELS_HELP = "channels of the grid encoder's convolutions (its features: one per channel)"
+GRID_BLOCKS = 2  # residual conv blocks after the first convolution, as BabyAI 1.1's FiLM blocks
 NATURE_MIN_SIDE = 36  # the smallest image side Nature CNN's three convolutions leave ≥ 1 pixel of
 MAX_WIDTH = 1 << 16
 
@@ -63,12 +85,17 @@ def check_fields(cfg: Any) -> None:
     name = cfg.encoder
     if name not in ("auto", *BUILT_IN) and not _is_class_path(name):
         raise UsageError(f"encoder must be auto, {', '.join(BUILT_IN)} or package.module:Class, got '{name}'")
-    for field in ("discrete_embedding", "text_hidden"):
+    for field in ("discrete_embedding", "text_hidden", "grid_channels"):
         value = getattr(cfg, field)
-        if not 0 <= value <= MAX_WIDTH or (field == "text_hidden" and value == 0):
-            raise UsageError(
-                f"{field} must be a width from {int(field == 'text_hidden')} to {MAX_WIDTH}, got {value}"
-            )
+        least = int(field != "discrete_embedding")
+        if not least <= value <= MAX_WIDTH:
+            raise UsageError(f"{field} must be a width from {least} to {MAX_WIDTH}, got {value}")
+    if cfg.fusion not in FUSIONS:
+        raise UsageError(f"fusion must be one of {', '.join(FUSIONS)}, got '{cfg.fusion}'")
+    if cfg.grid_embedding not in GRID_EMBEDDINGS:
+        raise UsageError(
+            f"grid_embedding must be one of {', '.join(GRID_EMBEDDINGS)}, got '{cfg.grid_embedding}'"
+        )
 
 
 def _is_class_path(name: str) -> bool:
@@ -133,8 +160,13 @@ class _Image(nn.Module):
         if ortho_init:
             _orthogonal(self, math.sqrt(2))
 
-    def forward(self, x: Tensor) -> Tensor:
-        return self.fc(self.convs(self.pixels(x)))
+    def forward(self, x: Tensor, modulate: Modulation | None = None, e: Tensor | None = None) -> Tensor:
+        """Features of pixels ``x``; with ``modulate``, its fusion of instruction features ``e``
+        applied to the last convolutional maps (before the flatten and the dense layer)."""
+        if modulate is None:
+            return self.fc(self.convs(self.pixels(x)))
+        maps = self.convs[:-1](self.pixels(x))
+        return self.fc(self.convs[-1](modulate(maps, e)))
 
 
 class NatureCNN(_Image):
@@ -197,6 +229,119 @@ class FlatPixels(_Image):
         return self.pixels(x).reshape(x.shape[0], -1)
 
 
+class Modulation(nn.Module):
+    """An instruction's features ``e`` [B, E] acting on convolutional maps ``x`` [B, C, H, W] per
+    channel: ``gated_attention``, x · σ(W e + b) (Chaplot et al. 2018, eq. 1), or ``film``,
+    (1 + Δγ(e)) · x + β(e) (Perez et al. 2018, predicting Δγ so that it starts near identity)."""
+
+    def __init__(self, kind: str, text_width: int, channels: int):
+        super().__init__()
+        self.kind = kind
+        self.linear = nn.Linear(text_width, channels * (2 if kind == "film" else 1))
+
+    def forward(self, x: Tensor, e: Tensor) -> Tensor:
+        if self.kind == "gated_attention":
+            return x * torch.sigmoid(self.linear(e))[:, :, None, None]
+        gamma, beta = self.linear(e)[:, :, None, None].chunk(2, 1)
+        return x * (1 + gamma) + beta
+
+
+class GridCNN(nn.Module):
+    """A grid of cells, each C codes (BabyAI: object, colour, state) → ``channels`` features.
+
+    Each cell becomes a vector: with ``bow`` the sum of one learned vector per (position in the
+    cell, code), BabyAI 1.1's bag-of-words image embedding (Hui et al. 2020); with ``onehot``
+    the codes' one-hot planes. Then a 3×3 convolution and :data:`GRID_BLOCKS` residual blocks
+    x + ReLU(conv(x)) (with ``film``, x + ReLU(FiLM(conv(x), e)), BabyAI 1.1's FiLM blocks), all
+    'same'-padded, and a max over the grid (BabyAI 1.1's end pooling): one feature per channel.
+    ``gated_attention`` gates the last maps; the max commutes with a positive gate."""
+
+    def __init__(self, leaf: Leaf, cfg: Any, fusion: str = "concat"):
+        super().__init__()
+        sizes = leaf.space.nvec.reshape(-1, leaf.shape[-1])[0]
+        if not (leaf.space.nvec == sizes).all():
+            raise UsageError(
+                f"grid observation '{leaf.key or 'obs'}' must take the same codes in every cell, "
+                f"got nvec {leaf.space.nvec.tolist()}"
+            )
+        channels, self.bow = cfg.grid_channels, cfg.grid_embedding == "bow"
+        self.register_buffer("offsets", torch.tensor([0, *sizes[:-1]]).cumsum(0), persistent=False)
+        codes = int(sizes.sum())
+        self.embed = nn.Embedding(codes, channels) if self.bow else None
+        self.codes = codes
+        self.stem = nn.Conv2d(channels if self.bow else codes, channels, 3, padding=1)
+        self.blocks = nn.ModuleList(nn.Conv2d(channels, channels, 3, padding=1) for _ in range(GRID_BLOCKS))
+        film = fusion == "film"
+        self.films = nn.ModuleList(
+            Modulation("film", cfg.text_hidden, channels) for _ in range(GRID_BLOCKS if film else 0)
+        )
+        self.gate = Modulation(fusion, cfg.text_hidden, channels) if fusion == "gated_attention" else None
+        self.out_dim = channels
+        if cfg.ortho_init:
+            _orthogonal(self, math.sqrt(2))
+
+    def forward(self, grid: Tensor, e: Tensor | None = None) -> Tensor:
+        index = grid.long() + self.offsets  # [B, H, W, C] codes → rows of one table
+        if self.bow:
+            x = self.embed(index).sum(3)  # [B, H, W, channels]
+        else:
+            x = torch.zeros(*index.shape[:3], self.codes, device=grid.device).scatter_(3, index, 1.0)
+        x = torch.relu(self.stem(x.permute(0, 3, 1, 2)))
+        for i, conv in enumerate(self.blocks):
+            h = conv(x)
+            x = x + torch.relu(self.films[i](h, e) if self.films else h)
+        if self.gate is not None:
+            x = self.gate(x, e)
+        return x.amax((2, 3))
+
+
+class Grounded(nn.Module):
+    """An instruction fused into the image or grid it is about (``gated_attention`` or ``film``):
+    the text leaf's features modulate the visual leaf's maps, and the fused features stand for
+    both; every other leaf is encoded on its own, all concatenated in key order."""
+
+    def __init__(self, layout: ObsLayout, cfg: Any):
+        super().__init__()
+        texts = [leaf for leaf in layout.leaves if leaf.kind == "text"]
+        visuals = [leaf for leaf in layout.leaves if leaf.kind in ("image", "grid")]
+        if len(texts) != 1 or len(visuals) != 1:
+            raise UsageError(
+                f"fusion {cfg.fusion} fuses one text observation (an instruction) into one image or grid; "
+                f"this env observes {layout}; use --set fusion=concat"
+            )
+        text, visual = texts[0], visuals[0]
+        self.text_key, self.visual_key = text.key, visual.key
+        self.text = TextGRU(text, cfg.text_hidden)
+        if visual.kind == "grid":
+            self.visual, self.modulate = GridCNN(visual, cfg, cfg.fusion), None
+        else:
+            self.visual = _leaf_encoder(visual, cfg)
+            if not isinstance(self.visual, NatureCNN | ImpalaCNN):
+                raise UsageError(
+                    f"fusion {cfg.fusion} acts on convolutional maps, and encoder {cfg.encoder} has none; "
+                    "use --set encoder=nature_cnn (or impala_cnn)"
+                )
+            v = self.visual
+            with torch.no_grad():
+                channels = v.convs[:-1](torch.zeros(1, v.channels, v.height, v.width)).shape[1]
+            self.modulate = Modulation(cfg.fusion, cfg.text_hidden, channels)
+        others = [leaf for leaf in layout.leaves if leaf.key not in (text.key, visual.key)]
+        self.keys = [leaf.key for leaf in others]
+        self.parts = nn.ModuleList(_leaf_encoder(leaf, cfg) for leaf in others)
+        self.order = [leaf.key for leaf in layout.leaves if leaf.key != text.key]  # fused at visual's place
+        self.out_dim = self.visual.out_dim + sum(p.out_dim for p in self.parts)
+
+    def forward(self, obs: Any) -> Tensor:
+        e = self.text(obs[self.text_key])
+        if self.modulate is None:
+            fused = self.visual(obs[self.visual_key], e)
+        else:
+            fused = self.visual(obs[self.visual_key], self.modulate, e)
+        features = {k: part(obs[k]) for k, part in zip(self.keys, self.parts, strict=True)}
+        features[self.visual_key] = fused
+        return torch.cat([features[k] for k in self.order], 1)
+
+
 class Flat(nn.Module):
     """Vectors and MultiBinary: flattened, as float32."""
 
@@ -253,7 +398,10 @@ class TextGRU(nn.Module):
 
     def forward(self, tokens: Tensor) -> Tensor:
         lengths = (tokens != 0).sum(1)
-        out, _ = self.gru(self.embed(tokens))
+        longest = int(lengths.max()) if len(tokens) else 0
+        if longest == 0:
+            return torch.zeros(len(tokens), self.out_dim, device=tokens.device)
+        out, _ = self.gru(self.embed(tokens[:, :longest]))  # padding past the longest: no change
         last = out.gather(1, (lengths - 1).clamp_min(0).view(-1, 1, 1).expand(-1, 1, out.shape[2]))
         return last.squeeze(1) * (lengths > 0).unsqueeze(1)
 
@@ -268,17 +416,14 @@ def _leaf_encoder(leaf: Leaf, cfg: Any) -> nn.Module:
         if name == "auto":
             name = "nature_cnn" if min(leaf.image_layout()[1:3]) >= NATURE_MIN_SIDE else "impala_cnn"
         return IMAGE_ENCODERS[name](leaf, cfg.ortho_init)
-    if cfg.encoder in ("nature_cnn", "impala_cnn"):
-        raise UsageError(
-            f"encoder {cfg.encoder} reads images, and observation '{leaf.key or 'obs'}' is {leaf.kind} "
-            f"{list(leaf.shape)}; use --set encoder=auto (or mlp)"
-        )
     if leaf.kind == "discrete" and cfg.discrete_embedding > 0:
         return Embedding(leaf, cfg.discrete_embedding)
     if leaf.kind in ("discrete", "multi"):
         return OneHot(leaf)
     if leaf.kind == "text":
         return TextGRU(leaf, cfg.text_hidden)
+    if leaf.kind == "grid":
+        return OneHot(leaf) if cfg.encoder == "mlp" else GridCNN(leaf, cfg)
     return Flat(leaf)
 
 
@@ -338,8 +483,19 @@ def build_encoder(layout: ObsLayout, cfg: Any, user: type[nn.Module] | None = No
     if user is None and cfg.encoder not in ("auto", *BUILT_IN):
         user = user_encoder_class(cfg.encoder)
     if user is None:
-        return ObsEncoder(layout, cfg)
+        images = [leaf for leaf in layout.leaves if leaf.kind == "image"]
+        if cfg.encoder in ("nature_cnn", "impala_cnn") and not images:
+            raise UsageError(
+                f"encoder {cfg.encoder} reads images, and the observations are {layout}, none an image; "
+                "use --set encoder=auto (or mlp)"
+            )
+        return ObsEncoder(layout, cfg) if cfg.fusion == "concat" else Grounded(layout, cfg)
     name = f"{user.__module__}:{user.__qualname__}"
+    if cfg.fusion != "concat":
+        raise UsageError(
+            f"fusion {cfg.fusion} is a built-in encoder's; encoder {name} fuses its inputs itself: "
+            "leave fusion at concat"
+        )
     try:
         encoder = user(layout.space, cfg)
     except Exception as exc:

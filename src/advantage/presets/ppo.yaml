@@ -101,3 +101,25 @@ advantage/PointNav-v0:
   memory_size: 128
   seq_len: 32
   total_steps: 3000000
+
+# BabyAI (every BabyAI-* level, notes 001): the instruction fused into the 7×7 grid by gated
+# attention (Chaplot et al. 2018), BabyAI 1.1's bag-of-words grid embedding and residual 3×3
+# conv blocks at 32 channels (theirs: 128, with FiLM), PPO as rl-starter-files trains MiniGrid
+# (16 envs × 128 steps, 4 epochs of 256, Adam 1e-3 constant, GAE 0.95) with BabyAI's entropy
+# 0.01, and an LSTM of 128 over the fused features (their memory). GoToRedBallGrey: success
+# 0.95 by ~37k steps without the LSTM. Figures: benchmarks/README.md.
+"BabyAI-*":
+  num_envs: 16
+  num_steps: 128
+  batch_size: 256
+  epochs: 4
+  learning_rate: 1.0e-3
+  anneal_lr: false
+  ent_coef: 0.01
+  fusion: gated_attention
+  grid_channels: 32
+  hidden_sizes: [64]
+  memory: lstm
+  memory_size: 128
+  seq_len: 32
+  total_steps: 2000000

@@ -1,0 +1,114 @@
+"""MiniGrid and BabyAI (``minigrid``): grid worlds with an instruction, as the network seam reads them.
+
+Every ``BabyAI-*`` and ``MiniGrid-*`` id is made through :class:`Symbolic`, which gives its
+observation spaces the seam understands (:mod:`advantage.envs.spaces`):
+
+==========  =======================================  ======================================
+key         space                                     what it holds
+==========  =======================================  ======================================
+image       MultiDiscrete ``(7, 7, 3)``: a grid leaf  the agent's egocentric view, per cell
+                                                      (object, colour, state) codes
+direction   Discrete(4)                               the agent's heading
+mission     :class:`~advantage.envs.spaces.Words`     the instruction, one token per word
+==========  =======================================  ======================================
+
+The vocabulary is :data:`VOCABULARY`: every word of BabyAI's grammar (Chevalier-Boisvert et
+al. 2019, its ``verifier`` surface forms) and of MiniGrid's missions, fixed here so that one
+agent reads every level alike; a word outside it becomes ``<unk>``. The level generator's
+"Sampling rejected" lines (minigrid prints them while it retries a level) are kept from the
+terminal. ``info["success"]`` is 1 where the episode ended with a positive reward (the
+mission done), logged and evaluated per episode. Rendered frames carry the mission as a
+caption.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+
+import gymnasium as gym
+import numpy as np
+
+from advantage.envs.spaces import Words
+from advantage.errors import UsageError
+
+PREFIXES = ("BabyAI-", "MiniGrid-")
+INSTALL = "pip install 'advantage[babyai]'"
+OBJECTS, COLOURS, STATES = 11, 6, 3  # minigrid's OBJECT_TO_IDX, COLOR_TO_IDX, STATE_TO_IDX
+MAX_WORDS = 48  # BabyAI's longest missions (BossLevel) have under 40
+VOCABULARY = tuple(
+    # BabyAI: go to / pick up / open / put … next to, joined by "and", ", then", "after you"
+    "go to pick up open put next and then after you , a the object "
+    "box ball key door red green blue purple yellow grey in front of behind on your left right "
+    # MiniGrid's own missions
+    "get avoid lava goal square find opening use reach traverse rooms matching at end hallway "
+    "fetch must near from room unlock".split()
+)
+CAPTION = 28  # pixels of the caption strip above a rendered frame
+
+
+def is_minigrid(name: str) -> bool:
+    return ":" not in name and name.startswith(PREFIXES)
+
+
+def register() -> None:
+    """Import minigrid, which registers its ids; UsageError naming the extra when it is missing."""
+    if importlib.util.find_spec("minigrid") is None:
+        raise UsageError(f"MiniGrid and BabyAI levels need the babyai extra: {INSTALL}")
+    import minigrid
+
+    gym.register_envs(minigrid)
+
+
+class Symbolic(gym.Wrapper):
+    """A MiniGrid/BabyAI env with the observation spaces of this module's table."""
+
+    episode_metrics = ("success",)
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        inner = env.observation_space
+        if not isinstance(inner, gym.spaces.Dict) or "image" not in inner.spaces:
+            raise UsageError(
+                f"{env.spec.id if env.spec else env} observes {inner}, not minigrid's image/direction/"
+                "mission dict; make it without observation wrappers"
+            )
+        cells = np.broadcast_to([OBJECTS, COLOURS, STATES], (*inner["image"].shape[:2], 3)).copy()
+        self.observation_space = gym.spaces.Dict(
+            {
+                "direction": gym.spaces.Discrete(4),
+                "image": gym.spaces.MultiDiscrete(cells),
+                "mission": Words(VOCABULARY, MAX_WORDS),
+            }
+        )
+
+    def reset(self, **kwargs):
+        with contextlib.redirect_stdout(io.StringIO()):  # "Sampling rejected: …" while generating
+            return self.env.reset(**kwargs)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["success"] = float(terminated and reward > 0)
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        frame = self.env.render()
+        if frame is None:
+            return None
+        return captioned(frame, self.env.unwrapped.mission)
+
+
+def captioned(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` below a black strip with ``text`` in white (pygame's bundled font)."""
+    import pygame.freetype
+
+    pygame.freetype.init()
+    font = pygame.freetype.Font(None, 16)
+    surface, _ = font.render(text, (255, 255, 255), (0, 0, 0))
+    glyphs = np.transpose(pygame.surfarray.array3d(surface), (1, 0, 2))
+    strip = np.zeros((CAPTION, frame.shape[1], 3), dtype=np.uint8)
+    h, w = min(glyphs.shape[0], CAPTION - 4), min(glyphs.shape[1], frame.shape[1] - 8)
+    top = (CAPTION - h) // 2
+    strip[top : top + h, 4 : 4 + w] = glyphs[:h, :w]
+    return np.concatenate([strip, frame[..., :3].astype(np.uint8)], 0)
