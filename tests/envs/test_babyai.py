@@ -114,3 +114,19 @@ def test_ppo_with_gated_attention_learns_to_go_to_the_red_ball(tmp_path):
     policy = lambda obs: agent.actions(obs, deterministic=False, generator=generator)  # noqa: E731
     _, metrics = evaluate_episodes(policy, env_maker(cfg, evaluation=True), 100, 0)
     assert metrics["success"].mean() >= 0.85, metrics["success"].mean()
+
+
+def test_held_out_missions_are_never_trained_on_and_can_be_evaluated_alone():
+    """Chaplot et al.'s zero-shot split: train without "red ball", evaluate on it alone."""
+    train = env_factory("BabyAI-GoToLocal-v0", {"exclude_missions": ["red ball"]})()
+    held_out = env_factory("BabyAI-GoToLocal-v0", {"only_missions": ["Red ball"]})()
+    seen = [train.reset(seed=s)[0]["mission"] for s in range(60)]
+    assert not any("red ball" in m for m in seen)
+    assert all("red ball" in held_out.reset(seed=s)[0]["mission"] for s in range(20))
+    again = [train.reset(seed=s)[0]["mission"] for s in range(60)]
+    assert again == seen  # a redrawn level still follows from the episode's seed
+    with pytest.raises(UsageError, match="must be a list of phrases"):
+        env_factory("BabyAI-GoToLocal-v0", {"exclude_missions": "red ball"})
+    never = env_factory("BabyAI-GoToRedBall-v0", {"only_missions": ["blue key"]})()
+    with pytest.raises(UsageError, match="no mission of 1000 drawn qualifies"):
+        never.reset(seed=0)

@@ -16,9 +16,14 @@ The vocabulary is :data:`VOCABULARY`: every word of BabyAI's grammar (Chevalier-
 al. 2019, its ``verifier`` surface forms) and of MiniGrid's missions, fixed here so that one
 agent reads every level alike; a word outside it becomes ``<unk>``. The level generator's
 "Sampling rejected" lines (minigrid prints them while it retries a level) are kept from the
-terminal. ``info["success"]`` is 1 where the episode ended with a positive reward (the
-mission done), logged and evaluated per episode. Rendered frames carry the mission as a
-caption.
+terminal. Two env keywords are advantage's own, for zero-shot generalization (Chaplot et al.
+2018's held-out instructions): ``exclude_missions``, phrases no training mission may
+contain, and ``only_missions``, phrases one of which each mission must contain (evaluate the
+held-out ones with ``--env-kwargs only_missions='["red ball"]' exclude_missions=[]``); a level
+whose mission does not qualify is generated again, from the env's own random state, so an
+episode still follows from its seed. ``info["success"]`` is 1 where the episode ended with a
+positive reward (the mission done), logged and evaluated per episode. Rendered frames carry the
+mission as a caption.
 """
 
 from __future__ import annotations
@@ -30,10 +35,12 @@ import io
 import gymnasium as gym
 import numpy as np
 
-from advantage.envs.spaces import Words
+from advantage.envs.spaces import Words, words
 from advantage.errors import UsageError
 
 PREFIXES = ("BabyAI-", "MiniGrid-")
+OWN_KEYWORDS = ("exclude_missions", "only_missions")
+MAX_REDRAWS = 1000
 INSTALL = "pip install 'advantage[babyai]'"
 OBJECTS, COLOURS, STATES = 11, 6, 3  # minigrid's OBJECT_TO_IDX, COLOR_TO_IDX, STATE_TO_IDX
 MAX_WORDS = 48  # BabyAI's longest missions (BossLevel) have under 40
@@ -66,8 +73,12 @@ class Symbolic(gym.Wrapper):
 
     episode_metrics = ("success",)
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, exclude_missions=(), only_missions=()):
         super().__init__(env)
+        self.exclude, self.only = (
+            _phrases("exclude_missions", exclude_missions),
+            _phrases("only_missions", only_missions),
+        )
         inner = env.observation_space
         if not isinstance(inner, gym.spaces.Dict) or "image" not in inner.spaces:
             raise UsageError(
@@ -83,9 +94,23 @@ class Symbolic(gym.Wrapper):
             }
         )
 
-    def reset(self, **kwargs):
+    def reset(self, *, seed=None, options=None):
         with contextlib.redirect_stdout(io.StringIO()):  # "Sampling rejected: …" while generating
-            return self.env.reset(**kwargs)
+            obs, info = self.env.reset(seed=seed, options=options)
+            for _ in range(MAX_REDRAWS):
+                if self.qualifies(obs["mission"]):
+                    return obs, info
+                obs, info = self.env.reset(options=options)  # the next level of the same seed
+        raise UsageError(
+            f"no mission of {MAX_REDRAWS} drawn qualifies (exclude_missions {list(self.exclude)}, "
+            f"only_missions {list(self.only)}); name phrases this level's missions contain"
+        )
+
+    def qualifies(self, mission: str) -> bool:
+        text = " ".join(words(mission))
+        return not any(p in text for p in self.exclude) and (
+            not self.only or any(p in text for p in self.only)
+        )
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -112,3 +137,10 @@ def captioned(frame: np.ndarray, text: str) -> np.ndarray:
     top = (CAPTION - h) // 2
     strip[top : top + h, 4 : 4 + w] = glyphs[:h, :w]
     return np.concatenate([strip, frame[..., :3].astype(np.uint8)], 0)
+
+
+def _phrases(name: str, value) -> tuple[str, ...]:
+    """A keyword's phrases, as :func:`words` writes them (so "Red  ball" matches "red ball")."""
+    if isinstance(value, str) or not all(isinstance(p, str) and words(p) for p in value):
+        raise UsageError(f"{name} must be a list of phrases, e.g. ['red ball'], got {value!r}")
+    return tuple(" ".join(words(p)) for p in value)

@@ -134,6 +134,7 @@ def env_factory(
     cls = resolve_env(name)
     env_id = name.partition(":")[2] if cls is None and ":" in name else name  # the import registered it
     grid = babyai.is_minigrid(name)
+    own = {k: kwargs.pop(k) for k in babyai.OWN_KEYWORDS if k in kwargs} if grid else {}
     if grid:
         babyai.register()
 
@@ -145,10 +146,12 @@ def env_factory(
             return env
         # The passive checker re-validates every step's output; spaces are checked here instead.
         env = gym.make(env_id, max_episode_steps=max_episode_steps, disable_env_checker=True, **kwargs)
-        return babyai.Symbolic(env) if grid else env
+        return babyai.Symbolic(env, **own) if grid else env
 
     try:
         make().close()
+    except UsageError:
+        raise
     except gym.error.NameNotFound:
         raise UsageError(_unknown_id_message(env_id)) from None
     except (gym.error.VersionNotFound, gym.error.NamespaceNotFound) as exc:
