@@ -16,6 +16,15 @@ from advantage.run.checkpoint import load_checkpoint
 TOY_ENVS = Path(__file__).parents[1] / "envs"
 COMMON = "--total-steps 16384 --checkpoint-every 2048 --quiet --set=eval_episodes=0".split()
 NORMALIZE = ["--set=norm_obs=true", "--set=norm_reward=true"]
+SMALL_LSTM = [  # PPO with an LSTM of 16, on sequences of 16 steps
+    "--set=memory=lstm",
+    "--set=memory_size=16",
+    "--set=num_envs=4",
+    "--set=num_steps=64",
+    "--set=seq_len=16",
+    "--set=batch_size=128",
+    "--set=epochs=2",
+]
 OFF_POLICY = ["--save-replay", "--total-steps=6144"]  # their updates are the cost: a shorter run
 ALGO_ARGS = {  # env first, then the algorithm's own settings
     "ppo": [
@@ -95,16 +104,7 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=epochs=2",
         "--set=hidden_sizes=[]",
     ],
-    "ppo:lstm": [
-        "CartPole-v1",
-        "--set=memory=lstm",
-        "--set=memory_size=16",
-        "--set=num_envs=4",
-        "--set=num_steps=64",
-        "--set=seq_len=16",
-        "--set=batch_size=128",
-        "--set=epochs=2",
-    ],
+    "ppo:lstm": ["CartPole-v1", *SMALL_LSTM],
     # Atari: the native vector env replayed, small frames; DQN's frame replay in the checkpoint
     "ppo:atari": [
         "ALE/Breakout-v5",
@@ -138,13 +138,7 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=fusion=film",
         "--set=grid_channels=8",
         "--set=text_hidden=8",
-        "--set=memory=lstm",
-        "--set=memory_size=16",
-        "--set=num_envs=4",
-        "--set=num_steps=64",
-        "--set=seq_len=16",
-        "--set=batch_size=128",
-        "--set=epochs=2",
+        *SMALL_LSTM,
     ],
     "a2c:gru": [
         "CartPole-v1",

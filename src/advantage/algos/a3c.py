@@ -118,9 +118,8 @@ def _watch(
             kind, payload = reports.get(timeout=POLL_S)
             if kind == "error":
                 raise TrainingError(f"an A3C worker failed: {payload}")
-            returns, lengths, loss = payload
-            finished.returns += returns
-            finished.lengths += lengths
+            episodes, loss = payload
+            finished.extend(episodes)
             losses.append(loss)
         except queue.Empty:
             pass
@@ -176,7 +175,7 @@ def _worker(
             with updates.get_lock():
                 updates.value += 1
             loss = (float(policy_loss), float(value_loss), float(entropy))
-            reports.put(("episodes", (episodes.returns, episodes.lengths, loss)))
+            reports.put(("episodes", (episodes, loss)))  # with the env's episode_metrics
         local.envs.close()
     except Exception as exc:  # surfaced by the main process as a TrainingError
         reports.put(("error", f"worker {index}: {type(exc).__name__}: {exc}"))
