@@ -10,7 +10,7 @@ import torch
 from toy_envs import CueEnv, GoalSideEnv, MaskedCartPole, TinyEncoder
 
 from advantage import DQN, PPO
-from advantage.algos import a2c, dqn, ppo, reinforce
+from advantage.algos import a2c, a3c, dqn, ppo, reinforce
 from advantage.cli import main
 from advantage.run.evaluate import evaluate
 
@@ -154,6 +154,14 @@ def test_a2c_and_reinforce_with_memory_remember_the_cue():
         reinforce.ReinforceConfig(memory="lstm", learning_rate=1e-2, total_steps=20_000, **CUE)
     )
     assert cue_return(learner, True) == 1.0
+
+
+def test_a3c_workers_with_memory_remember_the_cue():
+    cfg = a3c.A3CConfig(
+        memory="lstm", num_workers=2, num_envs=4, num_steps=10, learning_rate=3e-3, anneal_lr=False,
+        ent_coef=0.01, norm_adv=True, total_steps=16_000, **CUE,
+    )  # fmt: skip
+    assert cue_return(a3c.train(cfg), True) == 1.0
 
 
 @pytest.mark.slow

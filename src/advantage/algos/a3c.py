@@ -12,9 +12,11 @@ model in shared memory with a shared RMSprop. Per worker::
         θ ← RMSprop(θ, dθ)  (shared statistics, no lock) # ... applied to the shared model
 
 The main process only watches: it logs the episodes the workers report and checkpoints the
-shared model. Checkpoints have the format of the other algorithms; asynchrony makes the
-run's result depend on thread timing, so a resumed A3C run continues from the checkpoint
-but, unlike the synchronous methods, not bit for bit.
+shared model. With ``memory`` (Chaplot et al. 2018's A3C: an LSTM over the fused features) each
+worker carries its own recurrent state from rollout to rollout, as A2C does. Checkpoints have
+the format of the other algorithms; asynchrony makes the run's result depend on thread timing,
+so a resumed A3C run continues from the checkpoint but, unlike the synchronous methods, not
+bit for bit.
 """
 
 from __future__ import annotations
@@ -63,8 +65,6 @@ class A3CConfig(a2c.A2CConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         self.require_positive("num_workers")
-        if self.memory != "none":
-            raise UsageError("a3c takes feed-forward policies; memory is for ppo, a2c and reinforce")
         if self.optimizer != "rmsprop":
             raise UsageError("A3C applies its updates with the paper's shared RMSprop; set optimizer=rmsprop")
 

@@ -79,7 +79,9 @@ class NPGConfig(ActorCriticConfig):
             "total_steps", "num_envs", "num_steps", "cg_iters", "critic_epochs", "critic_batch_size"
         )
         if self.memory != "none":
-            raise UsageError("npg and trpo take feed-forward policies; memory is for ppo, a2c and reinforce")
+            raise UsageError(
+                "npg and trpo take feed-forward policies; memory is for ppo, a2c, a3c and reinforce"
+            )
         if self.max_kl <= 0 or self.cg_damping < 0 or self.learning_rate <= 0:
             raise UsageError("max_kl and learning_rate must be positive, cg_damping non-negative")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:

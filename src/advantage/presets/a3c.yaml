@@ -9,10 +9,10 @@ CartPole-v1:
   total_steps: 100000
 
 # BabyAI (every BabyAI-* level): the notes' setting, Chaplot et al. 2018's A3C with gated
-# attention (GAE, entropy bonus; the shared RMSprop at their 1e-3), on the PPO preset's network
-# (BabyAI 1.1's grid embedding, 32 channels) without its LSTM (A3C's policies here are
-# feed-forward); 2 workers × 8 envs, 20-step returns, advantages normalized (without, the
-# policy does not move from uniform in 60k steps of GoToRedBallGrey).
+# attention and an LSTM over the fused features (GAE, entropy bonus; the shared RMSprop at their
+# 1e-3), on the PPO preset's network (BabyAI 1.1's grid embedding, 32 channels, LSTM 128);
+# 2 workers × 8 envs, 20-step returns, advantages normalized (without, a feed-forward policy
+# does not move from uniform in 60k steps of GoToRedBallGrey).
 "BabyAI-*":
   num_workers: 2
   num_envs: 8
@@ -25,4 +25,6 @@ CartPole-v1:
   fusion: gated_attention
   grid_channels: 32
   hidden_sizes: [64]
+  memory: lstm
+  memory_size: 128
   total_steps: 1000000
