@@ -319,9 +319,10 @@ def test_grid_cells_are_a_bag_of_their_codes():
     cells = torch.tensor([[[[3, 2, 1]] * 5] * 5])  # [1, 5, 5, 3]: codes 3, 2, 1 in every cell
     table = grid.embed.weight
     want = table[3] + table[4 + 2] + table[4 + 3 + 1]  # offsets 0, 4, 7
-    got = grid.embed(cells.long() + grid.offsets).sum(3)
-    torch.testing.assert_close(got[0, 2, 4], want)
+    seen = {}
+    grid.stem.register_forward_hook(lambda module, args, out: seen.setdefault("in", args[0]))
     assert grid(cells).shape == (1, 8)
+    torch.testing.assert_close(seen["in"][0, :, 2, 4], want)  # what the first convolution reads
 
 
 def test_the_gate_and_film_change_what_the_instruction_says_and_concat_is_the_baseline():

@@ -281,11 +281,10 @@ class GridCNN(nn.Module):
             _orthogonal(self, math.sqrt(2))
 
     def forward(self, grid: Tensor, e: Tensor | None = None) -> Tensor:
-        index = grid.long() + self.offsets  # [B, H, W, C] codes → rows of one table
-        if self.bow:
-            x = self.embed(index).sum(3)  # [B, H, W, channels]
-        else:
-            x = torch.zeros(*index.shape[:3], self.codes, device=grid.device).scatter_(3, index, 1.0)
+        index = grid.long() + self.offsets  # [B, H, W, C] codes → distinct rows of one table
+        x = torch.zeros(*index.shape[:3], self.codes, device=grid.device).scatter_(3, index, 1.0)
+        if self.bow:  # the sum of the cell's code vectors, as one GEMM: 4x faster backward than
+            x = x @ self.embed.weight  # the embedding's (B = 256, AMD EPYC); [B, H, W, channels]
         x = torch.relu(self.stem(x.permute(0, 3, 1, 2)))
         for i, conv in enumerate(self.blocks):
             h = conv(x)
