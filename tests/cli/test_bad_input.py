@@ -35,6 +35,9 @@ CASES = [
     (["train", "ppo", "CartPole-v1", "--set", "memory=transformer"], "memory must be one of none, lstm, gru"),
     (["train", "ppo", "CartPole-v1", "--set", "memory=lstm", "--set", "seq_len=7"], "seq_len must divide"),
     (["train", "trpo", "CartPole-v1", "--set", "memory=lstm"], "npg and trpo take feed-forward policies"),
+    (["train", "ppo", "CartPole-v1", "--set", "fusion=film"], "fuses one text observation"),
+    (["train", "ppo", "CartPole-v1", "--set", "fusion=glue"], "fusion must be one of concat"),
+    (["train", "dqn", "CartPole-v1", "--set", "grid_embedding=x"], "grid_embedding must be one of bow"),
     (["train", "ppo", "CartPole-v1", "--set", "discrete_embedding=-1"], "discrete_embedding must be a width"),
     (["train", "ppo", "toy_envs:TupleActionEnv"], "ppo cannot handle Tuple actions"),
     (

@@ -18,8 +18,9 @@ agent reads every level alike; a word outside it becomes ``<unk>``. The level ge
 "Sampling rejected" lines (minigrid prints them while it retries a level) are kept from the
 terminal. Two env keywords are advantage's own, for zero-shot generalization (Chaplot et al.
 2018's held-out instructions): ``exclude_missions``, phrases no training mission may
-contain, and ``only_missions``, phrases one of which each mission must contain (evaluate the
-held-out ones with ``--env-kwargs only_missions='["red ball"]' exclude_missions=[]``); a level
+contain, and ``only_missions``, phrases one of which each mission must contain (train with
+``--set env_kwargs='{exclude_missions: [red ball]}'``, evaluate the held-out ones with
+``advantage eval RUN --env-kwargs only_missions='["red ball"]' exclude_missions=[]``); a level
 whose mission does not qualify is generated again, from the env's own random state, so an
 episode still follows from its seed. ``info["success"]`` is 1 where the episode ended with a
 positive reward (the mission done), logged and evaluated per episode. Rendered frames carry the

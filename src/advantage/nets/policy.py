@@ -123,7 +123,8 @@ def build_front(layout: ObsLayout, cfg: Any, towers: int, user: type[nn.Module] 
     kind = getattr(cfg, "memory", "none")
     leaf = layout.single
     plain = leaf is not None and leaf.kind == "vector" and len(leaf.shape) == 1
-    if plain and user is None and cfg.encoder in ("auto", "mlp"):
+    fused = getattr(cfg, "fusion", "concat") != "concat"  # build_encoder refuses it on a vector
+    if plain and user is None and cfg.encoder in ("auto", "mlp") and not fused:
         encoders, width = [], leaf.size
     else:
         first = build_encoder(layout, cfg, user)
