@@ -17,6 +17,7 @@ from advantage.errors import UsageError
 pytest.importorskip("minigrid")
 
 
+@pytest.mark.filterwarnings("ignore:The system font")  # minigrid's own render, called by check_env
 def test_observations_are_a_grid_a_heading_and_an_instruction_of_known_words():
     env = env_factory("BabyAI-GoToLocal-v0")()
     obs, _ = env.reset(seed=3)
@@ -127,6 +128,7 @@ def test_held_out_missions_are_never_trained_on_and_can_be_evaluated_alone():
     assert again == seen  # a redrawn level still follows from the episode's seed
     with pytest.raises(UsageError, match="must be a list of phrases"):
         env_factory("BabyAI-GoToLocal-v0", {"exclude_missions": "red ball"})
+    assert not train.qualifies("go to the red ball") and train.qualifies("go to the tired ball")
     never = env_factory("BabyAI-GoToRedBall-v0", {"only_missions": ["blue key"]})()
     with pytest.raises(UsageError, match="no mission of 1000 drawn qualifies"):
         never.reset(seed=0)

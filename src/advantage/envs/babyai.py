@@ -108,9 +108,11 @@ class Symbolic(gym.Wrapper):
         )
 
     def qualifies(self, mission: str) -> bool:
-        text = " ".join(words(mission))
-        return not any(p in text for p in self.exclude) and (
-            not self.only or any(p in text for p in self.only)
+        """Whether ``mission`` has no excluded phrase and (if any are named) one of ``only``'s,
+        phrases matched as whole words ("red ball" is not in "tired ball")."""
+        text = f" {' '.join(words(mission))} "
+        return not any(f" {p} " in text for p in self.exclude) and (
+            not self.only or any(f" {p} " in text for p in self.only)
         )
 
     def step(self, action):
