@@ -1,8 +1,10 @@
 """A3C: two worker processes update the shared model, finish without deadlock, and checkpoint."""
 
 import csv
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -66,3 +68,28 @@ def test_a3c_rejects_adam():
 
     with pytest.raises(UsageError, match="shared RMSprop"):
         a3c.A3CConfig(optimizer="adam")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_stopped_run_keeps_its_real_step_and_resumes_to_the_end(tmp_path, signum):
+    """The signal reaches the main process alone (a scheduler's, or ``kill``): it stops the
+    workers between updates, checkpoints the step it really reached, and the run resumes."""
+    run_dir = tmp_path / "r"
+    command = [sys.executable, "-m", "advantage", "train", "a3c", "CartPole-v1", "--total-steps", "400000"]
+    command += ["--checkpoint-every", "2000", "--set", "eval_episodes=0", "--run-dir", str(run_dir)]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ckpt = run_dir / "checkpoints" / "latest.safetensors"
+    deadline = time.monotonic() + 120
+    while not ckpt.exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+        time.sleep(0.01)
+    proc.send_signal(signum)
+    out, err = proc.communicate(timeout=60)  # a hang fails here
+    assert proc.returncode == 0, err
+    assert "advantage train --resume" in out
+    _, meta = load_checkpoint(ckpt)
+    assert 2000 <= meta["step"] < 400000
+    resume = [sys.executable, "-m", "advantage", "train", "--resume", str(run_dir), "--total-steps"]
+    done = subprocess.run([*resume, str(meta["step"] + 2000)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert load_checkpoint(ckpt)[1]["step"] >= meta["step"] + 2000

@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import queue
+import signal
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -78,23 +80,20 @@ def train(cfg: A3CConfig, run: Run | None = None, learner: Learner | None = None
     ctx = mp.get_context("spawn")
     global_step = ctx.Value("q", learner.step)
     updates = ctx.Value("q", learner.optim.steps)
+    stop = ctx.Value("b", False)  # set by the main process: the workers end after their update
     reports: mp.Queue = ctx.Queue()
+    shared = (shared_params, shared_sq, global_step, updates, stop, reports)
     workers = [
-        ctx.Process(
-            target=_worker,
-            args=(dataclasses.asdict(cfg), i, shared_params, shared_sq, global_step, updates, reports),
-            daemon=True,
-        )
+        ctx.Process(target=_worker, args=(dataclasses.asdict(cfg), i, *shared), daemon=True)
         for i in range(cfg.num_workers)
     ]
     with run.progress(learner.step, cfg.total_steps):
         for w in workers:
             w.start()
         try:
-            _watch(learner, run, workers, global_step, updates, reports)
+            _watch(learner, run, workers, global_step, updates, stop, reports)
         finally:
-            if run.stop_requested or any(w.is_alive() for w in workers):
-                global_step.value = max(global_step.value, cfg.total_steps)  # ask the workers to stop
+            stop.value = True  # the step count stays the real one: a stopped run resumes from it
             for w in workers:
                 w.join(timeout=30)
                 if w.is_alive():
@@ -106,9 +105,10 @@ def train(cfg: A3CConfig, run: Run | None = None, learner: Learner | None = None
 
 
 def _watch(
-    learner: Learner, run: Run, workers: list, global_step: Any, updates: Any, reports: mp.Queue
+    learner: Learner, run: Run, workers: list, global_step: Any, updates: Any, stop: Any, reports: mp.Queue
 ) -> None:
-    """Main process: gather episode reports, log every ``log_every_s``, checkpoint, watch workers."""
+    """Main process: gather episode reports, log every ``log_every_s``, checkpoint, watch workers;
+    on a stop request (Ctrl-C, SIGTERM) it asks the workers to stop and waits for them."""
     cfg = learner.cfg
     finished = EpisodeStats()
     losses: list[tuple[float, float, float]] = []
@@ -124,6 +124,8 @@ def _watch(
         except queue.Empty:
             pass
         done = global_step.value >= cfg.total_steps or run.stop_requested
+        if run.stop_requested:
+            stop.value = True
         if done or time.monotonic() - last_log >= cfg.log_every_s:
             learner.step, learner.optim.steps = global_step.value, updates.value
             if losses and learner.step > run.last_logged_step:
@@ -148,9 +150,16 @@ def _worker(
     shared_sq: torch.Tensor,
     global_step: Any,
     updates: Any,
+    stop: Any,
     reports: mp.Queue,
 ) -> None:
-    """One asynchronous actor-learner: its own envs and local network, updating the shared model."""
+    """One asynchronous actor-learner: its own envs and local network, updating the shared model.
+    A terminal's Ctrl-C (or a scheduler's SIGTERM) reaches the whole process group: the worker
+    leaves it to the main process, which stops the workers between updates; a worker whose main
+    process is gone (SIGKILL) stops by itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    parent = os.getppid()
     try:
         cfg = A3CConfig(**config)
         cfg = dataclasses.replace(
@@ -159,7 +168,7 @@ def _worker(
         local = build_learner(cfg, ALGO)  # own envs, local θ' and gradient buffer, own generator
         rollout = local.rollout
         net = local.agent.net
-        while global_step.value < cfg.total_steps:
+        while global_step.value < cfg.total_steps and not stop.value and os.getppid() == parent:
             local.optim.params.copy_(shared_params)  # θ' ← θ
             _, episodes = collect_rollout(local, rollout)
             with global_step.get_lock():
