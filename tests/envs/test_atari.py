@@ -18,6 +18,7 @@ from advantage.core.replay import FrameReplay, ReplayBuffer  # noqa: E402
 from advantage.envs import atari  # noqa: E402
 from advantage.envs.make import env_factory  # noqa: E402
 from advantage.errors import UsageError  # noqa: E402
+from advantage.run.checkpoint import load_checkpoint  # noqa: E402
 
 
 def game(env_id="ALE/Breakout-v5", **options):
@@ -189,6 +190,49 @@ def test_frame_replay_gives_what_a_plain_replay_of_the_same_transitions_gives():
     with pytest.raises(UsageError, match="edited"):
         again.load_state_dict(tensors, "replay", meta)
     envs.close()
+
+
+def test_frame_replay_primed_mid_game_gives_the_plain_replay_of_what_follows():
+    """A resume without the saved replay starts mid-game: primed with the current stacks, the
+    buffer then holds exactly the transitions that follow, and never draws the primed rows."""
+    g = game(screen_size=24, max_frames=400)
+    envs = g.vector(2, 3)
+    obs = envs.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(30):  # well into the games: every frame of the stacks is real
+        obs = envs.step(rng.integers(0, 4, 2))[0]
+    frames = FrameReplay(300, envs.layout, 4, 2, truncation_every=100)
+    plain = ReplayBuffer(300, envs.layout, (), np.int64)
+    with pytest.raises(UsageError, match="not a stack of the frames before it"):
+        FrameReplay(300, envs.layout, 4, 2, truncation_every=100).add(obs, *[np.zeros(2)] * 2, obs, *[
+            np.zeros(2, bool)] * 2)  # fmt: skip
+    frames.prime(obs)
+    assert frames.transitions == 0 and frames.primed == 3 * 2
+    for _ in range(40):
+        a = rng.integers(0, 4, 2)
+        following, r, term, trunc, final, _ = envs.step(a)
+        real = following if final is None else np.where((term | trunc)[:, None, None, None], final, following)
+        frames.add(obs, a, r, real, term, trunc)
+        plain.add(obs, a, r, real, term, trunc)
+        obs = following
+    assert frames.transitions == plain.size == 80
+    got = frames.sample(500, np.random.default_rng(0))
+    idx = frames.primed + np.random.default_rng(0).integers(0, 80, 500)  # the rows after the primed ones
+    assert torch.equal(got.obs, torch.from_numpy(plain.arrays["obs"][idx - frames.primed]))
+    assert torch.equal(got.actions, torch.from_numpy(plain.arrays["actions"][idx - frames.primed]))
+    envs.close()
+
+
+def test_dqn_resumes_without_its_replay(tmp_path, capsys):
+    """The default checkpoint keeps no replay: the resumed run refills it from mid-game stacks."""
+    run = tmp_path / "run"
+    args = ["train", "dqn", "ALE/Breakout-v5", "--total-steps", "600", "--set", "screen_size=36"]
+    args += ["--set", "learning_starts=200", "--set", "buffer_size=1000", "--set", "torch_threads=1"]
+    assert main([*args, "--set", "eval_episodes=0", "--run-dir", str(run), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["train", "--resume", str(run), "--total-steps", "1200", "--quiet"]) == 0
+    assert "no replay buffer" in capsys.readouterr().err
+    assert load_checkpoint(run / "checkpoints" / "latest.safetensors")[1]["step"] >= 1200
 
 
 @pytest.mark.parametrize(

@@ -340,7 +340,7 @@ def train_loop(
                 finished.extend(episodes)
                 if after_step is not None:
                     after_step()
-                ready = learner.step > cfg.learning_starts and learner.replay.size >= warmup(cfg)
+                ready = learner.step > cfg.learning_starts and learner.replay.transitions >= warmup(cfg)
                 if ready and crossed(learner.step, n, cfg.train_freq):
                     for out in train(cfg.gradient_steps):
                         keys, values = tuple(out), torch.stack(tuple(out.values()))
@@ -399,7 +399,9 @@ META = training_meta(
     updates=count,
     rng=TORCH_RNG,
     explore_rng=BIT_GENERATOR,
-    replay=nullable(record(pos=count, size=count, cuts=optional(count))),  # cuts: FrameReplay's
+    replay=nullable(
+        record(pos=count, size=count, cuts=optional(count), primed=optional(count))
+    ),  # FrameReplay's
 )
 
 
@@ -413,6 +415,8 @@ def restore_common(learner: Any, tensors: dict[str, Tensor], meta: dict[str, Any
     if meta.get("replay") is not None:
         learner.replay.load_state_dict(tensors, "replay", meta["replay"])
     else:
+        if hasattr(learner.replay, "prime"):  # stacked frames: the games go on mid-stack
+            learner.replay.prime(learner.obs)
         warnings.warn(
             ResumeWarning(
                 "this checkpoint has no replay buffer (train with --save-replay for an exact resume): "

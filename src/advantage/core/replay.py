@@ -106,6 +106,10 @@ class ReplayBuffer:
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
+    @property
+    def transitions(self) -> int:
+        return self.size
+
     def sample(self, batch_size: int, rng: np.random.Generator) -> ReplayBatch:
         """``batch_size`` transitions drawn uniformly, with replacement, from the stored ones."""
         if self.size == 0:
@@ -199,7 +203,9 @@ class FrameReplay:
 
     The oldest (K − 1)·N rows are not drawn once the buffer is full: their older frames have
     been overwritten. Each ``add`` checks that the observations are stacks of the frames
-    stored before them (a replay of exactly what was seen, or a UsageError).
+    stored before them (a replay of exactly what was seen, or a UsageError). A run resumed
+    without its saved replay starts mid-game: :meth:`prime` first stores the older frames of
+    the envs' current stacks as K − 1 steps of rows that are never drawn.
 
     Memory: 1M transitions of 84×84 grey frames take 7.1 GB here (the frames, once), against
     56 GB for (s, s') as they are and 28 GB for s alone.
@@ -248,6 +254,7 @@ class FrameReplay:
         self.pos = 0
         self.size = 0
         self.cut_count = 0  # truncated rows stored so far: the next one's slot is cut_count % cuts
+        self.primed = 0  # rows of older frames only (prime), never drawn
 
     @property
     def nbytes(self) -> int:
@@ -299,13 +306,32 @@ class FrameReplay:
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
+    def prime(self, obs: np.ndarray) -> None:
+        """Start an empty buffer at the envs' current observations ``obs`` (mid-game stacks): their
+        K − 1 older frames become rows, never drawn, that the next ``add`` finds before it."""
+        if self.size:
+            raise RuntimeError("only an empty replay buffer can be primed")
+        s = self._stack(np.asarray(obs))
+        for j in range(self.k - 1):
+            rows = self.pos + np.arange(self.n)
+            self.arrays["frames"][rows] = s[:, j]
+            self.arrays["depth"][rows] = 0
+            self.arrays["cut"][rows] = -1
+            self.pos += self.n
+        self.size = self.primed = self.pos
+
+    @property
+    def transitions(self) -> int:
+        """Stored transitions: the rows less the primed ones (overwritten once the buffer is full)."""
+        return self.size if self.size == self.capacity else self.size - self.primed
+
     def sample(self, batch_size: int, rng: np.random.Generator) -> ReplayBatch:
         """``batch_size`` transitions drawn uniformly, with replacement, from the drawable ones."""
-        if self.size == 0:
+        if self.transitions == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
         a, n, k, cap = self.arrays, self.n, self.k, self.capacity
         full = self.size == cap
-        skip = (k - 1) * n if full else 0  # the oldest rows, whose older frames are gone
+        skip = (k - 1) * n if full else self.primed  # the oldest rows, whose older frames are gone
         start = self.pos if full else 0
         idx = (start + skip + rng.integers(0, self.size - skip, batch_size)) % cap
         depth = a["depth"][idx]
@@ -333,7 +359,7 @@ class FrameReplay:
 
     def state_dict(self, prefix: str) -> tuple[dict[str, Tensor], dict[str, int]]:
         tensors = _saved_rows(self.arrays, prefix, self.size, self.capacity)
-        return tensors, {"pos": self.pos, "size": self.size, "cuts": self.cut_count}
+        return tensors, {"pos": self.pos, "size": self.size, "cuts": self.cut_count, "primed": self.primed}
 
     def load_state_dict(self, tensors: dict[str, Tensor], prefix: str, meta: dict[str, int]) -> None:
         size = _load_rows(self.arrays, tensors, prefix, int(meta["size"]), self.capacity)
@@ -343,6 +369,9 @@ class FrameReplay:
                 "the checkpoint's replay frames index frames it does not hold; the file was edited"
             )
         self.pos, self.size, self.cut_count = int(meta["pos"]), size, int(meta.get("cuts", 0))
+        self.primed = int(meta.get("primed", 0))
+        if self.primed > size:
+            raise UsageError("the checkpoint's replay has more primed rows than rows; the file was edited")
 
 
 def _name(field: str, key: str) -> str:
