@@ -132,3 +132,29 @@ def test_held_out_missions_are_never_trained_on_and_can_be_evaluated_alone():
     never = env_factory("BabyAI-GoToRedBall-v0", {"only_missions": ["blue key"]})()
     with pytest.raises(UsageError, match="no mission of 1000 drawn qualifies"):
         never.reset(seed=0)
+
+
+FAMILIES = [
+    "BabyAI-GoToLocal-v0", "BabyAI-BossLevel-v0", "MiniGrid-DoorKey-8x8-v0", "MiniGrid-MultiRoom-N6-v0",
+    "MiniGrid-LavaGapS7-v0", "MiniGrid-Dynamic-Obstacles-8x8-v0", "MiniGrid-KeyCorridorS3R3-v0",
+    "MiniGrid-MemoryS7-v0", "MiniGrid-ObstructedMaze-2Dlhb-v1", "MiniGrid-Fetch-8x8-N3-v0",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_the_fast_view_is_minigrids_own(name):
+    """egocentric() against minigrid's gen_obs over random play: walls, doors opening, keys
+    carried, lava, moving obstacles, see-through-walls levels, views off the grid's edge."""
+    from minigrid.minigrid_env import MiniGridEnv
+
+    env = env_factory(name)()
+    base = env.unwrapped
+    assert base.gen_obs is not MiniGridEnv.gen_obs  # replaced on this env
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    for t in range(400):
+        np.testing.assert_array_equal(obs["image"], MiniGridEnv.gen_obs(base)["image"], err_msg=f"step {t}")
+        obs, _, terminated, truncated, _ = env.step(int(rng.integers(0, base.action_space.n)))
+        if terminated or truncated:
+            obs, _ = env.reset(seed=t)
+    env.close()

@@ -25,6 +25,11 @@ whose mission does not qualify is generated again, from the env's own random sta
 episode still follows from its seed. ``info["success"]`` is 1 where the episode ended with a
 positive reward (the mission done), logged and evaluated per episode. Rendered frames carry the
 mission as a caption.
+
+minigrid builds each observation by copying the view into a new grid, rotating it cell by cell
+and encoding it (~0.3 ms a step here); :func:`egocentric` reads the same cells straight from
+the grid in view coordinates, with minigrid's own visibility rule, and gives the same array
+(checked against minigrid on every MiniGrid family; 2-4× faster).
 """
 
 from __future__ import annotations
@@ -86,6 +91,13 @@ class Symbolic(gym.Wrapper):
                 f"{env.spec.id if env.spec else env} observes {inner}, not minigrid's image/direction/"
                 "mission dict; make it without observation wrappers"
             )
+        base = self.env.unwrapped
+        if type(base).gen_obs is _minigrid_gen_obs():  # an env with its own gen_obs keeps it
+            base.gen_obs = lambda: {
+                "image": egocentric(base),
+                "direction": base.agent_dir,
+                "mission": base.mission,
+            }
         cells = np.broadcast_to([OBJECTS, COLOURS, STATES], (*inner["image"].shape[:2], 3)).copy()
         self.observation_space = gym.spaces.Dict(
             {
@@ -125,6 +137,66 @@ class Symbolic(gym.Wrapper):
         if frame is None:
             return None
         return captioned(frame, self.env.unwrapped.mission)
+
+
+def _minigrid_gen_obs():
+    from minigrid.minigrid_env import MiniGridEnv
+
+    return MiniGridEnv.gen_obs
+
+
+_AHEAD = ((1, 0), (0, 1), (-1, 0), (0, -1))  # minigrid's DIR_TO_VEC: right, down, left, up
+
+
+def egocentric(env) -> np.ndarray:
+    """minigrid's ``gen_obs()["image"]`` of ``env`` (a MiniGridEnv), read from its grid directly.
+
+    View cell (a, b), a across from the left and b down from the far edge (the agent at
+    (V // 2, V − 1)), is grid cell t + a·right − b·ahead, t the view's far-left corner; cells
+    off the grid are walls. Visibility is minigrid's ``process_vis``: from the agent's cell,
+    light passes through every cell that ``see_behind`` and spreads sideways and one row ahead;
+    unseen cells are (0, 0, 0), seen empty ones (1, 0, 0). The agent's own cell shows what it
+    carries."""
+    from minigrid.core.world_object import Wall
+
+    v = env.agent_view_size
+    half = v // 2
+    dx, dy = _AHEAD[env.agent_dir]
+    rx, ry = -dy, dx
+    ax, ay = env.agent_pos
+    tx, ty = ax + dx * (v - 1) - rx * half, ay + dy * (v - 1) - ry * half
+    w, h, cells = env.grid.width, env.grid.height, env.grid.grid
+    wall = Wall()
+    objs = [[None] * v for _ in range(v)]
+    clear = [[True] * v for _ in range(v)]
+    for a in range(v):
+        for b in range(v):
+            x, y = tx + a * rx - b * dx, ty + a * ry - b * dy
+            o = cells[y * w + x] if 0 <= x < w and 0 <= y < h else wall
+            objs[a][b] = o
+            clear[a][b] = o is None or o.see_behind()
+    if env.see_through_walls:
+        seen = [[True] * v for _ in range(v)]
+    else:
+        seen = [[False] * v for _ in range(v)]
+        seen[half][v - 1] = True
+        for j in reversed(range(v)):
+            for i in range(v - 1):
+                if seen[i][j] and clear[i][j]:
+                    seen[i + 1][j] = True
+                    if j > 0:
+                        seen[i + 1][j - 1] = seen[i][j - 1] = True
+            for i in reversed(range(1, v)):
+                if seen[i][j] and clear[i][j]:
+                    seen[i - 1][j] = True
+                    if j > 0:
+                        seen[i - 1][j - 1] = seen[i][j - 1] = True
+    objs[half][v - 1] = env.carrying
+    codes = [
+        [((1, 0, 0) if o is None else o.encode()) if s else (0, 0, 0) for o, s in zip(row, mask, strict=True)]
+        for row, mask in zip(objs, seen, strict=True)
+    ]
+    return np.array(codes, dtype=np.uint8)
 
 
 def captioned(frame: np.ndarray, text: str) -> np.ndarray:
