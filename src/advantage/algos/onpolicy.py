@@ -435,7 +435,8 @@ def end_iteration(
     due = run.checkpoint_due(learner.step)
     if group.world > 1:
         stats |= record_cuts(learner)
-        stats, (run.stop_requested, due) = group.mean_stats(stats, (run.stop_requested, due))
+        stats, (run.stop_agreed, due) = group.mean_stats(stats, (run.stop_requested, due))
+        run.stop_requested |= run.stop_agreed
         every = EpisodeStats()
         for part in group.gather_json([episodes.returns, episodes.lengths, episodes.metrics]):
             every.extend(EpisodeStats(*part))  # every rank's episodes

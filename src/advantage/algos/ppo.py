@@ -115,7 +115,7 @@ def train(cfg: PPOConfig, run: Run | None = None, learner: Learner | None = None
     run = run or Run.silent()
     rollout = learner.rollout
     with run.progress(learner.step, cfg.total_steps):
-        while learner.step < cfg.total_steps and not run.stop_requested:
+        while learner.step < cfg.total_steps and not run.stopping:
             remaining = start_iteration(learner)
             learner.optim.lr = cfg.learning_rate * (remaining if cfg.anneal_lr else 1.0)
             clip_range = cfg.clip_range * (remaining if cfg.anneal_clip else 1.0)

@@ -64,6 +64,7 @@ class Run:
         self.best_return = -math.inf
         self.elapsed_before = 0.0  # wall time of earlier sessions of a resumed run
         self.stop_requested = False
+        self.stop_agreed: bool | None = None  # DD-PPO: what the ranks agreed at the last iteration's end
         self.last_checkpoint_step = 0
         self.last_logged_step = -1
         self._purge_step: int | None = None  # a resumed run's TensorBoard file hides later points
@@ -271,6 +272,13 @@ class Run:
                 f"could not write the checkpoint at step {step:,} ({exc.strerror or exc})"
             ) from None
         self.last_checkpoint_step = step
+
+    @property
+    def stopping(self) -> bool:
+        """Whether a training loop stops now. A DD-PPO rank goes by what the ranks agreed at the end
+        of the last iteration (a signal that arrives after it waits for the next one: every rank
+        must leave the loop at the same iteration); a lone process by its own request."""
+        return self.stop_requested if self.stop_agreed is None else self.stop_agreed
 
     def finish(self, step: int, payload: Payload) -> None:
         """Final checkpoint and learning curve (also after a Ctrl-C stop)."""
