@@ -35,6 +35,7 @@ the grid in view coordinates, with minigrid's own visibility rule, and gives the
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.util
 import io
 
@@ -199,13 +200,20 @@ def egocentric(env) -> np.ndarray:
     return np.array(codes, dtype=np.uint8)
 
 
-def captioned(frame: np.ndarray, text: str) -> np.ndarray:
-    """``frame`` below a black strip with ``text`` in white (pygame's bundled font)."""
+@functools.cache
+def _font():
+    """pygame's bundled font, loaded once for every frame of every video."""
     import pygame.freetype
 
     pygame.freetype.init()
-    font = pygame.freetype.Font(None, 16)
-    surface, _ = font.render(text, (255, 255, 255), (0, 0, 0))
+    return pygame.freetype.Font(None, 16)
+
+
+def captioned(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` below a black strip with ``text`` in white (pygame's bundled font)."""
+    import pygame
+
+    surface, _ = _font().render(text, (255, 255, 255), (0, 0, 0))
     glyphs = np.transpose(pygame.surfarray.array3d(surface), (1, 0, 2))
     strip = np.zeros((CAPTION, frame.shape[1], 3), dtype=np.uint8)
     h, w = min(glyphs.shape[0], CAPTION - 4), min(glyphs.shape[1], frame.shape[1] - 8)
