@@ -126,7 +126,7 @@ def cue_return(learner, memory: bool) -> float:
     return float(np.mean(evaluate(policy, CueEnv, 50, 0, memory)))
 
 
-@pytest.mark.parametrize("memory", ["lstm", "gru"])
+@pytest.mark.parametrize("memory", ["lstm", "gru", "transformer"])
 def test_ppo_with_memory_remembers_what_the_mlp_cannot(memory):
     # the cue is seen once, 4 steps before the action that needs it: only memory can score 1
     kw = dict(num_envs=8, num_steps=32, batch_size=128, epochs=4, learning_rate=3e-3, ent_coef=0.01)
@@ -136,10 +136,11 @@ def test_ppo_with_memory_remembers_what_the_mlp_cannot(memory):
     assert cue_return(feed_forward, False) <= 0.5
 
 
-def test_a2c_and_reinforce_with_memory_remember_the_cue():
+@pytest.mark.parametrize("memory", ["lstm", "transformer"])
+def test_a2c_and_reinforce_with_memory_remember_the_cue(memory):
     learner = a2c.train(
         a2c.A2CConfig(
-            memory="lstm",
+            memory=memory,
             num_envs=8,
             num_steps=10,
             learning_rate=3e-3,
@@ -151,7 +152,10 @@ def test_a2c_and_reinforce_with_memory_remember_the_cue():
     )
     assert cue_return(learner, True) == 1.0
     learner = reinforce.train(
-        reinforce.ReinforceConfig(memory="lstm", learning_rate=1e-2, total_steps=20_000, **CUE)
+        # (Adam at 1e-2 is too fast for the transformer: it learns at 3e-3 and 1e-3)
+        reinforce.ReinforceConfig(
+            memory=memory, learning_rate=1e-2 if memory == "lstm" else 3e-3, total_steps=20_000, **CUE
+        )
     )
     assert cue_return(learner, True) == 1.0
 

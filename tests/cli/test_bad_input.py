@@ -32,7 +32,15 @@ CASES = [
         ["train", "ppo", "toy_envs:GoalSideEnv", "--set", "encoder=mlp", "--set", "norm_obs=true"],
         "norm_obs normalizes",
     ),
-    (["train", "ppo", "CartPole-v1", "--set", "memory=transformer"], "memory must be one of none, lstm, gru"),
+    (["train", "ppo", "CartPole-v1", "--set", "memory=attention"], "memory must be one of none, lstm, gru"),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "memory=transformer", "--set", "memory_heads=3"],
+        "memory_heads (3) must divide memory_size (128)",
+    ),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "memory=lstm", "--set", "memory_context=8"],
+        "shape memory=transformer",
+    ),
     (["train", "ppo", "CartPole-v1", "--set", "memory=lstm", "--set", "seq_len=7"], "seq_len must divide"),
     (["train", "trpo", "CartPole-v1", "--set", "memory=lstm"], "npg and trpo take feed-forward policies"),
     (["train", "ppo", "CartPole-v1", "--set", "fusion=film"], "fuses one text observation"),
@@ -138,6 +146,14 @@ CASES = [
     (
         ["train", "ppo", "CartPole-v1", "--set", "memory=lstm", "--set", "memory_size=65536"],
         "a lstm memory of",
+    ),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "memory=transformer", "--set", "memory_layers=100000"],
+        "a transformer memory of",
+    ),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "memory=transformer", "--set", "memory_context=100000"],
+        "lower memory_size or memory_context",
     ),
     (
         [

@@ -119,6 +119,13 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=hidden_sizes=[]",
     ],
     "ppo:lstm": ["CartPole-v1", *SMALL_LSTM],
+    "ppo:transformer": [  # its key-value cache carried the same way
+        "CartPole-v1",
+        *SMALL_LSTM[1:],
+        "--set=memory=transformer",
+        "--set=memory_context=8",
+        "--set=memory_heads=2",
+    ],
     # Atari: the native vector env replayed, small frames; DQN's frame replay in the checkpoint
     "ppo:atari": [
         "ALE/Breakout-v5",

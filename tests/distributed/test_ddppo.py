@@ -96,11 +96,13 @@ def test_two_ranks_train_as_one_process_with_all_the_envs(tmp_path):
         torch.testing.assert_close(two[name], one[name], rtol=0, atol=1e-5, msg=name)
 
 
-def test_a_recurrent_dict_policy_on_pointnav_trains_as_one_process(tmp_path):
-    """The PointNav preset's shape of network (depth and goal, an LSTM) under DD-PPO: 2 ranks ×
-    2 envs as 1 process × 4, sequences of 16 steps dealt to the ranks as whole sequences."""
+@pytest.mark.parametrize("memory", ["lstm", "transformer"])
+def test_a_recurrent_dict_policy_on_pointnav_trains_as_one_process(tmp_path, memory):
+    """The PointNav preset's shape of network (depth and goal, an LSTM or a transformer) under
+    DD-PPO: 2 ranks × 2 envs as 1 process × 4, sequences of 16 steps dealt to the ranks as whole
+    sequences."""
     env = ["--set", 'env_kwargs={"size": "small", "depth_size": 8}']
-    net = ["--set=memory=lstm", "--set=memory_size=16", "--set=hidden_sizes=[16]", "--set=seq_len=16"]
+    net = [f"--set=memory={memory}", "--set=memory_size=16", "--set=hidden_sizes=[16]", "--set=seq_len=16"]
     args = ["ppo", "advantage/PointNav-v0", *env, *net, *PPO, "--set=num_steps=32", "--total-steps", "256"]
     proc = torchrun(args, tmp_path / "dd")
     solo(args, tmp_path / "solo")

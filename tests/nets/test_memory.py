@@ -1,5 +1,6 @@
-"""Recurrent memory: the episode-start reset, the stored initial states, the sequence minibatches,
-and the recurrent network's backward against autograd, each on a tiny hand-made env."""
+"""Memory: the episode-start reset, the stored initial states, the sequence minibatches, the
+transformer against a step-by-step reference, and the recurrent network's backward against
+autograd, each on a tiny hand-made env."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from advantage.algos import ppo
 from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages
 from advantage.core.optim import FlatOptimizer
 from advantage.nets.distributions import Categorical
-from advantage.nets.memory import Memory, Recurrence
+from advantage.nets.memory import Memory, Recurrence, Transformer
 from advantage.nets.policy import ActorCritic, Front
 
 
@@ -92,11 +93,90 @@ def test_memory_resets_inside_sequences_known_answer(kind):
             torch.testing.assert_close(rec.final[col, 0, 1], c[0, 0])
 
 
-@pytest.mark.parametrize("kind", ["lstm", "gru"])
+def transformer_reference(memory: Transformer, x, state, starts):
+    """Each step of each sequence on its own, by the definition: the attended steps listed one by
+    one (the cache's seen steps of the episode, then the sequence's, at most W back)."""
+    length, m, _ = x.shape
+    context, size = memory.context, memory.size
+    tower = memory.towers[0]
+    outs = torch.zeros(length, m, size)
+    for col in range(m):
+        # (key, value per block, steps ago at t = 0) of every step the first one may see
+        past = [] if starts[0, col] else [
+            ([state[col, 0, w, 2 * n * size : (2 * n + 1) * size] for n in range(memory.layers)],
+             [state[col, 0, w, (2 * n + 1) * size : (2 * n + 2) * size] for n in range(memory.layers)],
+             context - w)
+            for w in range(context) if state[col, 0, w, -1] > 0.5
+        ]  # fmt: skip
+        steps = []  # this sequence's steps so far in this episode: (keys, values, index)
+        for t in range(length):
+            if starts[t, col]:
+                past, steps = [], []
+            h = tower.embed(x[t, col])
+            keys, values = [], []
+            for n, block in enumerate(tower.blocks):
+                q, k, v = block.qkv(block.norm1(h)).chunk(3)
+                keys.append(k)
+                values.append(v)
+                seen = [(ks[n], vs[n], ago + t) for ks, vs, ago in past if ago + t <= context]
+                seen += [(ks[n], vs[n], t - i) for ks, vs, i in steps if t - i <= context]
+                seen.append((k, v, 0))
+                heads, width = block.heads, size // block.heads
+                attended = []
+                for head in range(heads):
+                    part = slice(head * width, (head + 1) * width)
+                    scores = torch.stack([
+                        q[part] @ key[part] / width**0.5 + block.bias[head, ago] for key, _, ago in seen
+                    ])  # fmt: skip
+                    weights = torch.softmax(scores, 0)
+                    parts = [value[part] for _, value, _ in seen]
+                    attended.append(sum(w * v for w, v in zip(weights, parts, strict=True)))
+                h = h + block.out(torch.cat(attended))
+                h = h + block.ff(block.norm2(h))
+            steps.append((keys, values, t))
+            outs[t, col] = tower.norm(h)
+    return outs
+
+
+def test_transformer_attends_to_the_last_w_steps_of_the_episode_known_answer():
+    torch.manual_seed(0)
+    memory = Transformer(3, 8, 1, context=3, layers=2, heads=2)
+    for block in memory.towers[0].blocks:
+        torch.nn.init.normal_(block.bias)  # the distances matter
+    x = torch.randn(7, 4, 3)  # L = 7 steps of M = 4 sequences, longer than the window of 3
+    starts = torch.zeros(7, 4, dtype=torch.bool)
+    starts[0, 1] = starts[2, 2] = starts[5, 2] = starts[4, 3] = True
+    # a cache of 3 steps, of which sequence 3 has seen only the last in its episode
+    warm_starts = torch.tensor([[True] * 4, [False] * 4, [False] * 4, [False, False, False, True]])
+    with torch.no_grad():
+        warm = Recurrence(memory.initial(4), warm_starts)
+        memory.sequence(torch.randn(4, 4, 3), warm)
+    state = warm.final
+    assert state[3, 0, :, -1].tolist() == [0.0, 0.0, 1.0] and state[0, 0, :, -1].tolist() == [1.0] * 3
+    with torch.no_grad():
+        rec = Recurrence(state, starts)
+        out = memory.sequence(x, rec)
+        torch.testing.assert_close(out, transformer_reference(memory, x, state, starts))
+        # acting one step at a time carries the cache: the same outputs and the same final cache
+        carried = state
+        for t in range(7):
+            step = Recurrence(carried * (~starts[t]).view(4, 1, 1, 1), starts[t : t + 1])
+            torch.testing.assert_close(memory.sequence(x[t : t + 1], step)[0], out[t])
+            carried = step.final
+        torch.testing.assert_close(carried, rec.final)
+
+
+def memory_of(kind: str, in_dim: int, towers: int):
+    if kind == "transformer":
+        return Transformer(in_dim, 4, towers, context=2, layers=2, heads=2)
+    return Memory(kind, in_dim, 5, towers)
+
+
+@pytest.mark.parametrize("kind", ["lstm", "gru", "transformer"])
 @pytest.mark.parametrize("towers", [1, 2])
 def test_recurrent_backward_equals_autograd(kind, towers):
     torch.manual_seed(0)
-    front = Front([], 3, Memory(kind, 3, 5, towers))
+    front = Front([], 3, memory_of(kind, 3, towers))
     net = ActorCritic(front, Categorical(2), (6,), "tanh", True)
     FlatOptimizer(net, 1e-3)
     obs = torch.randn(4, 3, 3)  # L = 4 steps of M = 3 sequences

@@ -84,12 +84,14 @@ def test_a_dict_with_an_instruction_of_any_length(tmp_path):
     np.testing.assert_array_equal(onnx(obs), agent.actions(obs))
 
 
-def test_an_lstm_carries_its_state_and_resets_it_at_episode_starts(tmp_path):
-    cfg = ppo.PPOConfig(env="CartPole-v1", num_envs=3, memory="lstm", memory_size=16, seq_len=0)
+@pytest.mark.parametrize("memory", ["lstm", "transformer"])
+def test_a_memory_carries_its_state_and_resets_it_at_episode_starts(tmp_path, memory):
+    extra = {"memory_context": 4, "memory_layers": 2} if memory == "transformer" else {}
+    cfg = ppo.PPOConfig(env="CartPole-v1", num_envs=3, memory=memory, memory_size=16, seq_len=0, **extra)
     learner = ppo.build(cfg)
-    with torch.no_grad():  # a policy whose actions depend on its memory
-        for p in learner.agent.net.parameters():
-            p.add_(torch.randn_like(p) * 0.5)
+    with torch.no_grad():  # a policy whose actions depend on its memory (the transformer's: by
+        for p in learner.agent.net.parameters():  # its distance biases, at the default init's scale)
+            p.add_(torch.randn_like(p) * (0.5 if memory == "lstm" else 0.25))
     worst, agent, onnx = exported(tmp_path, "ppo", learner)
     assert worst < TOLERANCE
     rng = np.random.default_rng(1)

@@ -34,6 +34,7 @@ from advantage.envs.spaces import ObsLayout
 from advantage.envs.vec import EpisodeStats, VecEnv, env_spaces, vector_env
 from advantage.errors import CheckpointError, TrainingError, UsageError
 from advantage.nets import encoders
+from advantage.nets import memory as memories
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.distributions import distribution_for
 from advantage.nets.memory import MEMORY_HELP, MEMORY_KINDS, SIZE_HELP, Recurrence
@@ -62,6 +63,9 @@ class ActorCriticConfig(RunConfig):
     grid_channels: int = hp(64, encoders.GRID_CHANNELS_HELP)
     memory: str = hp("none", MEMORY_HELP)
     memory_size: int = hp(128, SIZE_HELP)
+    memory_context: int = hp(memories.TRANSFORMER_DEFAULTS["memory_context"], memories.CONTEXT_HELP)
+    memory_layers: int = hp(memories.TRANSFORMER_DEFAULTS["memory_layers"], memories.LAYERS_HELP)
+    memory_heads: int = hp(memories.TRANSFORMER_DEFAULTS["memory_heads"], memories.HEADS_HELP)
     seq_len: int = hp(0, "with memory: train on sequences of this many steps (0: whole rollouts)")
     norm_obs: bool = hp(
         False, "normalize float-vector observations by running mean/std (saved in checkpoints)"
@@ -92,6 +96,7 @@ class ActorCriticConfig(RunConfig):
             raise UsageError(
                 f"memory_size must be a width from 1 to {encoders.MAX_WIDTH}, got {self.memory_size}"
             )
+        memories.check_transformer_fields(self)
         if not 0 < self.sync_frac <= 1 or not 0 < self.min_rollout <= 1:
             raise UsageError(
                 f"sync_frac and min_rollout are fractions in (0, 1], got {self.sync_frac} and "

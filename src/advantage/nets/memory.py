@@ -1,9 +1,10 @@
-"""Recurrent memory between the encoder and the MLP towers: an LSTM or a GRU over time.
+"""Memory between the encoder and the MLP towers: an LSTM, a GRU or a causal transformer over time.
 
 A recurrent policy π(a_t | h_t) carries a hidden state h_t = f(h_{t−1}, features(o_t)) through
 an episode (DD-PPO's PointNav agents, the notes' 000 deck; Hochreiter & Schmidhuber 1997 for
-the LSTM, Cho et al. 2014 for the GRU). Three rules make it correct with our vector env, whose
-envs restart within a step:
+the LSTM, Cho et al. 2014 for the GRU). The transformer (:class:`Transformer`, Poliformer's
+memory) attends instead to the last W steps of the episode; its state is their key-value cache.
+Three rules make either correct with our vector env, whose envs restart within a step:
 
 - the state is reset to zeros wherever an episode starts: ``starts[t, i]`` is true at the first
   step of env i's episode, and the state entering that step is multiplied by 0 first, so the
@@ -17,6 +18,8 @@ envs restart within a step:
 name       shape                       meaning
 =========  ==========================  ===============================================
 state      [M, K, 2 or 1, H]           per sequence, per tower memory: (h, c) or (h)
+           [M, K, W, 2·N·H + 1]        the transformer's: per past step, each block's key and
+                                       value, and 1 where that step is of the same episode
 starts     [L, M] bool                 the first step of an episode
 features   [L, M, F] → out [L, M, H]   the memory's input and output, time-major
 =========  ==========================  ===============================================
@@ -27,18 +30,55 @@ a plain tensor, so it goes into checkpoints like any other.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor, nn
 
 from advantage.core.memory import require_parameters
+from advantage.errors import UsageError
 
-MEMORY_KINDS = ("none", "lstm", "gru")
+MEMORY_KINDS = ("none", "lstm", "gru", "transformer")
 MEMORY_HELP = (
-    "none | lstm | gru: a recurrent memory between the encoder and the MLP (resets at episode starts)"
+    "none | lstm | gru | transformer: a memory between the encoder and the MLP (resets at episode starts)"
 )
-SIZE_HELP = "width H of the memory's hidden state"
+SIZE_HELP = "width H of the memory's hidden state (the transformer's model width)"
+CONTEXT_HELP = "memory=transformer: W, the past steps each step attends to (its key-value cache)"
+LAYERS_HELP = "memory=transformer: causal self-attention blocks"
+HEADS_HELP = "memory=transformer: attention heads (they divide memory_size)"
+TRANSFORMER_DEFAULTS = {"memory_context": 32, "memory_layers": 1, "memory_heads": 4}
+
+
+def check_transformer_fields(cfg: Any) -> None:
+    """UsageError for transformer fields out of range, or set for a memory that is not one."""
+    changed = [k for k, v in TRANSFORMER_DEFAULTS.items() if getattr(cfg, k) != v]
+    if cfg.memory != "transformer":
+        if changed:
+            raise UsageError(
+                f"{', '.join(changed)} shape memory=transformer, and this run's memory is {cfg.memory}: "
+                "leave them at their defaults or set memory=transformer"
+            )
+        return
+    if cfg.memory_context < 1 or cfg.memory_layers < 1 or cfg.memory_heads < 1:
+        raise UsageError(
+            f"memory_context, memory_layers and memory_heads must be at least 1, got {cfg.memory_context}, "
+            f"{cfg.memory_layers} and {cfg.memory_heads}"
+        )
+    if cfg.memory_size % cfg.memory_heads:
+        raise UsageError(
+            f"memory_heads ({cfg.memory_heads}) must divide memory_size ({cfg.memory_size}) into equal heads"
+        )
+
+
+def build_memory(kind: str, in_dim: int, cfg: Any, towers: int = 1) -> Memory | Transformer:
+    """``cfg.memory`` of width ``cfg.memory_size`` over features of ``in_dim``, one per tower."""
+    if kind == "transformer":
+        return Transformer(
+            in_dim, cfg.memory_size, towers, cfg.memory_context, cfg.memory_layers, cfg.memory_heads
+        )
+    return Memory(kind, in_dim, cfg.memory_size, towers)
 
 
 @dataclass
@@ -162,3 +202,136 @@ def _run_segments(rnn: nn.Module, x: Tensor, hidden, seg: _Segments, lstm: bool)
     if lstm:
         return out, (last[0][:, seg.last], last[1][:, seg.last])
     return out, last[:, seg.last]
+
+
+class Transformer(nn.Module):
+    """A causal transformer over the last W steps of the episode, one per tower (Poliformer, Zeng
+    et al. 2024: a transformer decoder over time with a key-value cache when acting).
+
+    Each step's features are embedded to width H and go through N pre-norm blocks (GTrXL's
+    ordering, Parisotto et al. 2020: the residual stream is the identity at initialization):
+
+        h ← h + Attn(LN(h)),   h ← h + FFN(LN(h)),   out = LN(h)
+
+    where step t's query attends to the keys and values of steps t−W … t of its own episode, with a
+    learned bias per head and distance (0 … W) on the scores: order enters through that bias alone,
+    so a step's output depends on what it saw and how long ago, not on its step number, and a
+    window sliding through an episode of any length keeps its meaning. The state entering a step
+    is the cache of the W steps before it: every block's key and value for each, and whether that
+    step is of the same episode. Training runs a whole sequence at once from its stored cache (the
+    keys and values the acting network computed, as an LSTM's stored state is), with a causal mask
+    that also stops at the episode starts inside the sequence, so it recomputes exactly the
+    outputs that acted.
+    """
+
+    kind = "transformer"
+
+    def __init__(self, in_dim: int, size: int, towers: int, context: int, layers: int, heads: int):
+        super().__init__()
+        if size % heads:
+            raise ValueError(f"memory_heads ({heads}) must divide memory_size ({size})")
+        block = 12 * size * size + 13 * size + heads * (context + 1)
+        numbers = towers * (in_dim * size + 3 * size + layers * block)
+        require_parameters(
+            numbers,
+            f"a transformer memory of {numbers:,} parameters (memory_size {size}, memory_layers {layers}, "
+            f"memory_context {context})",
+            "lower memory_size, memory_layers or memory_context",
+        )
+        self.towers = nn.ModuleList(_Causal(in_dim, size, context, layers, heads) for _ in range(towers))
+        self.size, self.context, self.layers = size, context, layers
+        self.out_dim = size
+        self.state_shape = (towers, context, 2 * layers * size + 1)
+
+    def initial(self, n: int, device: torch.device | None = None) -> Tensor:
+        """The empty cache of ``n`` sequences ``[n, K, W, 2·N·H + 1]``: no step seen."""
+        return torch.zeros((n, *self.state_shape), device=device)
+
+    def sequence(self, features: Tensor, recurrence: Recurrence) -> Tensor:
+        """Run ``features`` ``[L, M, F]`` (or ``[K, L, M, F]``, one per tower) from the cache in
+        ``recurrence.state``, each step attending within its episode; returns ``[L, M, H]`` (or
+        ``[K, L, M, H]``) and sets ``recurrence.final`` to the cache after the last step."""
+        starts, state = recurrence.starts, recurrence.state
+        length = starts.shape[0]
+        allowed = _attention_mask(starts, state[:, 0, :, -1] > 0.5)  # the towers see the same steps
+        distance = self.context + torch.arange(length)[:, None] - torch.arange(self.context + length)
+        distance = distance.clamp(0, self.context).to(starts.device)  # [L, W + L]: t − j, where allowed
+        outs, finals = [], []
+        for k, tower in enumerate(self.towers):
+            x = features[k] if features.dim() == 4 else features
+            out, cache = tower(x.transpose(0, 1), state[:, k], allowed, distance)
+            outs.append(out.transpose(0, 1))
+            # the last step's window is the next one's cache; steps of other episodes are zeroed
+            seen = allowed[:, -1, length:].to(out.dtype).unsqueeze(-1)
+            finals.append(torch.cat([*(c[:, length:] * seen for c in cache), seen], -1))
+        recurrence.final = torch.stack(finals, 1)
+        return torch.stack(outs) if len(outs) > 1 else outs[0]
+
+
+def _attention_mask(starts: Tensor, seen: Tensor) -> Tensor:
+    """``[M, L, W + L]``: whether step t of sequence m may attend to position j of the cache (the
+    W steps before the sequence, j < W) followed by the sequence (j = W + t'): within the window
+    t' ∈ [t − W, t], of the same episode as t (no episode start in (j, t]), and, in the cache, a
+    step that was ``seen`` ``[M, W]`` and of the episode the sequence began in."""
+    length, m = starts.shape
+    context = seen.shape[1]
+    t = torch.arange(length, device=starts.device)
+    j = torch.arange(context + length, device=starts.device)
+    window = (j >= t[:, None]) & (j <= t[:, None] + context)  # [L, W + L]
+    # where step t's episode began: the combined index of its last start t' ≤ t, or 0 (before)
+    earlier = (t[None, :] <= t[:, None]) & starts.t()[:, None, :]  # [M, L, L]: t' ≤ t starts one
+    began = torch.where(earlier, t + context, torch.zeros_like(t)).amax(-1)  # [M, L]
+    known = torch.cat([seen, torch.ones(m, length, dtype=torch.bool, device=starts.device)], 1)
+    return window & (j >= began[..., None]) & known[:, None, :]
+
+
+class _Causal(nn.Module):
+    """One tower's transformer: the embedding, N blocks and the final norm."""
+
+    def __init__(self, in_dim: int, size: int, context: int, layers: int, heads: int):
+        super().__init__()
+        self.embed = nn.Linear(in_dim, size)
+        self.blocks = nn.ModuleList(_Block(size, heads, context) for _ in range(layers))
+        self.norm = nn.LayerNorm(size)
+
+    def forward(
+        self, x: Tensor, state: Tensor, allowed: Tensor, distance: Tensor
+    ) -> tuple[Tensor, list[Tensor]]:
+        """``x`` ``[M, L, F]`` from the cache ``state`` ``[M, W, 2·N·H + 1]`` → (``[M, L, H]``, each
+        block's keys and values over cache and sequence ``[M, W + L, H]``, in the state's order)."""
+        h, size, kept = self.embed(x), self.embed.out_features, []
+        for n, block in enumerate(self.blocks):
+            past = state[..., 2 * n * size : 2 * (n + 1) * size]
+            h, keys, values = block(h, past[..., :size], past[..., size:], allowed, distance)
+            kept += [keys, values]
+        return self.norm(h), kept
+
+
+class _Block(nn.Module):
+    """A pre-norm block: multi-head causal self-attention with a learned bias per distance, then
+    a two-layer ReLU feed-forward network of width 4H."""
+
+    def __init__(self, size: int, heads: int, context: int):
+        super().__init__()
+        self.heads = heads
+        self.norm1, self.norm2 = nn.LayerNorm(size), nn.LayerNorm(size)
+        self.qkv = nn.Linear(size, 3 * size)
+        self.out = nn.Linear(size, size)
+        self.ff = nn.Sequential(nn.Linear(size, 4 * size), nn.ReLU(), nn.Linear(4 * size, size))
+        self.bias = nn.Parameter(torch.zeros(heads, context + 1))  # per head, distance 0 … W
+
+    def forward(
+        self, h: Tensor, past_keys: Tensor, past_values: Tensor, allowed: Tensor, distance: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        m, length, size = h.shape
+        q, k, v = self.qkv(self.norm1(h)).chunk(3, -1)
+        keys, values = torch.cat([past_keys, k], 1), torch.cat([past_values, v], 1)  # [M, W + L, H]
+
+        def split(x: Tensor) -> Tensor:  # [M, T, H] → [M, heads, T, H / heads]
+            return x.reshape(m, x.shape[1], self.heads, -1).transpose(1, 2)
+
+        scores = split(q) @ split(keys).transpose(-1, -2) / math.sqrt(size // self.heads)
+        scores = (scores + self.bias[:, distance]).masked_fill(~allowed[:, None], float("-inf"))
+        attended = (torch.softmax(scores, -1) @ split(values)).transpose(1, 2).reshape(m, length, size)
+        h = h + self.out(attended)
+        return h + self.ff(self.norm2(h)), keys, values

@@ -48,7 +48,7 @@ from advantage.envs.spaces import MASK_KEY, ObsLayout
 from advantage.errors import TrainingError, UsageError
 from advantage.nets.distributions import Distribution, mask_logits, valid_mask
 from advantage.nets.encoders import build_encoder, has_parameters
-from advantage.nets.memory import Memory, Recurrence
+from advantage.nets.memory import Recurrence, build_memory
 from advantage.nets.mlp import MLP
 
 
@@ -57,7 +57,7 @@ class Front(nn.Module):
     encoder per tower, or the observation itself (``encoders`` empty: a single flat vector); then
     the recurrent ``memory``, if any (:mod:`advantage.nets.memory`), on those features."""
 
-    def __init__(self, encoders: list[nn.Module], out_dim: int, memory: Memory | None = None):
+    def __init__(self, encoders: list[nn.Module], out_dim: int, memory: nn.Module | None = None):
         super().__init__()
         self.encoders = nn.ModuleList(encoders)
         self.memory = memory
@@ -169,7 +169,7 @@ def build_front(
     towers_memory = len(encoders) if len(encoders) > 1 else 1
     if not encoders and towers > 1 and not getattr(cfg, "share_encoder", True):
         towers_memory = towers  # a flat vector and a memory for each of actor and critic
-    memory = None if kind == "none" else Memory(kind, width, cfg.memory_size, towers_memory)
+    memory = None if kind == "none" else build_memory(kind, width, cfg, towers_memory)
     return Front(encoders, width, memory)
 
 

@@ -294,7 +294,7 @@ def _check_network_size(cfg: Any, tensors: dict[str, torch.Tensor], path: Path) 
 
     A network with hidden widths h_1..h_k has at least Σ h_i h_(i+1) + Σ h_i parameters (its
     hidden weights and biases), a memory of size H at least 3 H² (a GRU's recurrent weights; an
-    LSTM's are 4 H²), and every network a run trains is saved in its checkpoint.
+    LSTM's are 4 H², a transformer block's 12 H²), and every network a run trains is saved in its checkpoint.
     """
     sizes = getattr(cfg, "hidden_sizes", ())
     least = sum(a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True)) + sum(sizes)
