@@ -29,7 +29,7 @@ def learner_on_count_env(memory="lstm", num_envs=2, num_steps=8, **kw):
 
 
 def test_the_state_stored_at_an_episode_start_is_zero_and_the_others_carry_on():
-    learner = learner_on_count_env()
+    learner = learner_on_count_env(seq_len=1)  # sequences of one step: a state kept for every step
     rollout, net = learner.rollout, learner.agent.net
     starts = rollout.starts[:, 0].tolist()
     assert starts == [True, False, False] * 2 + [True, False]  # steps 0, 3, 6 start episodes
@@ -47,6 +47,7 @@ def test_the_state_stored_at_an_episode_start_is_zero_and_the_others_carry_on():
 def test_replaying_the_sequences_reproduces_what_acted():
     learner = learner_on_count_env(num_envs=3, num_steps=12, seq_len=4)
     rollout, net = learner.rollout, learner.agent.net
+    assert rollout.states.shape[:2] == (3, 3)  # kept where the sequences begin: steps 0, 4, 8
     advantages, returns = estimate_advantages(rollout, learner.cfg)
     batch = Batch.of(rollout, advantages, returns, torch.device("cpu"), seq_len=4)
     assert batch.units == 3 * 3 and batch.recurrence.starts.shape == (4, 9)  # 3 chunks × 3 envs
@@ -59,7 +60,7 @@ def test_replaying_the_sequences_reproduces_what_acted():
     mb = batch.select(torch.tensor([5, 1]))
     for col, (c, n) in enumerate([(1, 2), (0, 1)]):
         torch.testing.assert_close(mb.obs[:, col], rollout.obs[4 * c : 4 * c + 4, n])
-        torch.testing.assert_close(mb.recurrence.state[col], rollout.states[4 * c, n])
+        torch.testing.assert_close(mb.recurrence.state[col], rollout.states[c, n])
         rows = torch.arange(4) * 2 + col
         torch.testing.assert_close(mb.actions[rows], rollout.actions[4 * c : 4 * c + 4, n])
         torch.testing.assert_close(mb.advantages[rows], advantages[4 * c : 4 * c + 4, n])

@@ -403,6 +403,7 @@ def new_rollout(cfg: Any, agent: Agent, num_envs: int | None = None) -> Rollout:
         dist.param_dim,
         agent.net.front.memory.state_shape if agent.net.recurrent else None,
         agent.net.value_heads,
+        getattr(cfg, "seq_len", 0) or cfg.num_steps,  # the state is read where a sequence begins
     )
 
 
@@ -604,8 +605,9 @@ class Batch:
                 x = sequences(x)
                 return x.reshape(-1, *x.shape[2:])
 
-            shape = rollout.states.shape[2:]
-            first = rollout.states.reshape(chunks, length, n, *shape)[:, 0].reshape(chunks * n, *shape)
+            if rollout.state_every != length:
+                raise ValueError(f"the rollout kept states every {rollout.state_every} steps, not {length}")
+            first = rollout.states.reshape(chunks * n, *rollout.states.shape[2:])
             obs = tree.tree_map(sequences, rollout.obs)
             recurrence = Recurrence(first.to(device), sequences(rollout.starts))
         return cls(

@@ -78,8 +78,11 @@ class Rollout:
     # (a second head values the stream's next observation, the next episode's first: see collect)
     terminated: Tensor  # [T, N] bool
     truncated: Tensor  # [T, N] bool
-    states: Tensor | None = None  # [T, N, *state]: a recurrent policy's state entering step t
+    # a recurrent policy's state entering step t, kept where training sequences begin (every
+    # ``state_every`` steps): [⌈T / state_every⌉, N, *state]
+    states: Tensor | None = None
     starts: Tensor | None = None  # [T, N] bool: step t is the first of an episode (the state is 0)
+    state_every: int = 1
 
     @classmethod
     def empty(
@@ -92,13 +95,15 @@ class Rollout:
         param_dim: int,
         state_shape: tuple[int, ...] | None = None,
         value_heads: int = 1,
+        state_every: int = 1,
     ) -> Rollout:
         """Zeroed storage on the CPU (see :func:`collect`), after checking that it fits in memory;
-        ``state_shape``: a recurrent policy's state per env, stored for every step; ``value_heads``:
-        2 stores the values of a curiosity bonus's return too."""
+        ``state_shape``: a recurrent policy's state per env, stored at every ``state_every``-th
+        step (where the training sequences begin); ``value_heads``: 2 stores the values of a
+        curiosity bonus's return too."""
         t, n = num_steps, num_envs
         obs_bytes = sum(leaf.size * leaf.storage_dtype.itemsize for leaf in layout.leaves)
-        state_bytes = 4 * math.prod(state_shape) + 1 if state_shape is not None else 0
+        state_bytes = 4 * math.prod(state_shape) // state_every + 1 if state_shape is not None else 0
         floats = param_dim + 2 + 2 * value_heads  # π's parameters, log π, r, V, V(s')
         per_step = obs_bytes + state_bytes + 4 * floats + 2 + action_dtype.itemsize * math.prod(action_shape)
         fix = "lower num_steps or num_envs"  # (+ two flags above)
@@ -128,8 +133,9 @@ class Rollout:
             next_values=z(t, n, *heads),
             terminated=z(t, n, dtype=torch.bool),
             truncated=z(t, n, dtype=torch.bool),
-            states=None if state_shape is None else z(t, n, *state_shape),
+            states=None if state_shape is None else z(-(-t // state_every), n, *state_shape),
             starts=None if state_shape is None else z(t, n, dtype=torch.bool),
+            state_every=state_every,
         )
 
     @property
@@ -140,8 +146,11 @@ class Rollout:
         """The first ``steps`` rows (views): what a rollout cut short holds."""
         if steps == self.num_steps:
             return self
-        fields = {k: v for k, v in vars(self).items() if v is not None}
-        return Rollout(**{k: tree.tree_map(lambda x: x[:steps], v) for k, v in fields.items()})
+        fields = {k: v for k, v in vars(self).items() if v is not None and k not in ("states", "state_every")}
+        cut = {k: tree.tree_map(lambda x: x[:steps], v) for k, v in fields.items()}
+        if self.states is not None:
+            cut["states"] = self.states[: -(-steps // self.state_every)]
+        return Rollout(**cut, state_every=self.state_every)
 
     @property
     def num_envs(self) -> int:
@@ -209,7 +218,8 @@ def collect(
         else:
             rollout.starts[t] = torch.from_numpy(carry.starts)
             (actions, log_probs, values, params), recurrence = carry.step(act, obs_t, device)
-            rollout.states[t] = recurrence.state.cpu()
+            if t % rollout.state_every == 0:
+                rollout.states[t // rollout.state_every] = recurrence.state.cpu()
         actions_buf[t] = actions.cpu().numpy()
         log_probs_buf[t] = log_probs.cpu().numpy()
         values_buf[t] = values.cpu().numpy()
