@@ -152,8 +152,12 @@ CASES = [
         "a transformer memory of",
     ),
     (
-        ["train", "ppo", "CartPole-v1", "--set", "memory=transformer", "--set", "memory_context=100000"],
-        "lower memory_size or memory_context",
+        ["train", "ppo", "CartPole-v1", "--set", "memory=transformer", "--set", "memory_context=1000000"],
+        "the memory's states are",
+    ),
+    (
+        ["train", "ppo", "CartPole-v1", "--set", "memory=transformer", "--set=num_envs=1", "--set=num_steps=100000"],
+        "the transformer's attention over 100,032 steps for minibatches of 100,000",
     ),
     (
         [

@@ -267,6 +267,10 @@ def build_learner(cfg: Any, algo: str) -> Learner:
     try:
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space, group)
         rollout = new_rollout(cfg, agent, n) if hasattr(cfg, "num_steps") else None  # REINFORCE: episodes
+        if rollout is not None and agent.net.recurrent:  # a minibatch is whole sequences (A2C: the rollout)
+            length = cfg.seq_len or cfg.num_steps
+            rows = max(1, getattr(cfg, "batch_size", n * cfg.num_steps) // length) * length
+            memories.require_attention_memory(agent.net.front.memory, rows, length)
         bonus = curiosity.build(cfg, algo, agent.layout, envs.single_action_space, n, agent.device)
     except UsageError:
         envs.close()

@@ -103,16 +103,15 @@ class Rollout:
         curiosity bonus's return too."""
         t, n = num_steps, num_envs
         obs_bytes = sum(leaf.size * leaf.storage_dtype.itemsize for leaf in layout.leaves)
-        state_bytes = 4 * math.prod(state_shape) // state_every + 1 if state_shape is not None else 0
         floats = param_dim + 2 + 2 * value_heads  # π's parameters, log π, r, V, V(s')
-        per_step = obs_bytes + state_bytes + 4 * floats + 2 + action_dtype.itemsize * math.prod(action_shape)
-        fix = "lower num_steps or num_envs"  # (+ two flags above)
-        if state_bytes > per_step // 2:
-            fix += (
-                f" (the memory's state, {state_bytes:,} bytes an env-step, is most of it: lower "
-                "memory_size or memory_context)"
-            )
-        require_memory(t * n * per_step, f"a rollout of {t:,} steps × {n:,} envs", fix)
+        per_step = obs_bytes + 4 * floats + 3 + action_dtype.itemsize * math.prod(action_shape)  # + 3 flags
+        # the states kept, and the ~7 a step makes (carried, entering, leaving; a transformer's keys
+        # and values on the way) and a minibatch holds
+        states = 0 if state_shape is None else n * (-(-t // state_every) + 7) * 4 * math.prod(state_shape)
+        fix = "lower num_steps or num_envs"
+        if states > t * n * per_step:
+            fix += f" (the memory's states are {states / 2**30:,.1f} GiB of it: lower memory_size or memory_context)"
+        require_memory(t * n * per_step + states, f"a rollout of {t:,} steps × {n:,} envs", fix)
 
         def z(*shape: int, dtype: torch.dtype = torch.float32) -> Tensor:
             return torch.zeros(shape, dtype=dtype)

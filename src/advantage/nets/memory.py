@@ -37,7 +37,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from advantage.core.memory import require_parameters
+from advantage.core.memory import require_memory, require_parameters
 from advantage.errors import UsageError
 
 MEMORY_KINDS = ("none", "lstm", "gru", "transformer")
@@ -239,7 +239,7 @@ class Transformer(nn.Module):
             "lower memory_size, memory_layers or memory_context",
         )
         self.towers = nn.ModuleList(_Causal(in_dim, size, context, layers, heads) for _ in range(towers))
-        self.size, self.context, self.layers = size, context, layers
+        self.size, self.context, self.layers, self.heads = size, context, layers, heads
         self.out_dim = size
         self.state_shape = (towers, context, 2 * layers * size + 1)
 
@@ -266,6 +266,22 @@ class Transformer(nn.Module):
             finals.append(torch.cat([*(c[:, length:] * seen for c in cache), seen], -1))
         recurrence.final = torch.stack(finals, 1)
         return torch.stack(outs) if len(outs) > 1 else outs[0]
+
+
+def require_attention_memory(memory: nn.Module, rows: int, length: int) -> None:
+    """For a transformer memory, UsageError unless training's attention fits in free memory: each
+    of a minibatch's ``rows`` queries (whole sequences of ``length`` steps) holds about six float
+    tensors over W + ``length`` keys per head, block and tower (the scores as they are biased and
+    masked, their softmax, and the gradients of both)."""
+    if not isinstance(memory, Transformer):
+        return
+    keys = memory.context + length
+    need = 24 * memory.layers * len(memory.towers) * memory.heads * rows * keys
+    require_memory(
+        need,
+        f"the transformer's attention over {keys:,} steps for minibatches of {rows:,}",
+        "lower memory_context, seq_len or batch_size",
+    )
 
 
 def _attention_mask(starts: Tensor, seen: Tensor) -> Tensor:
