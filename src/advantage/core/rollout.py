@@ -110,7 +110,8 @@ class Rollout:
         states = 0 if state_shape is None else n * (-(-t // state_every) + 7) * 4 * math.prod(state_shape)
         fix = "lower num_steps or num_envs"
         if states > t * n * per_step:
-            fix += f" (the memory's states are {states / 2**30:,.1f} GiB of it: lower memory_size or memory_context)"
+            gib = states / 2**30
+            fix += f" (the memory's states are {gib:,.1f} GiB of it: lower memory_size or memory_context)"
         require_memory(t * n * per_step + states, f"a rollout of {t:,} steps × {n:,} envs", fix)
 
         def z(*shape: int, dtype: torch.dtype = torch.float32) -> Tensor:
