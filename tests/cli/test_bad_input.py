@@ -156,7 +156,8 @@ CASES = [
         "the memory's states are",
     ),
     (
-        ["train", "ppo", "CartPole-v1", "--set=memory=transformer", "--set=num_envs=1", "--set=num_steps=100000"],
+        ["train", "ppo", "CartPole-v1", "--set=memory=transformer", "--set=num_envs=1"]
+        + ["--set=num_steps=100000"],
         "the transformer's attention over 100,032 steps for minibatches of 100,000",
     ),
     (
