@@ -97,8 +97,9 @@ InvertedDoublePendulum-v5: *ppo-mujoco
 # plans, scaled to a CPU: depth 16×16 read by the MLP tower (a Nature CNN trains at 0.63× over
 # 36×36 depth, 0.32× over 64×64: benchmarks/README.md), relu, entropy 0.02 decayed to 0 (0.01
 # from the start stops at once for 140k steps and more: STOP after a few steps is the best answer
-# to a random walk), sliding along walls (the env's default). Validation success / SPL at 3M
-# steps: 0.925 / 0.705 (seed 0), 0.880 / 0.666 (seed 1); benchmarks/README.md. Also under torchrun.
+# to a random walk), sliding along walls (the env's default). Validation success / SPL at 5M
+# steps: 0.960 / 0.799 (seed 0), 0.930 / 0.747 (seed 1); at 3M ~0.90 / 0.69; benchmarks/README.md.
+# Also under torchrun.
 advantage/PointNav-v0:
   env_kwargs: {size: small, depth_size: 16}
   num_envs: 16
@@ -117,7 +118,7 @@ advantage/PointNav-v0:
   memory: lstm
   memory_size: 128
   seq_len: 32
-  total_steps: 3000000
+  total_steps: 5000000
 
 # BabyAI (every BabyAI-* level, notes 001): the instruction fused into the 7×7 grid by gated
 # attention (Chaplot et al. 2018), BabyAI 1.1's bag-of-words grid embedding and residual 3×3
