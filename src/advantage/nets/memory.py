@@ -209,7 +209,7 @@ class Transformer(nn.Module):
     et al. 2024: a transformer decoder over time with a key-value cache when acting).
 
     Each step's features are embedded to width H and go through N pre-norm blocks (GTrXL's
-    ordering, Parisotto et al. 2020: the residual stream is the identity at initialization):
+    ordering, Parisotto et al. 2020: an identity path runs from the input to the output):
 
         h ← h + Attn(LN(h)),   h ← h + FFN(LN(h)),   out = LN(h)
 
