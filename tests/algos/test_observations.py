@@ -161,9 +161,11 @@ def test_a2c_and_reinforce_with_memory_remember_the_cue(memory):
 
 
 def test_a3c_workers_with_memory_remember_the_cue():
+    # the workers' updates interleave as the OS schedules them: 24k steps leave a margin under load
+    # (16k failed once in a loaded CI run); sequences of 5 steps, from the states kept for them
     cfg = a3c.A3CConfig(
-        memory="lstm", num_workers=2, num_envs=4, num_steps=10, learning_rate=3e-3, anneal_lr=False,
-        ent_coef=0.01, norm_adv=True, total_steps=16_000, **CUE,
+        memory="lstm", num_workers=2, num_envs=4, num_steps=10, seq_len=5, learning_rate=3e-3,
+        anneal_lr=False, ent_coef=0.01, norm_adv=True, total_steps=24_000, **CUE,
     )  # fmt: skip
     assert cue_return(a3c.train(cfg), True) == 1.0
 

@@ -175,7 +175,7 @@ def _worker(
                 global_step.value += cfg.num_envs * cfg.num_steps
                 step = global_step.value
             advantages, returns = estimate_advantages(rollout, cfg)
-            batch = Batch.of(rollout, advantages, returns, local.agent.device)
+            batch = Batch.of(rollout, advantages, returns, local.agent.device, cfg.seq_len)
             policy_loss, value_loss, entropy = a2c.loss_and_gradient(net, batch, cfg)
             local.optim.clip_grad_norm(cfg.max_grad_norm)
             lr = cfg.learning_rate * (max(0.0, 1.0 - step / cfg.total_steps) if cfg.anneal_lr else 1.0)
