@@ -550,7 +550,7 @@ def _train_and_report(
     callbacks = configured(cfg) if distributed.group().is_main else []
     if callbacks:
         run.attach(learner, lambda: module.checkpoint(learner), callbacks)
-    start = time.perf_counter()
+    start, start_step = time.perf_counter(), learner.step
     try:
         learner = module.train(cfg, run, learner)
     except (TrainingError, OSError) as exc:
@@ -565,14 +565,20 @@ def _train_and_report(
     if run.stop_requested:
         print(f"stopped at step {learner.step:,}; continue with `advantage train --resume {run.folder}`")
         return 0
-    summary = {"steps": learner.step, "train_seconds": round(seconds, 3)}
+    # the whole run's training time: a resumed run adds the earlier sessions' (up to its checkpoint)
+    summary = {"steps": learner.step, "train_seconds": round(run.elapsed_before + seconds, 3)}
+    if start_step:
+        summary |= {"resumed_at": start_step, "session_seconds": round(seconds, 3)}
     if cfg.eval_episodes > 0:
         returns, metrics = evaluate_agent(learner.agent, cfg, cfg.eval_episodes)
         summary |= {"mean": float(returns.mean()), "std": float(returns.std()), "returns": returns.tolist()}
         summary |= {key: float(values.mean()) for key, values in metrics.items()}
         atomic_write_bytes(run.folder / "eval.json", (json.dumps(summary, indent=2) + "\n").encode())
     if not args.quiet:
-        line = f"trained {algo} on {cfg.env}: {learner.step:,} steps in {seconds:.1f} s"
+        line = f"trained {algo} on {cfg.env}: {learner.step:,} steps in {summary['train_seconds']:.1f} s"
+        if start_step:
+            done = learner.step - start_step
+            line += f" (resumed at step {start_step:,}: {done:,} steps in {seconds:.1f} s)"
         if "mean" in summary:
             stats = f"{summary['mean']:.1f} ± {summary['std']:.1f} over {cfg.eval_episodes} episodes"
             line += f"; evaluation return {stats}"

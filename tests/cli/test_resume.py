@@ -306,3 +306,21 @@ def test_resume_changes_bookkeeping(tmp_path, capsys):
     rows = (run_dir / "evaluations.csv").read_text().splitlines()[1:]
     assert [int(row.split(",")[0]) for row in rows] == [768, 1024]  # from the resumed step on
     assert final_state(run_dir)[1]["step"] == 1024
+
+
+def test_a_resumed_run_reports_its_whole_training_time(tmp_path, capsys):
+    """eval.json and the closing line give the run's steps with the time they took over every
+    session, and the resumed session's own share apart."""
+    run_dir = tmp_path / "run"
+    first = "train ppo CartPole-v1 --total-steps 512 --set num_envs=4 --set num_steps=64"
+    assert main([*first.split(), "--set", "eval_episodes=1", "--run-dir", str(run_dir)]) == 0
+    before = json.loads((run_dir / "eval.json").read_text())
+    assert "resumed_at" not in before
+    earlier = final_state(run_dir)[1]["run"]["elapsed_s"]  # the first session's, to its checkpoint
+    assert 0 < earlier <= before["train_seconds"]
+    assert main(["train", "--resume", str(run_dir), "--total-steps", "1024"]) == 0
+    after = json.loads((run_dir / "eval.json").read_text())
+    assert (after["steps"], after["resumed_at"]) == (1024, 512)
+    assert after["train_seconds"] == pytest.approx(earlier + after["session_seconds"], abs=0.002)
+    out = capsys.readouterr().out
+    assert f"1,024 steps in {after['train_seconds']:.1f} s (resumed at step 512: 512 steps in " in out
