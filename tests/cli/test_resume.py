@@ -258,6 +258,8 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path, uninterrupted):
     steps = [int(line.split(",")[0]) for line in lines[1:]]
     assert steps == sorted(set(steps)) and steps[-1] >= meta["config"]["total_steps"]  # none lost or doubled
     assert rows_before >= 1
+    raw = (run_dir / "progress.csv").read_bytes()
+    assert raw.count(b"\n") == raw.count(b"\r\n")  # the rows kept by the resume end as the new ones do
 
 
 def test_ctrl_c_checkpoints_and_resume_is_bit_identical(tmp_path, uninterrupted):

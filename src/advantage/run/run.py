@@ -380,10 +380,12 @@ def _fmt(v: Any) -> Any:
 
 def _truncate_csv(path: Path, step: int) -> None:
     """Drop rows after ``step``: a resumed run recomputes them exactly. Rows that are not ours (a
-    line edited or cut short by a kill mid-write) are dropped too."""
+    line edited or cut short by a kill mid-write) are dropped too. Lines are kept byte for byte
+    (``newline=""``): the csv module ends rows with ``\\r\\n``, and a rewrite must not change that."""
     if not path.exists():
         return
-    lines = path.read_text(errors="replace").splitlines(keepends=True)
+    with path.open(errors="replace", newline="") as f:
+        lines = f.read().splitlines(keepends=True)
     if not lines:
         return
 
