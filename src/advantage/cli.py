@@ -105,7 +105,8 @@ def _parser() -> _Parser:
         nargs="+",
         default=[],
         metavar="KEY=VALUE",
-        help="env arguments over the run's own, e.g. split=val (PointNav's validation plans)",
+        help="env arguments over the run's own, e.g. split=val (PointNav's validation plans); for an "
+        "Atari game its preprocessing fields, e.g. repeat_action_probability=0 (no sticky actions)",
     )
     ev.add_argument(
         "--onnx",

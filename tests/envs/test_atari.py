@@ -16,9 +16,10 @@ import ale_py  # noqa: E402
 from advantage.cli import main  # noqa: E402
 from advantage.core.replay import FrameReplay, ReplayBuffer  # noqa: E402
 from advantage.envs import atari  # noqa: E402
-from advantage.envs.make import env_factory  # noqa: E402
+from advantage.envs.make import env_factory, env_maker, with_env_kwargs  # noqa: E402
 from advantage.errors import UsageError  # noqa: E402
 from advantage.run.checkpoint import load_checkpoint  # noqa: E402
+from advantage.run.config import RunConfig  # noqa: E402
 
 
 def game(env_id="ALE/Breakout-v5", **options):
@@ -244,6 +245,7 @@ def test_dqn_resumes_without_its_replay(tmp_path, capsys):
         (["ALE/Pong-v5", "--set", "repeat_action_probability=1.5"], "repeat_action_probability must lie in"),
         (["CartPole-v1", "--set", "frame_stack=2"], "configure the Atari preprocessing"),
         (["ALE/Pong-v5", "--set", "env_kwargs={obs_type: ram}", "--set", "noop_max=3"], "with env_kwargs"),
+        (["ALE/Pong-v5", "--set", "env_kwargs={repeat_action_probability: 0}"], "preprocessing field"),
     ],
 )
 def test_bad_atari_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
@@ -259,6 +261,19 @@ def test_a_missing_atari_extra_says_how_to_install_it(monkeypatch, tmp_path, cap
     monkeypatch.setattr(atari.importlib.util, "find_spec", lambda name: None)
     assert main(["train", "ppo", "ALE/Pong-v5", "--run-dir", str(tmp_path / "run")]) == 2
     assert "pip install 'advantage[atari]'" in capsys.readouterr().err
+
+
+def test_eval_env_kwargs_change_the_preprocessing_fields_of_a_game_checked_as_the_config_checks_them():
+    cfg = RunConfig(env="ALE/Pong-v5")
+    plain = with_env_kwargs(cfg, {"repeat_action_probability": 0})
+    assert plain.repeat_action_probability == 0.0 and plain.env_kwargs == {}
+    assert env_maker(plain, evaluation=True).repeat_action_probability == 0.0  # v5's own is 0.25
+    with pytest.raises(UsageError, match="must lie in"):
+        with_env_kwargs(cfg, {"repeat_action_probability": 1.5})
+    with pytest.raises(UsageError, match="must be int"):
+        with_env_kwargs(cfg, {"noop_max": "many"})
+    with pytest.raises(UsageError, match="the run's policy takes Box"):
+        with_env_kwargs(cfg, {"frame_stack": 2})
 
 
 def test_a_ram_observation_is_made_by_gymnasium_without_the_pixel_preprocessing():
@@ -309,6 +324,8 @@ def test_eval_films_the_game_as_a_person_sees_it(tmp_path, capsys):
     assert main(["eval", str(run), "--episodes", "1", "--video", str(video)]) == 0
     out = capsys.readouterr().out
     assert "return -2" in out and "video of one episode (return -2" in out  # Pong scores -21 … 21
+    assert main(["eval", str(run), "--episodes", "1", "--env-kwargs", "repeat_action_probability=0"]) == 0
+    assert "return -2" in capsys.readouterr().out  # the game without sticky actions
     frames = imageio_ffmpeg.read_frames(str(video))
     meta = next(frames)
     assert meta["size"] == (160, 210) and round(meta["fps"]) == 15  # RGB at full size, one per action

@@ -36,7 +36,10 @@ emulator, whose random state carries on. A restore therefore replays at most
 ``RESEED_STEPS`` steps plus one game per env.
 
 An id made with ``env_kwargs`` (``obs_type=ram``, ``mode``, ``difficulty``: options the native
-env lacks) is made by ``gymnasium.make`` like any other env, without this preprocessing.
+env lacks) is made by ``gymnasium.make`` like any other env, without this preprocessing; an
+env_kwarg named after a field (``repeat_action_probability``, ``full_action_space``) is refused,
+so that a sticky-action setting cannot drop the preprocessing unseen. ``advantage eval
+--env-kwargs`` takes the fields themselves (``repeat_action_probability=0``).
 """
 
 from __future__ import annotations
@@ -150,6 +153,11 @@ def atari_game(
     apply: preprocessing asked of an env that does not have it."""
     options = FIELDS | (options or {})
     spec = ale_spec(name)
+    if spec is not None and (named := sorted(FIELDS.keys() & env_kwargs.keys())):
+        raise UsageError(
+            f"{', '.join(named)} in env_kwargs would make '{name}' by gymnasium.make without the "
+            f"Atari preprocessing; set the preprocessing field instead: --set {named[0]}=VALUE"
+        )
     if spec is None or env_kwargs:
         changed = sorted(k for k, v in options.items() if v != FIELDS[k])
         if changed:

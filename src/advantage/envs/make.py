@@ -17,7 +17,6 @@ loaded, so checkpoints of them load as they are.
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import importlib
 from collections.abc import Callable
@@ -28,10 +27,11 @@ import numpy as np
 
 from advantage.envs import babyai
 from advantage.envs.atari import FIELDS as ATARI_FIELDS
-from advantage.envs.atari import AtariGame, atari_game
+from advantage.envs.atari import AtariGame, ale_spec, atari_game
 from advantage.envs.pointnav import POINTNAV_ID, PointNav
 from advantage.envs.spaces import MASK_KEY
 from advantage.errors import UsageError, one_line
+from advantage.run.config import apply_overrides
 
 FORMS = (
     "a registered Gymnasium id (`advantage list --envs`), package.module:ClassName or package.module:Id-v0"
@@ -275,10 +275,14 @@ def env_maker(cfg: Any, evaluation: bool = False) -> Callable[[], gym.Env] | Ata
 
 def with_env_kwargs(cfg: Any, changes: dict[str, Any]) -> Any:
     """The run's config with ``changes`` to its env_kwargs (e.g. PointNav's ``split=val``), for an
-    env whose spaces are the run's; UsageError naming the clash where they are not."""
+    env whose spaces are the run's; UsageError naming the clash where they are not. For an Atari
+    game, a change named after a preprocessing field changes that field (checked as the config
+    checks it), e.g. ``repeat_action_probability=0``: the game without sticky actions."""
     from advantage.envs.vec import env_spaces
 
-    changed = dataclasses.replace(cfg, env_kwargs=cfg.env_kwargs | changes)
+    fields = {k: v for k, v in changes.items() if k in ATARI_FIELDS} if ale_spec(cfg.env) else {}
+    kwargs = {k: v for k, v in changes.items() if k not in fields}
+    changed = apply_overrides(cfg, {"env_kwargs": cfg.env_kwargs | kwargs} | fields, "--env-kwargs")
     before, after = env_spaces(env_maker(cfg)), env_spaces(env_maker(changed))
     if before != after:
         shown = " ".join(f"{k}={v}" for k, v in changes.items())
