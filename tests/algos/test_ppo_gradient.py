@@ -98,3 +98,20 @@ def test_the_gradient_test_data_exercises_the_clipped_branch(dist_name):
         ratio = torch.exp(dist.log_prob(dist.params(net(mb.obs)[0]), mb.actions) - mb.log_prob_old)
     clipped = ((ratio - 1).abs() > 0.2).float().mean()
     assert 0.1 < clipped < 0.9
+
+
+@pytest.mark.parametrize("dist_name", ["categorical", "multi", "gaussian"])
+def test_a_second_gradient_on_the_same_minibatch_is_the_same(dist_name):
+    """The gradient of a minibatch depends on that minibatch alone: nothing of an earlier one stays
+    (a Gaussian head's log σ gradient used to be added to the last one's)."""
+    torch.manual_seed(1)
+    dist, sample_actions = make(dist_name)
+    net = ActorCritic(4, dist, (16, 16))
+    opt = FlatOptimizer(net, 1e-3)
+    mb = minibatch(net, sample_actions)
+    cfg = PPOConfig(ent_coef=0.01)
+    loss_and_gradient(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)
+    first = opt.grads.clone()
+    loss_and_gradient(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)
+    assert first.abs().sum() > 0
+    torch.testing.assert_close(opt.grads, first, rtol=0, atol=0)

@@ -234,9 +234,10 @@ class DiagGaussian(nn.Module):
         return kl, torch.cat((diff * inv_var1, 1.0 - spread), -1)
 
     def backward_params(self, params: Tensor, d_params: Tensor) -> Tensor:
-        """Split ∂L/∂(μ, log σ): accumulate the log σ part into its parameter, return ∂L/∂μ."""
+        """Split ∂L/∂(μ, log σ): set the log σ part as its parameter's gradient (set, not added, as
+        every backward here sets), return ∂L/∂μ."""
         d_mean, d_log_std = d_params.chunk(2, -1)
-        self.log_std.grad.add_(d_log_std.sum(0))
+        torch.sum(d_log_std, 0, out=self.log_std.grad)
         return d_mean
 
 
