@@ -30,7 +30,6 @@ import numpy as np
 import torch
 
 from advantage.algos import reinforce
-from advantage.algos.onpolicy import fit_critic
 from advantage.core.rollout import collect_episodes
 from advantage.run.run import Run
 
@@ -87,7 +86,7 @@ def gradient_variance(batches: int, episodes: int, warmup_steps: int) -> dict[st
     net, agent = learner.agent.net, learner.agent
     drawn = []
     for _ in range(batches):
-        with torch.inference_mode():
+        with torch.no_grad():  # (not inference mode: the gradients are taken on these episodes)
             learner.obs, eps, _, _ = collect_episodes(
                 learner.envs, lambda o: net.act(o, learner.generator), episodes, learner.obs, agent.to_env
             )
@@ -95,7 +94,7 @@ def gradient_variance(batches: int, episodes: int, warmup_steps: int) -> dict[st
     # refit the critic on all the data drawn, so the learned baseline is as good as it gets here
     obs = torch.cat([e.obs for e in drawn])
     to_go = torch.cat([reinforce.monte_carlo_returns(e, cfg, net.value) for e in drawn])
-    fit_critic(learner, obs, to_go)
+    reinforce.EpisodeInput(obs).fit_critic(learner, to_go)
     starts = [np.cumsum([0, *e.lengths[:-1]]) for e in drawn]
     average = float(
         np.mean(
@@ -124,21 +123,14 @@ def gradient_variance(batches: int, episodes: int, warmup_steps: int) -> dict[st
     return {name: value / reference for name, value in result.items()}
 
 
-@torch.no_grad()
 def _policy_gradient(learner, eps, psi) -> torch.Tensor:
-    """The REINFORCE gradient estimate −∇(1/m) Σ log π Ψ of one batch, as a flat vector."""
-    net, optim = learner.agent.net, learner.optim
-    dist = net.dist
-    out, _, inputs = net.forward_keep(eps.obs)
-    params = dist.params(out)
-    _, d_log_prob = dist.log_prob_grad(params, eps.actions)
-    optim.zero_grad()
-    m = len(eps.lengths)
-    net.backward(
-        inputs,
-        dist.backward_params(params, (psi * (-1.0 / m)).unsqueeze(-1) * d_log_prob),
-        torch.zeros(psi.shape[0]),
+    """The REINFORCE gradient estimate −∇(1/m) Σ log π Ψ of one batch (``reinforce.loss``'s), flat."""
+    optim = learner.optim
+    terms = reinforce.loss(
+        learner.agent.net, reinforce.EpisodeInput(eps.obs), eps.actions, psi, len(eps.lengths)
     )
+    optim.zero_grad()
+    terms["policy_loss"].backward()
     return optim.grads.clone()
 
 

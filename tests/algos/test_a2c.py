@@ -1,4 +1,4 @@
-"""A2C: the closed-form gradient, learning, and both action kinds."""
+"""A2C: its written loss, learning, and both action kinds."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,7 @@ import torch
 from advantage import A2C
 from advantage.algos import a2c
 from advantage.algos.onpolicy import Batch
-from advantage.core.optim import FlatOptimizer
+from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.envs.make import env_factory
 from advantage.nets.distributions import Categorical, DiagGaussian
 from advantage.nets.policy import ActorCritic
@@ -17,7 +17,7 @@ from advantage.run.run import Run
 
 @pytest.mark.parametrize("dist", [Categorical(3), DiagGaussian(2, -0.5)], ids=["categorical", "gaussian"])
 @pytest.mark.parametrize(("ent_coef", "norm_adv"), [(0.0, False), (0.01, True)])
-def test_gradient_matches_autograd(dist, ent_coef, norm_adv):
+def test_the_loss_is_the_papers_and_its_gradient_is_taken(dist, ent_coef, norm_adv):
     torch.manual_seed(0)
     net = ActorCritic(4, dist, (16,))
     opt = FlatOptimizer(net, 1e-3)
@@ -42,9 +42,11 @@ def test_gradient_matches_autograd(dist, ent_coef, norm_adv):
     opt.zero_grad()
     loss.backward()
     expected = opt.grads.clone()
-    opt.zero_grad()
-    a2c.loss_and_gradient(net, batch, cfg)
-    torch.testing.assert_close(opt.grads, expected, rtol=1e-4, atol=1e-6)
+    terms = a2c.loss(net, batch, cfg)
+    torch.testing.assert_close(terms["loss"], loss)
+    opt.lr = 0.0
+    gradient_step(opt, terms["loss"])
+    torch.testing.assert_close(opt.grads, expected, rtol=1e-5, atol=1e-7)
 
 
 def test_a2c_learns_cartpole():

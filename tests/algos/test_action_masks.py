@@ -35,25 +35,19 @@ def test_a_masked_categorical_against_a_hand_computation():
     assert dist.mode(params).tolist() == [0, 2]
 
 
-def test_the_closed_form_gradients_hold_under_a_mask():
+def test_the_gradients_through_a_mask_are_finite_and_zero_at_masked_actions():
+    """log π and H of masked logits: finite, and no gradient reaches an invalid action's logit."""
     dist = Categorical(5)
     torch.manual_seed(0)
     logits = torch.randn(8, 5, requires_grad=True)
     mask = torch.rand(8, 5) < 0.6
     mask[:, 0] = True
     actions = torch.zeros(8, dtype=torch.long)
-    for closed, of in (
-        (
-            dist.log_prob_grad(mask_logits(logits, mask).detach(), actions),
-            lambda p: dist.log_prob(p, actions),
-        ),
-        (dist.entropy_grad(mask_logits(logits, mask).detach()), dist.entropy),
-    ):
+    for of in (lambda p: dist.log_prob(p, actions), dist.entropy):
         value = of(mask_logits(logits, mask))
-        (auto,) = torch.autograd.grad(value.sum(), logits)
-        torch.testing.assert_close(closed[0], value.detach())
-        torch.testing.assert_close(closed[1] * mask, auto)  # masked logits get no gradient
-        assert torch.isfinite(closed[1]).all()
+        (grad,) = torch.autograd.grad(value.sum(), logits)
+        assert torch.isfinite(value).all() and torch.isfinite(grad).all()
+        assert (grad[~mask] == 0).all() and (grad[mask] != 0).any()
 
 
 def test_a_masked_multi_categorical_and_the_validity_check():

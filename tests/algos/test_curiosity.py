@@ -67,18 +67,18 @@ def test_rnd_predictor_learns_the_states_it_trains_on_and_not_others():
     assert all(not p.requires_grad for p in cur.target.parameters())
 
 
-def test_rnd_trains_on_a_random_fraction_of_each_minibatch():
+def test_rnd_trains_on_a_random_fraction_of_each_minibatch(monkeypatch):
     _, cur, learner = vector_rnd(predictor_frac=0.25)
     obs = torch.randn(64 * 40, 2)
     seen = []
-    original = cur.loss
+    original = curiosity.loss
 
-    def counting(bonus, idx, beta, whole):
+    def counting(cur, bonus, idx, beta, whole):
         seen.append(len(idx))
         assert whole == len(idx)  # one process: the minibatch is all its own
-        return original(bonus, idx, beta, whole)
+        return original(cur, bonus, idx, beta, whole)
 
-    cur.loss = counting
+    monkeypatch.setattr(curiosity, "loss", counting)
     curiosity.fit(learner, bonus_of(cur, obs))
     assert len(seen) == 40  # one step per minibatch of 64
     assert 0.2 < sum(seen) / len(obs) < 0.3

@@ -44,14 +44,19 @@ def test_q_targets_known_answer():
 
 
 @pytest.mark.parametrize("kind", ["huber", "mse"])
-def test_td_loss_and_gradient_match_torch(kind):
+def test_td_loss_known_answer(kind):
+    """Huber: ½e² inside |e| ≤ 1, |e| − ½ beyond; its gradient is the error clipped to [−1, 1]."""
     q = torch.tensor([0.0, 0.5, 3.0, -2.0], requires_grad=True)
     y = torch.tensor([0.2, 0.0, 0.0, 0.5])
-    loss, grad = td_loss(q.detach(), y, kind)
-    expected = F.smooth_l1_loss(q, y) if kind == "huber" else F.mse_loss(q, y)
-    expected.backward()
-    torch.testing.assert_close(loss, expected.detach())
-    torch.testing.assert_close(grad, q.grad)
+    loss = td_loss(q, y, kind)
+    (grad,) = torch.autograd.grad(loss, q)
+    e = torch.tensor([-0.2, 0.5, 3.0, -2.5])
+    if kind == "huber":
+        torch.testing.assert_close(loss, torch.tensor((0.02 + 0.125 + 2.5 + 2.0) / 4))
+        torch.testing.assert_close(grad, e.clamp(-1, 1) / 4)
+    else:
+        torch.testing.assert_close(loss, e.square().mean())
+        torch.testing.assert_close(grad, 2 * e / 4)
 
 
 def test_soft_update_and_hard_copy():

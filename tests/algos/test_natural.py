@@ -1,5 +1,7 @@
 """NPG and TRPO: the trust region holds, a failed line search keeps π_old, and both learn."""
 
+from functools import partial
+
 import numpy as np
 import torch
 
@@ -67,7 +69,7 @@ def test_critic_regression_moves_only_the_critic():
     with torch.no_grad():
         policy_before = net.policy_out(batch.obs).clone()
         loss_before = float((net.value(batch.obs) - batch.returns).square().mean())
-    fit_critic(learner, batch.obs, batch.returns)
+    fit_critic(learner, batch, partial(npg.critic_loss, net))
     with torch.no_grad():
         assert torch.equal(net.policy_out(batch.obs), policy_before)
         assert float((net.value(batch.obs) - batch.returns).square().mean()) < loss_before

@@ -1,11 +1,12 @@
-"""The PPO loss gradient taken in closed form equals autograd on the loss formula."""
+"""PPO trains on its written loss: the value of ``ppo.loss`` is the paper's formula, and one
+gradient step takes exactly autograd's gradient of it, whatever the optimizer's buffer held."""
 
 import pytest
 import torch
 
 from advantage.algos.onpolicy import Batch
-from advantage.algos.ppo import PPOConfig, loss_and_gradient
-from advantage.core.optim import FlatOptimizer
+from advantage.algos.ppo import PPOConfig, loss
+from advantage.core.optim import FlatOptimizer, gradient_steps
 from advantage.nets.distributions import Categorical, DiagGaussian, MultiCategorical
 from advantage.nets.policy import ActorCritic
 
@@ -79,13 +80,21 @@ def test_gradient_matches_autograd(dist_name, objective, clip_range_vf, ent_coef
     opt.zero_grad()
     reference_loss(net, mb, cfg, 0.2, 0.5).backward()
     expected = opt.grads.clone()
-    opt.zero_grad()
-    policy_loss, value_loss, _ = loss_and_gradient(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)
+    opt.grads.fill_(3.0)  # whatever the buffer held must not count
+    terms = loss(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)
+    gradients(opt, terms["loss"])
     assert expected.abs().sum() > 0
-    torch.testing.assert_close(opt.grads, expected, rtol=1e-4, atol=1e-6)
-    total = policy_loss + cfg.vf_coef * value_loss
+    torch.testing.assert_close(opt.grads, expected, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(terms["loss"].detach(), reference_loss(net, mb, cfg, 0.2, 0.5).detach())
+    total = terms["policy_loss"] + cfg.vf_coef * terms["value_loss"]
     if ent_coef == 0:
-        torch.testing.assert_close(total, reference_loss(net, mb, cfg, 0.2, 0.5).detach())
+        torch.testing.assert_close(total.detach(), terms["loss"].detach())
+
+
+def gradients(opt, value):
+    """The gradient step's zero and backward, without its update (lr 0 leaves θ as it is)."""
+    opt.lr = 0.0
+    gradient_steps([(opt, value)])
 
 
 @pytest.mark.parametrize("dist_name", ["categorical", "multi", "gaussian"])
@@ -110,8 +119,8 @@ def test_a_second_gradient_on_the_same_minibatch_is_the_same(dist_name):
     opt = FlatOptimizer(net, 1e-3)
     mb = minibatch(net, sample_actions)
     cfg = PPOConfig(ent_coef=0.01)
-    loss_and_gradient(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)
+    gradients(opt, loss(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)["loss"])
     first = opt.grads.clone()
-    loss_and_gradient(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)
+    gradients(opt, loss(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)["loss"])
     assert first.abs().sum() > 0
     torch.testing.assert_close(opt.grads, first, rtol=0, atol=0)

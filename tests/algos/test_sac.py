@@ -28,7 +28,7 @@ def test_critic_targets_known_answer():
 
 
 @pytest.mark.parametrize("tuned", [True, False])
-def test_gradient_step_is_adam_on_the_autograd_losses(tuned):
+def test_an_update_is_adam_on_the_written_losses(tuned):
     cfg = sac.SACConfig(total_steps=300, learning_starts=1000, alpha=None if tuned else 0.2, **SMALL)
     learner = sac.train(cfg)  # random actions only: fills the buffer, no update yet
     assert learner.updates == 0 and learner.replay.size == 300
@@ -46,9 +46,12 @@ def test_gradient_step_is_adam_on_the_autograd_losses(tuned):
     generator = torch.Generator().set_state(gen_state)
 
     alpha = 1.0 if tuned else 0.2
-    # one draw for s and s': the first B rows are ã ~ π(·|s), the rest ã' ~ π(·|s')
-    mean, log_std = actor.tower(0, torch.cat([b.obs, b.next_obs])).chunk(2, -1)
-    pi, nxt = squashed_gaussian.sample(mean, log_std, generator).split(cfg.batch_size)
+    # ã ~ π(·|s), then ã' ~ π(·|s'), from the learner's generator in that order
+    mean, log_std = actor.tower(0, b.obs).chunk(2, -1)
+    pi = squashed_gaussian.sample(mean, log_std, generator)
+    with torch.no_grad():
+        nxt = squashed_gaussian.sample(*actor.tower(0, b.next_obs).chunk(2, -1), generator)
+    frozen = copy.deepcopy(critic).requires_grad_(False)  # the actor: on the critics before their step
     alpha_grad = -(pi.log_prob.detach() + learner.target_entropy).mean()
     with torch.no_grad():
         q_next = learner.critic_target(torch.cat([b.next_obs, nxt.action], -1))[:, :, 0]
@@ -57,8 +60,8 @@ def test_gradient_step_is_adam_on_the_autograd_losses(tuned):
     critic_loss = 0.5 * (F.mse_loss(q[0], y) + F.mse_loss(q[1], y))
     critic_loss.backward()
     critic_adam.step()
-    critic_grads = [p.grad.clone() for p in critic.parameters()]  # (the actor's loss adds to them)
-    q_pi = critic(torch.cat([b.obs, pi.action], -1))[:, :, 0]
+    critic_grads = [p.grad.clone() for p in critic.parameters()]
+    q_pi = frozen(torch.cat([b.obs, pi.action], -1))[:, :, 0]
     actor_loss = (alpha * pi.log_prob - q_pi.min(0).values).mean()
     actor_adam.zero_grad()
     actor_loss.backward()
@@ -66,7 +69,7 @@ def test_gradient_step_is_adam_on_the_autograd_losses(tuned):
 
     log_alpha_before = float(learner.log_alpha.detach())
     target_before = learner.target_params.clone()
-    stats = sac.gradient_step(learner)
+    stats = sac.update(learner)
     torch.testing.assert_close(stats["critic_loss"], critic_loss.detach())
     torch.testing.assert_close(stats["actor_loss"], actor_loss.detach(), rtol=1e-5, atol=1e-6)
     for mine, ref, grad in [
@@ -93,7 +96,7 @@ def _latent_and_out(actor, x):
     return h, h @ actor.weights[-1][0] + actor.biases[-1][0]
 
 
-def test_gsde_gradient_step_is_adam_on_the_autograd_losses():
+def test_a_gsde_update_is_adam_on_the_written_losses():
     """gSDE (Raffin et al. 2021): the actor's and σ's step against autograd of the same losses,
     with μ clipped to ±2, one matrix E for s and s', and σ and the features z learned through the
     noise and the density."""
@@ -134,15 +137,16 @@ def test_gsde_gradient_step_is_adam_on_the_autograd_losses():
         q_next = learner.critic_target(torch.cat([b.next_obs, action[n:]], -1))[:, :, 0]
         y = b.rewards + cfg.gamma * (1 - b.terminated) * (q_next.min(0).values - 0.1 * log_pi[n:])
     q = critic(torch.cat([b.obs, b.actions], -1))[:, :, 0]
+    frozen = copy.deepcopy(critic).requires_grad_(False)  # the actor: on the critics before their step
     (0.5 * (F.mse_loss(q[0], y) + F.mse_loss(q[1], y))).backward()
     critic_adam.step()
-    q_pi = critic(torch.cat([b.obs, action[:n]], -1))[:, :, 0]
+    q_pi = frozen(torch.cat([b.obs, action[:n]], -1))[:, :, 0]
     actor_loss = (0.1 * log_pi[:n] - q_pi.min(0).values).mean()
     actor_adam.zero_grad()
     actor_loss.backward()
     actor_adam.step()
 
-    stats = sac.gradient_step(learner)
+    stats = sac.update(learner)
     torch.testing.assert_close(stats["actor_loss"], actor_loss.detach(), rtol=1e-5, atol=1e-5)
     # the gradients (Adam's first step is lr · sign(g): a float32 rounding of a g ~ 1e-6 flips it)
     pairs = [*zip(learner.agent.actor.parameters(), actor.parameters(), strict=True)]

@@ -54,7 +54,7 @@ def test_ou_noise_reverts_to_zero_and_restarts_with_each_episode():
 
 
 @pytest.mark.parametrize("algo", ["td3", "ddpg"])
-def test_gradient_steps_are_adam_on_the_autograd_losses(algo):
+def test_updates_are_adam_on_the_written_losses(algo):
     module = {"td3": td3, "ddpg": ddpg}[algo]
     cfg = module.Config(total_steps=300, learning_starts=1000, **SMALL)
     learner = module.train(cfg)
@@ -80,17 +80,18 @@ def test_gradient_steps_are_adam_on_the_autograd_losses(algo):
         learner.generator.set_state(generator_state)
         q = critic(torch.cat([b.obs, b.actions], -1))[:, :, 0]
         critic_loss = sum(F.mse_loss(q_k, y) for q_k in q)
+        frozen = copy.deepcopy(critic).requires_grad_(False)  # the actor's loss: the critic before its step
         critic_adam.zero_grad()
         critic_loss.backward()
         critic_adam.step()
-        critic_grads = [p.grad.clone() for p in critic.parameters()]  # (the actor's loss adds to them)
+        critic_grads = [p.grad.clone() for p in critic.parameters()]
         actor_moves = (k + 1) % cfg.policy_delay == 0
         if actor_moves:
-            actor_loss = -critic(torch.cat([b.obs, torch.tanh(actor.tower(0, b.obs))], -1))[0, :, 0].mean()
+            actor_loss = -frozen(torch.cat([b.obs, torch.tanh(actor.tower(0, b.obs))], -1))[0, :, 0].mean()
             actor_adam.zero_grad()
             actor_loss.backward()
             actor_adam.step()
-        stats = td3.gradient_step(learner)
+        stats = td3.update(learner)
         learner.updates += 1
         torch.testing.assert_close(stats["critic_loss"], critic_loss.detach())
         assert ("actor_loss" in stats) == actor_moves

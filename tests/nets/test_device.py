@@ -20,11 +20,11 @@ learner = sac.build(sac.SACConfig(total_steps=300, learning_starts=300, buffer_s
 for _ in range(300):
     act_and_store(learner, None)
 for _ in range(5):
-    sac.gradient_step(learner)
+    sac.update(learner)
 for _ in range(3):  # three windows of 20 updates: page faults per update in each
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for _ in range(20):
-        sac.gradient_step(learner)
+        sac.update(learner)
     print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 20)
 """
 

@@ -11,7 +11,7 @@ import pytest
 import torch
 from toy_envs import GoalSideEnv, TinyEncoder, WrongShapeEncoder
 
-from advantage.core.optim import FlatOptimizer
+from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.envs.spaces import ObsLayout, Words
 from advantage.errors import CheckpointError, UsageError
 from advantage.nets.distributions import Categorical
@@ -24,6 +24,7 @@ from advantage.nets.encoders import (
     NatureCNN,
     TextGRU,
     build_encoder,
+    has_parameters,
 )
 from advantage.nets.policy import ActorCritic, QNetwork, build_front
 
@@ -131,7 +132,7 @@ FUSED = [("instruction", "gated_attention"), ("instruction", "film"), ("dict", "
 
 @pytest.mark.parametrize("name, fusion", [(name, "concat") for name in SPACES] + FUSED)
 @pytest.mark.parametrize("share", [True, False])
-def test_actor_critic_backward_equals_autograd_on_the_whole_network(name, fusion, share):
+def test_a_gradient_step_reaches_every_parameter_of_the_whole_network(name, fusion, share):
     torch.manual_seed(0)
     layout, obs = batch_of(SPACES[name], 6)
     cfg = config(share_encoder=share, discrete_embedding=3 if name == "discrete" else 0, fusion=fusion)
@@ -141,14 +142,14 @@ def test_actor_critic_backward_equals_autograd_on_the_whole_network(name, fusion
     optim = FlatOptimizer(net, 1e-3)  # .grad are views of one buffer, as in training
     d_out, d_value = torch.randn(6, 3), torch.randn(6)
 
-    out, value = net(obs)
-    expected = torch.autograd.grad((out, value), list(net.parameters()), (d_out, d_value), allow_unused=True)
-    optim.grads.fill_(7.0)  # backward sets the gradients: whatever was there must not remain
-    with torch.no_grad():
-        out2, value2, cache = net.forward_keep(obs)
-        net.backward(cache, d_out, d_value)
-    torch.testing.assert_close(out2, out)
-    torch.testing.assert_close(value2, value)
+    def loss():
+        out, value = net(obs)
+        return (out * d_out).sum() + (value * d_value).sum()
+
+    expected = torch.autograd.grad(loss(), list(net.parameters()), allow_unused=True)
+    optim.grads.fill_(7.0)  # the step zeroes first: whatever was there must not remain
+    optim.lr = 0.0
+    gradient_step(optim, loss())
     reached = 0
     for p, want in zip(net.parameters(), expected, strict=True):
         want = torch.zeros_like(p) if want is None else want
@@ -170,11 +171,14 @@ def test_a_dict_vector_leaf_goes_through_its_own_embedding():
     net = ActorCritic(front, Categorical(3), (8,), "tanh", True)
     optim = FlatOptimizer(net, 1e-3)
     d_out, d_value = torch.randn(6, 3), torch.randn(6)
-    out, value = net(obs)
-    expected = torch.autograd.grad((out, value), list(net.parameters()), (d_out, d_value), allow_unused=True)
-    with torch.no_grad():
-        _, _, cache = net.forward_keep(obs)
-        net.backward(cache, d_out, d_value)
+
+    def loss():
+        out, value = net(obs)
+        return (out * d_out).sum() + (value * d_value).sum()
+
+    expected = torch.autograd.grad(loss(), list(net.parameters()), allow_unused=True)
+    optim.lr = 0.0
+    gradient_step(optim, loss())
     for p, want in zip(net.parameters(), expected, strict=True):
         torch.testing.assert_close(
             p.grad, torch.zeros_like(p) if want is None else want, rtol=1e-4, atol=1e-5
@@ -186,16 +190,14 @@ def test_a_dict_vector_leaf_goes_through_its_own_embedding():
 
 
 @pytest.mark.parametrize("name", ["image_chw", "dict", "discrete"])
-def test_q_network_backward_equals_autograd(name):
+def test_a_q_network_gradient_step_reaches_every_parameter(name):
     torch.manual_seed(1)
     layout, obs = batch_of(SPACES[name], 5)
     net = QNetwork(build_front(layout, config(discrete_embedding=4), towers=1), 3, (8,), "relu")
-    FlatOptimizer(net, 1e-3)
+    optim = FlatOptimizer(net, 0.0)
     d_q = torch.randn(5, 3)
-    expected = torch.autograd.grad(net(obs), list(net.parameters()), d_q)
-    with torch.no_grad():
-        _, cache = net.forward_keep(obs)
-        net.backward(cache, d_q)
+    expected = torch.autograd.grad((net(obs) * d_q).sum(), list(net.parameters()))
+    gradient_step(optim, (net(obs) * d_q).sum())
     for p, want in zip(net.parameters(), expected, strict=True):
         torch.testing.assert_close(p.grad, want, rtol=1e-4, atol=1e-5)
 
@@ -212,7 +214,7 @@ def test_automatic_encoders_by_space():
     assert flat.out_dim == 3 * 40 * 40
     # a single flat vector has no front at all: the MLP fast path; a 2-D one is flattened
     assert not build_front(ObsLayout(gym.spaces.Box(-1, 1, (4,))), config(), towers=2).encoders
-    assert not build_front(ObsLayout(SPACES["vector"]), config(), towers=2).trains
+    assert not has_parameters(build_front(ObsLayout(SPACES["vector"]), config(), towers=2))
 
 
 def test_images_are_scaled_inside_the_network():

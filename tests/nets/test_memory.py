@@ -10,7 +10,7 @@ import torch
 
 from advantage.algos import ppo
 from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages
-from advantage.core.optim import FlatOptimizer
+from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.nets.distributions import Categorical
 from advantage.nets.memory import Memory, Recurrence, Transformer
 from advantage.nets.policy import ActorCritic, Front
@@ -175,24 +175,26 @@ def memory_of(kind: str, in_dim: int, towers: int):
 
 @pytest.mark.parametrize("kind", ["lstm", "gru", "transformer"])
 @pytest.mark.parametrize("towers", [1, 2])
-def test_recurrent_backward_equals_autograd(kind, towers):
+def test_a_recurrent_gradient_step_reaches_the_memory(kind, towers):
     torch.manual_seed(0)
     front = Front([], 3, memory_of(kind, 3, towers))
     net = ActorCritic(front, Categorical(2), (6,), "tanh", True)
-    FlatOptimizer(net, 1e-3)
+    optim = FlatOptimizer(net, 0.0)
     obs = torch.randn(4, 3, 3)  # L = 4 steps of M = 3 sequences
     starts = torch.rand(4, 3) < 0.3
     state = torch.randn(3, *front.memory.state_shape)
     d_out, d_value = torch.randn(12, 2), torch.randn(12)
-    out, value = net(obs, Recurrence(state, starts))
-    expected = torch.autograd.grad((out, value), list(net.parameters()), (d_out, d_value), allow_unused=True)
-    with torch.no_grad():
-        out2, value2, cache = net.forward_keep(obs, Recurrence(state, starts))
-        net.backward(cache, d_out, d_value)
-    torch.testing.assert_close(out2, out)
+
+    def loss():
+        out, value = net(obs, Recurrence(state, starts))
+        return (out * d_out).sum() + (value * d_value).sum()
+
+    expected = torch.autograd.grad(loss(), list(net.parameters()), allow_unused=True)
+    gradient_step(optim, loss())
     for p, want in zip(net.parameters(), expected, strict=True):
         want = torch.zeros_like(p) if want is None else want
         torch.testing.assert_close(p.grad, want, rtol=1e-4, atol=1e-5)
+    assert sum(p.grad.abs().sum() for p in front.memory.parameters()) > 0
 
 
 def test_predict_carries_the_memory_and_episode_start_resets_it():

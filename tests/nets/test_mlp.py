@@ -1,5 +1,5 @@
-"""The stacked-tower MLP: the hand-written backward against autograd, one tower alone, the input
-gradient, and the two initializations."""
+"""The stacked-tower MLP: the towers against separate networks, one tower alone, the frozen
+weights' input gradient, and the two initializations."""
 
 import math
 
@@ -12,61 +12,52 @@ from advantage.nets.mlp import MLP
 @pytest.mark.parametrize("towers", [1, 2, 3])
 @pytest.mark.parametrize("activation", ["relu", "tanh"])
 @pytest.mark.parametrize("width", [3, 1])  # 1: a critic's head, computed tower by tower
-def test_backward_and_input_gradient_match_autograd(towers, activation, width):
-    """Also: backward sets the gradients, whatever ``.grad`` held before."""
+def test_each_tower_is_its_own_network_forward_and_backward(towers, activation, width):
+    """Stacked (and, for narrow or one-wide layers, transposed) products give each tower the output
+    and the gradients of a plain network with that tower's weights."""
     torch.manual_seed(0)
     net = MLP([5, 16, 8, width], towers=towers, activation=activation)
-    for p in net.parameters():
-        p.grad = torch.randn_like(p)
-    x = torch.randn(7, 5, requires_grad=True)
-    d_out = torch.randn(towers, 7, width)
+    x = torch.randn(20, 5)
+    d_out = torch.randn(towers, 20, width)
     out = net(x)
-    grads = torch.autograd.grad(out, [x, *net.parameters()], d_out)
-    with torch.no_grad():
-        out2, inputs = net.forward_keep(x.detach())
-        d_x = net.backward(inputs, d_out, need_input_grad=True)
-    torch.testing.assert_close(out2, out.detach())
-    torch.testing.assert_close(d_x.sum(0), grads[0])  # x feeds every tower
-    for p, g in zip(net.parameters(), grads[1:], strict=True):
-        torch.testing.assert_close(p.grad, g, rtol=1e-5, atol=1e-6)
+    grads = torch.autograd.grad(out, list(net.parameters()), d_out)
+    for k in range(towers):
+        weights = [w[k].detach().requires_grad_() for w in net.weights]
+        biases = [b[k, 0].detach().requires_grad_() for b in net.biases]
+        h = x
+        for layer, (w, b) in enumerate(zip(weights, biases, strict=True)):
+            h = h @ w + b
+            if layer < len(weights) - 1:
+                h = torch.relu(h) if activation == "relu" else torch.tanh(h)
+        torch.testing.assert_close(out[k], h, rtol=1e-5, atol=1e-6)
+        want = torch.autograd.grad(h, [*weights, *biases], d_out[k])
+        n = len(weights)
+        for layer in range(n):
+            torch.testing.assert_close(grads[layer][k], want[layer], rtol=1e-4, atol=1e-5)
+            torch.testing.assert_close(grads[n + layer][k, 0], want[n + layer], rtol=1e-4, atol=1e-5)
 
 
-@pytest.mark.parametrize("activation", ["relu", "tanh"])
-def test_input_gradient_through_one_selected_tower_per_sample(activation):
-    """SAC's actor gradient through min_k Q_k: each sample back-propagates through its own tower."""
-    torch.manual_seed(2)
-    net = MLP([5, 16, 8, 1], towers=3, activation=activation)
-    x = torch.randn(20, 5, requires_grad=True)
-    out = net(x)[:, :, 0]  # [3, 20]
-    selected = torch.tensor([0] * 9 + [2] * 11)[torch.randperm(20)]  # tower 1 never chosen
-    loss = (out.gather(0, selected[None])[0] * torch.arange(20.0)).sum()
-    (expected,) = torch.autograd.grad(loss, x)
-    with torch.no_grad():
-        _, inputs = net.forward_keep(x.detach())
-        d_x = net.input_grad_selected(inputs, torch.arange(20.0)[:, None], selected)
-    torch.testing.assert_close(d_x, expected)
-    assert all(p.grad is None for p in net.parameters())
-
-
-def test_one_tower_alone_and_without_parameter_gradients():
+def test_frozen_weights_give_the_input_gradient_and_no_weight_gradient():
+    """An actor's loss through its critic: ∂/∂x as through the live weights, nothing into theirs."""
     torch.manual_seed(1)
     net = MLP([4, 8, 1], towers=2)
-    for p in net.parameters():
-        p.grad = torch.zeros_like(p)
-    x = torch.randn(6, 4)
-    with torch.no_grad():
-        full = net(x)
-        one, inputs = net.forward_keep(x, tower=1)
-        torch.testing.assert_close(one[0], full[1])
-        torch.testing.assert_close(net.tower(1, x), full[1])
-        d_x = net.backward(inputs, torch.ones_like(one), need_input_grad=True, param_grads=False, tower=1)
-    xg = x.clone().requires_grad_(True)
-    (g,) = torch.autograd.grad(net(xg)[1].sum(), xg)
-    torch.testing.assert_close(d_x[0], g)
-    assert all((p.grad == 0).all() for p in net.parameters())
-    with torch.no_grad():
-        net.backward(inputs, torch.ones_like(one), tower=1)
-    assert (net.weights[0].grad[0] == 0).all() and (net.weights[0].grad[1] != 0).any()
+    x = torch.randn(6, 4, requires_grad=True)
+    (live,) = torch.autograd.grad(net(x).sum(), x)
+    (frozen,) = torch.autograd.grad(net(x, frozen=True).sum(), x)
+    torch.testing.assert_close(frozen, live)
+    net(x, frozen=True).sum().backward()
+    assert all(p.grad is None for p in net.parameters())
+    torch.testing.assert_close(net.tower(1, x, frozen=True), net(x)[1])
+
+
+def test_features_are_the_last_hidden_layer():
+    torch.manual_seed(2)
+    net = MLP([4, 8, 6, 2], towers=1, activation="relu")
+    x = torch.randn(5, 4)
+    out, h = net.features(x)
+    torch.testing.assert_close(out, net(x))
+    torch.testing.assert_close(out[0], h[0] @ net.weights[2][0] + net.biases[2][0])
+    assert h.shape == (1, 5, 6) and (h >= 0).all()
 
 
 def test_initializations():

@@ -1,50 +1,37 @@
-"""The twin-tower actor-critic: shapes, init, and the hand-written backward against autograd."""
+"""The twin-tower actor-critic: shapes, init, and its gradient in the optimizer's flat buffer."""
 
 import math
 
 import pytest
 import torch
 
-from advantage.core.optim import FlatOptimizer
+from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.nets.distributions import Categorical, DiagGaussian
 from advantage.nets.policy import ActorCritic
 
 
-@pytest.mark.parametrize("activation", ["tanh", "relu"])
-@pytest.mark.parametrize("hidden", [(), (16,), (32, 8), (8, 8, 8)])
-def test_backward_matches_autograd(activation, hidden):
+@pytest.mark.parametrize("dist", [Categorical(3), DiagGaussian(3)], ids=["categorical", "gaussian"])
+def test_a_gradient_step_puts_autograds_gradient_in_the_flat_buffer(dist):
+    """Whatever the buffer held before, the step's gradient is autograd's on the loss alone; every
+    parameter, a Gaussian's log σ included, is a view of the buffer and gets its gradient."""
     torch.manual_seed(0)
-    net = ActorCritic(5, Categorical(3), hidden, activation)
+    net = ActorCritic(5, dist, (8, 8))
+    opt = FlatOptimizer(net, 0.0)  # lr 0: the step leaves θ as it is
     obs = torch.randn(11, 5)
     d_out, d_value = torch.randn(11, 3), torch.randn(11)
 
-    out, value = net(obs)
-    torch.autograd.backward((out, value), (d_out, d_value))
-    expected = [p.grad.clone() for p in net.parameters()]
+    def loss():
+        out, value = net(obs)
+        params = dist.params(out)
+        return (params[:, :3] * d_out).sum() + (value * d_value).sum() + params.sum()
 
-    for p in net.parameters():
-        p.grad.zero_()
-    with torch.no_grad():
-        out2, value2, inputs = net.forward_keep(obs)
-        net.backward(inputs, d_out, d_value)
-    torch.testing.assert_close(out2, out)
-    torch.testing.assert_close(value2, value)
-    for got, want in zip((p.grad for p in net.parameters()), expected, strict=True):
-        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
-
-
-def test_backward_writes_into_the_flat_gradient_buffer():
-    """The gradient replaces whatever the buffer held: no zero_grad is needed before it."""
-    net = ActorCritic(3, Categorical(2), (8,))
-    opt = FlatOptimizer(net, 1e-3)
-    with torch.no_grad():
-        _, _, inputs = net.forward_keep(torch.randn(4, 3))
-        net.backward(inputs, torch.ones(4, 2), torch.ones(4))
-        once = opt.grads.clone()
+    expected = torch.autograd.grad(loss(), list(net.parameters()))
+    for _ in range(2):
         opt.grads.normal_()
-        net.backward(inputs, torch.ones(4, 2), torch.ones(4))
-    assert once.abs().sum() > 0
-    torch.testing.assert_close(opt.grads, once)
+        gradient_step(opt, loss())
+        for got, want in zip((p.grad for p in net.parameters()), expected, strict=True):
+            torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
+    assert all(p.grad.data_ptr() >= opt.grads.data_ptr() for p in net.parameters())
 
 
 def test_towers_are_separate_and_init_gains():

@@ -1,5 +1,5 @@
-"""The tanh-squashed Gaussian: its density by a numerical change of variables, its gradients
-against autograd, the log σ clamp."""
+"""The tanh-squashed Gaussian: its density by a numerical change of variables, the stable squashing
+term, the log σ clamp's gradient."""
 
 import math
 
@@ -24,44 +24,27 @@ def test_log_prob_is_the_density_of_the_squashed_sample():
 
 
 def test_log_prob_is_finite_where_tanh_saturates():
-    """With σ ≈ 0, u = μ: the squashing term must be log(1 − tanh² u) = 2 (log 2 − |u|) for large |u|,
-    where tanh(u) is 1 in float64 and the naive log(1 − a²) is −inf."""
-    mean = torch.tensor([[0.0], [5.0], [30.0], [-30.0], [200.0]], dtype=torch.float64)
-    log_std = torch.full_like(mean, -20.0)
-    s = sg.sample(mean, log_std, torch.Generator().manual_seed(0))
-    assert torch.isfinite(s.log_prob).all()
-    gaussian = (-0.5 * s.noise.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-    squashing = gaussian - s.log_prob  # log(1 − tanh² u)
-    u = mean[:, 0]
+    """The squashing term log(1 − tanh² u) = 2 (log 2 − |u|) for large |u|, where tanh(u) is 1 in
+    float64 and the naive log(1 − a²) is −inf; a sample there has a finite log-density."""
+    u = torch.tensor([0.0, 5.0, 30.0, -30.0, 200.0], dtype=torch.float64)
+    squashing = sg.squash_correction(u)
     torch.testing.assert_close(squashing[:2], torch.log(1 - torch.tanh(u[:2]) ** 2))
     torch.testing.assert_close(squashing[2:], 2 * (math.log(2) - u[2:].abs()), rtol=1e-9, atol=1e-9)
+    mean = u.unsqueeze(1)
+    s = sg.sample(mean, torch.full_like(mean, -20.0), torch.Generator().manual_seed(0))
+    assert torch.isfinite(s.log_prob).all()
 
 
-def test_backward_matches_autograd():
+def test_the_clamped_log_std_gets_no_gradient():
+    """log σ outside [LOG_STD_MIN, LOG_STD_MAX] is clamped: the loss does not depend on it there."""
     torch.manual_seed(0)
-    mean = (torch.randn(32, 2, dtype=torch.float64)).requires_grad_(True)
-    log_std = (torch.randn(32, 2, dtype=torch.float64) * 3).requires_grad_(True)  # some clamped
-    w = torch.randn(32, 2, dtype=torch.float64)
-    c = torch.randn(32, dtype=torch.float64)
+    mean = torch.randn(32, 2, dtype=torch.float64, requires_grad=True)
+    log_std = (torch.randn(32, 2, dtype=torch.float64) * 12).requires_grad_(True)
     s = sg.sample(mean, log_std, torch.Generator().manual_seed(3))
-    loss = (w * s.action).sum() + (c * s.log_prob).sum()
-    loss.backward()
-    s2 = sg.sample(mean.detach(), log_std.detach(), torch.Generator().manual_seed(3))
-    d_mean, d_log_std = sg.backward(s2, w, c)
-    torch.testing.assert_close(d_mean, mean.grad)
-    torch.testing.assert_close(d_log_std, log_std.grad)
-    assert (~s2.in_range).any() and (d_log_std[~s2.in_range] == 0).all()
-
-
-def test_backward_with_one_float_for_every_sample_matches_a_tensor_of_it():
-    torch.manual_seed(1)
-    mean, log_std = torch.randn(16, 3), torch.randn(16, 3) * 3
-    s = sg.sample(mean, log_std, torch.Generator().manual_seed(5))
-    w = torch.randn(16, 3)
-    by_float = sg.backward(s, w, 0.37)
-    by_tensor = sg.backward(s, w, torch.full((16,), 0.37))
-    for got, want in zip(by_float, by_tensor, strict=True):
-        torch.testing.assert_close(got, want)
+    (s.action.sum() + s.log_prob.sum()).backward()
+    outside = (log_std < sg.LOG_STD_MIN) | (log_std > sg.LOG_STD_MAX)
+    assert outside.any() and (~outside).any()
+    assert (log_std.grad[outside] == 0).all() and (log_std.grad[~outside] != 0).all()
 
 
 def test_action_is_the_sample_without_its_density_and_deterministic_the_squashed_mean():
@@ -98,22 +81,14 @@ def test_sde_sample_is_a_gaussian_of_variance_z2_sigma2_squashed():
         torch.testing.assert_close(noise[b], latent[b] @ (log_std.exp() * eps * scale))
 
 
-def test_sde_backward_matches_autograd():
+def test_sde_log_density_reaches_the_features_and_the_noise_scale():
+    """gSDE's loss trains the features z through n and v (SB3's learn_features) and σ; a split keeps
+    the rows."""
     mean, latent, log_std, eps = _sde_case(1)
     for t in (mean, latent, log_std):
         t.requires_grad_(True)
-    w = torch.randn(mean.shape, dtype=torch.float64)
-    c = torch.randn(mean.shape[0], dtype=torch.float64)
     s = sg.sde_sample(mean, latent, log_std, eps)
-    ((w * s.action).sum() + (c * s.log_prob).sum()).backward()
-    s2 = sg.sde_sample(mean.detach(), latent.detach(), log_std.detach(), eps)
-    d_mean, d_log_std, d_latent = sg.sde_backward(s2, w, c)
-    torch.testing.assert_close(d_mean, mean.grad)
-    torch.testing.assert_close(d_log_std, log_std.grad)
-    torch.testing.assert_close(d_latent, latent.grad)
-    by_float = sg.sde_backward(s2, w, 0.3)
-    by_tensor = sg.sde_backward(s2, w, torch.full_like(c, 0.3))
-    for got, want in zip(by_float, by_tensor, strict=True):
-        torch.testing.assert_close(got, want)
-    head, tail = s2.split(10)
-    assert head.action.shape[0] == 10 and tail.latent.shape[0] == 22 and head.eps is tail.eps
+    (s.action.sum() + s.log_prob.sum()).backward()
+    assert all(t.grad.abs().sum() > 0 for t in (mean, latent, log_std))
+    head, tail = s.split(10)
+    assert head.action.shape[0] == 10 and tail.log_prob.shape[0] == 22

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
-import torch
 from torch import Tensor
 
 from advantage.algos import curiosity, onpolicy
@@ -42,6 +41,7 @@ from advantage.algos.onpolicy import (
     whole_batch,
 )
 from advantage.core import losses
+from advantage.core.optim import gradient_step
 from advantage.errors import UsageError
 from advantage.nets.policy import ActorCritic
 from advantage.run.config import hp
@@ -99,16 +99,14 @@ def train(cfg: A2CConfig, run: Run | None = None, learner: Learner | None = None
             batch = Batch.of(filled, advantages, returns, learner.agent.device, cfg.seq_len)
             batch = whole_batch(learner, batch, cfg.norm_adv)  # DD-PPO: this rank's part of all ranks'
 
-            # UPDATE: one gradient step
-            policy_loss, value_loss, entropy = loss_and_gradient(learner.agent.net, batch, cfg)
-            learner.group.sum_(learner.optim.grads)  # DD-PPO: every rank's share of the gradient, summed
-            learner.optim.clip_grad_norm(cfg.max_grad_norm)
-            learner.optim.step()
+            # UPDATE: one gradient step (DD-PPO: every rank's share of the gradient, summed)
+            terms = loss(learner.agent.net, batch, cfg)
+            gradient_step(learner.optim, terms["loss"], cfg.max_grad_norm, learner.group)
 
             stats = {
-                "policy_loss": float(policy_loss),
-                "value_loss": float(value_loss),
-                "entropy": float(entropy),
+                "policy_loss": float(terms["policy_loss"].detach()),
+                "value_loss": float(terms["value_loss"].detach()),
+                "entropy": float(terms["entropy"].detach()),
                 "learning_rate": learner.optim.lr,
             } | curiosity.fit(learner, bonus)  # the bonus's networks on the same rollout
             end_iteration(learner, run, ALGO, stats, episodes, filled, returns)
@@ -116,35 +114,24 @@ def train(cfg: A2CConfig, run: Run | None = None, learner: Learner | None = None
     return learner
 
 
-@torch.no_grad()
-def loss_and_gradient(net: ActorCritic, batch: Batch, cfg: A2CConfig) -> tuple[Tensor, Tensor, Tensor]:
-    """loss = −mean(log π(a|s) Â) + c_vf mean((V − R)²) − β mean(H[π(·|s)]); gradient into ``.grad``.
+def loss(net: ActorCritic, batch: Batch, cfg: A2CConfig) -> dict[str, Tensor]:
+    """The A2C objective on the batch, to minimize (Mnih et al. 2016, Algorithm S3):
 
-    ∂/∂params of −log π Â is −Â ∂log π/∂params, taken in closed form by the distribution
-    and back-propagated by :meth:`ActorCritic.backward` (checked against autograd in
-    ``tests/algos/test_a2c.py``). Returns (policy loss, value loss, mean entropy).
+        loss = −Ê[log π(a|s) Â] + c_vf Ê[(V − R)²] − β Ê[H[π(·|s)]]
 
-    Under DD-PPO the batch is this rank's part of all ranks' (``batch.whole`` transitions): its
-    gradient and losses are its share of theirs, which the ranks sum.
+    Under DD-PPO the batch is this rank's part of all ranks' (:meth:`Batch.mean` divides by all
+    their transitions): its loss is its share, and the ranks sum the gradients. Returns the total
+    ``loss`` and its terms (the entropy as this rank's mean, for the log).
     """
     dist = net.dist
-    m = batch.whole or batch.size  # transitions, over all ranks
-    out, values, cache = net.forward_keep(batch.obs, batch.recurrence)
+    out, values = net(batch.obs, batch.recurrence)
     params = dist.params(out)
-    log_prob, d_log_prob = dist.log_prob_grad(params, batch.actions)
     adv = batch.normalized_advantages() if cfg.norm_adv else batch.advantages
-    policy_loss = -(log_prob * adv).mean()
-    d_params = (adv * (-1.0 / m)).unsqueeze(-1) * d_log_prob
-
-    value_loss, d_values = losses.value_loss(values, batch.returns)
-    d_values *= cfg.vf_coef * batch.share
-
-    entropy, d_entropy = dist.entropy_grad(params)
-    if cfg.ent_coef != 0.0:
-        d_params -= (cfg.ent_coef / m) * d_entropy
-
-    net.backward(cache, dist.backward_params(params, d_params), d_values)
-    return policy_loss * batch.share, value_loss * batch.share, entropy.mean()
+    policy_loss = -batch.mean(dist.log_prob(params, batch.actions) * adv)
+    value_loss = batch.mean(losses.value_error(values, batch.returns))
+    entropy = dist.entropy(params)
+    total = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * batch.mean(entropy)
+    return {"loss": total, "policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy.mean()}
 
 
 Config = A2CConfig

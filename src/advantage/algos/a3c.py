@@ -45,7 +45,7 @@ from advantage.algos.onpolicy import (
     restore_learner,
 )
 from advantage.core.memory import require_memory
-from advantage.core.optim import rmsprop_step
+from advantage.core.optim import gradient_step
 from advantage.envs.vec import EpisodeStats
 from advantage.errors import TrainingError, UsageError
 from advantage.run.config import hp
@@ -166,6 +166,7 @@ def _worker(
             cfg, seed=cfg.seed + 1000 * (index + 1), hidden_sizes=tuple(cfg.hidden_sizes)
         )
         local = build_learner(cfg, ALGO)  # own envs, local θ' and gradient buffer, own generator
+        local.optim.share(shared_params, shared_sq)  # its steps go to the shared θ
         rollout = local.rollout
         net = local.agent.net
         while global_step.value < cfg.total_steps and not stop.value and os.getppid() == parent:
@@ -176,14 +177,15 @@ def _worker(
                 step = global_step.value
             advantages, returns = estimate_advantages(rollout, cfg)
             batch = Batch.of(rollout, advantages, returns, local.agent.device, cfg.seq_len)
-            policy_loss, value_loss, entropy = a2c.loss_and_gradient(net, batch, cfg)
-            local.optim.clip_grad_norm(cfg.max_grad_norm)
-            lr = cfg.learning_rate * (max(0.0, 1.0 - step / cfg.total_steps) if cfg.anneal_lr else 1.0)
+            terms = a2c.loss(net, batch, cfg)  # A2C's loss, on this worker's rollout
+            local.optim.lr = cfg.learning_rate * (
+                max(0.0, 1.0 - step / cfg.total_steps) if cfg.anneal_lr else 1.0
+            )
             # the paper's "Shared RMSProp": statistics shared by all workers, applied lock-free
-            rmsprop_step(shared_params, shared_sq, local.optim.grads, lr, cfg.rms_alpha, cfg.optim_eps)
+            gradient_step(local.optim, terms["loss"], cfg.max_grad_norm)
             with updates.get_lock():
                 updates.value += 1
-            loss = (float(policy_loss), float(value_loss), float(entropy))
+            loss = tuple(float(terms[k].detach()) for k in ("policy_loss", "value_loss", "entropy"))
             reports.put(("episodes", (episodes, loss)))  # with the env's episode_metrics
         local.envs.close()
     except Exception as exc:  # surfaced by the main process as a TrainingError

@@ -48,7 +48,7 @@ from torch import Tensor, nn
 from advantage import distributed
 from advantage.core import tree
 from advantage.core.normalize import RewardScaler, RunningMeanStd
-from advantage.core.optim import FlatOptimizer
+from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.core.rollout import Rollout
 from advantage.core.tree import Tree
 from advantage.distributed import Solo
@@ -235,26 +235,6 @@ class Curiosity:
         _, forward = self.trained.errors(self.view(obs), actions, self.view(next_obs))
         return forward * ~ends
 
-    def loss(self, bonus: Bonus, idx: Tensor, beta: float, whole: int) -> tuple[Tensor, dict[str, Tensor]]:
-        """The loss of rows ``idx`` of a minibatch of ``whole`` rows: their sum over ``whole`` (a
-        DD-PPO rank's share of the minibatch's mean; the ranks sum the shares)."""
-        if self.rnd:
-            x = self.view(tree.index(bonus.next_obs, idx))
-            with torch.no_grad():
-                target = self.target(x)
-            loss = (self.trained(x) - target).square().mean(1).sum() / whole
-            return loss, {"predictor_loss": loss.detach()}
-        inverse, forward = self.trained.errors(
-            self.view(tree.index(bonus.obs, idx)),
-            bonus.actions[idx],
-            self.view(tree.index(bonus.next_obs, idx)),
-        )
-        inverse, forward = inverse.sum() / whole, forward.sum() / whole
-        return (1 - beta) * inverse + beta * forward, {
-            "inverse_loss": inverse.detach(),
-            "forward_loss": forward.detach(),
-        }
-
     def _stats_name(self, key: str) -> str:
         return f"curiosity.obs_norm.{key}" if self.is_tree else "curiosity.obs_norm"
 
@@ -390,7 +370,8 @@ def intrinsic_rewards(learner: Any, rollout: Rollout) -> Bonus | None:
         # A random predictor's first errors are mostly the two networks' different mean outputs,
         # learned away within a few steps; rewarded, they would dominate the intrinsic return's
         # running std for thousands of iterations. So it first fits the first rollout once.
-        _train(learner, bonus)
+        with torch.enable_grad():
+            _train(learner, bonus)
     raw = cur.raw(bonus.obs, bonus.actions, bonus.next_obs, bonus.ends).reshape(t, n).cpu()
     if cur.episodic is not None:
         hashes = EpisodicCounts.hashes(tree.tree_map(lambda x: x.reshape(t * n, *x.shape[2:]), next_obs))
@@ -416,6 +397,32 @@ def fit(learner: Any, bonus: Bonus | None) -> dict[str, float]:
     return bonus.stats | _train(learner, bonus)
 
 
+def loss(cur: Curiosity, bonus: Bonus, idx: Tensor, beta: float, whole: int) -> dict[str, Tensor]:
+    """The bonus networks' loss on rows ``idx`` of a minibatch of ``whole`` rows: their sum over
+    ``whole`` (a DD-PPO rank's share of the minibatch's mean; the ranks sum the shares).
+
+    - RND (Burda et al. 2018, eq. 1 of §2.2): the predictor's ‖f̂(s') − f(s')‖² (mean over the
+      features), f fixed;
+    - ICM (Pathak et al. 2017, eq. 7): (1 − β) L_I + β L_F, the inverse model's cross-entropy
+      on a and the forward model's ½ ‖φ̂(s') − φ(s')‖².
+    """
+    if cur.rnd:
+        x = cur.view(tree.index(bonus.next_obs, idx))
+        with torch.no_grad():
+            target = cur.target(x)
+        predictor = (cur.trained(x) - target).square().mean(1).sum() / whole
+        return {"loss": predictor, "predictor_loss": predictor.detach()}
+    inverse, forward = cur.trained.errors(
+        cur.view(tree.index(bonus.obs, idx)), bonus.actions[idx], cur.view(tree.index(bonus.next_obs, idx))
+    )
+    inverse, forward = inverse.sum() / whole, forward.sum() / whole
+    return {
+        "loss": (1 - beta) * inverse + beta * forward,
+        "inverse_loss": inverse.detach(),
+        "forward_loss": forward.detach(),
+    }
+
+
 def _train(learner: Any, bonus: Bonus) -> dict[str, float]:
     """The epochs of :func:`fit`. Minibatches are dealt as the policy's are
     (:func:`advantage.distributed.deal`): under DD-PPO each rank trains on its rows of each
@@ -423,7 +430,6 @@ def _train(learner: Any, bonus: Bonus) -> dict[str, float]:
     cfg, cur, group = learner.cfg, learner.curiosity, learner.group
     rows = bonus.actions.shape[0]
     device = bonus.actions.device
-    params = [p for p in cur.trained.parameters()]
     per_minibatch = getattr(cfg, "batch_size", 0) or cfg.num_envs * max(learner.collected)  # A2C: all
     sums: dict[str, float] = {}
     steps = 0
@@ -445,16 +451,11 @@ def _train(learner: Any, bonus: Bonus) -> dict[str, float]:
             if whole == 0:  # no rank has a row of it
                 continue
             if len(idx):
-                with torch.enable_grad():
-                    loss, parts = cur.loss(bonus, idx, cfg.icm_beta, whole)
-                    grads = torch.autograd.grad(loss, params, allow_unused=True)
-                for p, g in zip(params, grads, strict=True):
-                    p.grad.copy_(g) if g is not None else p.grad.zero_()
+                terms = loss(cur, bonus, idx, cfg.icm_beta, whole)
             else:  # a DD-PPO rank with no row of this minibatch: a zero share
-                cur.optim.grads.zero_()
-                parts = {}
-            group.sum_(cur.optim.grads)
-            cur.optim.step()
+                terms = {"loss": None}
+            gradient_step(cur.optim, terms["loss"], group=group)
+            parts = {k: v for k, v in terms.items() if k != "loss"}
             for key in ("predictor_loss",) if cur.rnd else ("inverse_loss", "forward_loss"):
                 sums[key] = sums.get(key, 0.0) + float(parts.get(key, 0.0))
             steps += 1

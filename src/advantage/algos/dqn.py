@@ -53,9 +53,8 @@ from advantage.algos.offpolicy import (
     soft_update,
     train_loop,
 )
-from advantage.core import tree
-from advantage.core.losses import td_loss
-from advantage.core.optim import FlatOptimizer, flat_parameters
+from advantage.core import losses, tree
+from advantage.core.optim import FlatOptimizer, flat_parameters, gradient_step
 from advantage.core.replay import FrameReplay, ReplayBatch, ReplayBuffer
 from advantage.core.tree import Tree
 from advantage.envs.atari import AtariVecEnv
@@ -276,7 +275,6 @@ PHASE_BYTES = 32 << 20
 TARGET_ROWS = 2048
 
 
-@torch.no_grad()
 def training_phase(learner: DQNLearner, steps: int) -> Iterator[dict[str, Tensor]]:
     """``steps`` gradient steps, yielding each one's loss and mean Q(s, a).
 
@@ -289,36 +287,32 @@ def training_phase(learner: DQNLearner, steps: int) -> Iterator[dict[str, Tensor
     for first in range(0, steps, per_draw):
         n = min(per_draw, steps - first)
         drawn = replay.sample(n * b, learner.rng)
-        q_next = torch.cat([
-            learner.target(tree.index(drawn.next_obs, slice(i, i + TARGET_ROWS)))
-            for i in range(0, n * b, TARGET_ROWS)
-        ])  # fmt: skip
-        if not cfg.double_dqn:
-            y = q_targets(drawn.rewards, drawn.terminated, q_next, cfg.gamma)
+        with torch.no_grad():
+            q_next = torch.cat([
+                learner.target(tree.index(drawn.next_obs, slice(i, i + TARGET_ROWS)))
+                for i in range(0, n * b, TARGET_ROWS)
+            ])  # fmt: skip
+            if not cfg.double_dqn:
+                y = q_targets(drawn.rewards, drawn.terminated, q_next, cfg.gamma)
         for g in range(n):
             rows = slice(g * b, (g + 1) * b)
             batch = drawn.rows(rows)
             if cfg.double_dqn:  # the argmax by the online network, which moves every step
-                online = learner.agent.net(batch.next_obs)
+                with torch.no_grad():
+                    online = learner.agent.net(batch.next_obs)
                 y_g = q_targets(batch.rewards, batch.terminated, q_next[rows], cfg.gamma, online)
             else:
                 y_g = y[rows]
-            loss, q = gradient_step(learner, batch, y_g)
-            yield {"loss": loss, "q_mean": q}
+            terms = loss(learner.agent.net, batch, y_g, cfg)
+            gradient_step(learner.optim, terms["loss"], cfg.max_grad_norm)  # REPLAY + SGD
+            yield {"loss": terms["loss"].detach(), "q_mean": terms["q_mean"]}
 
 
-@torch.no_grad()
-def gradient_step(learner: DQNLearner, batch: ReplayBatch, y: Tensor) -> tuple[Tensor, Tensor]:
-    """One SGD step on ``batch`` toward its targets ``y``; returns (loss, mean Q(s, a)) as 0-d tensors."""
-    cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
-    q_all, cache = net.forward_keep(batch.obs)
-    a = batch.actions.unsqueeze(1)
-    q = q_all.gather(1, a).squeeze(1)
-    loss, d_q = td_loss(q, y, cfg.loss)
-    net.backward(cache, torch.zeros_like(q_all).scatter_(1, a, d_q.unsqueeze(1)))
-    optim.clip_grad_norm(cfg.max_grad_norm)
-    optim.step()
-    return loss, q.mean()
+def loss(net: QNetwork, batch: ReplayBatch, y: Tensor, cfg: DQNConfig) -> dict[str, Tensor]:
+    """L(w) = mean ℓ(y − Q(s, a; w)) on the minibatch toward its fixed targets ``y`` (ℓ: Huber or
+    squared error); also the mean Q(s, a), for the log."""
+    q = net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
+    return {"loss": losses.td_loss(q, y, cfg.loss), "q_mean": q.detach().mean()}
 
 
 def train(cfg: DQNConfig, run: Run | None = None, learner: DQNLearner | None = None) -> DQNLearner:

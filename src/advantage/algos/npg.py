@@ -44,8 +44,10 @@ from advantage.algos.onpolicy import (
     restore_learner,
     start_iteration,
 )
+from advantage.core import losses
 from advantage.core.optim import fisher_vector_product, natural_gradient_direction
 from advantage.errors import UsageError
+from advantage.nets.policy import ActorCritic
 from advantage.run.config import hp
 from advantage.run.run import Run
 
@@ -116,7 +118,7 @@ def natural_gradient_loop(
             advantages, returns = estimate_advantages(rollout, cfg)  # ADVANTAGE: GAE(λ)
             batch = Batch.of(rollout, advantages, returns, learner.agent.device)
             stats = policy_update(learner, batch)  # UPDATE: the natural step on π ...
-            stats["value_loss"] = fit_critic(learner, batch.obs, batch.returns)  # ... and the critic
+            stats["value_loss"] = fit_critic(learner, batch, partial(critic_loss, learner.agent.net))  # ... V
 
             stats["learning_rate"] = learner.optim.lr
             end_iteration(learner, run, algo, stats, episodes, rollout, returns)
@@ -131,12 +133,29 @@ def normalized_advantages(batch: Batch, cfg: NPGConfig) -> Tensor:
     return adv
 
 
-def surrogate_and_kl(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tensor, Tensor]:
-    """L(θ) = Ê[π_θ(a|s)/π_old(a|s) Â] and Ê[KL(π_old ‖ π_θ)] at the current θ (with autograd)."""
-    net = learner.agent.net
+def loss(net: ActorCritic, batch: Batch, adv: Tensor | None = None) -> dict[str, Tensor]:
+    """NPG's (and TRPO's) objectives on a batch. With the advantages ``adv``, the policy's:
+
+        L(θ) = Ê[π_θ(a|s) / π_θold(a|s) Â]   and   KL = Ê[KL(π_θold(·|s) ‖ π_θ(·|s))]
+
+    (the surrogate whose gradient g the natural step follows, and the KL whose Hessian is F);
+    without, the critic's regression ``value`` = Ê[(V_φ(s) − R)²]."""
+    if adv is None:
+        return {"value": losses.value_error(net.value(batch.obs), batch.returns).mean()}
     params = net.dist.params(net.policy_out(batch.obs))
     ratio = torch.exp(net.dist.log_prob(params, batch.actions) - batch.log_prob_old)
-    return (ratio * adv).mean(), net.dist.kl(batch.params_old, params).mean()
+    return {"surrogate": (ratio * adv).mean(), "kl": net.dist.kl(batch.params_old, params).mean()}
+
+
+def critic_loss(net: ActorCritic, batch: Batch) -> Tensor:
+    """The critic's regression term of :func:`loss`."""
+    return loss(net, batch)["value"]
+
+
+def surrogate_and_kl(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tensor, Tensor]:
+    """L(θ) and the mean KL at the current θ (with autograd)."""
+    terms = loss(learner.agent.net, batch, adv)
+    return terms["surrogate"], terms["kl"]
 
 
 def natural_step(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tensor, Tensor, Tensor]:

@@ -141,8 +141,8 @@ class ContinuousAgent:
                 return torch.tanh(self.mean(out))
             mean, log_std = out.chunk(2, dim=-1)
             return squashed_gaussian.action(mean, log_std, generator)
-        out, inputs = self.actor.forward_keep(x)
-        latent = inputs[-1][0]
+        out, latent = self.actor.features(x)
+        latent = latent[0]
         if exploration is None:
             exploration = self.exploration(x.shape[0], generator)
         noise = squashed_gaussian.sde_noise(latent, self.sde_log_std, exploration)

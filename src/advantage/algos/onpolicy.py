@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,9 +22,9 @@ from torch import Tensor
 
 from advantage import distributed
 from advantage.algos import curiosity
-from advantage.core import losses, tree
+from advantage.core import tree
 from advantage.core.normalize import ObsNormalizer, RewardScaler
-from advantage.core.optim import FlatOptimizer
+from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.core.returns import explained_variance, gae
 from advantage.core.rollout import Carry, Rollout, collect
 from advantage.core.tree import Tree
@@ -655,6 +655,12 @@ class Batch:
         """This rank's fraction of the whole minibatch: its loss terms' weight in the mean."""
         return self.size / self.whole if self.whole else 1.0
 
+    def mean(self, x: Tensor) -> Tensor:
+        """Ê over the (whole) minibatch of per-transition terms ``x`` ``[B]`` (``[B, H]``: the sum of
+        the H columns' means). Under DD-PPO it divides by the whole minibatch's transitions, so that
+        a rank's loss is its share, and the ranks' gradients sum to the whole minibatch's."""
+        return x.sum() / (self.whole or self.size)
+
     def normalized_advantages(self) -> Tensor:
         """Â normalized to mean 0 and std 1 over the (whole) minibatch."""
         adv = self.advantages
@@ -751,26 +757,23 @@ def whole_batch(learner: Learner, batch: Batch, norm_adv: bool) -> Batch:
     return batch
 
 
-def fit_critic(learner: Learner, obs: Tree, returns: Tensor) -> float:
-    """Regress V_φ on the returns: minibatch Adam on Ê[(V − R)²]; returns the mean loss.
+def fit_critic(learner: Learner, batch: Batch, value_loss: Callable[[Batch], Tensor]) -> float:
+    """Regress V_φ on the returns: minibatch Adam on ``value_loss`` (the algorithm's Ê[(V − R)²]);
+    returns the mean loss.
 
     ``critic_epochs`` passes in minibatches of ``critic_batch_size``. The gradient reaches
     only the critic's tower (and its own encoder: NPG and TRPO keep ``share_encoder`` off), so
     the policy is left as it is.
     """
-    cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
-    n = returns.shape[0]
+    cfg, optim = learner.cfg, learner.optim
     total = torch.zeros(())
     count = 0
-    with torch.no_grad():
-        for _ in range(cfg.critic_epochs):
-            for idx in torch.randperm(n, generator=learner.generator, device=returns.device).split(
-                cfg.critic_batch_size
-            ):
-                out, values, cache = net.forward_keep(tree.index(obs, idx))
-                loss, d_values = losses.value_loss(values, returns[idx])
-                net.backward(cache, torch.zeros_like(out), d_values)
-                optim.step()
-                total += loss
-                count += 1
+    for _ in range(cfg.critic_epochs):
+        for idx in torch.randperm(batch.size, generator=learner.generator, device=batch.returns.device).split(
+            cfg.critic_batch_size
+        ):
+            loss = value_loss(batch.select(idx))
+            gradient_step(optim, loss)
+            total += loss.detach()
+            count += 1
     return float(total / count)

@@ -47,6 +47,7 @@ from advantage.algos.onpolicy import (
     start_iteration,
 )
 from advantage.core import losses
+from advantage.core.optim import gradient_step
 from advantage.core.rollout import Rollout
 from advantage.errors import UsageError
 from advantage.nets.policy import ActorCritic
@@ -155,15 +156,14 @@ def update(
     policy_losses, value_losses, log_ratios = [], [], []
     stopped_early = False
     for _epoch in range(cfg.epochs):
-        # minibatches of transitions (or of whole sequences, for a recurrent policy); under DD-PPO,
+        # minibatches of transitions (or of sequences, for a recurrent policy); under DD-PPO,
         # this rank's part of each and the whole minibatch's size and advantage statistics
         for mb in minibatches(learner, batch, batch.per_minibatch(cfg.batch_size), cfg.norm_adv):
-            policy_loss, value_loss, log_ratio = loss_and_gradient(net, mb, cfg, clip_range, beta, ent_coef)
-            group.sum_(optim.grads)  # DD-PPO: every rank's share of the minibatch's gradient, summed
-            optim.clip_grad_norm(cfg.max_grad_norm)
-            optim.step()
-            policy_losses.append(policy_loss)
-            value_losses.append(value_loss)
+            terms = loss(net, mb, cfg, clip_range, beta, ent_coef)
+            gradient_step(optim, terms["loss"], cfg.max_grad_norm, group)  # DD-PPO: the ranks' sum
+            policy_losses.append(terms["policy_loss"].detach())
+            value_losses.append(terms["value_loss"].detach())
+            log_ratio = terms["log_ratio"].detach()
             log_ratios.append(log_ratio)
             if (
                 cfg.target_kl is not None
@@ -196,62 +196,36 @@ def update(
     return stats
 
 
-@torch.no_grad()
-def loss_and_gradient(
+def loss(
     net: ActorCritic, mb: Batch, cfg: PPOConfig, clip_range: float, beta: float, ent_coef: float
-) -> tuple[Tensor, Tensor, Tensor]:
-    """The PPO loss on one minibatch; its gradient goes into the parameters' ``.grad``.
+) -> dict[str, Tensor]:
+    """The PPO objective on one minibatch, to minimize (paper eq. 9 with the sign turned):
 
-    loss = −L^CLIP (or −L^KLPEN) + c_vf · L^VF − c_ent · H[π], with
+        loss = −L^CLIP (or −L^KLPEN) + c_vf · L^VF − c_ent · H[π]
 
-    - L^CLIP = mean(min(r Â, clip(r, 1−ε, 1+ε) Â)),  r = exp(log π − log π_old);
-    - L^KLPEN = mean(r Â) − β mean(KL[π_old ‖ π]);
-    - L^VF = mean((V − R)²), or with clipping mean(max((V − R)², (V_clip − R)²)),
-      V_clip = V_old + clip(V − V_old, −ε_vf, ε_vf).
+    - L^CLIP = Ê[min(r Â, clip(r, 1−ε, 1+ε) Â)],  r = π(a|s) / π_old(a|s)   (eq. 7);
+    - L^KLPEN = Ê[r Â − β KL[π_old ‖ π]]   (eq. 8);
+    - L^VF = Ê[(V − R)²], or with value clipping Ê[max((V − R)², (V_clip − R)²)].
 
-    The derivative w.r.t. the distribution parameters is taken in closed form (∂r/∂log π
-    = r; ∂(min(rÂ, clip(r)Â))/∂r = Â where the unclipped term is the minimum, else 0) and
-    back-propagated by :meth:`ActorCritic.backward`; ``tests/algos/test_ppo_gradient.py``
-    checks it against autograd on this formula. Returns (policy loss, value loss, log r).
-
-    A DD-PPO rank's ``mb`` is its part of a minibatch of ``mb.whole`` transitions: the means are
-    over the whole minibatch, so its gradient and the losses it returns are its share of the whole
-    minibatch's (the ranks sum them); a rank none of whose rows fell in it has a zero share.
+    A DD-PPO rank's ``mb`` is its part of a minibatch (:meth:`Batch.mean`): Ê is over the whole
+    minibatch, so this rank's loss is its share and the ranks sum the gradients. Returns the total
+    ``loss`` with its terms and log r (for the KL diagnostics).
     """
     dist = net.dist
-    m = mb.whole or mb.size  # the minibatch's transitions, over all ranks
-    if mb.size == 0:
-        for p in net.parameters():
-            if p.grad is not None:
-                p.grad.zero_()
-        zero = torch.zeros((), device=mb.actions.device)
-        return zero, zero, torch.zeros(0, device=mb.actions.device)
-    out, values, cache = net.forward_keep(mb.obs, mb.recurrence)
+    out, values = net(mb.obs, mb.recurrence)
     params = dist.params(out)
-    log_prob, d_log_prob = dist.log_prob_grad(params, mb.actions)
-    log_ratio = log_prob - mb.log_prob_old
-    ratio = log_ratio.exp()
+    log_ratio = dist.log_prob(params, mb.actions) - mb.log_prob_old
+    ratio = torch.exp(log_ratio)
     adv = mb.normalized_advantages() if cfg.norm_adv else mb.advantages
-
-    surrogate = ratio * adv
     if cfg.objective == "clip":
-        clipped = ratio.clamp(1 - clip_range, 1 + clip_range) * adv
-        policy_loss = -torch.min(surrogate, clipped).mean()
-        d_params = torch.where(surrogate <= clipped, surrogate, 0.0).mul_(-1.0 / m).unsqueeze(-1) * d_log_prob
+        surrogate = mb.mean(torch.min(ratio * adv, torch.clamp(ratio, 1 - clip_range, 1 + clip_range) * adv))
     else:
-        kl, d_kl = dist.kl_grad(mb.params_old, params)
-        policy_loss = -surrogate.mean() + beta * kl.mean()
-        d_params = (surrogate * (-1.0 / m)).unsqueeze(-1) * d_log_prob + (beta / m) * d_kl
-
-    value_loss, d_values = losses.value_loss(values, mb.returns, mb.values_old, cfg.clip_range_vf)
-    d_values *= cfg.vf_coef * mb.share
-
+        surrogate = mb.mean(ratio * adv) - beta * mb.mean(dist.kl(mb.params_old, params))
+    value_loss = mb.mean(losses.value_error(values, mb.returns, mb.values_old, cfg.clip_range_vf))
+    total = -surrogate + cfg.vf_coef * value_loss
     if ent_coef != 0.0:
-        _, d_entropy = dist.entropy_grad(params)
-        d_params -= (ent_coef / m) * d_entropy
-
-    net.backward(cache, dist.backward_params(params, d_params), d_values)
-    return policy_loss * mb.share, value_loss * mb.share, log_ratio
+        total = total - ent_coef * mb.mean(dist.entropy(params))
+    return {"loss": total, "policy_loss": -surrogate, "value_loss": value_loss, "log_ratio": log_ratio}
 
 
 def _probe_rows(units: int) -> Tensor:

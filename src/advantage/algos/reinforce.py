@@ -41,11 +41,11 @@ from advantage.algos.onpolicy import (
     ActorCriticConfig,
     Learner,
     build_learner,
-    fit_critic,
     learner_checkpoint,
     restore_learner,
 )
 from advantage.core import losses, tree
+from advantage.core.optim import gradient_step
 from advantage.core.returns import reward_to_go
 from advantage.core.rollout import Episodes, collect_episodes
 from advantage.core.tree import Tree
@@ -108,7 +108,7 @@ def train(cfg: ReinforceConfig, run: Run | None = None, learner: Learner | None 
     with run.progress(learner.step, cfg.total_steps):
         while learner.step < cfg.total_steps and not run.stop_requested:
             learner.iteration += 1
-            with torch.inference_mode():  # COLLECT: m whole episodes from π_θ
+            with torch.no_grad():  # COLLECT: m whole episodes from π_θ (no inference tensors: they train)
                 learner.obs, episodes, finished, steps = collect_episodes(
                     learner.envs,
                     lambda obs, recurrence=None: agent.net.act(obs, learner.generator, recurrence=recurrence),
@@ -188,33 +188,34 @@ class EpisodeInput:
         v = net.value(self.obs, self._fresh(net))
         return v[self.rows], v[self.final_rows]
 
-    def forward_keep(self, net: Any) -> tuple[Tensor, Tensor, tuple]:
+    def outputs(self, net: Any) -> tuple[Tensor, Tensor]:
+        """The network's (actor output, value) at the episodes' steps, in their order, differentiable."""
         if self.starts is None:
-            return net.forward_keep(self.obs)
-        out, values, cache = net.forward_keep(self.obs, self._fresh(net))
-        return out[self.rows], values[self.rows], cache
-
-    def backward(self, net: Any, cache: tuple, d_out: Tensor, d_values: Tensor) -> None:
-        if self.starts is not None:  # the padded rows get no gradient
-            padded = self.starts.numel()
-            d_out = d_out.new_zeros(padded, d_out.shape[1]).index_copy_(0, self.rows, d_out)
-            d_values = d_values.new_zeros(padded).index_copy_(0, self.rows, d_values)
-        net.backward(cache, d_out, d_values)
+            return net(self.obs)
+        out, values = net(self.obs, self._fresh(net))
+        return out[self.rows], values[self.rows]
 
     def fit_critic(self, learner: Learner, returns: Tensor) -> float:
-        """The value regression: minibatches of steps, or for a recurrent critic one step on whole
-        episodes per epoch (their memory must be replayed from each episode's start)."""
-        if self.starts is None:
-            return fit_critic(learner, self.obs, returns)
-        total = 0.0
-        with torch.no_grad():
-            for _ in range(learner.cfg.critic_epochs):
-                out, values, cache = self.forward_keep(learner.agent.net)
-                loss, d_values = losses.value_loss(values, returns)
-                self.backward(learner.agent.net, cache, torch.zeros_like(out), d_values)
-                learner.optim.step()
-                total += float(loss)
-        return total / learner.cfg.critic_epochs
+        """The value regression on ``loss``'s critic term: minibatches of steps, or for a recurrent
+        critic one step on whole episodes per epoch (their memory must be replayed from each
+        episode's start)."""
+        cfg, net = learner.cfg, learner.agent.net
+        total, count = torch.zeros(()), 0
+        for _ in range(cfg.critic_epochs):
+            if self.starts is None:
+                order = torch.randperm(len(returns), generator=learner.generator, device=returns.device)
+                parts = [
+                    (EpisodeInput(tree.index(self.obs, idx)), returns[idx])
+                    for idx in order.split(cfg.critic_batch_size)
+                ]
+            else:
+                parts = [(self, returns)]
+            for seen, targets in parts:
+                value_loss = loss(net, seen, returns=targets)["value_loss"]
+                gradient_step(learner.optim, value_loss)
+                total += value_loss.detach()
+                count += 1
+        return float(total / count)
 
     def _fresh(self, net: Any) -> Recurrence:
         """Every episode from the zero state: it began during the collection, from a reset."""
@@ -256,27 +257,44 @@ def baseline(learner: Learner, episodes: Episodes, returns: Tensor, values: Tens
     return b
 
 
-@torch.no_grad()
+def loss(
+    net: Any,
+    seen: EpisodeInput,
+    actions: Tensor | None = None,
+    psi: Tensor | None = None,
+    episodes: int = 1,
+    returns: Tensor | None = None,
+) -> dict[str, Tensor]:
+    """REINFORCE's objectives on a batch of whole episodes, to minimize. With the actions and Ψ:
+
+        policy_loss = −(1/m) Σ_i Σ_t log π_θ(a_it|s_it) Ψ_it     (m = ``episodes``)
+
+    whose gradient is the likelihood-ratio estimate of −∇_θ J; with the ``returns``, the learned
+    baseline's regression ``value_loss`` = Ê[(V_φ(s_t) − R_t)²]."""
+    out, values = seen.outputs(net)
+    terms = {}
+    if psi is not None:
+        params = net.dist.params(out)
+        terms["policy_loss"] = -(net.dist.log_prob(params, actions) * psi).sum() / episodes
+        terms["entropy"] = net.dist.entropy(params.detach()).mean()
+    if returns is not None:
+        terms["value_loss"] = losses.value_error(values, returns).mean()
+    return terms
+
+
 def update(learner: Learner, episodes: Episodes, seen: EpisodeInput, psi: Tensor) -> dict[str, float]:
-    """One gradient step on −(1/m) Σ_i Σ_t log π(a_it|s_it) Ψ_it (gradient in closed form)."""
-    cfg, net, optim = learner.cfg, learner.agent.net, learner.optim
-    dist = net.dist
+    """One gradient step on the policy loss of :func:`loss`."""
+    cfg = learner.cfg
     if cfg.norm_adv and psi.numel() > 1:
         psi = (psi - psi.mean()) / (psi.std() + 1e-8)
     m = len(episodes.lengths)
-    out, _, cache = seen.forward_keep(net)
-    params = dist.params(out)
-    log_prob, d_log_prob = dist.log_prob_grad(params, episodes.actions)
-    policy_loss = -(log_prob * psi).sum() / m
-    d_params = (psi * (-1.0 / m)).unsqueeze(-1) * d_log_prob
-    seen.backward(net, cache, dist.backward_params(params, d_params), torch.zeros_like(log_prob))
-    grad_norm = optim.clip_grad_norm(cfg.max_grad_norm)
-    optim.step()
+    terms = loss(learner.agent.net, seen, episodes.actions, psi, m)
+    grad_norm = gradient_step(learner.optim, terms["policy_loss"], cfg.max_grad_norm)
     return {
-        "policy_loss": float(policy_loss),
+        "policy_loss": float(terms["policy_loss"].detach()),
         "grad_norm": float(grad_norm),
         "psi_std": float(psi.std()) if psi.numel() > 1 else 0.0,
-        "entropy": float(dist.entropy(params).mean()),
+        "entropy": float(terms["entropy"].detach()),
         "episodes_used": m,
     }
 

@@ -11,10 +11,11 @@ so that the policy's entropy stays near a target (−dim A). One gradient step::
     θ ← θ − λ ∇_θ E[α log π(ã|s) − min_k Q_φk(s, ã)]                     # ACTOR (eq. 7, reparameterized)
     φ̄_k ← τ φ_k + (1 − τ) φ̄_k   every target_update_interval steps       # TARGETS
 
-in Stable-Baselines3's order (temperature, critics, then the actor on the updated critics),
-so that runs compare one-to-one. Both critics are the two towers of one stacked MLP; every
-gradient is back-propagated by hand (``nets/mlp.py``, ``nets/squashed_gaussian.py``).
-Actions are stored on [−1, 1] and mapped affinely to the env's bounds when sent.
+with the three losses written in :func:`loss` and taken at the same parameters, then stepped
+together (the paper's simultaneous update; Stable-Baselines3 steps the critics first and the
+actor on the updated ones). Both critics are the two towers of one stacked MLP; autograd
+differentiates the losses (:func:`advantage.core.optim.gradient_steps`). Actions are stored on
+[−1, 1] and mapped affinely to the env's bounds when sent.
 
 ``use_sde``: generalized state-dependent exploration (Raffin, Kober & Stulp 2021, sec. 3; as
 SB3's SAC has it): ã = tanh(μ(s) + z(s) (σ ⊙ E)), z the actor's last hidden features, σ a learned
@@ -47,7 +48,7 @@ from advantage.algos.offpolicy import (
     train_loop,
     update_obs_stats,
 )
-from advantage.core.optim import FlatOptimizer
+from advantage.core.optim import FlatOptimizer, gradient_steps
 from advantage.core.replay import ReplayBuffer
 from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
@@ -142,82 +143,65 @@ def critic_targets(
     return torch.addcmul(rewards, 1.0 - terminated, soft_value, value=gamma)
 
 
-@torch.no_grad()
-def gradient_step(learner: SACLearner) -> dict[str, Tensor]:
-    cfg, agent, critic = learner.cfg, learner.agent, learner.critic
+def update(learner: SACLearner) -> dict[str, Tensor]:
+    """One gradient step of the temperature, the critics and the actor, all from the losses of one
+    minibatch taken at the same parameters (the paper's simultaneous update), then the targets."""
+    cfg = learner.cfg
     batch = learner.replay.sample(cfg.batch_size, learner.rng)
-    obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
-    n = obs.shape[0]
-
-    # the actor on s and s' in one pass: ã ~ π(·|s) (the first B rows, kept for the actor's
-    # update at the end) and ã' ~ π(·|s') for the targets, from one draw of noise
-    out, both_inputs = agent.actor.forward_keep(torch.cat([obs, next_obs]))
-    pi, nxt = draw(learner, out[0], both_inputs[-1][0]).split(n)
-    actor_inputs = [h[:, :n] for h in both_inputs]
-
-    # TEMPERATURE: ∂/∂log α of −log α · (log π + H̄), averaged
-    stats = {}
-    if learner.alpha_optim is None:
-        alpha = cfg.alpha
-    else:
-        stats["alpha"] = learner.log_alpha.detach().exp()[0]  # this step's α, before its update
-        alpha = float(stats["alpha"])
-        grad = torch.mean(pi.log_prob, 0, keepdim=True, out=learner.log_alpha.grad)
-        grad.add_(learner.target_entropy).neg_()
-        learner.alpha_optim.step()
-
-    # CRITICS
-    q_next = learner.critic_target(torch.cat([next_obs, nxt.action], -1))[:, :, 0]
-    y = critic_targets(batch.rewards, batch.terminated, q_next, nxt.log_prob, alpha, cfg.gamma)
-    q, critic_inputs = critic.forward_keep(torch.cat([obs, batch.actions], -1))
-    error = q[:, :, 0] - y  # [2, B]
-    critic.backward(critic_inputs, (error / n).unsqueeze(-1))  # ∂/∂q of ½ Σ_k mean(error_k²)
-    learner.critic_optim.step()
-
-    # ACTOR: E[α log π(ã|s) − min_k Q_k(s, ã)], through ã into the (updated) critics
-    q_pi, pi_inputs = critic.forward_keep(torch.cat([obs, pi.action], -1))
-    q_pi = q_pi[:, :, 0]
-    # per sample, the critic that is the minimum (the one ∂/∂ã goes through): argmin_k Q_k, ties
-    # to Q_1, as a comparison (argmin across the towers' axis is a slow reduction on a CPU)
-    lower = (q_pi[1] < q_pi[0]).long()
-    d_q = torch.full((n, 1), -1.0 / n, device=q_pi.device)
-    d_action = critic.input_grad_selected(pi_inputs, d_q, lower)[:, obs.shape[1] :]
-    if learner.sde_optim is None:
-        d_mean, d_log_std = squashed_gaussian.backward(pi, d_action, alpha / n)
-        agent.actor.backward(actor_inputs, torch.cat([d_mean, d_log_std], -1).unsqueeze(0))
-    else:  # the clip of μ passes the gradient inside (−C, C) only
-        d_mean, d_sde, d_latent = squashed_gaussian.sde_backward(pi, d_action, alpha / n)
-        raw = out[0, :n]
-        d_mean.mul_((raw > -squashed_gaussian.SDE_MEAN_CLIP) & (raw < squashed_gaussian.SDE_MEAN_CLIP))
-        agent.actor.backward(actor_inputs, d_mean.unsqueeze(0), d_features=d_latent.unsqueeze(0))
-        learner.sde_optim.grads.copy_(d_sde.reshape(-1))
-        learner.sde_optim.step()
-    learner.actor_optim.step()
-
-    # TARGETS
-    if (learner.updates + 1) % cfg.target_update_interval == 0:
+    terms = loss(learner, batch)
+    steps = [(learner.critic_optim, terms["critic_loss"])]
+    if learner.sde_optim is not None:  # gSDE's σ: zeroed here, its gradient comes with the actor's
+        steps.append((learner.sde_optim, None))
+    steps.append((learner.actor_optim, terms["actor_loss"]))
+    if learner.alpha_optim is not None:
+        steps.append((learner.alpha_optim, terms["alpha_loss"]))
+    gradient_steps(steps)
+    if (learner.updates + 1) % cfg.target_update_interval == 0:  # TARGETS
         soft_update(learner.target_params, learner.critic_optim.params, cfg.tau)
+    return {k: v.detach() for k, v in terms.items() if k != "alpha_loss"}
 
+
+def loss(learner: SACLearner, batch: Any) -> dict[str, Tensor]:
+    """SAC's three objectives on a minibatch (Haarnoja et al. 2018, arXiv:1812.05905), to minimize:
+
+    - critics (eq. 5): J_Q = ½ Σ_k Ê[(Q_φk(s, a) − y)²],
+      y = r + γ (1 − d) (min_k Q_φ̄k(s', ã') − α log π(ã'|s')),  ã' ~ π(·|s');
+    - actor (eq. 7, reparameterized): J_π = Ê[α log π(ã|s) − min_k Q_φk(s, ã)],  ã ~ π(·|s), the
+      critics frozen (the actor's gradient goes through ã into them, not into their weights);
+    - temperature (eq. 18): J(α) = Ê[−α (log π(ã|s) + H̄)], taken in log α.
+    """
+    cfg, agent, critic = learner.cfg, learner.agent, learner.critic
+    obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
+    tuned = learner.alpha_optim is not None
+    alpha_now = learner.log_alpha.detach().exp()[0]  # α before this step's update
+    alpha = float(alpha_now) if tuned else cfg.alpha
+    eps = agent.exploration(1, learner.generator)[0] if cfg.use_sde else None  # gSDE: one E for s and s'
+    pi = draw(learner, obs, eps)
+    with torch.no_grad():
+        nxt = draw(learner, next_obs, eps)
+        q_next = learner.critic_target(torch.cat([next_obs, nxt.action], -1))[:, :, 0]
+        y = critic_targets(batch.rewards, batch.terminated, q_next, nxt.log_prob, alpha, cfg.gamma)
+    q = critic(torch.cat([obs, batch.actions], -1))[:, :, 0]  # [2, B]
+    critic_loss = 0.5 * (q - y).square().mean(1).sum()
+    q_pi = critic(torch.cat([obs, pi.action], -1), frozen=True)[:, :, 0]
     actor_loss = (alpha * pi.log_prob - q_pi.amin(0)).mean()
-    return stats | {
-        "critic_loss": 0.5 * error.square().mean(1).sum(),
-        "actor_loss": actor_loss,
-        "entropy": -pi.log_prob.mean(),
-        "q_mean": q.mean(),
-    }
+    terms = {"critic_loss": critic_loss, "actor_loss": actor_loss, "entropy": -pi.log_prob.detach().mean()}
+    terms["q_mean"] = q.detach().mean()
+    if tuned:
+        terms["alpha"] = alpha_now
+        terms["alpha_loss"] = -(learner.log_alpha * (pi.log_prob.detach() + learner.target_entropy)).mean()
+    return terms
 
 
-def draw(
-    learner: SACLearner, out: Tensor, latent: Tensor
-) -> squashed_gaussian.Sample | squashed_gaussian.SDESample:
-    """ã ~ π(·|s) for the rows of the actor's output ``out`` (its last features ``latent``): with
-    gSDE, from one new matrix E for all rows (SB3's: a new one every gradient step)."""
-    if learner.sde_optim is None:
-        mean, log_std = out.chunk(2, dim=-1)
+def draw(learner: SACLearner, obs: Tensor, eps: Tensor | None) -> squashed_gaussian.Sample:
+    """ã ~ π(·|s) for the rows of ``obs`` (differentiable, by reparameterization): with gSDE, from
+    the noise matrix ``eps`` for all rows (SB3's: a new one every gradient step)."""
+    agent = learner.agent
+    if eps is None:
+        mean, log_std = agent.actor(obs)[0].chunk(2, dim=-1)
         return squashed_gaussian.sample(mean, log_std, learner.generator)
-    log_std = learner.agent.sde_log_std
-    eps = learner.agent.exploration(1, learner.generator)[0]
-    return squashed_gaussian.sde_sample(learner.agent.mean(out), latent, log_std, eps)
+    out, latent = agent.actor.features(obs)
+    return squashed_gaussian.sde_sample(agent.mean(out[0]), latent[0], agent.sde_log_std, eps)
 
 
 def explore(learner: SACLearner, obs: np.ndarray) -> np.ndarray:
@@ -240,7 +224,7 @@ def train(cfg: SACConfig, run: Run | None = None, learner: SACLearner | None = N
         learner,
         run or Run.silent(),
         lambda obs: explore(learner, obs),
-        lambda n: (gradient_step(learner) for _ in range(n)),
+        lambda n: (update(learner) for _ in range(n)),
         lambda: checkpoint(learner),
         after_step=lambda: update_obs_stats(learner),
     )

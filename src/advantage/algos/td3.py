@@ -14,8 +14,10 @@ smoothing (noise on the target action), and delayed actor and target updates::
         φ̄_k ← τ φ_k + (1 − τ) φ̄_k,  θ̄ ← τ θ + (1 − τ) θ̄
 
 Exploration adds Gaussian or Ornstein-Uhlenbeck noise to μ_θ(s) on the [−1, 1] action scale,
-as Stable-Baselines3 does. The critics are the towers of one stacked MLP; gradients are
-back-propagated by hand (the actor's through ∂Q_φ1/∂a, ``MLP.backward(need_input_grad=True)``).
+as Stable-Baselines3 does. The critics are the towers of one stacked MLP; :func:`loss` writes
+both objectives, taken at the same parameters and stepped together (the reference code steps
+the critics first and the actor on the updated ones); autograd differentiates them, the actor's
+through ∂Q_φ1/∂a into the frozen critic.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from advantage.algos.offpolicy import (
     train_loop,
     update_obs_stats,
 )
-from advantage.core.optim import FlatOptimizer, flat_parameters
+from advantage.core.optim import FlatOptimizer, flat_parameters, gradient_steps
 from advantage.core.replay import ReplayBuffer
 from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
@@ -154,37 +156,43 @@ def smoothed_target_actions(learner: TD3Learner, next_obs: Tensor) -> Tensor:
     return a
 
 
-@torch.no_grad()
-def gradient_step(learner: TD3Learner) -> dict[str, Tensor]:
-    cfg, agent, critic = learner.cfg, learner.agent, learner.critic
+def update(learner: TD3Learner) -> dict[str, Tensor]:
+    """One critic step, and every ``policy_delay`` steps an actor step and the targets' Polyak
+    update, from the losses of one minibatch taken at the same parameters."""
+    cfg = learner.cfg
     batch = learner.replay.sample(cfg.batch_size, learner.rng)
-    obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
-    n = obs.shape[0]
-
-    # CRITICS: Σ_k mean((Q_k(s, a) − y)²)
-    a_next = smoothed_target_actions(learner, next_obs)
-    q_next = learner.critic_target(torch.cat([next_obs, a_next], -1))[:, :, 0]
-    y = critic_targets(batch.rewards, batch.terminated, q_next, cfg.gamma)
-    q, inputs = critic.forward_keep(torch.cat([obs, batch.actions], -1))
-    error = q[:, :, 0] - y
-    critic.backward(inputs, (2.0 / n * error).unsqueeze(-1))
-    learner.critic_optim.step()
-    stats = {"critic_loss": error.square().mean(1).sum(), "q_mean": q.mean()}
-
-    # ACTOR and TARGETS, every policy_delay critic steps: ascend Q_1(s, μ_θ(s))
-    if (learner.updates + 1) % cfg.policy_delay == 0:
-        out, actor_inputs = agent.actor.forward_keep(obs)
-        a = torch.tanh(out[0])
-        q_pi, pi_inputs = critic.forward_keep(torch.cat([obs, a], -1), tower=0)  # Q_1 alone
-        d_q = torch.full_like(q_pi, -1.0 / n)  # ∂/∂Q_1 of −mean Q_1
-        d_input = critic.backward(pi_inputs, d_q, need_input_grad=True, param_grads=False, tower=0)
-        d_a = d_input[0, :, obs.shape[1] :]
-        agent.actor.backward(actor_inputs, (d_a * (1.0 - a.square())).unsqueeze(0))
-        learner.actor_optim.step()
+    delayed = (learner.updates + 1) % cfg.policy_delay == 0
+    terms = loss(learner, batch, actor=delayed)
+    steps = [(learner.critic_optim, terms["critic_loss"])]
+    if delayed:
+        steps.append((learner.actor_optim, terms["actor_loss"]))
+    gradient_steps(steps)
+    if delayed:  # TARGETS
         soft_update(learner.target_params, learner.critic_optim.params, cfg.tau)
         soft_update(learner.actor_target_params, learner.actor_optim.params, cfg.tau)
-        stats["actor_loss"] = -q_pi[0].mean()
-    return stats
+    return {k: v.detach() for k, v in terms.items()}
+
+
+def loss(learner: TD3Learner, batch: Any, actor: bool = True) -> dict[str, Tensor]:
+    """TD3's objectives on a minibatch (Fujimoto et al. 2018, Algorithm 1), to minimize:
+
+    - critics: Σ_k Ê[(Q_φk(s, a) − y)²], y = r + γ (1 − d) min_k Q_φ̄k(s', ã') with the smoothed
+      target action ã' (DDPG: one critic, ã' = μ_θ̄(s'));
+    - with ``actor``, the deterministic policy gradient's −Ê[Q_φ1(s, μ_θ(s))], the critic frozen
+      (the actor's gradient goes through the action into it, not into its weights).
+    """
+    cfg, agent, critic = learner.cfg, learner.agent, learner.critic
+    obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
+    with torch.no_grad():
+        a_next = smoothed_target_actions(learner, next_obs)
+        q_next = learner.critic_target(torch.cat([next_obs, a_next], -1))[:, :, 0]
+        y = critic_targets(batch.rewards, batch.terminated, q_next, cfg.gamma)
+    q = critic(torch.cat([obs, batch.actions], -1))[:, :, 0]
+    terms = {"critic_loss": (q - y).square().mean(1).sum(), "q_mean": q.detach().mean()}
+    if actor:
+        a = torch.tanh(agent.actor.tower(0, obs))
+        terms["actor_loss"] = -critic.tower(0, torch.cat([obs, a], -1), frozen=True).mean()  # Q_1 alone
+    return terms
 
 
 def train(
@@ -197,7 +205,7 @@ def train(
         learner,
         run or Run.silent(),
         lambda obs: explore(learner, obs),
-        lambda n: (gradient_step(learner) for _ in range(n)),
+        lambda n: (update(learner) for _ in range(n)),
         lambda: checkpoint(learner, algo),
         after_step=lambda: update_obs_stats(learner),
     )

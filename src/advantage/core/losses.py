@@ -1,49 +1,40 @@
-"""Losses shared by the algorithms, each with its derivative in closed form.
+"""Loss terms several algorithms share, written as their formulas; autograd differentiates them.
 
-The algorithms back-propagate ∂L/∂(network outputs) by hand (see
-``ActorCritic.backward``), so a loss here returns its value and its gradient w.r.t. the
-predictions. ``tests/algos/test_ppo_gradient.py`` and ``test_a2c.py`` check them against autograd.
+Each returns per-sample terms ``[B]`` (or ``[B, H]``), so that the caller takes the mean its
+objective asks for: over the minibatch, or under DD-PPO over the whole minibatch of which a
+rank holds a part.
 """
 
 from __future__ import annotations
 
 import torch
 from torch import Tensor
+from torch.nn import functional as F
 
 
-def value_loss(
+def value_error(
     values: Tensor, returns: Tensor, values_old: Tensor | None = None, clip: float | None = None
-) -> tuple[Tensor, Tensor]:
-    """L^VF = mean((V − R)²), or with clipping mean(max((V − R)², (V_clip − R)²)).
+) -> Tensor:
+    """(V − R)², or with clipping max((V − R)², (V_clip − R)²), V_clip = V_old + clip(V − V_old, ±ε_vf).
 
-    V_clip = V_old + clip(V − V_old, −ε_vf, ε_vf) keeps the critic near its old
-    predictions (PPO's value clipping). Values ``[B]``, or ``[B, H]`` for H value heads (a
-    curiosity bonus's second): then L^VF is the sum of the heads' means. Returns (loss, ∂loss/∂V).
+    The clipped form keeps the critic near its old predictions (PPO's value clipping). Values
+    ``[B]``, or ``[B, H]`` for H value heads (a curiosity bonus's second).
     """
-    m = values.shape[0]
-    error = values - returns
+    error = (values - returns).square()
     if clip is None:
-        return error.square().sum() / m, error * (2.0 / m)
-    delta = values - values_old
-    clipped_error = values_old + delta.clamp(-clip, clip) - returns
-    loss = torch.max(error.square(), clipped_error.square()).sum() / m
-    use_clipped = clipped_error.square() > error.square()
-    grad = torch.where(use_clipped, clipped_error * (delta.abs() < clip), error)
-    return loss, grad * (2.0 / m)
+        return error
+    clipped = values_old + (values - values_old).clamp(-clip, clip)
+    return torch.max(error, (clipped - returns).square())
 
 
-def td_loss(q: Tensor, targets: Tensor, kind: str = "huber") -> tuple[Tensor, Tensor]:
+def td_loss(q: Tensor, targets: Tensor, kind: str = "huber") -> Tensor:
     """The regression loss of Q on its targets y: mean Huber (δ = 1) or mean squared error.
 
     Huber, ½ e² for |e| ≤ 1 and |e| − ½ beyond (Mnih et al. 2015 clip the error term to
-    [−1, 1], which is this loss's gradient), keeps a few large TD errors from dominating a
-    step. Returns (loss, ∂loss/∂q).
+    [−1, 1], which is this loss's gradient), keeps a few large TD errors from dominating a step.
     """
-    m = q.shape[0]
-    error = q - targets
     if kind == "mse":
-        return error.square().mean(), error * (2.0 / m)
+        return F.mse_loss(q, targets)
     if kind != "huber":
         raise ValueError(f"loss must be huber or mse, got {kind!r}")
-    loss = torch.nn.functional.huber_loss(q, targets, delta=1.0)  # one fused pass
-    return loss, error.clamp_(-1.0, 1.0).mul_(1.0 / m)
+    return F.huber_loss(q, targets, delta=1.0)

@@ -1,14 +1,18 @@
-"""Optimization primitives over one flat parameter buffer.
+"""Optimization primitives over one flat parameter buffer, and the one gradient step.
 
 A small network has dozens of parameter tensors; an optimizer step over each costs a
 handful of tiny ops per tensor. :class:`FlatOptimizer` moves every parameter of a module into
 one contiguous buffer (the module's parameters become views of it) and every gradient
 into a second one, so zeroing, clipping and the Adam/RMSprop update are a few ops in total.
+
+:func:`gradient_step` is how every algorithm trains on its loss: zero, backward, the DD-PPO
+sum, clip, step. No algorithm writes a derivative; autograd takes it from the loss as written.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import Protocol
 
 import torch
 from torch import Tensor, nn
@@ -59,8 +63,9 @@ class FlatOptimizer:
             raise ValueError(f"method must be adam or rmsprop, got {method!r}")
         self.params = flat_parameters(module)
         self.grads = torch.zeros_like(self.params)
+        self.parameters = list(module.parameters())  # views of params, in its order
         offset = 0
-        for p in module.parameters():
+        for p in self.parameters:
             p.grad = self.grads[offset : offset + p.numel()].view_as(p)
             offset += p.numel()
         self.method = method
@@ -72,6 +77,15 @@ class FlatOptimizer:
         self.exp_avg = torch.zeros_like(self.params) if method == "adam" else None
         self.exp_avg_sq = torch.zeros_like(self.params)  # Adam's v, RMSprop's square average
         self._step = torch.zeros((), device=self.params.device)  # the fused kernel's step count
+        self.updates = self.params  # what step() moves: these parameters, or a shared model's
+
+    def share(self, params: Tensor, square_avg: Tensor) -> None:
+        """Step a shared model instead of this one (A3C's Hogwild workers, Mnih et al. 2016): the
+        gradients stay this optimizer's, RMSprop's statistics and the update go to the shared
+        ``square_avg`` and ``params`` (the same layout), lock-free."""
+        if self.method != "rmsprop":
+            raise ValueError("a shared model is stepped by the shared RMSprop")
+        self.updates, self.exp_avg_sq = params, square_avg
 
     def zero_grad(self) -> None:
         self.grads.zero_()
@@ -87,7 +101,7 @@ class FlatOptimizer:
         self.steps += 1
         g = self.grads
         if self.method == "rmsprop":
-            rmsprop_step(self.params, self.exp_avg_sq, g, self.lr, self.alpha, self.eps)
+            rmsprop_step(self.updates, self.exp_avg_sq, g, self.lr, self.alpha, self.eps)
             return
         # torch's fused Adam kernel (what torch.optim.Adam(fused=True) runs), called on the one
         # buffer without the optimizer's per-step Python: one pass instead of eight ops.
@@ -109,6 +123,48 @@ class FlatOptimizer:
             self.exp_avg.copy_(tensors[f"{prefix}.exp_avg"])
         self.exp_avg_sq.copy_(tensors[f"{prefix}.exp_avg_sq"])
         self.steps = int(tensors[f"{prefix}.steps"][0])
+
+
+class Summing(Protocol):
+    """What the gradient step needs of a DD-PPO group (:mod:`advantage.distributed`): a sum over ranks."""
+
+    def sum_(self, tensor: Tensor) -> Tensor: ...
+
+
+def gradient_step(
+    optim: FlatOptimizer,
+    loss: Tensor | None,
+    max_grad_norm: float | None = None,
+    group: Summing | None = None,
+) -> Tensor | None:
+    """One step of gradient descent on ``loss``, the same for every algorithm: zero the gradients,
+    back-propagate ``loss`` (autograd, from the loss as the algorithm wrote it), sum them over
+    DD-PPO's ranks (``group``: each rank's loss is its share of the whole minibatch's; None for a
+    rank with no part of it, whose gradient is zero), clip their global norm to ``max_grad_norm``,
+    step. Returns the norm before clipping (None: no clipping)."""
+    return gradient_steps([(optim, loss)], max_grad_norm, group)[0]
+
+
+def gradient_steps(
+    steps: Sequence[tuple[FlatOptimizer, Tensor | None]],
+    max_grad_norm: float | None = None,
+    group: Summing | None = None,
+) -> list[Tensor | None]:
+    """:func:`gradient_step` for several objectives taken at the same parameters (SAC's critics,
+    actor and temperature): every gradient first, then every step, so that no loss sees another's
+    update. A loss that reaches another optimizer's parameters (an actor's through its critic, on
+    frozen weights it does not) would leave gradient there; each optimizer zeroes its own first."""
+    for optim, loss in steps:
+        optim.zero_grad()
+        if loss is not None:
+            loss.backward()
+    norms: list[Tensor | None] = []
+    for optim, _ in steps:
+        if group is not None:
+            group.sum_(optim.grads)
+        norms.append(None if max_grad_norm is None else optim.clip_grad_norm(max_grad_norm))
+        optim.step()
+    return norms
 
 
 @torch.no_grad()

@@ -76,28 +76,6 @@ class Categorical(nn.Module):
         log_old, log_new = torch.log_softmax(old, -1), torch.log_softmax(new, -1)
         return (log_old.exp() * (log_old - log_new)).sum(-1)
 
-    # Closed-form derivatives w.r.t. the logits z (used by the hand-written PPO backward):
-    #   ∂ log π(a) / ∂z = onehot(a) − p;   ∂H / ∂z = −p ⊙ (log p + H);   ∂KL(old‖new) / ∂z_new = p_new − p_old
-    def log_prob_grad(self, params: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
-        log_p = torch.log_softmax(params, -1)
-        onehot = torch.zeros_like(params).scatter_(-1, actions.long().unsqueeze(-1), 1.0)
-        return (log_p * onehot).sum(-1), onehot.sub_(log_p.exp())
-
-    def entropy_grad(self, params: Tensor) -> tuple[Tensor, Tensor]:
-        log_p = torch.log_softmax(params, -1)
-        p = log_p.exp()
-        entropy = -(p * log_p).sum(-1)
-        return entropy, -p * (log_p + entropy.unsqueeze(-1))
-
-    def kl_grad(self, old: Tensor, new: Tensor) -> tuple[Tensor, Tensor]:
-        log_old, log_new = torch.log_softmax(old, -1), torch.log_softmax(new, -1)
-        p_old = log_old.exp()
-        return (p_old * (log_old - log_new)).sum(-1), log_new.exp() - p_old
-
-    def backward_params(self, params: Tensor, d_params: Tensor) -> Tensor:
-        """∂L/∂params → ∂L/∂(network output): the logits are the output."""
-        return d_params
-
 
 class MultiCategorical(nn.Module):
     """Independent categoricals, one per action component; log-probs and entropies add."""
@@ -146,25 +124,6 @@ class MultiCategorical(nn.Module):
             total = total + (log_o.exp() * (log_o - log_n)).sum(-1)
         return total
 
-    # The components are independent: values add, derivatives are the categorical ones side by side.
-    def log_prob_grad(self, params: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
-        parts = [
-            Categorical.log_prob_grad(self, z, actions[..., k]) for k, z in enumerate(self._split(params))
-        ]
-        return sum(v for v, _ in parts), torch.cat([g for _, g in parts], -1)
-
-    def entropy_grad(self, params: Tensor) -> tuple[Tensor, Tensor]:
-        parts = [Categorical.entropy_grad(self, z) for z in self._split(params)]
-        return sum(v for v, _ in parts), torch.cat([g for _, g in parts], -1)
-
-    def kl_grad(self, old: Tensor, new: Tensor) -> tuple[Tensor, Tensor]:
-        pairs = zip(self._split(old), self._split(new), strict=True)
-        parts = [Categorical.kl_grad(self, o, n) for o, n in pairs]
-        return sum(v for v, _ in parts), torch.cat([g for _, g in parts], -1)
-
-    def backward_params(self, params: Tensor, d_params: Tensor) -> Tensor:
-        return d_params
-
 
 class DiagGaussian(nn.Module):
     """N(μ_θ(s), diag σ²) with a state-independent, learned log σ (Schulman et al. 2015)."""
@@ -207,38 +166,6 @@ class DiagGaussian(nn.Module):
         mu1, ls1 = new.chunk(2, -1)
         var_ratio = torch.exp(2 * (ls0 - ls1))
         return (0.5 * (var_ratio + (mu1 - mu0).square() * torch.exp(-2 * ls1) - 1) + ls1 - ls0).sum(-1)
-
-    # Closed-form derivatives w.r.t. (μ, log σ), with z = (a − μ)/σ:
-    #   ∂ log π / ∂μ = z/σ,  ∂ log π / ∂log σ = z² − 1;   ∂H / ∂log σ = 1;
-    #   ∂KL(old‖new) / ∂μ₁ = (μ₁ − μ₀)/σ₁²,  ∂KL / ∂log σ₁ = 1 − (σ₀² + (μ₁ − μ₀)²)/σ₁²
-    def log_prob_grad(self, params: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
-        mean, log_std = params.chunk(2, -1)
-        inv_std = torch.exp(-log_std)
-        z = (actions - mean) * inv_std
-        z2 = z.square()
-        log_prob = -(0.5 * z2 + log_std).sum(-1) - 0.5 * self.dim * _LOG_2PI
-        return log_prob, torch.cat((z * inv_std, z2 - 1.0), -1)
-
-    def entropy_grad(self, params: Tensor) -> tuple[Tensor, Tensor]:
-        grad = torch.zeros_like(params)
-        grad[..., self.dim :] = 1.0
-        return self.entropy(params), grad
-
-    def kl_grad(self, old: Tensor, new: Tensor) -> tuple[Tensor, Tensor]:
-        mu0, ls0 = old.chunk(2, -1)
-        mu1, ls1 = new.chunk(2, -1)
-        inv_var1 = torch.exp(-2 * ls1)
-        diff = mu1 - mu0
-        spread = (torch.exp(2 * ls0) + diff.square()) * inv_var1  # (σ₀² + Δμ²)/σ₁²
-        kl = (0.5 * (spread - 1) + ls1 - ls0).sum(-1)
-        return kl, torch.cat((diff * inv_var1, 1.0 - spread), -1)
-
-    def backward_params(self, params: Tensor, d_params: Tensor) -> Tensor:
-        """Split ∂L/∂(μ, log σ): set the log σ part as its parameter's gradient (set, not added, as
-        every backward here sets), return ∂L/∂μ."""
-        d_mean, d_log_std = d_params.chunk(2, -1)
-        torch.sum(d_log_std, 0, out=self.log_std.grad)
-        return d_mean
 
 
 Distribution = Categorical | MultiCategorical | DiagGaussian

@@ -36,9 +36,9 @@ pixel CNN. Either way the fused features replace the two leaves' own (:class:`Gr
 
 ``auto`` picks ``nature_cnn`` for images at least 36 pixels on a side and ``impala_cnn``
 for smaller ones (its 3×3 convolutions fit any size). The MLP towers of the policy (or
-Q-network) take the features from there. An encoder without parameters (vectors,
-one-hot, binary) is only a reshape, and the networks then run their hand-written MLP
-backward alone; one with parameters runs on autograd (:mod:`advantage.nets.policy`).
+Q-network) take the features from there; an encoder without parameters (vectors,
+one-hot, binary) is only a reshape. Every one is differentiated by autograd with the rest of
+the network (:mod:`advantage.nets.policy`).
 Adding an encoder means adding a class here and its name to :data:`IMAGE_ENCODERS`.
 """
 

@@ -1,4 +1,4 @@
-"""K same-shaped MLPs ("towers") computed together, with a hand-written backward pass.
+"""K same-shaped MLPs ("towers") computed together, differentiable by autograd.
 
 The towers' weights are stacked along a leading axis, so each layer of *all* towers is a
 single ``baddbmm``. On a CPU, where small networks are bound by per-op overhead rather
@@ -14,10 +14,10 @@ biases[l]              [K, 1, out_l]
 forward(x) → out       [K, B, out]        linear output layer
 =====================  =================  =========================================
 
-:meth:`MLP.forward` is differentiable by autograd; :meth:`MLP.forward_keep` and
-:meth:`MLP.backward` are the same computation with backpropagation written out, which
-on a CPU costs a fraction of autograd's bookkeeping for a 64- or 256-wide network.
-``tests/nets/test_mlp.py`` checks one against the other.
+Every call is differentiable: an algorithm writes its loss on the outputs and autograd
+takes the gradient (:func:`advantage.core.optim.gradient_step`). ``frozen=True`` computes
+the same numbers on detached weights, so that a loss reaching the network's output (an
+actor's loss through its critic) gets ∂/∂input without touching the weights' gradients.
 """
 
 from __future__ import annotations
@@ -33,14 +33,6 @@ from advantage.core.memory import require_parameters
 # Activations applied in place to a layer's fresh output: one tensor less per layer to allocate
 # and to pull through the cache (autograd handles both, as their backward needs only the output).
 ACTIVATIONS = {"tanh": torch.tanh_, "relu": torch.relu_}
-# grad ← ∂act/∂x · grad in place, expressed through the activation's output y: tanh's 1 − y²,
-# ReLU's [y > 0]. (The op overloads are looked up once: each lookup costs microseconds.)
-_TANH_BACKWARD = torch.ops.aten.tanh_backward.grad_input
-_THRESHOLD_BACKWARD = torch.ops.aten.threshold_backward.grad_input
-ACTIVATION_GRADS = {
-    "tanh": lambda grad, y: _TANH_BACKWARD(grad, y, grad_input=grad),
-    "relu": lambda grad, y: _THRESHOLD_BACKWARD(grad, y, 0.0, grad_input=grad),
-}
 
 
 # A layer's three products for all K towers at once, as batched GEMMs, with two exceptions
@@ -75,22 +67,6 @@ def _plus_times(b: Tensor, x: Tensor, w: Tensor) -> Tensor:
     return torch.baddbmm(b, x, w)
 
 
-def _times_transposed(d: Tensor, w: Tensor) -> Tensor:
-    """d Wᵀ for ``[K, B, out]`` × ``[K, in, out]``."""
-    return d * w.mT if w.shape[-1] == 1 else torch.bmm(d, w.mT)
-
-
-def _transposed_times(out: Tensor, x: Tensor, d: Tensor) -> None:
-    """out ← xᵀ d for ``[K, in, out]``, ``[K, B, in]``, ``[K, B, out]`` (a weight's gradient)."""
-    if _one_column_towers(out):
-        for k in range(out.shape[0]):
-            torch.mm(x[k].T, d[k], out=out[k])
-    elif _narrow(out, x.shape[1]):
-        out.mT.copy_(torch.bmm(d.mT, x))
-    else:
-        torch.bmm(x.mT, d, out=out)
-
-
 class MLP(nn.Module):
     def __init__(self, sizes: Sequence[int], towers: int = 1, activation: str = "relu"):
         """``sizes`` = [input, *hidden, output] widths, shared by the ``towers`` networks."""
@@ -103,7 +79,6 @@ class MLP(nn.Module):
         )
         self.towers = towers
         self.activation = ACTIVATIONS[activation]
-        self.activation_grad = ACTIVATION_GRADS[activation]
         self._relu = activation == "relu"
         self.weights = nn.ParameterList(
             nn.Parameter(torch.empty(towers, n_in, n_out))
@@ -161,19 +136,29 @@ class MLP(nn.Module):
             return torch._add_relu_(h, b)
         return self.activation(h.add_(b))
 
-    def forward(self, x: Tensor) -> Tensor:
+    def _weights(self, frozen: bool) -> tuple[tuple[Tensor, Tensor], ...]:
+        if not frozen:
+            return self._layers
+        return tuple((w.detach(), b.detach()) for w, b in self._layers)
+
+    def forward(self, x: Tensor, frozen: bool = False) -> Tensor:
+        return self.features(x, frozen)[0]
+
+    def features(self, x: Tensor, frozen: bool = False) -> tuple[Tensor, Tensor]:
+        """(:meth:`forward`'s output, the last hidden layer's output ``[K, B, H]``): gSDE's noise is
+        linear in those features."""
         h = self._expand(x)
-        *hidden, (w_out, b_out) = self._layers
+        *hidden, (w_out, b_out) = self._weights(frozen)
         for w, b in hidden:
             h = self._add_activate_(torch.bmm(h, w), b)
-        return _plus_times(b_out, h, w_out)
+        return _plus_times(b_out, h, w_out), h
 
-    def tower(self, k: int, x: Tensor) -> Tensor:
+    def tower(self, k: int, x: Tensor, frozen: bool = False) -> Tensor:
         """Tower ``k`` alone on ``x`` ``[B, D]`` → ``[B, out]``, at 1/K of :meth:`forward`'s cost."""
         if self.towers == 1:  # no slicing: a Parameter's slices cost microseconds each
-            return self.forward(x)[0]
+            return self.forward(x, frozen)[0]
         h = x.reshape(x.shape[0], -1)
-        *hidden, (w_out, b_out) = self._layers
+        *hidden, (w_out, b_out) = self._weights(frozen)
         for w, b in hidden:
             h = self._add_activate_(torch.mm(h, w[k]), b[k, 0])
         return torch.addmm(b_out[k, 0], h, w_out[k])
@@ -188,73 +173,3 @@ class MLP(nn.Module):
         for w, b in hidden:
             h = act(h @ w[k] + b[k, 0])
         return h @ w_out[k] + b_out[k, 0]
-
-    def forward_keep(self, x: Tensor, tower: int | None = None) -> tuple[Tensor, list[Tensor]]:
-        """:meth:`forward` (call it without autograd), keeping each layer's input for :meth:`backward`.
-
-        ``tower=k`` computes tower k alone (output ``[1, B, out]``), e.g. TD3's Q_1.
-        """
-        h = self._expand(x, None if tower is None else 1)
-        *hidden, (w_out, b_out) = self._layers
-        inputs = []
-        for w, b in hidden:
-            inputs.append(h)
-            h = self._add_activate_(torch.bmm(h, self._slice(w, tower)), self._slice(b, tower))
-        inputs.append(h)
-        return _plus_times(self._slice(b_out, tower), h, self._slice(w_out, tower)), inputs
-
-    def backward(
-        self,
-        inputs: list[Tensor],
-        d_out: Tensor,
-        need_input_grad: bool = False,
-        param_grads: bool = True,
-        tower: int | None = None,
-        d_features: Tensor | None = None,
-    ) -> Tensor | None:
-        """Write ∂L/∂θ into the parameters' ``.grad`` from ∂L/∂out ``[K, B, out]``.
-
-        The gradients are set, not added to: no ``zero_grad`` is needed before, and its pass
-        over the buffer and the GEMMs' read of it are saved.
-
-        With ``need_input_grad`` also returns ∂L/∂x ``[K, B, D]`` (e.g. ∂Q/∂a for an actor);
-        ``param_grads=False`` then skips the parameters (a critic seen from the actor's loss).
-        ``tower`` matches a :meth:`forward_keep` of one tower (and writes that tower's slice only).
-        ``d_features`` ``[K, B, H]``: a gradient the loss sends to the last hidden layer's output
-        besides the one through the output layer (gSDE's noise is linear in those features).
-        """
-        d = d_out
-        for layer in range(len(self._layers) - 1, -1, -1):
-            w, b = self._layers[layer]
-            h_in = inputs[layer]
-            if param_grads:
-                _transposed_times(self._slice(w.grad, tower), h_in, d)
-                torch.sum(d, 1, keepdim=True, out=self._slice(b.grad, tower))
-            w = self._slice(w, tower)
-            if layer > 0:
-                d = _times_transposed(d, w)
-                if d_features is not None and layer == len(self._layers) - 1:
-                    d = d + d_features
-                d = self.activation_grad(d, h_in)
-            elif need_input_grad:
-                return torch.bmm(d, w.transpose(1, 2))
-        return None
-
-    def input_grad_selected(self, inputs: list[Tensor], d_out: Tensor, selected: Tensor) -> Tensor:
-        """∂L/∂x ``[B, D]`` when sample i's loss reaches tower ``selected[i]`` alone, e.g. through
-        SAC's min over its critics; ``d_out`` ``[B, out]`` is ∂L/∂(that tower's output).
-
-        :meth:`backward` with ∂L/∂out zero in the other towers gives the same, but spends
-        (K − 1)/K of its matmuls on those zeros; here each tower back-propagates its own rows.
-        Parameters get no gradient.
-        """
-        grad = d_out.new_empty(d_out.shape[0], inputs[0].shape[-1])
-        for k in range(self.towers):
-            rows = (selected == k).nonzero().squeeze(1)
-            d = d_out.index_select(0, rows)  # (index_select: a third of advanced indexing's time)
-            for layer in range(len(self._layers) - 1, 0, -1):
-                d = self.activation_grad(
-                    d @ self._layers[layer][0][k].T, inputs[layer][k].index_select(0, rows)
-                )
-            grad.index_copy_(0, rows, d @ self._layers[0][0][k].T)
-        return grad

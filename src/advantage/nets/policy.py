@@ -3,10 +3,10 @@
 Every network is ``front`` → ``body``:
 
 - ``front`` (:class:`Front`) turns an observation tree into features: the encoder(s) of
-  :mod:`advantage.nets.encoders`, one shared by all towers or one per tower. For a single
-  ``Box`` vector it is the identity, and the network is the MLP alone.
+  :mod:`advantage.nets.encoders`, one shared by all towers or one per tower, then the memory, if
+  any. For a single ``Box`` vector it is the identity, and the network is the MLP alone.
 - ``body`` is a stacked :class:`~advantage.nets.mlp.MLP`: the actor and critic towers, or
-  the Q-network's one tower, with its hand-written backward.
+  the Q-network's one tower.
 
 What every network does (``obs`` is a tree of tensors ``[B, ...]``, see
 :mod:`advantage.core.tree`):
@@ -14,23 +14,12 @@ What every network does (``obs`` is a tree of tensors ``[B, ...]``, see
 =======================================  ================================================
 call                                     contract
 =======================================  ================================================
-``forward(obs)``                         the network's outputs, differentiable by autograd
-                                         (what NPG/TRPO and the tests differentiate)
-``forward_keep(obs)`` → (outputs, cache)  the same numbers, computed for :meth:`backward`;
-                                         call it under ``torch.no_grad()``
-``backward(cache, d_outputs)``           **sets** ``.grad`` of every parameter to ∂L/∂θ from
-                                         ∂L/∂outputs: it never adds to what was there, so no
-                                         ``zero_grad`` is needed and none can be forgotten
+``forward(obs)``                         the network's outputs, differentiable by autograd:
+                                         an algorithm writes its loss on them and
+                                         :func:`advantage.core.optim.gradient_step`
+                                         differentiates it (zero, backward, clip, step)
 ``act`` / ``value`` / ``q_values``       inference (call under ``torch.inference_mode()``)
 =======================================  ================================================
-
-The fast path is the MLP's own backward. When the front has parameters (a CNN, an
-embedding, a GRU, a user's module), ``forward_keep`` runs the front under autograd and
-the body on its detached features; ``backward`` runs the body's hand-written backward,
-which hands ∂L/∂features back, and autograd takes it through the front from there
-(``torch.autograd.grad``, whose result is copied into the gradient buffer: set, not
-added). ``tests/nets/test_policy.py`` checks the result against autograd on the whole
-network.
 """
 
 from __future__ import annotations
@@ -62,7 +51,6 @@ class Front(nn.Module):
         self.encoders = nn.ModuleList(encoders)
         self.memory = memory
         self.out_dim = memory.out_dim if memory is not None else out_dim
-        self.trains = has_parameters(self)  # whether backward must go through autograd
 
     def encode(self, obs: Any) -> Tensor:
         if not self.encoders:
@@ -89,33 +77,6 @@ class Front(nn.Module):
         if not self.encoders:
             return obs
         return self.encoders[k if len(self.encoders) > 1 else 0](obs)
-
-    def keep(self, obs: Any, recurrence: Recurrence | None = None) -> tuple[Tensor, Tensor | None]:
-        """(features to feed the body, the autograd graph's output if the front trains)."""
-        if not self.encoders and self.memory is None:
-            return obs, None
-        if not self.trains:
-            return self(obs, recurrence), None
-        with torch.enable_grad():
-            features = self(obs, recurrence)
-        return features.detach(), features
-
-    def backward(self, features: Tensor, d_features: Tensor) -> None:
-        """Set the front's gradients from ∂L/∂features (``[K, B, F]`` from the towers: features
-        shared by the towers reached every one, so their gradients add up)."""
-        if features.dim() == 2 and d_features.dim() == 3:
-            d_features = d_features.sum(0)
-        params = [p for p in self.parameters() if p.requires_grad]
-        # ∂(Σ features ⊙ d)/∂θ is the vector-Jacobian product asked for; taken from a scalar, as
-        # autograd's explicit-grad_outputs path costs a ~1 s import on its first call
-        with torch.enable_grad():
-            product = (features * d_features).sum()
-        grads = torch.autograd.grad(product, params, allow_unused=True)
-        for p, g in zip(params, grads, strict=True):
-            if g is None:
-                p.grad.zero_()
-            else:
-                p.grad.copy_(g)
 
 
 def masks_actions(layout: ObsLayout, cfg: Any, action_space: gym.Space, algo: str) -> bool:
@@ -254,26 +215,6 @@ class ActorCritic(nn.Module):
         out = self.body.tower(0, obs if self.plain else self.front.one(0, obs, recurrence))
         return self.mask(out if self.width == self.dist.out_dim else out[:, : self.dist.out_dim], obs)
 
-    def forward_keep(self, obs: Any, recurrence: Recurrence | None = None) -> tuple[Tensor, Tensor, tuple]:
-        """:meth:`forward` for :meth:`backward` (call it without autograd): (out, value, cache)."""
-        x, graph = self.front.keep(obs, recurrence)
-        h, inputs = self.body.forward_keep(x)
-        return *self._heads(h, obs), (graph, inputs)
-
-    def backward(self, cache: tuple, d_out: Tensor, d_value: Tensor) -> None:
-        """Set ∂L/∂θ in every parameter's ``.grad`` from ∂L/∂out ``[B, K]`` and ∂L/∂value ``[B]``
-        (``[B, heads]``)."""
-        graph, inputs = cache
-        d = torch.zeros(2, d_out.shape[0], self.width, dtype=d_out.dtype, device=d_out.device)
-        d[0, :, : d_out.shape[1]] = d_out
-        if self.value_heads == 1:
-            d[1, :, 0] = d_value
-        else:
-            d[1, :, : self.value_heads] = d_value
-        d_features = self.body.backward(inputs, d, need_input_grad=graph is not None)
-        if graph is not None:
-            self.front.backward(graph, d_features)
-
     def value(self, obs: Any, recurrence: Recurrence | None = None) -> Tensor:
         return self.forward(obs, recurrence)[1]
 
@@ -329,16 +270,3 @@ class QNetwork(nn.Module):
 
     def forward(self, obs: Any) -> Tensor:
         return self.mask(self.body.tower(0, obs if self.plain else self.front(obs)), obs)
-
-    def forward_keep(self, obs: Any) -> tuple[Tensor, tuple]:
-        """:meth:`forward` for :meth:`backward` (call it without autograd): (Q [B, A], cache)."""
-        x, graph = self.front.keep(obs)
-        q, inputs = self.body.forward_keep(x)
-        return self.mask(q[0], obs), (graph, inputs)
-
-    def backward(self, cache: tuple, d_q: Tensor) -> None:
-        """Set ∂L/∂w in every parameter's ``.grad`` from ∂L/∂Q ``[B, A]``."""
-        graph, inputs = cache
-        d_features = self.body.backward(inputs, d_q.unsqueeze(0), need_input_grad=graph is not None)
-        if graph is not None:
-            self.front.backward(graph, d_features)
