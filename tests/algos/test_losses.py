@@ -120,7 +120,7 @@ def on_policy_case(algo: str, fields: dict):
     learner = module.build(cfg)
     filled, _ = collect_rollout(learner, learner.rollout)
     advantages, returns = estimate_advantages(filled, cfg)
-    batch = Batch.of(filled, advantages, returns, learner.agent.device, cfg.seq_len)
+    batch = Batch.of(filled, advantages, returns, learner.agent.device, cfg.sequence_length)
     net = learner.agent.net
     if algo == "ppo":
         mb = next(minibatches(learner, batch, batch.per_minibatch(cfg.batch_size), cfg.norm_adv))

@@ -10,7 +10,7 @@ import torch
 from advantage import PPO
 from advantage.algos import ppo
 from advantage.envs.make import env_factory
-from advantage.errors import TrainingError
+from advantage.errors import TrainingError, UsageError
 from advantage.run.checkpoint import load_checkpoint
 from advantage.run.evaluate import evaluate
 from advantage.run.run import Run
@@ -227,3 +227,31 @@ def test_pendulum_preset_learns():
     model.learn(model.config.total_steps)
     returns = evaluate(lambda o: model.predict(o), env_factory("Pendulum-v1"), 10, seed=0)
     assert returns.mean() > -400  # a random policy scores about −1200
+
+
+@pytest.mark.parametrize("memory", ["none", "lstm", "gru"])
+def test_batch_size_means_transitions_whatever_the_network(monkeypatch, memory):
+    """With memory a minibatch is whole sequences, ``seq_len`` 0 cut to fit: as many gradient steps
+    per iteration as the MLP takes, each on batch_size transitions."""
+    sizes = []
+    original = ppo.loss
+
+    def counting(net, mb, *args):
+        sizes.append(mb.size)
+        return original(net, mb, *args)
+
+    monkeypatch.setattr(ppo, "loss", counting)
+    cfg = ppo.PPOConfig(
+        env="CartPole-v1", num_envs=2, num_steps=64, batch_size=16, epochs=2, total_steps=128,
+        memory=memory, memory_size=8, hidden_sizes=(8,), eval_episodes=0,
+    )  # fmt: skip
+    ppo.train(cfg)
+    assert sizes == [16] * (2 * 128 // 16)
+    if memory != "none":
+        assert cfg.sequence_length == 4  # the longest divisor of 64 of at most 16 / 4
+
+
+def test_a_sequence_longer_than_the_minibatch_is_refused():
+    with pytest.raises(UsageError, match=r"seq_len \(64\) is longer than batch_size \(16\)"):
+        ppo.PPOConfig(num_steps=64, batch_size=16, memory="lstm", seq_len=64)
+    assert ppo.PPOConfig(num_steps=64, batch_size=16, seq_len=64).seq_len == 64  # no memory: unused

@@ -176,7 +176,7 @@ def _worker(
                 global_step.value += cfg.num_envs * cfg.num_steps
                 step = global_step.value
             advantages, returns = estimate_advantages(rollout, cfg)
-            batch = Batch.of(rollout, advantages, returns, local.agent.device, cfg.seq_len)
+            batch = Batch.of(rollout, advantages, returns, local.agent.device, cfg.sequence_length)
             terms = a2c.loss(net, batch, cfg)  # A2C's loss, on this worker's rollout
             local.optim.lr = cfg.learning_rate * (
                 max(0.0, 1.0 - step / cfg.total_steps) if cfg.anneal_lr else 1.0

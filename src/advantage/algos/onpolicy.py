@@ -66,7 +66,11 @@ class ActorCriticConfig(RunConfig):
     memory_context: int = hp(memories.TRANSFORMER_DEFAULTS["memory_context"], memories.CONTEXT_HELP)
     memory_layers: int = hp(memories.TRANSFORMER_DEFAULTS["memory_layers"], memories.LAYERS_HELP)
     memory_heads: int = hp(memories.TRANSFORMER_DEFAULTS["memory_heads"], memories.HEADS_HELP)
-    seq_len: int = hp(0, "with memory: train on sequences of this many steps (0: whole rollouts)")
+    seq_len: int = hp(
+        0,
+        "with memory: train on sequences of this many steps (0: the longest that divides num_steps "
+        "and is at most batch_size / 4, so that a minibatch of batch_size transitions holds several)",
+    )
     norm_obs: bool = hp(
         False, "normalize float-vector observations by running mean/std (saved in checkpoints)"
     )
@@ -105,9 +109,29 @@ class ActorCriticConfig(RunConfig):
         steps = getattr(self, "num_steps", None)
         if self.seq_len < 0 or (steps is not None and self.seq_len and steps % self.seq_len):
             raise UsageError(
-                f"seq_len must divide num_steps ({steps}) into whole sequences (0: one per rollout), "
-                f"got {self.seq_len}"
+                f"seq_len must divide num_steps ({steps}) into whole sequences (0: chosen to fit "
+                f"batch_size), got {self.seq_len}"
             )
+        batch = getattr(self, "batch_size", None)
+        if self.memory != "none" and batch is not None and self.seq_len > batch:
+            raise UsageError(
+                f"seq_len ({self.seq_len}) is longer than batch_size ({batch}): a minibatch of batch_size "
+                "transitions holds whole sequences; lower seq_len (0 chooses one) or raise batch_size"
+            )
+
+    @property
+    def sequence_length(self) -> int:
+        """Steps per training sequence of a recurrent policy: ``seq_len``, or (0) the longest divisor
+        of ``num_steps`` of at most batch_size / 4 steps, so that a minibatch of ``batch_size``
+        transitions holds at least four sequences (A2C, whose minibatch is the rollout: all of it)."""
+        steps = getattr(self, "num_steps", 0)
+        if self.seq_len or not steps:
+            return self.seq_len or steps
+        batch = getattr(self, "batch_size", None)
+        if batch is None:
+            return steps
+        longest = max(1, batch // 4)
+        return max(d for d in range(1, min(steps, longest) + 1) if steps % d == 0)
 
 
 @dataclass
@@ -266,7 +290,7 @@ def build_learner(cfg: Any, algo: str) -> Learner:
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space, group)
         rollout = new_rollout(cfg, agent, n) if hasattr(cfg, "num_steps") else None  # REINFORCE: episodes
         if rollout is not None and agent.net.recurrent:  # a minibatch is whole sequences (A2C: the rollout)
-            length = cfg.seq_len or cfg.num_steps
+            length = cfg.sequence_length
             rows = max(1, getattr(cfg, "batch_size", n * cfg.num_steps) // length) * length
             memories.require_attention_memory(agent.net.front.memory, rows, length)
         bonus = curiosity.build(cfg, algo, agent.layout, envs.single_action_space, n, agent.device)
@@ -417,7 +441,7 @@ def new_rollout(cfg: Any, agent: Agent, num_envs: int | None = None) -> Rollout:
         dist.param_dim,
         agent.net.front.memory.state_shape if agent.net.recurrent else None,
         agent.net.value_heads,
-        getattr(cfg, "seq_len", 0) or cfg.num_steps,  # the state is read where a sequence begins
+        cfg.sequence_length,  # the state is read where a sequence begins
     )
 
 
@@ -439,7 +463,7 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
     stats = running_stats(agent, learner.reward_scale)
     before = learner.stats_before or distributed.snapshot(stats, group)
     t = rollout.num_steps
-    every = cfg.seq_len if agent.recurrent else 1  # sequences stay whole (seq_len 0: never cut)
+    every = cfg.sequence_length if agent.recurrent else 1  # sequences stay whole
     least = math.ceil(cfg.min_rollout * t)
     keep_going = group.preemption(learner.iteration, t, cfg.sync_frac, least, every)
     with torch.inference_mode():

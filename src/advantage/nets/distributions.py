@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from advantage.distributed import Rows
 from advantage.errors import UsageError
@@ -53,7 +54,9 @@ class Categorical(nn.Module):
         return out
 
     def log_prob(self, params: Tensor, actions: Tensor) -> Tensor:
-        return torch.log_softmax(params, -1).gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+        """log softmax(logits)_a, as the negative cross-entropy: two autograd nodes, not three."""
+        nll = F.cross_entropy(params.reshape(-1, self.n), actions.long().reshape(-1), reduction="none")
+        return -nll.reshape(params.shape[:-1])
 
     def entropy(self, params: Tensor) -> Tensor:
         log_p = torch.log_softmax(params, -1)
