@@ -95,3 +95,43 @@ def test_per_episode_update():
     cfg = reinforce.ReinforceConfig(env="CartPole-v1", num_envs=1, episodes_per_update=1, total_steps=600)
     learner = reinforce.train(cfg)
     assert learner.iteration >= 3  # one gradient step per episode
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [{}, {"env": "Pendulum-v1"}, {"memory": "gru", "memory_size": 8, "share_encoder": False}],
+    ids=["categorical", "gaussian", "own-memory"],
+)
+def test_the_learned_baselines_regression_leaves_the_policy_as_it_is(fields):
+    """After policy steps (Adam momentum in every policy parameter), fitting V must not move π: the
+    critic has its own optimizer over its own parameters, and it moves."""
+    cfg = reinforce.ReinforceConfig(
+        **({"env": "CartPole-v1"} | fields), num_envs=2, episodes_per_update=2, hidden_sizes=(8,),
+        total_steps=400, eval_episodes=0,
+    )  # fmt: skip
+    learner = reinforce.train(cfg)  # a few policy steps and regressions
+    net, agent = learner.agent.net, learner.agent
+
+    def act(obs, recurrence=None):
+        return net.act(obs, learner.generator, recurrence=recurrence)
+
+    with torch.no_grad():
+        learner.obs, episodes, _, _ = collect_episodes(
+            learner.envs, act, 2, learner.obs, agent.to_env, agent.prepare, None, agent.device, learner.carry
+        )
+    seen = reinforce.EpisodeInput.of(episodes, net.recurrent)
+    returns = torch.full((len(episodes.rewards),), 3.0)
+    with torch.no_grad():
+        policy_before, values_before = (x.clone() for x in seen.outputs(net))
+        log_std = [p.clone() for n, p in net.named_parameters() if "log_std" in n]
+    seen.fit_critic(learner, returns)
+    with torch.no_grad():
+        policy_after, values_after = seen.outputs(net)
+        assert torch.equal(policy_after, policy_before)
+        assert [
+            torch.equal(p, q)
+            for (n, p), q in zip(
+                [x for x in net.named_parameters() if "log_std" in x[0]], log_std, strict=True
+            )
+        ] == [True] * len(log_std)
+        assert not torch.equal(values_after, values_before)  # the critic did move

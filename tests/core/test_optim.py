@@ -207,3 +207,47 @@ def test_rmsprop_matches_torch():
         torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
     state = flat.state_dict("o")
     assert "o.exp_avg" not in state and state["o.steps"].item() == 20
+
+
+def test_the_private_fused_adam_and_its_public_fallback_are_the_same_step(monkeypatch):
+    """The fast path calls torch's fused Adam kernel directly; where a torch release lacks it, the
+    public functional Adam runs the same kernel: bit for bit the same parameters and moments."""
+    from advantage.core import optim
+
+    assert optim.FUSED_ADAM is getattr(torch, "_fused_adam_", optim._public_adam)
+    results = []
+    for kernel in (optim.FUSED_ADAM, optim._public_adam):
+        monkeypatch.setattr(optim, "FUSED_ADAM", kernel)
+        net = make_mlp(3)
+        opt = FlatOptimizer(net, 1e-2)
+        train_flat(net, opt, batches(4, 5))
+        results.append((opt.params.clone(), opt.exp_avg.clone(), opt.exp_avg_sq.clone()))
+    for a, b in zip(*results, strict=True):
+        assert torch.equal(a, b)
+
+
+def test_a_part_steps_its_elements_alone_with_its_own_state():
+    """A part (REINFORCE's critic regression) moves only its elements, with its own Adam moments and
+    step count, as a fresh Adam over those elements would; the whole's state is not touched."""
+    net = make_mlp(5)
+    opt = FlatOptimizer(net, 1e-2)
+    train_flat(net, opt, batches(6, 3))
+    state = (opt.exp_avg.clone(), opt.exp_avg_sq.clone(), opt.steps)
+    elements = torch.arange(opt.params.numel() // 2, opt.params.numel())
+    part = opt.part(elements, 1e-3)
+    before = opt.params.clone()
+    reference = before[elements].clone().requires_grad_(True)
+    ref_adam = torch.optim.Adam([reference], lr=1e-3)
+    for x, y in batches(7, 4):
+        part.zero_grad()
+        regression_loss(net, x, y).backward()
+        g = opt.grads[elements].clone()
+        part.step()
+        reference.grad = g
+        ref_adam.step()
+    assert torch.equal(opt.params[: len(before) - len(elements)], before[: len(before) - len(elements)])
+    torch.testing.assert_close(opt.params[elements], reference.detach())
+    assert (
+        torch.equal(opt.exp_avg, state[0]) and torch.equal(opt.exp_avg_sq, state[1]) and opt.steps == state[2]
+    )
+    assert part.steps == 4

@@ -262,6 +262,7 @@ class Learner:
     collected: list[int] = dataclasses.field(default_factory=list)  # each rank's steps of the last rollout
     stats_before: Any = None  # DD-PPO: the running statistics as every rank had them (see merge)
     curiosity: curiosity.Curiosity | None = None  # the intrinsic reward's networks and statistics
+    critic_optim: FlatOptimizer | None = None  # REINFORCE's learned baseline: the critic's own Adam
 
     @property
     def local_envs(self) -> int:
@@ -298,6 +299,9 @@ def build_learner(cfg: Any, algo: str) -> Learner:
         envs.close()
         raise
     optim = FlatOptimizer(agent.net, cfg.learning_rate, **cfg.optimizer_kwargs)
+    critic_optim = None
+    if getattr(cfg, "baseline", None) == "value":  # its regression must not move π (see fit_critic)
+        critic_optim = optim.part(agent.net.critic_elements(), cfg.learning_rate)
     generator = torch.Generator(device=agent.device).manual_seed(cfg.seed)
     reward_scale = RewardScaler(n, cfg.gamma) if cfg.norm_reward else None
     before = distributed.snapshot(running_stats(agent, reward_scale), group)
@@ -317,8 +321,9 @@ def build_learner(cfg: Any, algo: str) -> Learner:
     if agent.net.recurrent:  # every env starts an episode at its first step
         carry = Carry(agent.net.initial_state(n), np.ones(n, dtype=bool))
     learner = Learner(
-        cfg, agent, optim, envs, obs, reward_scale, generator, rollout, carry, group=group, curiosity=bonus
-    )
+        cfg, agent, optim, envs, obs, reward_scale, generator, rollout, carry, group=group, curiosity=bonus,
+        critic_optim=critic_optim,
+    )  # fmt: skip
     learner.step = warm_up_steps * cfg.num_envs  # the random policy's steps are the run's too
     # the first rollout merges the ranks' resets with it (no collective here), unless a warm-up did
     learner.stats_before = None if warm_up_steps else before
@@ -339,6 +344,8 @@ def learner_checkpoint(learner: Learner, algo: str) -> tuple[dict[str, Tensor], 
     takes part in this call."""
     group = learner.group
     tensors = learner.agent.state_dict() | learner.optim.state_dict("optim")
+    if learner.critic_optim is not None:
+        tensors |= learner.critic_optim.state_dict("critic_optim")
     if learner.reward_scale is not None:
         tensors |= learner.reward_scale.state_dict("reward_scale")
         tensors["reward_scale.returns"] = group.gather(tensors["reward_scale.returns"])
@@ -386,6 +393,8 @@ def restore_learner(learner: Learner, tensors: dict[str, Tensor], meta: dict[str
     mine = slice(group.rank * n, (group.rank + 1) * n)
     learner.agent.load_state_dict(tensors)
     learner.optim.load_state_dict(tensors, "optim")
+    if learner.critic_optim is not None:
+        learner.critic_optim.load_state_dict(tensors, "critic_optim")
     if learner.reward_scale is not None:
         learner.reward_scale.load_state_dict(
             tensors | {"reward_scale.returns": tensors["reward_scale.returns"][mine]}, "reward_scale"

@@ -212,7 +212,7 @@ class EpisodeInput:
                 parts = [(self, returns)]
             for seen, targets in parts:
                 value_loss = loss(net, seen, returns=targets)["value_loss"]
-                gradient_step(learner.optim, value_loss)
+                gradient_step(learner.critic_optim, value_loss)  # the critic's own Adam: π stays
                 total += value_loss.detach()
                 count += 1
         return float(total / count)

@@ -11,11 +11,13 @@ sum, clip, step. No algorithm writes a derivative; autograd takes it from the lo
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import torch
 from torch import Tensor, nn
+from torch.optim.adam import adam
 
 
 def flat_parameters(module: nn.Module) -> Tensor:
@@ -46,8 +48,8 @@ class FlatOptimizer:
       v ← αv + (1 − α)g², θ ← θ − lr·g / (√v + ε), as ``torch.optim.RMSprop``.
 
     After construction ``module``'s parameters are views into :attr:`params` and their
-    ``.grad`` are views into :attr:`grads`, which backward (autograd's, or a hand-written
-    one such as ``MLP.backward``) fills in place.
+    ``.grad`` are views into :attr:`grads`, which autograd's backward fills in place.
+    :meth:`part` makes a second optimizer over some of the elements, with a state of its own.
     """
 
     def __init__(
@@ -78,6 +80,19 @@ class FlatOptimizer:
         self.exp_avg_sq = torch.zeros_like(self.params)  # Adam's v, RMSprop's square average
         self._step = torch.zeros((), device=self.params.device)  # the fused kernel's step count
         self.updates = self.params  # what step() moves: these parameters, or a shared model's
+        self.elements: Tensor | None = None  # a part's elements of the flat buffers (None: all)
+
+    def part(self, elements: Tensor, lr: float) -> FlatOptimizer:
+        """An optimizer over ``elements`` (flat indices) of this one's parameters alone, with its own
+        moments and step count: REINFORCE's critic regression, which must not move the policy. The
+        two share the parameters and gradient buffers; an element neither loss reaches keeps a zero
+        state in the other optimizer and is not moved by it."""
+        part = copy.copy(self)
+        part.elements, part.lr, part.steps = elements, lr, 0
+        part.exp_avg = None if self.exp_avg is None else torch.zeros(len(elements), device=elements.device)
+        part.exp_avg_sq = torch.zeros(len(elements), device=elements.device)
+        part._step = torch.zeros((), device=self.params.device)
+        return part
 
     def share(self, params: Tensor, square_avg: Tensor) -> None:
         """Step a shared model instead of this one (A3C's Hogwild workers, Mnih et al. 2016): the
@@ -92,6 +107,8 @@ class FlatOptimizer:
 
     def clip_grad_norm(self, max_norm: float) -> Tensor:
         """Scale gradients so that their global L2 norm is at most ``max_norm``; returns the norm."""
+        if self.elements is not None:
+            raise ValueError("a part of an optimizer does not clip (its gradients are the whole's)")
         norm = torch.linalg.vector_norm(self.grads)
         self.grads.mul_(torch.clamp(max_norm / (norm + 1e-6), max=1.0))
         return norm
@@ -99,18 +116,26 @@ class FlatOptimizer:
     @torch.no_grad()
     def step(self) -> None:
         self.steps += 1
-        g = self.grads
+        params, g = self.updates, self.grads
+        if self.elements is not None:
+            params, g = params[self.elements], g[self.elements]
         if self.method == "rmsprop":
-            rmsprop_step(self.updates, self.exp_avg_sq, g, self.lr, self.alpha, self.eps)
-            return
-        # torch's fused Adam kernel (what torch.optim.Adam(fused=True) runs), called on the one
-        # buffer without the optimizer's per-step Python: one pass instead of eight ops.
-        self._step.fill_(self.steps)
-        torch._fused_adam_(
-            [self.params], [g], [self.exp_avg], [self.exp_avg_sq], [], [self._step],
-            amsgrad=False, lr=self.lr, beta1=self.beta1, beta2=self.beta2, weight_decay=0.0,
-            eps=self.eps, maximize=False,
-        )  # fmt: skip
+            rmsprop_step(params, self.exp_avg_sq, g, self.lr, self.alpha, self.eps)
+        else:
+            self._step.fill_(self.steps)
+            adam_step(
+                params,
+                g,
+                self.exp_avg,
+                self.exp_avg_sq,
+                self._step,
+                self.lr,
+                self.beta1,
+                self.beta2,
+                self.eps,
+            )
+        if self.elements is not None:
+            self.updates.index_copy_(0, self.elements, params)
 
     def state_dict(self, prefix: str) -> dict[str, Tensor]:
         state = {f"{prefix}.exp_avg_sq": self.exp_avg_sq, f"{prefix}.steps": torch.tensor([self.steps])}
@@ -165,6 +190,30 @@ def gradient_steps(
         norms.append(None if max_grad_norm is None else optim.clip_grad_norm(max_grad_norm))
         optim.step()
     return norms
+
+
+def _public_adam(params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, steps, **kwargs) -> None:
+    """torch.optim.adam.adam(fused=True), which counts the step itself: ``steps`` hold this step's."""
+    for step in steps:
+        step.sub_(1)
+    adam(params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, steps, fused=True, **kwargs)
+
+
+# torch's fused Adam kernel, called on the one buffer without torch.optim's per-step Python (8 µs
+# of a 18 µs step); the public functional Adam, the same kernel, where a torch release lacks it.
+# tests/core/test_optim.py pins the two to each other and to torch.optim.Adam, bit for bit.
+FUSED_ADAM = getattr(torch, "_fused_adam_", None) or _public_adam
+
+
+def adam_step(
+    params: Tensor, grads: Tensor, exp_avg: Tensor, exp_avg_sq: Tensor, step: Tensor,
+    lr: float, beta1: float, beta2: float, eps: float, kernel=None,
+) -> None:  # fmt: skip
+    """One Adam step in place (Kingma & Ba 2015, Algorithm 1; ε added to √v̂), ``step`` the count."""
+    (kernel or FUSED_ADAM)(
+        [params], [grads], [exp_avg], [exp_avg_sq], [], [step], amsgrad=False, lr=lr, beta1=beta1,
+        beta2=beta2, weight_decay=0.0, eps=eps, maximize=False,
+    )  # fmt: skip
 
 
 @torch.no_grad()

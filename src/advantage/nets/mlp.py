@@ -138,12 +138,9 @@ class MLP(nn.Module):
         """act(h + b) in place on a layer's fresh product h = x W.
 
         Adding the bias after the product, while h is still in cache, replaces baddbmm's first
-        pass (broadcasting b into a cold output buffer); without autograd, ReLU's add and clamp
-        are one fused pass, the same floats as ``add_`` then ``relu_``. (Against ``baddbmm``,
-        which sums onto b inside the GEMM, the last bit may differ.)
+        pass (broadcasting b into a cold output buffer). (Against ``baddbmm``, which sums onto b
+        inside the GEMM, the last bit may differ.)
         """
-        if self._relu and not torch.is_grad_enabled():
-            return torch._add_relu_(h, b)
         return self.activation(h.add_(b))
 
     def _weights(self, frozen: bool) -> tuple[tuple[Tensor, Tensor], ...]:

@@ -218,6 +218,29 @@ class ActorCritic(nn.Module):
     def value(self, obs: Any, recurrence: Recurrence | None = None) -> Tensor:
         return self.forward(obs, recurrence)[1]
 
+    def critic_elements(self) -> Tensor:
+        """Flat indices, in ``parameters()`` order, of what V alone depends on: tower 1 of the body,
+        and the front's second encoder and memory where the critic has its own. A value regression
+        may move these without moving π (REINFORCE's learned baseline)."""
+        own: set[int] = set()
+        parts = [self.front.encoders]
+        memory = self.front.memory
+        if memory is not None:
+            parts.append(memory.rnns if hasattr(memory, "rnns") else memory.towers)
+        for modules in parts:
+            if len(modules) > 1:
+                own |= {id(p) for p in modules[1].parameters()}
+        body = {id(p) for p in self.body.parameters()}
+        flags = []
+        for p in self.parameters():
+            flag = torch.zeros(p.shape, dtype=torch.bool, device=p.device)
+            if id(p) in body:
+                flag[1] = True
+            elif id(p) in own:
+                flag[...] = True
+            flags.append(flag.reshape(-1))
+        return torch.cat(flags).nonzero().squeeze(1)
+
     def act(
         self,
         obs: Any,
