@@ -82,3 +82,15 @@ def test_the_plain_op_tower_for_export_equals_the_fast_one(activation):
         for k in range(2):
             torch.testing.assert_close(net.plain(k, x), net.tower(k, x), rtol=1e-6, atol=1e-6)
             torch.testing.assert_close(net.plain(k, x), net(x)[k], rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("n", [100, 20_000])  # torch.tanh below FAST_TANH_FROM elements, 2σ(2x) − 1 above
+def test_the_tanh_activation_is_tanh_and_so_is_its_gradient(n):
+    from advantage.nets.mlp import tanh
+
+    x = torch.randn(n) * 4
+    with torch.no_grad():
+        torch.testing.assert_close(tanh(x.clone()), torch.tanh(x), rtol=0, atol=3e-7)
+    xg = x.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad((tanh(xg * 1.0) * x).sum(), xg)
+    torch.testing.assert_close(grad, (1 - torch.tanh(x) ** 2) * x, rtol=1e-5, atol=3e-6)

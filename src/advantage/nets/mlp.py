@@ -30,11 +30,16 @@ from torch import Tensor, nn
 
 from advantage.core.memory import require_parameters
 
+FAST_TANH_FROM = 8192  # elements; below, torch.tanh's one op is cheaper than σ's three (AMD EPYC)
+
 
 def tanh(h: Tensor) -> Tensor:
-    """tanh(x) = 2σ(2x) − 1, on a layer's fresh output (doubled in place): the same function to
-    float32 precision (within 2e-7), at a quarter of ``torch.tanh``'s time (its kernel costs about
-    three exps, σ one; AMD EPYC, 256 × 128 floats: 16 against 64 µs). Without autograd all in place."""
+    """tanh of a layer's fresh output, in place where autograd allows. On large layers as
+    2σ(2x) − 1: the same function to float32 precision (within 2e-7), at a quarter of
+    ``torch.tanh``'s time (its kernel costs about three exps, σ one; AMD EPYC, 256 × 128 floats:
+    16 against 64 µs); on small ones (a rollout step's), ``torch.tanh``, whose one op costs less."""
+    if h.numel() < FAST_TANH_FROM:
+        return torch.tanh_(h)
     if not torch.is_grad_enabled():
         return torch.sigmoid_(h.mul_(2.0)).mul_(2.0).sub_(1.0)
     return torch.sigmoid(h.mul_(2.0)).mul(2.0).sub_(1.0)  # (σ's backward reads its output)
@@ -172,9 +177,9 @@ class MLP(nn.Module):
 
     def plain(self, k: int, x: Tensor) -> Tensor:
         """Tower ``k`` on ``x`` ``[B, ...]`` in public, out-of-place ops only: the same numbers as
-        :meth:`tower` (up to the last bit of a fused add), as a graph an exporter can record (ONNX:
-        :mod:`advantage.run.export`); the fast path's in-place and fused ops are not for export."""
-        act = torch.relu if self._relu else (lambda v: 2.0 * torch.sigmoid(2.0 * v) - 1.0)  # as tanh()
+        :meth:`tower` up to float32 rounding (an add after the product, tanh's two forms), as a
+        graph an exporter can record (ONNX: :mod:`advantage.run.export`)."""
+        act = torch.relu if self._relu else torch.tanh
         h = x.reshape(x.shape[0], -1)
         *hidden, (w_out, b_out) = self._layers
         for w, b in hidden:
