@@ -3,7 +3,8 @@
 1. Each algorithm module's ``loss`` is the objective training differentiates: replaced by one that
    returns it times 0, ``learn()`` leaves every trained parameter as it was.
 2. One gradient step serves them all: on one minibatch, for every action distribution (Categorical,
-   MultiCategorical, masked, DiagGaussian, squashed Gaussian, gSDE), two gradient computations give
+   MultiCategorical, masked, DiagGaussian, squashed Gaussian, gSDE; SAC and TD3 on pixels too, their
+   encoder trained by the critics' loss alone), two gradient computations give
    the same gradients bit for bit, and they are autograd's on the written loss, each optimizer's
    gradient from its own loss alone.
 """
@@ -178,7 +179,9 @@ CONTRACT_CASES = {
     "dqn-masked": ("dqn", {**MASKED, **SMALL_OFF}),
     "sac-squashed-gaussian": ("sac", {"env": "Pendulum-v1", **SMALL_OFF}),
     "sac-gsde": ("sac", {"env": "MountainCarContinuous-v0", **SMALL_OFF, "use_sde": True}),
+    "sac-pixels": ("sac", {"env": "toy_envs:PixelTargetEnv", **SMALL_OFF}),
     "td3-deterministic": ("td3", {"env": "Pendulum-v1", **SMALL_OFF}),
+    "td3-pixels": ("td3", {"env": "toy_envs:PixelTargetEnv", **SMALL_OFF}),
     "ddpg-deterministic": ("ddpg", {"env": "Pendulum-v1", **SMALL_OFF}),
 }
 

@@ -157,7 +157,7 @@ CASES = [
     ),
     (
         ["train", "ppo", "CartPole-v1", "--set=memory=transformer", "--set=num_envs=1"]
-        + ["--set=num_steps=100000"],
+        + ["--set=num_steps=100000", "--set=batch_size=100000", "--set=seq_len=100000"],
         "the transformer's attention over 100,032 steps for minibatches of 100,000",
     ),
     (

@@ -376,3 +376,36 @@ class MaskedChoiceEnv(gym.Env):
         self.t += 1
         obs, info = self._draw()
         return obs, float(ok), False, self.t >= self.length, info
+
+
+class PixelTargetEnv(gym.Env):
+    """Continuous control from pixels: a 3×16×16 uint8 picture of a point (green) on a line and of
+    a target (red) at one end, chosen at random each episode; the action a ∈ [−1, 1] moves the point
+    by a/4, the reward is −|point − target| each step, for 10 steps. Only the picture says where the
+    target is: a policy that reads it returns about −0.5, one that cannot about −4."""
+
+    SIDE = 16
+
+    def __init__(self):
+        self.observation_space = gym.spaces.Box(0, 255, (3, self.SIDE, self.SIDE), np.uint8)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def _column(self, x: float) -> int:
+        return int(round(x * (self.SIDE - 1)))
+
+    def _obs(self):
+        picture = np.zeros((3, self.SIDE, self.SIDE), np.uint8)
+        picture[0, 2:6, self._column(self.target)] = 255
+        picture[1, 8:14, self._column(self.pos)] = 255
+        return picture
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.target = 0.1 if self.np_random.integers(2) == 0 else 0.9
+        self.pos, self.t = 0.5, 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.pos = float(np.clip(self.pos + 0.25 * float(np.asarray(action).reshape(-1)[0]), 0.0, 1.0))
+        self.t += 1
+        return self._obs(), -abs(self.pos - self.target), False, self.t >= 10, {}

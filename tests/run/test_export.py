@@ -208,3 +208,14 @@ def test_the_python_api_exports_a_reinforce_policy(tmp_path):
     obs = np.random.default_rng(0).normal(size=(9, 4))
     assert onnx.meta["advantage.algo"] == "reinforce"
     np.testing.assert_array_equal(onnx(obs), model.agent.actions(obs))
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_the_actor_of_sac_and_td3_on_pixels_takes_its_encoder_along(tmp_path, algo):
+    module = {"sac": sac, "td3": td3}[algo]
+    learner = module.build(module.Config(env="toy_envs:PixelTargetEnv", hidden_sizes=(16,), buffer_size=1000))
+    assert learner.agent.encoder is not None
+    worst, agent, onnx = exported(tmp_path, algo, learner, value=False)
+    obs = observations(agent.layout, 8, 0)
+    assert worst < TOLERANCE
+    np.testing.assert_allclose(onnx(obs), agent.actions(obs), atol=TOLERANCE)

@@ -62,7 +62,6 @@ from advantage.envs.make import env_maker
 from advantage.envs.spaces import MASK_KEY, ObsLayout
 from advantage.envs.vec import VecEnv, env_spaces, vector_env
 from advantage.errors import UsageError
-from advantage.nets import encoders
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.policy import QNetwork, build_front, masks_actions
 from advantage.run.checkpoint import load_weights, seed_global_rngs
@@ -92,18 +91,12 @@ class DQNConfig(OffPolicyConfig):
     hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the Q-network")
     activation: str = hp("relu", "tanh | relu")
     ortho_init: bool = hp(False, "orthogonal init (gain √2, head 1) instead of nn.Linear's uniform")
-    encoder: str = hp("auto", encoders.ENCODER_HELP)
-    discrete_embedding: int = hp(0, encoders.EMBEDDING_HELP)
-    vector_embedding: int = hp(0, encoders.VECTOR_EMBEDDING_HELP)
-    text_hidden: int = hp(64, encoders.TEXT_HELP)
-    fusion: str = hp("concat", encoders.FUSION_HELP)
-    grid_embedding: str = hp("bow", encoders.GRID_HELP)
-    grid_channels: int = hp(64, encoders.GRID_CHANNELS_HELP)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        encoders.check_fields(self)
         self.require_positive("target_update_interval", "max_grad_norm")
+        if self.augment != "none":
+            raise UsageError("augment is for sac, td3 and ddpg on images; dqn takes its frames as they are")
         for name in ("epsilon_start", "epsilon_final", "exploration_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise UsageError(f"{name} must lie in [0, 1], got {getattr(self, name)}")

@@ -43,8 +43,9 @@ from advantage.envs.make import env_maker
 from advantage.envs.spaces import MASK_KEY, ObsLayout
 from advantage.envs.vec import EpisodeStats, VecEnv, env_spaces, vector_env
 from advantage.errors import ResumeWarning, TrainingError, UsageError
-from advantage.nets import squashed_gaussian
+from advantage.nets import encoders, squashed_gaussian
 from advantage.nets.device import configure_torch, resolve_device
+from advantage.nets.encoders import build_encoder
 from advantage.nets.mlp import MLP
 from advantage.nets.policy import masks_actions
 from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
@@ -68,10 +69,24 @@ class OffPolicyConfig(RunConfig):
     tau: float = hp(0.005, "target update w⁻ ← τ w + (1 − τ) w⁻; 1 copies (hard update)")
     save_replay: bool = hp(False, "put the replay buffer in checkpoints, for an exact resume")
     log_every: int = hp(1000, "environment steps between progress.csv rows")
+    encoder: str = hp("auto", encoders.ENCODER_HELP)
+    ortho_init: bool = hp(False, "orthogonal init of the encoder's layers (SAC, TD3, DDPG: not their MLPs)")
+    discrete_embedding: int = hp(0, encoders.EMBEDDING_HELP)
+    vector_embedding: int = hp(0, encoders.VECTOR_EMBEDDING_HELP)
+    text_hidden: int = hp(64, encoders.TEXT_HELP)
+    fusion: str = hp("concat", encoders.FUSION_HELP)
+    grid_embedding: str = hp("bow", encoders.GRID_HELP)
+    grid_channels: int = hp(64, encoders.GRID_CHANNELS_HELP)
+    augment: str = hp(
+        "none", "SAC, TD3, DDPG on images: none | shift (DrQ's: each sampled image shifted by up to 4 pixels)"
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
         self.check_network()
+        encoders.check_fields(self)
+        if self.augment not in AUGMENTATIONS:
+            raise UsageError(f"augment must be one of {', '.join(AUGMENTATIONS)}, got '{self.augment}'")
         self.require_positive("total_steps", "num_envs", "buffer_size", "batch_size", "learning_rate")
         self.require_positive("train_freq", "gradient_steps", "log_every")
         if self.learning_starts < 0:
@@ -86,6 +101,20 @@ class OffPolicyConfig(RunConfig):
             )
 
 
+AUGMENTATIONS = ("none", "shift")
+SHIFT_PIXELS = 4  # DrQ's pad for 84×84 frames
+
+
+def observe_batch(learner: Any, obs: Tree) -> Tree:
+    """A sampled minibatch's observations as :meth:`ContinuousAgent.features` reads them, each image
+    randomly shifted when ``augment`` is ``shift`` (a fresh draw for s and for s')."""
+    agent = learner.agent
+    x = agent.observe(obs)
+    if learner.cfg.augment == "shift" and agent.encoder is not None:
+        x = encoders.random_shift(x, agent.layout, SHIFT_PIXELS, learner.generator)
+    return x
+
+
 # ------------------------------------------------------- the actor of SAC, TD3 and DDPG
 @dataclass
 class ContinuousAgent:
@@ -96,6 +125,11 @@ class ContinuousAgent:
     z(s) (σ ⊙ E) from its last hidden features, σ = exp(sde_log_std) ``[L, A]``); otherwise the
     deterministic a = tanh(MLP(s)) of TD3 and DDPG. Actions are on [−1, 1] and :meth:`to_env`
     maps them affinely to the env's bounds.
+
+    Observations that are not all float vectors (images, Discrete, text, a Dict of them) go
+    through ``encoder`` (:mod:`advantage.nets.encoders`), the one the critics and the actor share:
+    the critics' loss trains it and the actor reads its features detached (SAC-AE, Yarats et al.
+    2021; DrQ-v2). Float vectors need none: the MLPs read them as they are.
     """
 
     actor: MLP
@@ -106,16 +140,26 @@ class ContinuousAgent:
     high: np.ndarray
     device: torch.device
     sde_log_std: nn.Parameter | None = None
+    encoder: nn.Module | None = None
 
-    def observe(self, obs: Tree) -> Tensor:
-        """Observations (NumPy or tensors, leaves ``[B, ...]``) → the networks' input ``[B, D]``:
-        normalized with the current, frozen statistics, a Dict's vectors concatenated in key order."""
+    def observe(self, obs: Tree) -> Tree:
+        """Observations (NumPy or tensors, leaves ``[B, ...]``) → what :meth:`features` reads,
+        normalized with the current, frozen statistics: without an encoder the float vector
+        ``[B, D]`` (a Dict's vectors concatenated in key order), else the tree in storage dtypes."""
+        if self.encoder is not None:
+            x = tree.to_tensor(self.layout.stored(tree.tree_map(np.asarray, obs)), self.device)
+            return x if self.obs_norm is None else self.obs_norm.tensor(x)
         x = tree.tree_map(lambda v: torch.as_tensor(v, device=self.device).float(), obs)
         if self.obs_norm is not None:
             x = self.obs_norm.tensor(x)
         if not isinstance(x, dict):
             return x.reshape(x.shape[0], -1)
         return torch.cat([v.reshape(v.shape[0], -1) for v in x.values()], 1)
+
+    def features(self, x: Tree) -> Tensor:
+        """The MLPs' input ``[B, F]`` for :meth:`observe`'s output: the encoder's features (with
+        autograd: the critics' loss trains it), or the vector itself."""
+        return x if self.encoder is None else self.encoder(x)
 
     def mean(self, out: Tensor) -> Tensor:
         """The pre-tanh mean in the actor's output ``[B, out]`` (out-of-place ops: also for export)."""
@@ -135,6 +179,7 @@ class ContinuousAgent:
         """Actions on [−1, 1]: SAC's tanh(μ + σ ε) (tanh(μ) when ``deterministic``), or TD3's
         and DDPG's tanh(μ_θ(s)). gSDE: tanh(μ + z (σ ⊙ E)) with ``exploration`` the matrices E
         ``[B, L, A]`` (training holds them for many steps), else a fresh E per row."""
+        x = self.features(x)
         if self.sde_log_std is None or deterministic:
             out = self.actor.tower(0, x)
             if not self.stochastic or deterministic:
@@ -173,7 +218,7 @@ class ContinuousAgent:
 
 
 def continuous_spaces(algo: str, env: str, observation_space: gym.Space, action_space: gym.Space) -> None:
-    """UsageError unless observations are a Box and actions a bounded Box."""
+    """UsageError unless actions are a bounded Box."""
     if not isinstance(action_space, gym.spaces.Box):
         raise UsageError(
             f"{algo} needs Box (continuous) actions; {env} has {action_space}. "
@@ -184,28 +229,29 @@ def continuous_spaces(algo: str, env: str, observation_space: gym.Space, action_
             f"{algo} squashes actions into the env's bounds, but {env}'s are unbounded "
             f"({action_space}); wrap the env to give its actions finite bounds"
         )
-    layout = ObsLayout(observation_space)
-    if any(leaf.kind != "vector" for leaf in layout.leaves):
-        raise UsageError(
-            f"{algo} takes float vectors (a Box, or a Dict of Boxes); {env} has {layout}. "
-            "For images, text or Discrete observations use ppo or dqn"
-        )
 
 
 def build_continuous_agent(
     cfg: Any, algo: str, observation_space: gym.Space, action_space: gym.Space, stochastic: bool
 ) -> ContinuousAgent:
-    """The actor MLP (ReLU, ``cfg.hidden_sizes``) seeded by ``cfg.seed``, on ``cfg.device``."""
+    """The actor MLP (ReLU, ``cfg.hidden_sizes``), after the shared encoder if the observations
+    need one, seeded by ``cfg.seed``, on ``cfg.device``."""
     continuous_spaces(algo, cfg.env, observation_space, action_space)
     layout = ObsLayout(observation_space)
     masks_actions(layout, cfg, action_space, algo)  # an action_mask is refused: these actions are Box
     torch.manual_seed(cfg.seed)
-    obs_dim, act_dim = sum(leaf.size for leaf in layout.leaves), int(np.prod(action_space.shape))
+    encoder = None
+    if any(leaf.kind != "vector" for leaf in layout.leaves) or cfg.encoder not in ("auto", "mlp"):
+        encoder = build_encoder(layout, cfg)
+    width = encoder.out_dim if encoder is not None else sum(leaf.size for leaf in layout.leaves)
+    act_dim = int(np.prod(action_space.shape))
     sde = stochastic and cfg.use_sde
     outputs = (2 if stochastic and not sde else 1) * act_dim  # SAC: μ and log σ, unless gSDE's σ
-    actor = MLP([obs_dim, *cfg.hidden_sizes, outputs], activation="relu")
-    device = resolve_device(cfg.device, actor)
+    actor = MLP([width, *cfg.hidden_sizes, outputs], activation="relu")
+    device = resolve_device(cfg.device, actor if encoder is None else nn.ModuleList([encoder, actor]))
     actor.to(device)
+    if encoder is not None:
+        encoder.to(device)
     sde_log_std = None
     if sde:  # one σ per (feature, action): the matrix E's scale
         shape = (cfg.hidden_sizes[-1], act_dim)
@@ -213,7 +259,7 @@ def build_continuous_agent(
     obs_norm = ObsNormalizer(layout) if cfg.norm_obs else None
     # in the space's own dtype: the env state in checkpoints replays exactly these actions
     low, high = (np.asarray(b, dtype=action_space.dtype) for b in (action_space.low, action_space.high))
-    return ContinuousAgent(actor, stochastic, obs_norm, layout, low, high, device, sde_log_std)
+    return ContinuousAgent(actor, stochastic, obs_norm, layout, low, high, device, sde_log_std, encoder)
 
 
 @dataclass
@@ -247,15 +293,28 @@ def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) ->
     critic = MLP(sizes, towers=n_critics, activation="relu").to(agent.device)
     critic_target = MLP(sizes, towers=n_critics, activation="relu").to(agent.device).requires_grad_(False)
     actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
-    critic_optim = FlatOptimizer(critic, cfg.learning_rate)
+    # the critics' loss trains the shared encoder: its parameters follow the critics' in their buffer
+    critic_optim = FlatOptimizer(nn.ModuleList([critic, *encoder_of(agent)]), cfg.learning_rate)
     target_params = flat_parameters(critic_target)
-    target_params.copy_(critic_optim.params)
+    target_params.copy_(critic_optim.params[: target_params.numel()])
     obs = envs.reset()
     if agent.obs_norm is not None:
         agent.obs_norm.update(obs)
     return ActorCriticParts(
         envs, agent, replay, critic, critic_target, target_params, actor_optim, critic_optim, obs
     )
+
+
+def encoder_of(agent: ContinuousAgent) -> list[nn.Module]:
+    """The agent's encoder if it has one with parameters (the critics' optimizer trains it)."""
+    encoder = agent.encoder
+    return [encoder] if encoder is not None and any(True for _ in encoder.parameters()) else []
+
+
+def online_critics(learner: Any) -> Tensor:
+    """The online critics' weights, as the target's layout has them: the leading part of the
+    critics' optimizer buffer (the shared encoder, if any, follows)."""
+    return learner.critic_optim.params[: learner.target_params.numel()]
 
 
 def update_obs_stats(learner: Any) -> None:
@@ -270,6 +329,8 @@ def continuous_checkpoint(learner: Any, algo: str, tensors: dict[str, Tensor]) -
     agent = learner.agent
     tensors = tensors | {f"actor.{k}": v for k, v in agent.actor.state_dict().items()}
     tensors |= {f"critic.{k}": v for k, v in learner.critic.state_dict().items()}
+    if agent.encoder is not None:
+        tensors |= {f"encoder.{k}": v for k, v in agent.encoder.state_dict().items()}
     tensors["critic_target.params"] = learner.target_params
     tensors |= learner.actor_optim.state_dict("actor_optim") | learner.critic_optim.state_dict("critic_optim")
     if agent.obs_norm is not None:
@@ -279,6 +340,8 @@ def continuous_checkpoint(learner: Any, algo: str, tensors: dict[str, Tensor]) -
 
 def continuous_restore(learner: Any, tensors: dict[str, Tensor], meta: dict[str, Any]) -> None:
     load_weights(learner.agent.actor, tensors, "actor")
+    if learner.agent.encoder is not None:
+        load_weights(learner.agent.encoder, tensors, "encoder")
     load_weights(learner.critic, tensors, "critic")
     learner.target_params.copy_(tensors["critic_target.params"])
     learner.actor_optim.load_state_dict(tensors, "actor_optim")
@@ -294,6 +357,8 @@ def load_continuous_agent(
     observation_space, action_space = env_spaces(env_maker(cfg))
     agent = build_continuous_agent(cfg, algo, observation_space, action_space, stochastic)
     load_weights(agent.actor, tensors, "actor")
+    if agent.encoder is not None:
+        load_weights(agent.encoder, tensors, "encoder")
     if agent.sde_log_std is not None:
         with torch.no_grad():
             agent.sde_log_std.copy_(tensors["sde_log_std"])

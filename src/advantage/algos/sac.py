@@ -44,6 +44,8 @@ from advantage.algos.offpolicy import (
     continuous_checkpoint,
     continuous_restore,
     load_continuous_agent,
+    observe_batch,
+    online_critics,
     soft_update,
     train_loop,
     update_obs_stats,
@@ -157,7 +159,7 @@ def update(learner: SACLearner) -> dict[str, Tensor]:
         steps.append((learner.alpha_optim, terms["alpha_loss"]))
     gradient_steps(steps)
     if (learner.updates + 1) % cfg.target_update_interval == 0:  # TARGETS
-        soft_update(learner.target_params, learner.critic_optim.params, cfg.tau)
+        soft_update(learner.target_params, online_critics(learner), cfg.tau)
     return {k: v.detach() for k, v in terms.items() if k != "alpha_loss"}
 
 
@@ -171,19 +173,22 @@ def loss(learner: SACLearner, batch: Any) -> dict[str, Tensor]:
     - temperature (eq. 18): J(α) = Ê[−α (log π(ã|s) + H̄)], taken in log α.
     """
     cfg, agent, critic = learner.cfg, learner.agent, learner.critic
-    obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
+    features = agent.features(observe_batch(learner, batch.obs))  # the critics' loss trains the encoder
+    with torch.no_grad():
+        next_features = agent.features(observe_batch(learner, batch.next_obs))
+    seen = features.detach()  # what the actor reads: the encoder's features, not its gradient
     tuned = learner.alpha_optim is not None
     alpha_now = learner.log_alpha.detach().exp()[0]  # α before this step's update
     alpha = float(alpha_now) if tuned else cfg.alpha
     eps = agent.exploration(1, learner.generator)[0] if cfg.use_sde else None  # gSDE: one E for s and s'
-    pi = draw(learner, obs, eps)
+    pi = draw(learner, seen, eps)
     with torch.no_grad():
-        nxt = draw(learner, next_obs, eps)
-        q_next = learner.critic_target(torch.cat([next_obs, nxt.action], -1))[:, :, 0]
+        nxt = draw(learner, next_features, eps)
+        q_next = learner.critic_target(torch.cat([next_features, nxt.action], -1))[:, :, 0]
         y = critic_targets(batch.rewards, batch.terminated, q_next, nxt.log_prob, alpha, cfg.gamma)
-    q = critic(torch.cat([obs, batch.actions], -1))[:, :, 0]  # [2, B]
+    q = critic(torch.cat([features, batch.actions], -1))[:, :, 0]  # [2, B]
     critic_loss = 0.5 * (q - y).square().mean(1).sum()
-    q_pi = critic(torch.cat([obs, pi.action], -1), frozen=True)[:, :, 0]
+    q_pi = critic(torch.cat([seen, pi.action], -1), frozen=True)[:, :, 0]
     actor_loss = (alpha * pi.log_prob - q_pi.amin(0)).mean()
     terms = {"critic_loss": critic_loss, "actor_loss": actor_loss, "entropy": -pi.log_prob.detach().mean()}
     terms["q_mean"] = q.detach().mean()
@@ -193,14 +198,15 @@ def loss(learner: SACLearner, batch: Any) -> dict[str, Tensor]:
     return terms
 
 
-def draw(learner: SACLearner, obs: Tensor, eps: Tensor | None) -> squashed_gaussian.Sample:
-    """ã ~ π(·|s) for the rows of ``obs`` (differentiable, by reparameterization): with gSDE, from
-    the noise matrix ``eps`` for all rows (SB3's: a new one every gradient step)."""
+def draw(learner: SACLearner, features: Tensor, eps: Tensor | None) -> squashed_gaussian.Sample:
+    """ã ~ π(·|s) for the rows of the observations' ``features`` (differentiable, by
+    reparameterization): with gSDE, from the noise matrix ``eps`` for all rows (SB3's: a new one
+    every gradient step)."""
     agent = learner.agent
     if eps is None:
-        mean, log_std = agent.actor(obs)[0].chunk(2, dim=-1)
+        mean, log_std = agent.actor(features)[0].chunk(2, dim=-1)
         return squashed_gaussian.sample(mean, log_std, learner.generator)
-    out, latent = agent.actor.features(obs)
+    out, latent = agent.actor.features(features)
     return squashed_gaussian.sde_sample(agent.mean(out[0]), latent[0], agent.sde_log_std, eps)
 
 

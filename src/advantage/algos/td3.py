@@ -38,6 +38,8 @@ from advantage.algos.offpolicy import (
     continuous_checkpoint,
     continuous_restore,
     load_continuous_agent,
+    observe_batch,
+    online_critics,
     soft_update,
     train_loop,
     update_obs_stats,
@@ -146,10 +148,10 @@ def critic_targets(rewards: Tensor, terminated: Tensor, q_next: Tensor, gamma: f
     return torch.addcmul(rewards, 1.0 - terminated, q_next.amin(0), value=gamma)
 
 
-def smoothed_target_actions(learner: TD3Learner, next_obs: Tensor) -> Tensor:
-    """ã' = clip(μ_θ̄(s') + clip(N(0, σ̃), −c, c), −1, 1)."""
+def smoothed_target_actions(learner: TD3Learner, next_features: Tensor) -> Tensor:
+    """ã' = clip(μ_θ̄(s') + clip(N(0, σ̃), −c, c), −1, 1), from the features of s'."""
     cfg = learner.cfg
-    a = torch.tanh(learner.actor_target.tower(0, next_obs))
+    a = torch.tanh(learner.actor_target.tower(0, next_features))
     if cfg.target_policy_noise > 0:
         noise = torch.randn(a.shape, generator=learner.generator, device=a.device) * cfg.target_policy_noise
         a = (a + noise.clamp(-cfg.target_noise_clip, cfg.target_noise_clip)).clamp(-1.0, 1.0)
@@ -168,7 +170,7 @@ def update(learner: TD3Learner) -> dict[str, Tensor]:
         steps.append((learner.actor_optim, terms["actor_loss"]))
     gradient_steps(steps)
     if delayed:  # TARGETS
-        soft_update(learner.target_params, learner.critic_optim.params, cfg.tau)
+        soft_update(learner.target_params, online_critics(learner), cfg.tau)
         soft_update(learner.actor_target_params, learner.actor_optim.params, cfg.tau)
     return {k: v.detach() for k, v in terms.items()}
 
@@ -182,16 +184,18 @@ def loss(learner: TD3Learner, batch: Any, actor: bool = True) -> dict[str, Tenso
       (the actor's gradient goes through the action into it, not into its weights).
     """
     cfg, agent, critic = learner.cfg, learner.agent, learner.critic
-    obs, next_obs = agent.observe(batch.obs), agent.observe(batch.next_obs)
+    features = agent.features(observe_batch(learner, batch.obs))  # the critics' loss trains the encoder
     with torch.no_grad():
-        a_next = smoothed_target_actions(learner, next_obs)
-        q_next = learner.critic_target(torch.cat([next_obs, a_next], -1))[:, :, 0]
+        next_features = agent.features(observe_batch(learner, batch.next_obs))
+        a_next = smoothed_target_actions(learner, next_features)
+        q_next = learner.critic_target(torch.cat([next_features, a_next], -1))[:, :, 0]
         y = critic_targets(batch.rewards, batch.terminated, q_next, cfg.gamma)
-    q = critic(torch.cat([obs, batch.actions], -1))[:, :, 0]
+    q = critic(torch.cat([features, batch.actions], -1))[:, :, 0]
     terms = {"critic_loss": (q - y).square().mean(1).sum(), "q_mean": q.detach().mean()}
     if actor:
-        a = torch.tanh(agent.actor.tower(0, obs))
-        terms["actor_loss"] = -critic.tower(0, torch.cat([obs, a], -1), frozen=True).mean()  # Q_1 alone
+        seen = features.detach()  # what the actor reads: the encoder's features, not its gradient
+        a = torch.tanh(agent.actor.tower(0, seen))
+        terms["actor_loss"] = -critic.tower(0, torch.cat([seen, a], -1), frozen=True).mean()  # Q_1 alone
     return terms
 
 

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from advantage.core.memory import require_parameters
 from advantage.envs.spaces import Leaf, ObsLayout
@@ -557,3 +558,26 @@ def _torch_dtype(leaf: Leaf) -> torch.dtype:
 
 def has_parameters(module: nn.Module | None) -> bool:
     return module is not None and any(True for _ in module.parameters())
+
+
+def random_shift(obs: Any, layout: ObsLayout, pad: int, generator: torch.Generator | None) -> Any:
+    """Each image leaf of a batch of observations shifted by up to ``pad`` pixels in each direction
+    (its border repeated, then a random crop back to the size, one offset per sample): DrQ's image
+    augmentation (Kostrikov, Yarats & Fergus 2021), which regularizes a critic learning from pixels.
+    Other leaves, and the images' dtype and layout, are as they were."""
+    out = dict(obs) if layout.is_tree else {"": obs}
+    for leaf in layout.leaves:
+        if leaf.kind != "image":
+            continue
+        x = out[leaf.key]
+        c, h, w, last = leaf.image_layout()
+        chw = x.reshape(-1, h, w, c).permute(0, 3, 1, 2) if last else x.reshape(-1, c, h, w)
+        padded = F.pad(chw.float(), (pad, pad, pad, pad), mode="replicate")
+        b = chw.shape[0]
+        dy, dx = (torch.randint(0, 2 * pad + 1, (b, 1), generator=generator, device=x.device) for _ in "yx")
+        rows = (dy + torch.arange(h, device=x.device)).view(b, 1, h, 1).expand(b, c, h, w + 2 * pad)
+        shifted = padded.gather(2, rows)
+        cols = (dx + torch.arange(w, device=x.device)).view(b, 1, 1, w).expand(b, c, h, w)
+        shifted = shifted.gather(3, cols).to(x.dtype)
+        out[leaf.key] = (shifted.permute(0, 2, 3, 1) if last else shifted).reshape(x.shape)
+    return out if layout.is_tree else out[""]

@@ -151,13 +151,19 @@ class _Actor(nn.Module):
         super().__init__()
         self.observations = _Observations(agent.layout, agent.obs_norm)
         self.actor = agent.actor
+        self.encoder = agent.encoder
         self.mean = agent.mean  # the pre-tanh mean in the actor's output (SAC: its first half; gSDE: clipped)
         self.register_buffer("low", torch.as_tensor(agent.low, dtype=torch.float32))
         self.register_buffer("high", torch.as_tensor(agent.high, dtype=torch.float32))
 
     def forward(self, *inputs: Tensor) -> tuple[Tensor, ...]:
         obs = self.observations(inputs)
-        x = torch.cat([v.reshape(v.shape[0], -1) for v in obs.values()], 1) if isinstance(obs, dict) else obs
+        if self.encoder is not None:
+            x = self.encoder(obs)
+        elif isinstance(obs, dict):
+            x = torch.cat([v.reshape(v.shape[0], -1) for v in obs.values()], 1)
+        else:
+            x = obs
         out = self.actor.plain(0, x)
         return self.low + (torch.tanh(self.mean(out)) + 1) * 0.5 * (self.high - self.low), out
 
