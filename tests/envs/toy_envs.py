@@ -379,24 +379,24 @@ class MaskedChoiceEnv(gym.Env):
 
 
 class PixelTargetEnv(gym.Env):
-    """Continuous control from pixels: a 3×16×16 uint8 picture of a point (green) on a line and of
-    a target (red) at one end, chosen at random each episode; the action a ∈ [−1, 1] moves the point
-    by a/4, the reward is −|point − target| each step, for 10 steps. Only the picture says where the
-    target is: a policy that reads it returns about −0.5, one that cannot about −4."""
+    """Continuous control from pixels: a 3×side×side uint8 picture (16 by default) of a point (green)
+    on a line and of a target (red) at one end, chosen at random each episode; the action a ∈ [−1, 1]
+    moves the point by a/4, the reward is −|point − target| each step, for 10 steps. Only the picture
+    says where the target is: a policy that reads it returns about −0.5, one that cannot about −4."""
 
-    SIDE = 16
-
-    def __init__(self):
-        self.observation_space = gym.spaces.Box(0, 255, (3, self.SIDE, self.SIDE), np.uint8)
+    def __init__(self, side: int = 16):
+        self.side = side
+        self.observation_space = gym.spaces.Box(0, 255, (3, side, side), np.uint8)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
 
     def _column(self, x: float) -> int:
-        return int(round(x * (self.SIDE - 1)))
+        return int(round(x * (self.side - 1)))
 
     def _obs(self):
-        picture = np.zeros((3, self.SIDE, self.SIDE), np.uint8)
-        picture[0, 2:6, self._column(self.target)] = 255
-        picture[1, 8:14, self._column(self.pos)] = 255
+        picture = np.zeros((3, self.side, self.side), np.uint8)
+        rows = self.side // 8
+        picture[0, rows : 3 * rows, self._column(self.target)] = 255
+        picture[1, 4 * rows : 7 * rows, self._column(self.pos)] = 255
         return picture
 
     def reset(self, *, seed=None, options=None):
