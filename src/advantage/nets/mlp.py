@@ -161,8 +161,11 @@ class MLP(nn.Module):
         linear in those features."""
         h = self._expand(x)
         *hidden, (w_out, b_out) = self._weights(frozen)
+        # without autograd the bias goes in after the product (_add_activate_); with it, baddbmm
+        # is one autograd node where bmm and add_ are two (3% of a CartPole PPO step)
+        grad = torch.is_grad_enabled()
         for w, b in hidden:
-            h = self._add_activate_(torch.bmm(h, w), b)
+            h = self.activation(torch.baddbmm(b, h, w)) if grad else self._add_activate_(torch.bmm(h, w), b)
         return _plus_times(b_out, h, w_out), h
 
     def tower(self, k: int, x: Tensor, frozen: bool = False) -> Tensor:
