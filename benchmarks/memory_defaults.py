@@ -32,7 +32,7 @@ def main(argv: list[str]) -> None:
     env, memory, steps, seed, *fields = argv
     cfg = ppo.PPOConfig(env=env, num_envs=8, memory=memory, total_steps=int(steps), seed=int(seed))
     own = dict(f.split("=", 1) for f in fields)
-    cfg = apply_overrides(cfg, own | {"torch_threads": "1", "eval_episodes": "0"}, "memory_defaults.py")
+    cfg = apply_overrides(cfg, {"torch_threads": "1", "eval_episodes": "0"} | own, "memory_defaults.py")
     run = Run.silent()
     start = time.perf_counter()
     ppo.train(cfg, run)

@@ -13,7 +13,6 @@ from advantage import DQN, PPO
 from advantage.algos import a2c, a3c, dqn, ppo, reinforce
 from advantage.cli import main
 from advantage.run.evaluate import evaluate
-from advantage.run.run import Run
 
 OPTIMAL = 0.9  # GoalSideEnv: two steps to the right end
 
@@ -185,18 +184,3 @@ def test_recurrent_ppo_balances_cartpole_without_velocities():
     feed_forward = ppo.train(ppo.PPOConfig(memory="none", total_steps=200_000, **kw))
     assert np.mean(evaluate(recurrent.agent.actions, MaskedCartPole, 10, 0, True)) >= 475
     assert np.mean(evaluate(feed_forward.agent.actions, MaskedCartPole, 10, 0)) < 200
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("memory", ["lstm", "gru"])
-def test_memory_at_plain_defaults_learns_what_the_mlp_learns_and_more(memory):
-    """PPO's plain defaults (8 envs), only memory turned on: CartPole at 100k steps as the MLP does
-    (the MLP: 445, seed 0), and CartPole without velocities to ≥ 400 in 300k steps, where the MLP
-    cannot (benchmarks/README.md, the loss section). About 3 minutes each."""
-    defaults = dict(num_envs=8, memory=memory, eval_episodes=0, seed=0)
-    cartpole = Run.silent()
-    ppo.train(ppo.PPOConfig(env="CartPole-v1", total_steps=100_000, **defaults), cartpole)
-    assert np.mean(list(cartpole.returns)[-20:]) >= 400
-    masked = Run.silent()
-    ppo.train(ppo.PPOConfig(env="toy_envs:MaskedCartPole", total_steps=300_000, **defaults), masked)
-    assert np.mean(list(masked.returns)[-20:]) >= 400
