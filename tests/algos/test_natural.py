@@ -69,7 +69,7 @@ def test_critic_regression_moves_only_the_critic():
     with torch.no_grad():
         policy_before = net.policy_out(batch.obs).clone()
         loss_before = float((net.value(batch.obs) - batch.returns).square().mean())
-    fit_critic(learner, batch, partial(npg.critic_loss, net))
+    fit_critic(learner, batch.size, partial(npg.critic_loss, net, batch))
     with torch.no_grad():
         assert torch.equal(net.policy_out(batch.obs), policy_before)
         assert float((net.value(batch.obs) - batch.returns).square().mean()) < loss_before

@@ -82,13 +82,10 @@ def test_sde_sample_is_a_gaussian_of_variance_z2_sigma2_squashed():
 
 
 def test_sde_log_density_reaches_the_features_and_the_noise_scale():
-    """gSDE's loss trains the features z through n and v (SB3's learn_features) and σ; a split keeps
-    the rows."""
+    """gSDE's loss trains the features z through n and v (SB3's learn_features) and σ."""
     mean, latent, log_std, eps = _sde_case(1)
     for t in (mean, latent, log_std):
         t.requires_grad_(True)
     s = sg.sde_sample(mean, latent, log_std, eps)
     (s.action.sum() + s.log_prob.sum()).backward()
     assert all(t.grad.abs().sum() > 0 for t in (mean, latent, log_std))
-    head, tail = s.split(10)
-    assert head.action.shape[0] == 10 and tail.log_prob.shape[0] == 22

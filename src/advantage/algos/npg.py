@@ -118,7 +118,8 @@ def natural_gradient_loop(
             advantages, returns = estimate_advantages(rollout, cfg)  # ADVANTAGE: GAE(λ)
             batch = Batch.of(rollout, advantages, returns, learner.agent.device)
             stats = policy_update(learner, batch)  # UPDATE: the natural step on π ...
-            stats["value_loss"] = fit_critic(learner, batch, partial(critic_loss, learner.agent.net))  # ... V
+            critic = partial(critic_loss, learner.agent.net, batch)  # ... and the critic's regression
+            stats["value_loss"] = fit_critic(learner, batch.size, critic)
 
             stats["learning_rate"] = learner.optim.lr
             end_iteration(learner, run, algo, stats, episodes, rollout, returns)
@@ -147,9 +148,9 @@ def loss(net: ActorCritic, batch: Batch, adv: Tensor | None = None) -> dict[str,
     return {"surrogate": (ratio * adv).mean(), "kl": net.dist.kl(batch.params_old, params).mean()}
 
 
-def critic_loss(net: ActorCritic, batch: Batch) -> Tensor:
-    """The critic's regression term of :func:`loss`."""
-    return loss(net, batch)["value"]
+def critic_loss(net: ActorCritic, batch: Batch, idx: Tensor) -> Tensor:
+    """The critic's regression term of :func:`loss` on the rows ``idx`` of ``batch``."""
+    return loss(net, batch.select(idx))["value"]
 
 
 def surrogate_and_kl(learner: Learner, batch: Batch, adv: Tensor) -> tuple[Tensor, Tensor]:

@@ -45,7 +45,6 @@ from advantage.envs.vec import EpisodeStats, VecEnv, env_spaces, vector_env
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import encoders, squashed_gaussian
 from advantage.nets.device import configure_torch, resolve_device
-from advantage.nets.encoders import build_encoder
 from advantage.nets.mlp import MLP
 from advantage.nets.policy import masks_actions
 from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
@@ -146,8 +145,9 @@ class ContinuousAgent:
         """Observations (NumPy or tensors, leaves ``[B, ...]``) → what :meth:`features` reads,
         normalized with the current, frozen statistics: without an encoder the float vector
         ``[B, D]`` (a Dict's vectors concatenated in key order), else the tree in storage dtypes."""
-        if self.encoder is not None:
-            x = tree.to_tensor(self.layout.stored(tree.tree_map(np.asarray, obs)), self.device)
+        if self.encoder is not None:  # a replay minibatch is in storage dtypes already, on the device
+            stored = obs if isinstance(tree.leaves(obs)[0], Tensor) else self.layout.stored(obs)
+            x = tree.to_tensor(stored, self.device)
             return x if self.obs_norm is None else self.obs_norm.tensor(x)
         x = tree.tree_map(lambda v: torch.as_tensor(v, device=self.device).float(), obs)
         if self.obs_norm is not None:
@@ -242,7 +242,7 @@ def build_continuous_agent(
     torch.manual_seed(cfg.seed)
     encoder = None
     if any(leaf.kind != "vector" for leaf in layout.leaves) or cfg.encoder not in ("auto", "mlp"):
-        encoder = build_encoder(layout, cfg)
+        encoder = encoders.build_encoder(layout, cfg)
     width = encoder.out_dim if encoder is not None else sum(leaf.size for leaf in layout.leaves)
     act_dim = int(np.prod(action_space.shape))
     sde = stochastic and cfg.use_sde
@@ -307,8 +307,7 @@ def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) ->
 
 def encoder_of(agent: ContinuousAgent) -> list[nn.Module]:
     """The agent's encoder if it has one with parameters (the critics' optimizer trains it)."""
-    encoder = agent.encoder
-    return [encoder] if encoder is not None and any(True for _ in encoder.parameters()) else []
+    return [agent.encoder] if encoders.has_parameters(agent.encoder) else []
 
 
 def online_critics(learner: Any) -> Tensor:

@@ -790,22 +790,23 @@ def whole_batch(learner: Learner, batch: Batch, norm_adv: bool) -> Batch:
     return batch
 
 
-def fit_critic(learner: Learner, batch: Batch, value_loss: Callable[[Batch], Tensor]) -> float:
-    """Regress V_φ on the returns: minibatch Adam on ``value_loss`` (the algorithm's Ê[(V − R)²]);
-    returns the mean loss.
+def fit_critic(learner: Learner, rows: int, value_loss: Callable[[Tensor], Tensor]) -> float:
+    """Regress V_φ on the returns: minibatch Adam on ``value_loss(idx)`` (the algorithm's
+    Ê[(V − R)²] on those of the ``rows`` rows); returns the mean loss.
 
-    ``critic_epochs`` passes in minibatches of ``critic_batch_size``. The gradient reaches
-    only the critic's tower (and its own encoder: NPG and TRPO keep ``share_encoder`` off), so
-    the policy is left as it is.
+    ``critic_epochs`` passes in shuffled minibatches of ``critic_batch_size``, with the critic's
+    own optimizer where the learner has one (REINFORCE). The gradient reaches only the critic's
+    tower (and its own encoder: NPG and TRPO keep ``share_encoder`` off), so the policy is left
+    as it is.
     """
-    cfg, optim = learner.cfg, learner.optim
+    cfg, optim = learner.cfg, learner.critic_optim or learner.optim
     total = torch.zeros(())
     count = 0
     for _ in range(cfg.critic_epochs):
-        for idx in torch.randperm(batch.size, generator=learner.generator, device=batch.returns.device).split(
+        for idx in torch.randperm(rows, generator=learner.generator, device=learner.agent.device).split(
             cfg.critic_batch_size
         ):
-            loss = value_loss(batch.select(idx))
+            loss = value_loss(idx)
             gradient_step(optim, loss)
             total += loss.detach()
             count += 1

@@ -41,6 +41,7 @@ from advantage.algos.onpolicy import (
     ActorCriticConfig,
     Learner,
     build_learner,
+    fit_critic,
     learner_checkpoint,
     restore_learner,
 )
@@ -199,23 +200,19 @@ class EpisodeInput:
         """The value regression on ``loss``'s critic term: minibatches of steps, or for a recurrent
         critic one step on whole episodes per epoch (their memory must be replayed from each
         episode's start)."""
-        cfg, net = learner.cfg, learner.agent.net
-        total, count = torch.zeros(()), 0
-        for _ in range(cfg.critic_epochs):
-            if self.starts is None:
-                order = torch.randperm(len(returns), generator=learner.generator, device=returns.device)
-                parts = [
-                    (EpisodeInput(tree.index(self.obs, idx)), returns[idx])
-                    for idx in order.split(cfg.critic_batch_size)
-                ]
-            else:
-                parts = [(self, returns)]
-            for seen, targets in parts:
-                value_loss = loss(net, seen, returns=targets)["value_loss"]
-                gradient_step(learner.critic_optim, value_loss)  # the critic's own Adam: π stays
-                total += value_loss.detach()
-                count += 1
-        return float(total / count)
+        net = learner.agent.net
+        if self.starts is None:
+
+            def rows(idx: Tensor) -> Tensor:
+                return loss(net, EpisodeInput(tree.index(self.obs, idx)), returns=returns[idx])["value_loss"]
+
+            return fit_critic(learner, len(returns), rows)
+        total = torch.zeros(())
+        for _ in range(learner.cfg.critic_epochs):
+            value_loss = loss(net, self, returns=returns)["value_loss"]
+            gradient_step(learner.critic_optim, value_loss)  # the critic's own Adam: π stays
+            total += value_loss.detach()
+        return float(total / learner.cfg.critic_epochs)
 
     def _fresh(self, net: Any) -> Recurrence:
         """Every episode from the zero state: it began during the collection, from a reset."""

@@ -131,13 +131,10 @@ class MLP(nn.Module):
                 nn.init.orthogonal_(w[k].T, gain)  # [out, in]: the nn.Linear layout it is defined on
             b.zero_()
 
-    def _expand(self, x: Tensor, towers: int | None = None) -> Tensor:
+    def _expand(self, x: Tensor) -> Tensor:
         if x.dim() == 3:
             return x
-        return x.reshape(x.shape[0], -1).expand(towers or self.towers, x.shape[0], -1)
-
-    def _slice(self, t: Tensor, tower: int | None) -> Tensor:
-        return t if tower is None else t[tower : tower + 1]
+        return x.reshape(x.shape[0], -1).expand(self.towers, x.shape[0], -1)
 
     def _add_activate_(self, h: Tensor, b: Tensor) -> Tensor:
         """act(h + b) in place on a layer's fresh product h = x W.

@@ -43,13 +43,6 @@ class Sample:
     action: Tensor  # a = tanh(u)
     log_prob: Tensor  # log π(a|s)
 
-    def split(self, n: int) -> tuple[Sample, Sample]:
-        """The first ``n`` rows and the rest: one draw for two batches (SAC's s and s')."""
-        return (
-            Sample(self.action[:n], self.log_prob[:n]),
-            Sample(self.action[n:], self.log_prob[n:]),
-        )
-
 
 def squash_correction(u: Tensor) -> Tensor:
     """log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u)), finite however far tanh saturates."""
