@@ -94,3 +94,20 @@ def test_the_tanh_activation_is_tanh_and_so_is_its_gradient(n):
     xg = x.clone().requires_grad_(True)
     (grad,) = torch.autograd.grad((tanh(xg * 1.0) * x).sum(), xg)
     torch.testing.assert_close(grad, (1 - torch.tanh(x) ** 2) * x, rtol=1e-5, atol=3e-6)
+
+
+@pytest.mark.parametrize("copies", [1, 1000])  # 10 and 10,000 elements: both forms of tanh
+def test_the_tanh_activation_is_twice_differentiable(copies):
+    """NPG and TRPO take the Fisher-vector product by differentiating a gradient again."""
+    from advantage.nets.mlp import tanh
+
+    def f(v):
+        return (
+            (tanh(v.repeat(copies)) * torch.linspace(-1, 1, 10 * copies, dtype=v.dtype))
+            .reshape(copies, 10)
+            .sum(0)
+        )
+
+    x = (torch.randn(10, dtype=torch.float64) * 2).requires_grad_(True)
+    assert torch.autograd.gradcheck(f, (x,))
+    assert torch.autograd.gradgradcheck(f, (x,))

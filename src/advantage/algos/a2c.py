@@ -129,8 +129,12 @@ def loss(net: ActorCritic, batch: Batch, cfg: A2CConfig) -> dict[str, Tensor]:
     adv = batch.normalized_advantages() if cfg.norm_adv else batch.advantages
     policy_loss = -batch.mean(dist.log_prob(params, batch.actions) * adv)
     value_loss = batch.mean(losses.value_error(values, batch.returns))
-    entropy = dist.entropy(params)
-    total = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * batch.mean(entropy)
+    total = policy_loss + cfg.vf_coef * value_loss
+    if cfg.ent_coef != 0.0:
+        entropy = dist.entropy(params)
+        total = total - cfg.ent_coef * batch.mean(entropy)
+    else:  # for the log alone: outside the graph
+        entropy = dist.entropy(params.detach())
     return {"loss": total, "policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy.mean()}
 
 

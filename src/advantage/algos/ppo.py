@@ -207,6 +207,11 @@ def loss(
     - L^KLPEN = Ê[r Â − β KL[π_old ‖ π]]   (eq. 8);
     - L^VF = Ê[(V − R)²], or with value clipping Ê[max((V − R)², (V_clip − R)²)].
 
+    The min is taken as a selection, the clipped term's r detached: where clip(r) Â is the smaller,
+    r lies outside [1−ε, 1+ε] and clip's derivative is 0, so value and gradient are the formula's
+    (``tests/algos/test_ppo_gradient.py`` checks both against it) with two autograd nodes fewer; and
+    on a tie (r inside the range) the whole gradient goes to r Â, where ``torch.min`` would split it.
+
     A DD-PPO rank's ``mb`` is its part of a minibatch (:meth:`Batch.mean`): Ê is over the whole
     minibatch, so this rank's loss is its share and the ranks sum the gradients. Returns the total
     ``loss`` with its terms and log r (for the KL diagnostics).
@@ -218,7 +223,8 @@ def loss(
     ratio = torch.exp(log_ratio)
     adv = mb.normalized_advantages() if cfg.norm_adv else mb.advantages
     if cfg.objective == "clip":
-        surrogate = mb.mean(torch.min(ratio * adv, torch.clamp(ratio, 1 - clip_range, 1 + clip_range) * adv))
+        unclipped, clipped = ratio * adv, torch.clamp(ratio.detach(), 1 - clip_range, 1 + clip_range) * adv
+        surrogate = mb.mean(torch.where(unclipped <= clipped, unclipped, clipped))
     else:
         surrogate = mb.mean(ratio * adv) - beta * mb.mean(dist.kl(mb.params_old, params))
     value_loss = mb.mean(losses.value_error(values, mb.returns, mb.values_old, cfg.clip_range_vf))

@@ -33,16 +33,35 @@ from advantage.core.memory import require_parameters
 FAST_TANH_FROM = 8192  # elements; below, torch.tanh's one op is cheaper than σ's three (AMD EPYC)
 
 
+class _Tanh(torch.autograd.Function):
+    """tanh in place on a fresh layer output as 2σ(2x) − 1, with tanh's own derivative 1 − y² (two
+    ops on the saved output, where autograd through σ's form takes four: 9% of a CartPole PPO
+    gradient step). Twice differentiable (NPG's Fisher-vector products): the backward is ops on y."""
+
+    @staticmethod
+    def forward(ctx, h: Tensor) -> Tensor:
+        y = torch.sigmoid_(h.mul_(2.0)).mul_(2.0).sub_(1.0)
+        ctx.mark_dirty(h)
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx, d: Tensor) -> Tensor:
+        (y,) = ctx.saved_tensors
+        return torch.addcmul(d, d * y, y, value=-1.0)
+
+
 def tanh(h: Tensor) -> Tensor:
     """tanh of a layer's fresh output, in place where autograd allows. On large layers as
     2σ(2x) − 1: the same function to float32 precision (within 2e-7), at a quarter of
     ``torch.tanh``'s time (its kernel costs about three exps, σ one; AMD EPYC, 256 × 128 floats:
-    16 against 64 µs); on small ones (a rollout step's), ``torch.tanh``, whose one op costs less."""
+    16 against 64 µs); on small ones (a rollout step's), ``torch.tanh``, whose one op costs less.
+    Under autograd the large form is :class:`_Tanh`."""
     if h.numel() < FAST_TANH_FROM:
         return torch.tanh_(h)
     if not torch.is_grad_enabled():
         return torch.sigmoid_(h.mul_(2.0)).mul_(2.0).sub_(1.0)
-    return torch.sigmoid(h.mul_(2.0)).mul(2.0).sub_(1.0)  # (σ's backward reads its output)
+    return _Tanh.apply(h)
 
 
 # Activations applied to a layer's fresh output, in place where autograd allows (ReLU's backward
