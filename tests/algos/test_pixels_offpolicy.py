@@ -4,7 +4,7 @@ actor reads detached, learning, an exact resume, and the gradients where they be
 import numpy as np
 import pytest
 import torch
-from toy_envs import PixelTargetEnv
+from toy_envs import PixelTargetDictEnv, PixelTargetEnv
 
 from advantage.algos import ddpg, sac, td3
 from advantage.run.evaluate import evaluate
@@ -25,6 +25,21 @@ def test_learns_to_reach_the_target_it_sees(algo):
     assert learner.agent.encoder is not None  # uint8 pixels, scaled inside the network
     assert learner.replay.arrays["obs"].dtype == np.uint8
     assert evaluate(learner.agent.actions, PixelTargetEnv, 20, 0).mean() > -2.0
+
+
+def test_sac_learns_from_a_dict_of_a_picture_and_a_vector():
+    """A Dict observation goes through the same seam: one encoder per leaf, their features joined."""
+    cfg = sac.Config(
+        **(SMALL | {"env": "toy_envs:PixelTargetDictEnv"}),
+        encoder="mlp",
+        hidden_sizes=(64, 64),
+        total_steps=3000,
+        learning_starts=500,
+        torch_threads=1,
+    )
+    learner = sac.train(cfg, Run.silent())
+    assert learner.replay.arrays["obs.picture"].dtype == np.uint8
+    assert evaluate(learner.agent.actions, PixelTargetDictEnv, 20, 0).mean() > -2.0
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3", "ddpg"])

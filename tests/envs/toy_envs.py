@@ -409,3 +409,20 @@ class PixelTargetEnv(gym.Env):
         self.pos = float(np.clip(self.pos + 0.25 * float(np.asarray(action).reshape(-1)[0]), 0.0, 1.0))
         self.t += 1
         return self._obs(), -abs(self.pos - self.target), False, self.t >= 10, {}
+
+
+class PixelTargetDictEnv(PixelTargetEnv):
+    """:class:`PixelTargetEnv` observed as a Dict: the picture, and the point's position as a float.
+    The target is still only in the picture."""
+
+    def __init__(self, side: int = 16):
+        super().__init__(side)
+        self.observation_space = gym.spaces.Dict(
+            {
+                "picture": gym.spaces.Box(0, 255, (3, side, side), np.uint8),
+                "position": gym.spaces.Box(0.0, 1.0, (1,), np.float32),
+            }
+        )
+
+    def _obs(self):
+        return {"picture": super()._obs(), "position": np.array([self.pos], np.float32)}
