@@ -22,7 +22,7 @@ import json
 import shutil
 from pathlib import Path
 
-from advantage.run.plot import compare, read_run
+from advantage.tools.compare import compare, read_run
 
 
 def first_reaching(frames: list[float], scores: list[float], mark: float) -> int | None:

@@ -34,7 +34,7 @@ from advantage.envs.pointnav import PointNavEnv  # noqa: E402
 from advantage.envs.vec import episode_seed  # noqa: E402
 from advantage.run.config import parse_set  # noqa: E402
 from advantage.run.evaluate import EVAL_SEED_OFFSET, evaluate_episodes  # noqa: E402
-from advantage.run.schema import read_checkpoint, with_checks  # noqa: E402
+from advantage.tools.load import read_checkpoint, with_checks  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "pointnav"
 

@@ -20,9 +20,12 @@ import numpy as np
 from advantage import algos, distributed
 from advantage.errors import UsageError
 from advantage.nets.encoders import class_path
-from advantage.run.callbacks import Callback
+from advantage.run.callbacks import Callback, CheckpointEvery, configured
 from advantage.run.checkpoint import save_checkpoint
 from advantage.run.config import apply_overrides, resolve_config
+from advantage.run.run import Run, lock_folder
+from advantage.tools.export import export_onnx
+from advantage.tools.load import Named, read_checkpoint, restore_checked
 
 
 class Model:
@@ -55,8 +58,6 @@ class Model:
         after every logged iteration (:mod:`advantage.run.callbacks`: ``EvalCallback``,
         ``StopOnReward``, ``CheckpointEvery``, or any callable taking a ``Progress``); one may stop
         the run, which then ends with a checkpoint, and ``learn`` returns."""
-        from advantage.run.callbacks import CheckpointEvery, configured
-        from advantage.run.run import Run, lock_folder
 
         done = self.learner.step if self.learner is not None else 0
         self.config = apply_overrides(self.config, {"total_steps": done + total_steps}, "learn()")
@@ -109,9 +110,8 @@ class Model:
 
     def export(self, path: str | Path, value: bool = False) -> float:
         """Write the deterministic policy (and with ``value`` its value) as ONNX
-        (:mod:`advantage.run.export`); returns onnxruntime's largest difference from PyTorch on
+        (:mod:`advantage.tools.export`); returns onnxruntime's largest difference from PyTorch on
         sample observations. Needs ``pip install -e ".[export]"``."""
-        from advantage.run.export import export_onnx
 
         step = self.learner.step if self.learner is not None else None
         return export_onnx(self.algo, self.config.env, self.agent, path, value=value, step=step)
@@ -125,7 +125,6 @@ class Model:
         (a name or the class) names it too (importing a module runs its code, which a file from
         elsewhere must not be able to make happen).
         """
-        from advantage.run.schema import Named, read_checkpoint, restore_checked
 
         path = Path(path)
         if path.is_dir():

@@ -405,7 +405,7 @@ def _resume(args: argparse.Namespace, restarted: Any = None) -> int:
     folder must have it."""
     from advantage import distributed
     from advantage.run.run import lock_folder
-    from advantage.run.schema import Named, read_checkpoint, read_run_config, restore_checked
+    from advantage.tools.load import Named, read_checkpoint, read_run_config, restore_checked
 
     folder: Path = args.resume
     ckpt = folder / "checkpoints" / "latest.safetensors"
@@ -669,8 +669,8 @@ def _show(value: Any) -> str:
 
 # ---------------------------------------------------------------------------- eval
 def cmd_eval(args: argparse.Namespace) -> int:
-    from advantage.envs.make import env_factory, env_maker, with_env_kwargs
-    from advantage.run.evaluate import evaluate_episodes, record_video
+    from advantage.envs.make import env_factory, env_maker
+    from advantage.run.evaluate import evaluate_episodes, record_video, with_env_kwargs
 
     if args.episodes <= 0:
         raise UsageError("--episodes must be positive")
@@ -723,7 +723,7 @@ def _checkpoint_policy(module: Any, cfg: Any, tensors: Any, deterministic: bool,
     """(batch policy, one-observation policy for the video, whether it is recurrent) of the agent."""
     import torch
 
-    from advantage.run.schema import with_checks
+    from advantage.tools.load import with_checks
 
     agent = with_checks(lambda: module.load_agent(cfg, tensors))
     generator = torch.Generator(device=agent.device).manual_seed(seed)
@@ -739,9 +739,9 @@ def _checkpoint_policy(module: Any, cfg: Any, tensors: Any, deterministic: bool,
 
 def _onnx_policy(path: Path, make: Any) -> tuple:
     """The same for an exported policy, run by onnxruntime."""
-    from advantage.envs.spaces import ObsLayout
+    from advantage.core.spaces import ObsLayout
     from advantage.envs.vec import env_spaces
-    from advantage.run.export import OnnxPolicy
+    from advantage.tools.export import OnnxPolicy
 
     layout = ObsLayout(env_spaces(make)[0])
     exported = OnnxPolicy(path, layout)
@@ -754,8 +754,8 @@ def _onnx_policy(path: Path, make: Any) -> tuple:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from advantage.run.export import export_onnx
-    from advantage.run.schema import with_checks
+    from advantage.tools.export import export_onnx
+    from advantage.tools.load import with_checks
 
     if args.onnx.suffix != ".onnx":
         raise UsageError(f"--onnx names the file to write, ending in .onnx; got {args.onnx}")
@@ -772,7 +772,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 def _read_checkpoint(args: argparse.Namespace, command: str) -> tuple:
     """(path, module, config, tensors, metadata) of the checkpoint ``--checkpoint`` names in the run,
     read as untrusted data; a module env or encoder only if ``--env`` / ``--encoder`` names it."""
-    from advantage.run.schema import Named, read_checkpoint
+    from advantage.tools.load import Named, read_checkpoint
 
     path = _checkpoint_path(args.run_dir, args.checkpoint)
     named = Named(
@@ -800,7 +800,7 @@ def _checkpoint_path(target: Path, name: str) -> Path:
 # ---------------------------------------------------------------------------- tune
 def cmd_tune(args: argparse.Namespace) -> int:
     from advantage.envs.make import env_maker
-    from advantage.run.tune import Tuning, _require_optuna, load_space, trial_config, tune
+    from advantage.tools.tune import Tuning, _require_optuna, load_space, trial_config, tune
 
     _require_optuna()
     algos.get(args.algo)  # an unknown algorithm is refused first
@@ -856,7 +856,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- plot
 def cmd_plot(args: argparse.Namespace) -> int:
-    from advantage.run.plot import compare
+    from advantage.tools.compare import compare
 
     lines = []
     for item in args.hline:

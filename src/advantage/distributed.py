@@ -32,26 +32,15 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.distributed as dist
 
-from advantage.errors import UsageError
+from advantage.core.rows import Rows
+from advantage.errors import CheckpointError, UsageError
 
 TORCHRUN_VARS = ("RANK", "WORLD_SIZE", "LOCAL_RANK", "LOCAL_WORLD_SIZE", "MASTER_ADDR", "MASTER_PORT")
 LAUNCH = "torchrun --standalone --nproc_per_node=2 -m advantage train ppo CartPole-v1 --distributed"
 TIMEOUT = timedelta(minutes=10)  # a collective that waits longer than this has lost a rank
 GATHERED_SUM_LIMIT = 1 << 18  # elements × ranks up to which gloo sums by all-gather (faster there)
-
-
-@dataclass(frozen=True)
-class Rows:
-    """This rank's rows of a batch spread over the ranks: ``start`` … ``start + n − 1`` of ``total``."""
-
-    start: int
-    total: int
-
-    def draw(self, sample: Any, shape: tuple[int, ...], **kwargs: Any) -> torch.Tensor:
-        """``sample(shape)`` as drawn for the whole batch (``total`` rows), this rank's rows of it."""
-        whole = sample((self.total, *shape[1:]), **kwargs)
-        return whole[self.start : self.start + shape[0]]
 
 
 class Solo:
@@ -138,7 +127,6 @@ class Group(Solo):
         (``benchmarks/ddppo_scaling.py --collectives``), an all-gather of up to ~100k floats takes
         0.7–0.9 ms against ~2 ms for gloo's all-reduce, which wakes threads on both sides for each
         of its steps; PPO sums a gradient for every minibatch. Larger tensors take the all-reduce."""
-        import torch.distributed as dist
 
         if self.backend == "gloo" and tensor.numel() * self.world <= GATHERED_SUM_LIMIT:
             parts = torch.empty(self.world * tensor.numel(), dtype=tensor.dtype)  # gloo: concatenated
@@ -148,13 +136,11 @@ class Group(Solo):
 
     def broadcast_(self, tensor: torch.Tensor, src: int = 0) -> torch.Tensor:
         """Rank ``src``'s ``tensor`` on every rank, in place."""
-        import torch.distributed as dist
 
         return self._collective(lambda t: dist.broadcast(t, src), tensor)
 
     def gather(self, tensor: torch.Tensor) -> torch.Tensor:
         """Every rank's ``tensor`` (the same shape on each), concatenated along dim 0 in rank order."""
-        import torch.distributed as dist
 
         parts = [torch.empty_like(tensor, device=self.device) for _ in range(self.world)]
         dist.all_gather(parts, tensor.to(self.device))
@@ -228,12 +214,10 @@ class Group(Solo):
         return counts
 
     def barrier(self) -> None:
-        import torch.distributed as dist
 
         dist.barrier()
 
     def close(self) -> None:
-        import torch.distributed as dist
 
         if dist.is_initialized():
             dist.destroy_process_group()
@@ -310,7 +294,6 @@ def join(device: str = "auto") -> Group:
         raise UsageError(
             f"--distributed runs under torchrun, which sets {', '.join(missing)}; launch it as `{LAUNCH}`"
         )
-    import torch.distributed as dist
 
     rank, world = int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"])
     local_rank, local_world = int(os.environ["LOCAL_RANK"]), int(os.environ["LOCAL_WORLD_SIZE"])
@@ -336,7 +319,6 @@ def _store(rank: int, world: int) -> Any:
     not fail restarts them without counting, so the counts part, and a job that may restart
     needs the store unshared (a fresh one each attempt, no prefix): UsageError naming the switch.
     """
-    import torch.distributed as dist
 
     shared = os.environ.get("TORCH_DISABLE_SHARE_RDZV_TCP_STORE", "0") != "1"
     nodes = int(os.environ.get("GROUP_WORLD_SIZE", "1"))
@@ -388,7 +370,6 @@ def whole_env_state(states: list[dict[str, Any]]) -> dict[str, Any]:
 
 def rank_env_state(state: dict[str, Any], group: Solo) -> dict[str, Any]:
     """This rank's share of :func:`whole_env_state`; CheckpointError if the run had other ranks."""
-    from advantage.errors import CheckpointError
 
     checksums = state.get("rank_checksums")
     ranks = len(checksums) if checksums else 1

@@ -127,7 +127,7 @@ def test_dqn_explores_and_acts_only_among_valid_actions(tmp_path):
 
 def test_a_masked_policy_exports_with_its_mask_as_an_input(tmp_path):
     pytest.importorskip("onnxruntime")
-    from advantage.run.export import OnnxPolicy, export_onnx
+    from advantage.tools.export import OnnxPolicy, export_onnx
 
     learner = ppo.build(ppo.Config(env=ENV, action_mask="info", num_steps=32, **SMALL))
     agent = learner.agent

@@ -11,8 +11,8 @@ from advantage.algos import a2c, curiosity, ppo
 from advantage.algos.onpolicy import estimate_advantages
 from advantage.core.normalize import RewardScaler
 from advantage.core.rollout import Rollout
+from advantage.core.spaces import ObsLayout
 from advantage.distributed import Solo
-from advantage.envs.spaces import ObsLayout
 from advantage.errors import UsageError
 from advantage.run.run import Run
 

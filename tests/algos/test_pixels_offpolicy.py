@@ -76,7 +76,7 @@ def test_a_random_shift_is_a_crop_of_the_border_padded_image(channels_last):
     import gymnasium as gym
     import torch.nn.functional as F
 
-    from advantage.envs.spaces import ObsLayout
+    from advantage.core.spaces import ObsLayout
     from advantage.nets.encoders import random_shift
 
     shape = (5, 6, 2) if channels_last else (2, 5, 6)

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from advantage.core.normalize import ObsNormalizer, RewardScaler, RunningMeanStd
-from advantage.envs.spaces import ObsLayout
+from advantage.core.spaces import ObsLayout
 
 
 def box(n: int) -> ObsLayout:

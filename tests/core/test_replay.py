@@ -7,7 +7,7 @@ import torch
 
 from advantage.core import replay
 from advantage.core.replay import ReplayBuffer
-from advantage.envs.spaces import ObsLayout
+from advantage.core.spaces import ObsLayout
 from advantage.errors import UsageError
 
 

@@ -16,10 +16,11 @@ import ale_py  # noqa: E402
 from advantage.cli import main  # noqa: E402
 from advantage.core.replay import FrameReplay, ReplayBuffer  # noqa: E402
 from advantage.envs import atari  # noqa: E402
-from advantage.envs.make import env_factory, env_maker, with_env_kwargs  # noqa: E402
+from advantage.envs.make import env_factory, env_maker  # noqa: E402
 from advantage.errors import UsageError  # noqa: E402
 from advantage.run.checkpoint import load_checkpoint  # noqa: E402
 from advantage.run.config import RunConfig  # noqa: E402
+from advantage.run.evaluate import with_env_kwargs  # noqa: E402
 
 
 def game(env_id="ALE/Breakout-v5", **options):

@@ -8,9 +8,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from advantage.cli import main
+from advantage.core.spaces import ObsLayout, words
 from advantage.envs import babyai
 from advantage.envs.make import env_factory
-from advantage.envs.spaces import ObsLayout, words
 from advantage.envs.vec import vector_env
 from advantage.errors import UsageError
 
@@ -104,7 +104,7 @@ def test_ppo_with_gated_attention_learns_to_go_to_the_red_ball(tmp_path):
 
     from advantage.envs.make import env_maker
     from advantage.run.evaluate import evaluate_episodes
-    from advantage.run.schema import read_checkpoint, with_checks
+    from advantage.tools.load import read_checkpoint, with_checks
 
     run = tmp_path / "run"
     args = ["train", "ppo", "BabyAI-GoToRedBallGrey-v0", "--total-steps", "49152", "--set", "memory=none"]

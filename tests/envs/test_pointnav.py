@@ -344,9 +344,9 @@ def test_the_ppo_preset_finds_goals_on_validation_plans(tmp_path):
     its actions, it succeeds in at least 40% of 100 episodes on the validation plans (0.0 for a
     random agent; benchmarks/README.md has the curve)."""
     from advantage.cli import main
-    from advantage.envs.make import env_maker, with_env_kwargs
-    from advantage.run.evaluate import evaluate_episodes
-    from advantage.run.schema import read_checkpoint, with_checks
+    from advantage.envs.make import env_maker
+    from advantage.run.evaluate import evaluate_episodes, with_env_kwargs
+    from advantage.tools.load import read_checkpoint, with_checks
 
     run = tmp_path / "run"
     args = ["train", "ppo", "advantage/PointNav-v0", "--total-steps", "1000000", "--set", "eval_episodes=0"]

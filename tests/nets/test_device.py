@@ -11,7 +11,7 @@ import pytest
 
 FAULTS_PER_UPDATE = """
 import resource, sys
-import advantage.core.memory as memory
+import advantage.core.ram as memory
 if sys.argv[1] == "default":
     memory.keep_freed_memory = lambda: None  # glibc's own malloc settings
 from advantage.algos import sac

@@ -12,7 +12,7 @@ import torch
 from toy_envs import GoalSideEnv, TinyEncoder, WrongShapeEncoder
 
 from advantage.core.optim import FlatOptimizer, gradient_step
-from advantage.envs.spaces import ObsLayout, Words
+from advantage.core.spaces import ObsLayout, Words
 from advantage.errors import CheckpointError, UsageError
 from advantage.nets.distributions import Categorical
 from advantage.nets.encoders import (

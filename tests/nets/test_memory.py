@@ -11,8 +11,9 @@ import torch
 from advantage.algos import ppo
 from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages
 from advantage.core.optim import FlatOptimizer, gradient_step
+from advantage.core.recurrence import Recurrence
 from advantage.nets.distributions import Categorical
-from advantage.nets.memory import Memory, Recurrence, Transformer
+from advantage.nets.memory import Memory, Transformer
 from advantage.nets.policy import ActorCritic, Front
 
 

@@ -44,9 +44,9 @@ from advantage.algos.onpolicy import (
     learner_checkpoint,
     restore_learner,
 )
-from advantage.core.memory import require_memory
+from advantage.core.episodes import EpisodeStats
 from advantage.core.optim import gradient_step
-from advantage.envs.vec import EpisodeStats
+from advantage.core.ram import require_memory
 from advantage.errors import TrainingError, UsageError
 from advantage.run.config import hp
 from advantage.run.run import Run

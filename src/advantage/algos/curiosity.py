@@ -50,9 +50,9 @@ from advantage.core import tree
 from advantage.core.normalize import RewardScaler, RunningMeanStd
 from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.core.rollout import Rollout
+from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.core.tree import Tree
 from advantage.distributed import Solo
-from advantage.envs.spaces import MASK_KEY, ObsLayout
 from advantage.errors import UsageError
 from advantage.nets.encoders import BUILT_IN, ObsEncoder
 from advantage.run.checkpoint import load_weights

@@ -56,10 +56,10 @@ from advantage.algos.offpolicy import (
 from advantage.core import losses, tree
 from advantage.core.optim import FlatOptimizer, flat_parameters, gradient_step
 from advantage.core.replay import FrameReplay, ReplayBatch, ReplayBuffer
+from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.core.tree import Tree
 from advantage.envs.atari import AtariVecEnv
 from advantage.envs.make import env_maker
-from advantage.envs.spaces import MASK_KEY, ObsLayout
 from advantage.envs.vec import VecEnv, env_spaces, vector_env
 from advantage.errors import UsageError
 from advantage.nets.device import configure_torch, resolve_device

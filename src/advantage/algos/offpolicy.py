@@ -35,13 +35,14 @@ import torch
 from torch import Tensor, nn
 
 from advantage.core import tree
+from advantage.core.episodes import EpisodeStats
 from advantage.core.normalize import ObsNormalizer
 from advantage.core.optim import FlatOptimizer, flat_parameters
 from advantage.core.replay import ReplayBuffer
+from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.core.tree import Tree
 from advantage.envs.make import env_maker
-from advantage.envs.spaces import MASK_KEY, ObsLayout
-from advantage.envs.vec import EpisodeStats, VecEnv, env_spaces, vector_env
+from advantage.envs.vec import VecEnv, env_spaces, vector_env
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import encoders, squashed_gaussian
 from advantage.nets.device import configure_torch, resolve_device

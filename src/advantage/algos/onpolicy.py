@@ -23,21 +23,23 @@ from torch import Tensor
 from advantage import distributed
 from advantage.algos import curiosity
 from advantage.core import tree
+from advantage.core.episodes import EpisodeStats
 from advantage.core.normalize import ObsNormalizer, RewardScaler
 from advantage.core.optim import FlatOptimizer, gradient_step
+from advantage.core.recurrence import Recurrence
 from advantage.core.returns import explained_variance, gae
 from advantage.core.rollout import Carry, Rollout, collect
+from advantage.core.spaces import ObsLayout
 from advantage.core.tree import Tree
 from advantage.distributed import Solo
 from advantage.envs.make import env_maker
-from advantage.envs.spaces import ObsLayout
-from advantage.envs.vec import EpisodeStats, VecEnv, env_spaces, vector_env
+from advantage.envs.vec import VecEnv, env_spaces, vector_env
 from advantage.errors import CheckpointError, TrainingError, UsageError
 from advantage.nets import encoders
 from advantage.nets import memory as memories
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.distributions import distribution_for
-from advantage.nets.memory import MEMORY_HELP, MEMORY_KINDS, SIZE_HELP, Recurrence
+from advantage.nets.memory import MEMORY_HELP, MEMORY_KINDS, SIZE_HELP
 from advantage.nets.policy import ActorCritic, build_front, masks_actions
 from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
 from advantage.run.config import RunConfig, hp

@@ -29,8 +29,9 @@ import numpy as np
 import torch
 
 from advantage.algos.offpolicy import crossed
+from advantage.core.episodes import EpisodeStats
 from advantage.envs.make import env_maker
-from advantage.envs.vec import EpisodeStats, VecEnv, vector_env
+from advantage.envs.vec import VecEnv, vector_env
 from advantage.errors import CheckpointError, UsageError
 from advantage.run.checkpoint import seed_global_rngs
 from advantage.run.config import RunConfig, hp

@@ -47,11 +47,11 @@ from advantage.algos.onpolicy import (
 )
 from advantage.core import losses, tree
 from advantage.core.optim import gradient_step
+from advantage.core.recurrence import Recurrence
 from advantage.core.returns import reward_to_go
 from advantage.core.rollout import Episodes, collect_episodes
 from advantage.core.tree import Tree
 from advantage.errors import TrainingError, UsageError
-from advantage.nets.memory import Recurrence
 from advantage.run.config import hp
 from advantage.run.run import Run
 

@@ -16,7 +16,7 @@ from advantage.core.tree import Tree
 from advantage.errors import CheckpointError, TrainingError, UsageError
 
 if TYPE_CHECKING:
-    from advantage.envs.spaces import ObsLayout
+    from advantage.core.spaces import ObsLayout
 
 
 class RunningMeanStd:

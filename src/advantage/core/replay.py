@@ -5,7 +5,7 @@ deep Q-learning): drawing past transitions uniformly decorrelates the samples of
 gradient step and reuses each one many times. Shared by DQN, SAC, TD3 and DDPG.
 
 Every array is allocated once, up front, after checking that it fits in the memory the
-machine has free. Observations are trees of arrays (:mod:`advantage.envs.spaces`), each
+machine has free. Observations are trees of arrays (:mod:`advantage.core.spaces`), each
 leaf in its storage dtype: images stay ``uint8`` (a quarter of float32's bytes), float
 vectors are float32, Discrete and Text leaves int64. Each row holds the
 real next observation s' (the final one where an episode ended) and the two end flags
@@ -22,9 +22,9 @@ import torch
 from torch import Tensor
 
 from advantage.core import tree
-from advantage.core.memory import available_memory
+from advantage.core.ram import available_memory
+from advantage.core.spaces import ObsLayout
 from advantage.core.tree import Tree
-from advantage.envs.spaces import ObsLayout
 from advantage.errors import UsageError
 
 FIELDS = ("obs", "actions", "rewards", "next_obs", "terminated", "truncated")

@@ -1,7 +1,7 @@
 """THE on-policy collector: run the current policy for T steps in N envs.
 
 Every row of a :class:`Rollout` is a real transition (s_t, a_t, r_t, s_{t+1}): the
-:class:`~advantage.envs.vec.VecEnv` resets finished envs within the step, so there is
+:class:`~advantage.core.episodes.SteppedEnvs` reset finished envs within the step, so there is
 no reset row to mask out. Where an episode ended, ``next_values`` holds the value of
 the real final observation (truncated: bootstrap from it) or 0 (terminated), and the
 estimators in :mod:`advantage.core.returns` stop their recursions there.
@@ -18,12 +18,12 @@ import torch
 from torch import Tensor
 
 from advantage.core import tree
-from advantage.core.memory import require_memory
+from advantage.core.episodes import EpisodeStats, SteppedEnvs
 from advantage.core.normalize import RewardScaler
+from advantage.core.ram import require_memory
+from advantage.core.recurrence import Recurrence
+from advantage.core.spaces import ObsLayout
 from advantage.core.tree import Tree
-from advantage.envs.spaces import ObsLayout
-from advantage.envs.vec import EpisodeStats, VecEnv
-from advantage.nets.memory import Recurrence
 
 # act(obs [N, ...]) -> (actions [N, ...], log_probs [N], values [N], params [N, P])
 ActFn = Callable[[Tree], tuple[Tensor, Tensor, Tensor, Tensor]]
@@ -158,7 +158,7 @@ class Rollout:
 
 
 def collect(
-    envs: VecEnv,
+    envs: SteppedEnvs,
     act: ActFn,
     value: ValueFn,
     rollout: Rollout,
@@ -280,7 +280,7 @@ class Episodes:
 
 
 def collect_episodes(
-    envs: VecEnv,
+    envs: SteppedEnvs,
     act: ActFn,
     episodes: int,
     obs: Tree,

@@ -1,7 +1,7 @@
 """Observations as a tree of arrays: one array, or a flat dict of named arrays ("leaves").
 
 Every observation space reaches the algorithms in this one form (see
-:mod:`advantage.envs.spaces`): a ``Box`` as its array, a ``Dict`` as ``{key: array}``
+:mod:`advantage.core.spaces`): a ``Box`` as its array, a ``Dict`` as ``{key: array}``
 with nested keys joined by ``/``. All leaves of a tree share their leading axes (``[N]``
 for one step of N envs, ``[T, N]`` in a rollout, ``[B]`` in a minibatch), and each keeps
 its own dtype, so images stay ``uint8`` from the env to the network. The helpers here

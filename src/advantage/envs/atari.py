@@ -53,9 +53,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from advantage.core.memory import require_memory
-from advantage.envs.spaces import ObsLayout
-from advantage.envs.vec import ActionLog, EpisodeStats, checksum, episode_seed, saved_actions
+from advantage.core.episodes import EpisodeStats
+from advantage.core.ram import require_memory
+from advantage.core.spaces import ObsLayout
+from advantage.envs.vec import ActionLog, checksum, episode_seed, saved_actions
 from advantage.errors import CheckpointError, UsageError
 
 RESEED_STEPS = 10_000
@@ -93,7 +94,7 @@ def ale_spec(name: str) -> gym.envs.registration.EnvSpec | None:
             if name.startswith("ALE/"):
                 raise UsageError(f"'{name}' is an Atari game and needs the Atari extra: {INSTALL}")
             return None
-        import ale_py
+        import ale_py  # the [atari] extra
 
         gym.register_envs(ale_py)
     spec = gym.registry.get(name)
@@ -190,7 +191,7 @@ class AtariVecEnv:
         if num_envs < 1:
             raise ValueError("num_envs must be at least 1")
         require_memory(num_envs * ALE_ENV_BYTES, f"{num_envs:,} Atari emulators", "lower num_envs")
-        from ale_py.vector_env import AtariVectorEnv
+        from ale_py.vector_env import AtariVectorEnv  # the [atari] extra
 
         self.game = game
         self.native = AtariVectorEnv(

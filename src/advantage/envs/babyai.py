@@ -1,7 +1,7 @@
 """MiniGrid and BabyAI (``minigrid``): grid worlds with an instruction, as the network seam reads them.
 
 Every ``BabyAI-*`` and ``MiniGrid-*`` id is made through :class:`Symbolic`, which gives its
-observation spaces the seam understands (:mod:`advantage.envs.spaces`):
+observation spaces the seam understands (:mod:`advantage.core.spaces`):
 
 ==========  =======================================  ======================================
 key         space                                     what it holds
@@ -9,7 +9,7 @@ key         space                                     what it holds
 image       MultiDiscrete ``(7, 7, 3)``: a grid leaf  the agent's egocentric view, per cell
                                                       (object, colour, state) codes
 direction   Discrete(4)                               the agent's heading
-mission     :class:`~advantage.envs.spaces.Words`     the instruction, one token per word
+mission     :class:`~advantage.core.spaces.Words`     the instruction, one token per word
 ==========  =======================================  ======================================
 
 The vocabulary is :data:`VOCABULARY`: every word of BabyAI's grammar (Chevalier-Boisvert et
@@ -42,7 +42,7 @@ import io
 import gymnasium as gym
 import numpy as np
 
-from advantage.envs.spaces import Words, words
+from advantage.core.spaces import Words, words
 from advantage.errors import UsageError
 
 PREFIXES = ("BabyAI-", "MiniGrid-")
@@ -70,7 +70,7 @@ def register() -> None:
     """Import minigrid, which registers its ids; UsageError naming the extra when it is missing."""
     if importlib.util.find_spec("minigrid") is None:
         raise UsageError(f"MiniGrid and BabyAI levels need the babyai extra: {INSTALL}")
-    import minigrid
+    import minigrid  # the [babyai] extra
 
     gym.register_envs(minigrid)
 
@@ -141,7 +141,7 @@ class Symbolic(gym.Wrapper):
 
 
 def _minigrid_gen_obs():
-    from minigrid.minigrid_env import MiniGridEnv
+    from minigrid.minigrid_env import MiniGridEnv  # the [babyai] extra
 
     return MiniGridEnv.gen_obs
 
@@ -158,7 +158,7 @@ def egocentric(env) -> np.ndarray:
     light passes through every cell that ``see_behind`` and spreads sideways and one row ahead;
     unseen cells are (0, 0, 0), seen empty ones (1, 0, 0). The agent's own cell shows what it
     carries."""
-    from minigrid.core.world_object import Wall
+    from minigrid.core.world_object import Wall  # the [babyai] extra
 
     v = env.agent_view_size
     half = v // 2
@@ -203,7 +203,7 @@ def egocentric(env) -> np.ndarray:
 @functools.cache
 def _font():
     """pygame's bundled font, loaded once for every frame of every video."""
-    import pygame.freetype
+    import pygame.freetype  # the [babyai] extra
 
     pygame.freetype.init()
     return pygame.freetype.Font(None, 16)
@@ -211,7 +211,7 @@ def _font():
 
 def captioned(frame: np.ndarray, text: str) -> np.ndarray:
     """``frame`` below a black strip with ``text`` in white (pygame's bundled font)."""
-    import pygame
+    import pygame  # the [babyai] extra
 
     surface, _ = _font().render(text, (255, 255, 255), (0, 0, 0))
     glyphs = np.transpose(pygame.surfarray.array3d(surface), (1, 0, 2))

@@ -25,13 +25,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from advantage.core.spaces import MASK_KEY
 from advantage.envs import babyai
 from advantage.envs.atari import FIELDS as ATARI_FIELDS
-from advantage.envs.atari import AtariGame, ale_spec, atari_game
+from advantage.envs.atari import AtariGame, atari_game
 from advantage.envs.pointnav import POINTNAV_ID, PointNav
-from advantage.envs.spaces import MASK_KEY
 from advantage.errors import UsageError, one_line
-from advantage.run.config import apply_overrides
 
 FORMS = (
     "a registered Gymnasium id (`advantage list --envs`), package.module:ClassName or package.module:Id-v0"
@@ -271,26 +270,6 @@ def env_maker(cfg: Any, evaluation: bool = False) -> Callable[[], gym.Env] | Ata
     info_mask = getattr(cfg, "action_mask", "auto") == "info"
     make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, atari=atari, mask_from_info=info_mask)
     return make.for_evaluation() if evaluation and isinstance(make, AtariGame) else make
-
-
-def with_env_kwargs(cfg: Any, changes: dict[str, Any]) -> Any:
-    """The run's config with ``changes`` to its env_kwargs (e.g. PointNav's ``split=val``), for an
-    env whose spaces are the run's; UsageError naming the clash where they are not. For an Atari
-    game, a change named after a preprocessing field changes that field (checked as the config
-    checks it), e.g. ``repeat_action_probability=0``: the game without sticky actions."""
-    from advantage.envs.vec import env_spaces
-
-    fields = {k: v for k, v in changes.items() if k in ATARI_FIELDS} if ale_spec(cfg.env) else {}
-    kwargs = {k: v for k, v in changes.items() if k not in fields}
-    changed = apply_overrides(cfg, {"env_kwargs": cfg.env_kwargs | kwargs} | fields, "--env-kwargs")
-    before, after = env_spaces(env_maker(cfg)), env_spaces(env_maker(changed))
-    if before != after:
-        shown = " ".join(f"{k}={v}" for k, v in changes.items())
-        raise UsageError(
-            f"with --env-kwargs {shown} the env's spaces are {after[0]} and {after[1]}, and the run's "
-            f"policy takes {before[0]} and {before[1]}; change only what leaves the spaces as they are"
-        )
-    return changed
 
 
 def _unknown_id_message(name: str) -> str:

@@ -59,6 +59,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
 
 CELL = 0.1  # metres per grid cell
@@ -230,7 +231,7 @@ def distance_field(plan: Plan, goal: tuple[int, int]) -> np.ndarray:
 def _scipy() -> Any:
     """scipy (its sparse graphs), or UsageError naming the extra that brings it."""
     try:
-        import scipy.sparse
+        import scipy.sparse  # the [nav] extra
         import scipy.sparse.csgraph  # noqa: F401
     except ImportError:
         raise UsageError("PointNav needs scipy for its shortest paths: pip install -e '.[nav]'") from None
@@ -649,7 +650,6 @@ class PointNavVecEnv:
     """
 
     def __init__(self, maker: PointNav, num_envs: int, seed: int, first_env: int = 0):
-        from advantage.envs.vec import VecEnv
 
         blind = dict(maker.kwargs) | {"render_depth": False}
         self.inner = VecEnv(lambda: PointNavEnv(**blind), num_envs, seed, first_env)

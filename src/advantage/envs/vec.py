@@ -20,15 +20,15 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from advantage.core import tree
-from advantage.core.memory import require_memory, resident_memory
-from advantage.envs.spaces import ObsLayout
+from advantage.core.episodes import EpisodeStats
+from advantage.core.ram import require_memory, resident_memory
+from advantage.core.spaces import ObsLayout
 from advantage.errors import CheckpointError, TrainingError, UsageError, one_line
 
 MIN_ENV_BYTES = 64 << 10  # the least one env is taken to cost when its own cost cannot be seen
@@ -105,23 +105,6 @@ def checksum(obs: tree.Tree) -> str:
     for leaf in tree.leaves(obs):
         digest.update(np.ascontiguousarray(leaf).tobytes())
     return digest.hexdigest()[:16]
-
-
-@dataclass
-class EpisodeStats:
-    """Finished episodes of one ``step`` call: raw (unscaled) returns and lengths, and the values
-    at their last step of the ``info`` keys the env names in ``episode_metrics`` (e.g. PointNav's
-    ``success`` and ``spl``), one list per key in the episodes' order."""
-
-    returns: list[float] = field(default_factory=list)
-    lengths: list[int] = field(default_factory=list)
-    metrics: dict[str, list[float]] = field(default_factory=dict)
-
-    def extend(self, other: EpisodeStats) -> None:
-        self.returns += other.returns
-        self.lengths += other.lengths
-        for key, values in other.metrics.items():
-            self.metrics.setdefault(key, []).extend(values)
 
 
 class VecEnv:

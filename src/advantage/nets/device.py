@@ -6,7 +6,7 @@ import os
 
 import torch
 
-from advantage.core import memory
+from advantage.core import ram
 from advantage.errors import UsageError
 
 LARGE_NETWORK = 1_000_000  # parameters; from here on a GPU beats the CPU's per-op overhead
@@ -18,7 +18,7 @@ MAX_THREADS = 1024
 
 def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
     """CPU threads, float32 matmul precision, denormal floats flushed to zero, and freed
-    memory kept for reuse (:func:`advantage.core.memory.keep_freed_memory`).
+    memory kept for reuse (:func:`advantage.core.ram.keep_freed_memory`).
 
     ``matmul_precision`` is ``torch.set_float32_matmul_precision``'s: below "highest" the
     products inside a float32 matmul may be rounded to TF32 or bfloat16 (sums stay float32,
@@ -42,7 +42,7 @@ def configure_torch(threads: int, matmul_precision: str = "highest") -> None:
     torch.set_num_threads(threads)
     torch.set_float32_matmul_precision(matmul_precision)
     torch.set_flush_denormal(True)
-    memory.keep_freed_memory()
+    ram.keep_freed_memory()
 
 
 def resolve_device(name: str, network: torch.nn.Module) -> torch.device:

@@ -26,7 +26,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from advantage.distributed import Rows
+from advantage.core.rows import Rows
 from advantage.errors import UsageError
 
 _LOG_2PI = math.log(2 * math.pi)

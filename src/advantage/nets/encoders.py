@@ -6,7 +6,7 @@ The contract every encoder keeps (built-in or the user's own ``nn.Module``)::
     features = encoder(obs)                      # obs: tree of tensors [B, ...] as stored
                                                  # features: float32 [B, F], F fixed
 
-``obs`` is what the rollout and the replay buffer hold (:mod:`advantage.envs.spaces`):
+``obs`` is what the rollout and the replay buffer hold (:mod:`advantage.core.spaces`):
 images as ``uint8`` (a built-in CNN scales them to [0, 1] itself), Discrete as int64
 indices, Text as int64 tokens. :class:`ObsEncoder` gives every leaf of the layout its own
 encoder and concatenates their features in key order:
@@ -54,8 +54,8 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from advantage.core.memory import require_parameters
-from advantage.envs.spaces import Leaf, ObsLayout
+from advantage.core.ram import require_parameters
+from advantage.core.spaces import Leaf, ObsLayout
 from advantage.errors import UsageError, one_line
 
 ENCODER_HELP = (

@@ -37,7 +37,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from advantage.core.memory import require_memory, require_parameters
+from advantage.core.ram import require_memory, require_parameters
+from advantage.core.recurrence import Recurrence
 from advantage.errors import UsageError
 
 MEMORY_KINDS = ("none", "lstm", "gru", "transformer")
@@ -79,17 +80,6 @@ def build_memory(kind: str, in_dim: int, cfg: Any, towers: int = 1) -> Memory | 
             in_dim, cfg.memory_size, towers, cfg.memory_context, cfg.memory_layers, cfg.memory_heads
         )
     return Memory(kind, in_dim, cfg.memory_size, towers)
-
-
-@dataclass
-class Recurrence:
-    """The memory's input for a batch of sequences (leaves of obs ``[L, M, ...]``): the state before
-    their first step and where episodes start; a forward pass leaves the state after the last step
-    in ``final``."""
-
-    state: Tensor  # [M, K, S, H]
-    starts: Tensor  # [L, M] bool
-    final: Tensor | None = None
 
 
 class Memory(nn.Module):

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from advantage.core.memory import require_parameters
+from advantage.core.ram import require_parameters
 
 FAST_TANH_FROM = 8192  # elements; below, torch.tanh's one op is cheaper than σ's three (AMD EPYC)
 
@@ -197,7 +197,7 @@ class MLP(nn.Module):
     def plain(self, k: int, x: Tensor) -> Tensor:
         """Tower ``k`` on ``x`` ``[B, ...]`` in public, out-of-place ops only: the same numbers as
         :meth:`tower` up to float32 rounding (an add after the product, tanh's two forms), as a
-        graph an exporter can record (ONNX: :mod:`advantage.run.export`)."""
+        graph an exporter can record (ONNX: :mod:`advantage.tools.export`)."""
         act = torch.relu if self._relu else torch.tanh
         h = x.reshape(x.shape[0], -1)
         *hidden, (w_out, b_out) = self._layers

@@ -32,12 +32,13 @@ import torch
 from torch import Tensor, nn
 
 from advantage.core import tree
-from advantage.distributed import Rows
-from advantage.envs.spaces import MASK_KEY, ObsLayout
+from advantage.core.recurrence import Recurrence
+from advantage.core.rows import Rows
+from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.errors import TrainingError, UsageError
 from advantage.nets.distributions import Distribution, mask_logits, valid_mask
 from advantage.nets.encoders import build_encoder, has_parameters
-from advantage.nets.memory import Recurrence, build_memory
+from advantage.nets.memory import build_memory
 from advantage.nets.mlp import MLP
 
 

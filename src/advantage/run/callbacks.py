@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from advantage.errors import UsageError
+from advantage.run.evaluate import evaluate_agent
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,6 @@ class EvalCallback:
 
 def evaluate_now(learner: Any, episodes: int) -> dict[str, float]:
     """Deterministic returns (and the env's metrics) of ``learner``'s agent over ``episodes``."""
-    from advantage.run.evaluate import evaluate_agent
 
     returns, metrics = evaluate_agent(learner.agent, learner.cfg, episodes)
     row = {

@@ -19,6 +19,7 @@ from typing import Any
 
 import yaml
 
+from advantage.envs.make import env_module
 from advantage.errors import UsageError
 
 MAX_SEED = 2**32 - 1  # NumPy's global generator takes seeds below 2^32
@@ -93,7 +94,6 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         """The checks every run's fields need; each algorithm's config adds its own after these."""
-        from advantage.envs.make import env_module
 
         env_module(self.env)  # the name's form; nothing is imported here
         if not all(isinstance(k, str) and k.isidentifier() for k in self.env_kwargs):

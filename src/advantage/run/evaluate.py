@@ -10,9 +10,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from advantage.envs.atari import AtariGame, screen_frames
-from advantage.envs.vec import episode_seed, vector_env
+from advantage.envs.atari import FIELDS as ATARI_FIELDS
+from advantage.envs.atari import AtariGame, ale_spec, screen_frames
+from advantage.envs.make import env_maker
+from advantage.envs.vec import env_spaces, episode_seed, vector_env
 from advantage.errors import UsageError
+from advantage.run.config import apply_overrides
 
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse the training episodes' seeds
 
@@ -58,7 +61,6 @@ def evaluate_episodes(
 def evaluate_agent(agent: Any, cfg: Any, episodes: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A trained agent's deterministic returns and episode metrics on its run's env in evaluation
     form (an Atari game whole, scored raw), seeded from the run's seed (:func:`evaluate_episodes`)."""
-    from advantage.envs.make import env_maker
 
     return evaluate_episodes(
         lambda obs, **starts: agent.actions(obs, deterministic=True, **starts),
@@ -105,7 +107,7 @@ def _rendered(env: gym.Env, policy: Policy, seed: int) -> Iterator[tuple[np.ndar
 
 def write_video(frames: Iterator[tuple[np.ndarray, float]], path: Path, fps: int) -> float:
     """Write ``(frame, reward)`` pairs as an MP4; returns the rewards' sum."""
-    import imageio_ffmpeg
+    import imageio_ffmpeg  # only for --video
 
     frame, total = next(frames)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -122,3 +124,21 @@ def write_video(frames: Iterator[tuple[np.ndarray, float]], path: Path, fps: int
         writer.close()
         frames.close()
     return total
+
+
+def with_env_kwargs(cfg: Any, changes: dict[str, Any]) -> Any:
+    """The run's config with ``changes`` to its env_kwargs (e.g. PointNav's ``split=val``), for an
+    env whose spaces are the run's; UsageError naming the clash where they are not. For an Atari
+    game, a change named after a preprocessing field changes that field (checked as the config
+    checks it), e.g. ``repeat_action_probability=0``: the game without sticky actions."""
+    fields = {k: v for k, v in changes.items() if k in ATARI_FIELDS} if ale_spec(cfg.env) else {}
+    kwargs = {k: v for k, v in changes.items() if k not in fields}
+    changed = apply_overrides(cfg, {"env_kwargs": cfg.env_kwargs | kwargs} | fields, "--env-kwargs")
+    before, after = env_spaces(env_maker(cfg)), env_spaces(env_maker(changed))
+    if before != after:
+        shown = " ".join(f"{k}={v}" for k, v in changes.items())
+        raise UsageError(
+            f"with --env-kwargs {shown} the env's spaces are {after[0]} and {after[1]}, and the run's "
+            f"policy takes {before[0]} and {before[1]}; change only what leaves the spaces as they are"
+        )
+    return changed

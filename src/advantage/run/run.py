@@ -26,14 +26,17 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 import torch
 
-from advantage.envs.vec import EpisodeStats
+from advantage.core.episodes import EpisodeStats
 from advantage.errors import TrainingError, UsageError
+from advantage.run.callbacks import CheckpointEvery, Progress
 from advantage.run.checkpoint import atomic_write_bytes, save_checkpoint
+from advantage.run.plot import plot_learning_curve
 from advantage.run.tensorboard import EventWriter
 
 Payload = Callable[[], tuple[dict[str, torch.Tensor], dict[str, Any]]]
@@ -82,7 +85,6 @@ class Run:
     def attach(self, learner: Any, payload: Payload, callbacks: list[Callable[[Any], Any]]) -> None:
         """Call ``callbacks`` after each logged iteration of ``learner``'s training;
         ``payload`` gives its checkpoint (for a callback that keeps one)."""
-        from advantage.run.callbacks import CheckpointEvery
 
         if self.folder is None and any(isinstance(c, CheckpointEvery) for c in callbacks):
             raise UsageError("CheckpointEvery writes into the run folder; give the model a run_dir")
@@ -192,10 +194,6 @@ class Run:
                 self._task, completed=step, sps=f"{fps:,.0f}", ret="—" if ret is None else f"{ret:.1f}"
             )
         if self.callbacks:
-            from types import MappingProxyType
-
-            from advantage.run.callbacks import Progress
-
             evaluation = MappingProxyType(self.last_evaluation) if self.last_evaluation else None
             progress = Progress(step, MappingProxyType(row), self.learner, self, evaluation)
             for callback in self.callbacks:
@@ -257,6 +255,7 @@ class Run:
         return summary | {f"ep_{key}_mean": float(np.mean(values)) for key, values in self.metrics.items()}
 
     def _start_bar(self, start_step: int, total_steps: int) -> None:
+        # start-up time: only with a progress bar
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
         self._bar = Progress(
@@ -333,7 +332,6 @@ class Run:
             return
         if step != self.last_checkpoint_step or not (self.checkpoints / "latest.safetensors").exists():
             self.checkpoint(step, payload)
-        from advantage.run.plot import plot_learning_curve
 
         plot_learning_curve(
             self.folder / "progress.csv", self.folder / "learning_curve.png", self.description

@@ -12,8 +12,8 @@ pytest.importorskip("onnxruntime")
 
 from advantage.algos import dqn, ppo, q_learning, sac, td3  # noqa: E402
 from advantage.cli import main  # noqa: E402
-from advantage.envs.spaces import ObsLayout  # noqa: E402
-from advantage.run.export import OnnxPolicy, export_onnx  # noqa: E402
+from advantage.core.spaces import ObsLayout  # noqa: E402
+from advantage.tools.export import OnnxPolicy, export_onnx  # noqa: E402
 
 TOLERANCE = 1e-5
 

@@ -10,7 +10,7 @@ axis is dynamic. What goes in and comes out:
 name                   shape                       meaning
 =====================  ==========================  ================================================
 ``obs``                [B, ...]                    the observation as advantage stores it
-                                                   (:mod:`advantage.envs.spaces`): float32 vectors,
+                                                   (:mod:`advantage.core.spaces`): float32 vectors,
                                                    uint8 images, int64 Discrete indices (``start``
                                                    removed), int64 tokens for text (vocabulary in
                                                    the metadata); a Dict gives ``obs.KEY`` per leaf
@@ -47,10 +47,14 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from advantage.algos.dqn import QAgent
+from advantage.algos.offpolicy import ContinuousAgent
+from advantage.algos.onpolicy import Agent
+from advantage.algos.q_learning import TabularAgent
 from advantage.core import tree
-from advantage.envs.spaces import ObsLayout
+from advantage.core.recurrence import Recurrence
+from advantage.core.spaces import ObsLayout
 from advantage.errors import UsageError
-from advantage.nets.memory import Recurrence
 
 OPSET = 18
 PARITY_BATCH = 7  # sample observations the parity check runs (not the traced batch: the axis is dynamic)
@@ -217,10 +221,6 @@ def exportable(algo: str, agent: Any, value: bool) -> Exported:
 
 
 def _exportable(algo: str, agent: Any, value: bool) -> Exported:
-    from advantage.algos.dqn import QAgent
-    from advantage.algos.offpolicy import ContinuousAgent
-    from advantage.algos.onpolicy import Agent
-    from advantage.algos.q_learning import TabularAgent
 
     outputs = ["action", "policy_out"] + (["value"] if value else [])
     if isinstance(agent, TabularAgent):
@@ -246,8 +246,8 @@ def _exportable(algo: str, agent: Any, value: bool) -> Exported:
 
 def _require_onnx() -> Any:
     try:
-        import onnx
-        import onnxruntime
+        import onnx  # the [export] extra
+        import onnxruntime  # the [export] extra
     except ImportError:
         raise UsageError(f"ONNX export needs onnx and onnxruntime: {EXPORT_EXTRA}") from None
     return onnx, onnxruntime

@@ -26,6 +26,7 @@ import multiprocessing as mp
 import os
 import socket
 import time
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -35,7 +36,9 @@ import yaml
 
 from advantage import algos
 from advantage.errors import TrainingError, UsageError
+from advantage.run.callbacks import evaluate_now
 from advantage.run.config import config_fields, load_yaml_file, resolve_config
+from advantage.run.run import Run
 
 TUNE_EXTRA = 'pip install -e ".[tune]"'
 
@@ -137,10 +140,7 @@ def trial_config(t: Tuning, params: dict[str, Any], number: int) -> Any:
 
 def objective(t: Tuning) -> Any:
     """The function Optuna optimizes: one trial's training, pruned on its learning curve."""
-    import optuna
-
-    from advantage.run.callbacks import evaluate_now
-    from advantage.run.run import Run
+    import optuna  # the [tune] extra
 
     module = algos.get(t.algo)
 
@@ -181,7 +181,7 @@ def objective(t: Tuning) -> Any:
 
 def _require_optuna() -> Any:
     try:
-        import optuna
+        import optuna  # the [tune] extra
     except ImportError:
         raise UsageError(f"advantage tune needs Optuna: {TUNE_EXTRA}") from None
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -294,13 +294,12 @@ def write_trials(trials: list, path: Path) -> None:
 def plots(study: Any, out: Path, complete: int) -> None:
     """Optuna's optimization history, and the hyperparameters' importances (two complete trials
     at least) as PNGs."""
-    import warnings
 
-    import matplotlib
+    import matplotlib  # start-up time: only when the plots are drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from optuna.visualization import matplotlib as views
+    import matplotlib.pyplot as plt  # start-up time: only when the plots are drawn
+    from optuna.visualization import matplotlib as views  # the [tune] extra
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Optuna marks its matplotlib views experimental

@@ -13,7 +13,7 @@ pytest.importorskip("optuna")
 from advantage.algos import ppo  # noqa: E402
 from advantage.cli import main  # noqa: E402
 from advantage.run.config import load_yaml_file, resolve_config  # noqa: E402
-from advantage.run.tune import load_space  # noqa: E402
+from advantage.tools.tune import load_space  # noqa: E402
 
 SMALL = ["--set", "num_envs=4", "--set", "num_steps=64", "--set", "batch_size=64", "--set", "epochs=4"]
 

@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from advantage.cli import main
-from advantage.run.plot import compare, read_run, seed_band, smooth
+from advantage.tools.compare import compare, read_run, seed_band, smooth
 
 
 def fake_run(folder, seed=0, steps=(100, 200, 300, 400), offset=0.0, **config):
