@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from advantage.algos import reinforce
-from advantage.core.rollout import collect_episodes
+from advantage.core.rollout import Policy, collect_episodes
 from advantage.run.run import Run
 
 OUT = Path(__file__).resolve().parent / "results" / "reinforce"
@@ -87,9 +87,8 @@ def gradient_variance(batches: int, episodes: int, warmup_steps: int) -> dict[st
     drawn = []
     for _ in range(batches):
         with torch.no_grad():  # (not inference mode: the gradients are taken on these episodes)
-            learner.obs, eps, _, _ = collect_episodes(
-                learner.envs, lambda o: net.act(o, learner.generator), episodes, learner.obs, agent.to_env
-            )
+            policy = Policy(lambda o: net.act(o, learner.generator), agent.to_env)
+            learner.obs, eps, _, _ = collect_episodes(learner.envs, policy, episodes, learner.obs)
         drawn.append(eps)
     # refit the critic on all the data drawn, so the learned baseline is as good as it gets here
     obs = torch.cat([e.obs for e in drawn])

@@ -1,4 +1,4 @@
-"""advantage: reinforcement learning from the lecture notes, correct, fast and safe.
+"""advantage: reinforcement learning, from MDPs to DD-PPO: correct, fast and safe.
 
     from advantage import PPO
     model = PPO("CartPole-v1", seed=0).learn(50_000)

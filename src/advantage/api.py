@@ -95,8 +95,14 @@ class Model:
             raise RuntimeError("the model has not been trained or loaded yet; call learn() first")
         return self.learner.agent
 
-    def predict(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
-        """Action(s) for one observation or a batch, as the env takes them."""
+    def predict(self, obs: np.ndarray, deterministic: bool = True, episode_start: Any = None) -> np.ndarray:
+        """Action(s) for one observation or a batch, as the env takes them.
+
+        A recurrent policy (``memory=lstm|gru|transformer``) carries its memory from call to call;
+        ``episode_start`` (a bool, or one per observation of a batch) resets it where an episode
+        begins. A policy without memory takes ``episode_start`` and has nothing to reset."""
+        if getattr(self.agent, "recurrent", False):
+            return self.agent.predict(obs, deterministic=deterministic, episode_start=episode_start)
         return self.agent.predict(obs, deterministic=deterministic)
 
     def save(self, path: str | Path) -> None:

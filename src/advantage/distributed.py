@@ -124,9 +124,10 @@ class Group(Solo):
         """Σ over ranks, in place (every rank gets the same bits).
 
         On gloo a small tensor is all-gathered and summed here in rank order: measured on loopback
-        (``benchmarks/ddppo_scaling.py --collectives``), an all-gather of up to ~100k floats takes
-        0.7–0.9 ms against ~2 ms for gloo's all-reduce, which wakes threads on both sides for each
-        of its steps; PPO sums a gradient for every minibatch. Larger tensors take the all-reduce."""
+        (``benchmarks/ddppo_scaling.py --collectives``, figures in benchmarks/README.md), an
+        all-gather of up to ~100k floats is faster than gloo's all-reduce, which wakes threads on
+        both sides for each of its steps; PPO sums a gradient for every minibatch. Larger tensors
+        take the all-reduce."""
 
         if self.backend == "gloo" and tensor.numel() * self.world <= GATHERED_SUM_LIMIT:
             parts = torch.empty(self.world * tensor.numel(), dtype=tensor.dtype)  # gloo: concatenated

@@ -104,8 +104,12 @@ def test_a_mask_in_the_observation_and_multidiscrete_actions():
     mask, actions = learner.rollout.obs["action_mask"].bool(), learner.rollout.actions.long()
     chosen = mask.gather(-1, actions + torch.tensor([0, 6]))
     assert chosen.all()
-    front = learner.agent.net.front  # the encoders read the clock alone
-    assert front.out_dim == 1 or "action_mask" not in str(front)
+    # the network's features do not read the mask: another mask leaves them as they were
+    obs = {k: v.reshape(-1, *v.shape[2:]) for k, v in learner.rollout.obs.items()}
+    flipped = obs | {"action_mask": 1 - obs["action_mask"]}
+    with torch.no_grad():
+        front = learner.agent.net.front
+        assert torch.equal(front.encode(obs), front.encode(flipped))
 
 
 def test_dqn_explores_and_acts_only_among_valid_actions(tmp_path):

@@ -127,18 +127,14 @@ def test_box_log_probs_are_of_the_unclipped_actions():
         env="Pendulum-v1", num_envs=1, num_steps=16, batch_size=16, epochs=1, total_steps=16, log_std_init=1.0
     )
     learner = ppo.build(cfg)
-    from advantage.core.rollout import Rollout, collect
+    from advantage.core.rollout import Policy, Rollout, collect
 
     dist = learner.agent.net.dist
     rollout = Rollout.empty(16, 1, learner.envs.layout, dist.action_shape, dist.action_dtype, dist.param_dim)
     with torch.inference_mode():
+        act = lambda o: learner.agent.net.act(o, learner.generator)  # noqa: E731
         collect(
-            learner.envs,
-            lambda o: learner.agent.net.act(o, learner.generator),
-            learner.agent.net.value,
-            rollout,
-            learner.obs,
-            learner.agent.to_env,
+            learner.envs, Policy(act, learner.agent.to_env, learner.agent.net.value), rollout, learner.obs
         )
     assert (rollout.actions.abs() > 2).any()  # σ = e: some samples fall outside [−2, 2]
     recomputed = dist.log_prob(rollout.params.reshape(16, -1), rollout.actions.reshape(16, -1))
@@ -255,3 +251,20 @@ def test_a_sequence_longer_than_the_minibatch_is_refused():
     with pytest.raises(UsageError, match=r"seq_len \(64\) is longer than batch_size \(16\)"):
         ppo.PPOConfig(num_steps=64, batch_size=16, memory="lstm", seq_len=64)
     assert ppo.PPOConfig(num_steps=64, batch_size=16, seq_len=64).seq_len == 64  # no memory: unused
+
+
+def test_model_predict_takes_episode_start_as_the_readme_says():
+    """A recurrent model carries its memory across predict calls; episode_start resets it."""
+    model = PPO("CartPole-v1", preset=False, memory="gru", num_envs=2, num_steps=32, batch_size=32, epochs=1)
+    model.learn(64, progress=False)
+    obs = np.array([0.01, 0.5, -0.02, -0.4], dtype=np.float32)
+    first = model.predict(obs, episode_start=True)
+    carried = model.agent.carry.state.clone()
+    assert carried.abs().sum() > 0  # the step left a memory
+    model.predict(obs)
+    assert not torch.equal(model.agent.carry.state, carried)  # carried on, not reset
+    again = model.predict(obs, episode_start=True)
+    assert again == first and torch.equal(model.agent.carry.state, carried)  # reset, then the same step
+    plain = PPO("CartPole-v1", preset=False, num_envs=2, num_steps=32, batch_size=32, epochs=1)
+    plain.learn(64, progress=False)
+    assert plain.predict(obs, episode_start=True) in (0, 1)  # no memory: nothing to reset

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from advantage.algos import reinforce
-from advantage.core.rollout import Episodes, collect_episodes
+from advantage.core.rollout import Episodes, Policy, collect_episodes
 from advantage.envs.vec import VecEnv
 from advantage.run.run import Run
 
@@ -72,7 +72,7 @@ def test_collected_episodes_are_whole_and_begun_under_the_current_policy():
     envs = VecEnv(lambda: CountEnv(next(lengths), terminal=True), 2, seed=0)
     obs = envs.reset()
     act = lambda o: (torch.zeros(o.shape[0], dtype=torch.long), None, None, None)  # noqa: E731
-    obs, eps, stats, steps = collect_episodes(envs, act, 3, obs, lambda a: a.numpy())
+    obs, eps, stats, steps = collect_episodes(envs, Policy(act, lambda a: a.numpy()), 3, obs)
     # the episodes running at the start are stale and dropped: kept ones start at obs 0
     starts = np.cumsum([0, *eps.lengths[:-1]])
     assert (eps.obs[starts, 0] == 0).all()
@@ -91,10 +91,25 @@ def test_reinforce_improves_on_cartpole(returns, base):
     assert np.mean(list(run.returns)[-20:]) > 60  # random play: ~22
 
 
-def test_per_episode_update():
+def test_per_episode_update(monkeypatch):
+    """One gradient step on each whole episode begun under the current policy (with one env, the
+    episode that began before a step runs out under the new policy and is not used: stale)."""
+    batches = []
+    update = reinforce.update
+
+    def recording(learner, episodes, seen, psi):
+        batches.append((int(episodes.ends.sum()), sum(episodes.lengths), learner.optim.steps))
+        return update(learner, episodes, seen, psi)
+
+    monkeypatch.setattr(reinforce, "update", recording)
     cfg = reinforce.ReinforceConfig(env="CartPole-v1", num_envs=1, episodes_per_update=1, total_steps=600)
-    learner = reinforce.train(cfg)
-    assert learner.iteration >= 3  # one gradient step per episode
+    run = Run.silent()
+    learner = reinforce.train(cfg, run)
+    assert len(batches) == learner.iteration == learner.optim.steps > 5
+    assert all(ended == 1 for ended, _, _ in batches)  # each step's batch: one whole episode
+    assert [before for _, _, before in batches] == list(range(len(batches)))  # one step after each
+    used = sum(length for _, length, _ in batches)
+    assert used < learner.step <= 600 + 500  # the rest: the stale episodes
 
 
 @pytest.mark.parametrize(
@@ -116,9 +131,8 @@ def test_the_learned_baselines_regression_leaves_the_policy_as_it_is(fields):
         return net.act(obs, learner.generator, recurrence=recurrence)
 
     with torch.no_grad():
-        learner.obs, episodes, _, _ = collect_episodes(
-            learner.envs, act, 2, learner.obs, agent.to_env, agent.prepare, None, agent.device, learner.carry
-        )
+        policy = Policy(act, agent.to_env, prepare=agent.prepare, device=agent.device, carry=learner.carry)
+        learner.obs, episodes, _, _ = collect_episodes(learner.envs, policy, 2, learner.obs)
     seen = reinforce.EpisodeInput.of(episodes, net.recurrent)
     returns = torch.full((len(episodes.rewards),), 3.0)
     with torch.no_grad():

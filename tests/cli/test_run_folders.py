@@ -203,12 +203,14 @@ def test_tensorboard_shows_each_step_once_after_a_resume(tmp_path):
     assert train(tmp_path / "short", "--checkpoint-every", "256", steps=256) == 0
     short = tmp_path / "short" / "checkpoints" / "latest.safetensors"
     (run_dir / "checkpoints" / "latest.safetensors").write_bytes(short.read_bytes())
-    time.sleep(1.1)  # a new event file name (they carry the second they were made)
+    before = sorted(p.name for p in run_dir.glob("events.out.tfevents.*"))
     assert main(["train", "--resume", str(run_dir), "--quiet", "--total-steps", "1024"]) == 0
     acc = accumulator_module.EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
     acc.Reload()
     steps = [e.step for e in acc.Scalars("fps")]
     assert steps == sorted(set(steps)) == list(range(64, 1025, 64))
+    after = sorted(p.name for p in run_dir.glob("events.out.tfevents.*"))
+    assert len(after) == len(before) + 1 and after[: len(before)] == before  # the new file comes last
 
 
 def test_a_module_env_is_imported_on_load_only_when_the_user_names_it(tmp_path, capsys):

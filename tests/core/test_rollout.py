@@ -6,7 +6,7 @@ import torch
 from toy_envs import CountEnv
 
 from advantage.core.returns import discounted_returns, gae
-from advantage.core.rollout import Rollout, collect
+from advantage.core.rollout import Policy, Rollout, collect
 from advantage.envs.vec import VecEnv
 
 
@@ -25,7 +25,7 @@ def run(num_envs, length, terminal, steps):
     obs = envs.reset()
     rollout = Rollout.empty(steps, num_envs, envs.layout, (), torch.int64, 2)
     with torch.inference_mode():
-        obs, finished, _ = collect(envs, act, V, rollout, obs, lambda a: a.numpy())
+        obs, finished, _ = collect(envs, Policy(act, lambda a: a.numpy(), V), rollout, obs)
     return rollout, obs, finished
 
 
@@ -78,7 +78,7 @@ def test_envs_ending_at_different_times_stay_apart():
     obs = envs.reset()
     rollout = Rollout.empty(6, 2, envs.layout, (), torch.int64, 2)
     with torch.inference_mode():
-        collect(envs, act, V, rollout, obs, lambda a: a.numpy())
+        collect(envs, Policy(act, lambda a: a.numpy(), V), rollout, obs)
     assert rollout.obs[:, 0, 0].tolist() == [0, 1, 0, 1, 0, 1]
     assert rollout.obs[:, 1, 0].tolist() == [0, 1, 2, 3, 0, 1]
     assert rollout.truncated[:, 0].tolist() == [False, True, False, True, False, True]
@@ -97,7 +97,7 @@ def test_reward_scaling_and_obs_normalization_are_applied_in_the_collector():
     scale = RewardScaler(2, gamma=0.9)
     rollout = Rollout.empty(6, 2, envs.layout, (), torch.int64, 2)
     with torch.inference_mode():
-        collect(envs, act, V, rollout, obs, lambda a: a.numpy(), norm, scale)
+        collect(envs, Policy(act, lambda a: a.numpy(), V, norm), rollout, obs, scale)
     # obs stats saw the reset plus six steps of both envs
     assert norm.stats[""].count == pytest.approx(2 * 7 + 1e-4)
     assert not np.allclose(rollout.rewards.numpy(), [[1, 1], [2, 2], [3, 3]] * 2)
@@ -119,7 +119,7 @@ def test_a_second_value_head_values_the_stream_across_episode_ends():
         envs = VecEnv(lambda terminal=terminal: CountEnv(3, terminal), 1, seed=0)
         rollout = Rollout.empty(5, 1, envs.layout, (), torch.int64, 2, value_heads=2)
         with torch.inference_mode():
-            collect(envs, act2, two, rollout, envs.reset(), lambda a: a.numpy())
+            collect(envs, Policy(act2, lambda a: a.numpy(), two), rollout, envs.reset())
         assert rollout.values[:, 0].tolist() == [[100, 200], [101, 201], [102, 202], [100, 200], [101, 201]]
         episodic = [101, 102, 0 if terminal else 103, 101, 102]
         assert rollout.next_values[:, 0, 0].tolist() == episodic

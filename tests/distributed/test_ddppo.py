@@ -183,16 +183,18 @@ def test_a_curiosity_run_resumes_bit_identically_under_ddppo(tmp_path):
 
 
 def test_a_straggler_is_cut_at_the_threshold_but_keeps_its_minimum(tmp_path):
-    """Rank 1 steps 5 ms slower: once rank 0 (half the ranks, sync_frac 0.5) has its whole rollout,
-    rank 1 stops, but never before min_rollout (0.25) of its 128 steps."""
-    args = ["ppo", "toy_envs:SlowOnRank", *PPO, "--set=sync_frac=0.5", "--total-steps", "2048"]
+    """Rank 1 steps 50 ms slower: once rank 0 (half the ranks, sync_frac 0.5) has its whole rollout,
+    rank 1 stops, but never before min_rollout (0.25) of its 128 steps. Rank 1 reaches that minimum
+    1.6 s into a rollout that takes rank 0 a few ms a step: it is cut there, at 32 steps, each time."""
+    args = ["ppo", "toy_envs:SlowOnRank", "--set=env_kwargs={delay: 0.05}", *PPO, "--set=sync_frac=0.5"]
+    args += ["--total-steps", "1280"]
     code, out = finished(torchrun(args, tmp_path / "cut"))
     assert code == 0, out
     rows = progress(tmp_path / "cut")
-    assert all(r["cut_ranks"] == "1" for r in rows)
-    # rank 0 collects 128 steps, rank 1 exactly its minimum, 32, or a little more
+    assert len(rows) == 4 and all(r["cut_ranks"] == "1" for r in rows)
+    # rank 0 collects its 2 envs' 128 steps, rank 1 exactly its minimum, 32
     fracs = [float(r["collected_frac"]) for r in rows]
-    assert all(0.625 <= f < 0.75 for f in fracs), fracs
+    assert fracs == [0.625] * 4, fracs
     steps = [int(r["step"]) for r in rows]
     assert [b - a for a, b in zip([0, *steps], steps, strict=False)] == [round(f * 512) for f in fracs]
     _, meta = load_checkpoint(tmp_path / "cut" / "checkpoints" / "latest.safetensors")
@@ -360,12 +362,13 @@ def test_bad_input_is_one_line_and_every_rank_exits(tmp_path, args, message):
 
 
 def test_only_the_on_policy_methods_run_distributed(monkeypatch):
-    from advantage import cli, distributed
+    from advantage import distributed
     from advantage.algos import dqn
+    from advantage.cli import train
 
     monkeypatch.setattr(distributed, "_current", distributed.Group(1, 2, 1, 2, "gloo"))
     with pytest.raises(UsageError, match="--distributed trains ppo and a2c, not dqn"):
-        cli._check_distributed("dqn", dqn.Config())
+        train.check_distributed("dqn", dqn.Config())
 
 
 def test_ranks_with_different_configs_are_refused(tmp_path):

@@ -1,6 +1,6 @@
 """The process-wide settings of a training run: the CPU threads and the float32 matmul
-precision, checked and set on every run; SAC's updates reuse freed memory instead of faulting
-in fresh pages (glibc), measured in a fresh interpreter with and without them."""
+precision, checked and set on every run; the malloc setting that lets an update reuse the memory
+the last one freed (glibc), seen in a fresh interpreter with and without it."""
 
 import os
 import platform
@@ -9,47 +9,47 @@ import sys
 
 import pytest
 
-FAULTS_PER_UPDATE = """
-import resource, sys
-import advantage.core.ram as memory
-if sys.argv[1] == "default":
-    memory.keep_freed_memory = lambda: None  # glibc's own malloc settings
-from advantage.algos import sac
-from advantage.algos.offpolicy import act_and_store
-learner = sac.build(sac.SACConfig(total_steps=300, learning_starts=300, buffer_size=1000, seed=0))
-for _ in range(300):
-    act_and_store(learner, None)
-for _ in range(5):
-    sac.update(learner)
-for _ in range(3):  # three windows of 20 updates: page faults per update in each
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    for _ in range(20):
-        sac.update(learner)
-    print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 20)
+HEAP = """
+import ctypes, sys
+import advantage.core.ram as ram
+
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks",
+        "keepcost")]
+
+libc = ctypes.CDLL(None)
+libc.mallinfo2.restype = MallInfo2
+libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+libc.free.argtypes = [ctypes.c_void_p]
+if sys.argv[1] == "keep":
+    ram.keep_freed_memory()
+block = 1 << 20  # a 256-wide layer's activations for 1,024 rows
+mapped = libc.mallinfo2().hblks
+first = libc.malloc(block)
+print(libc.mallinfo2().hblks - mapped)  # 1: a block of its own from mmap, 0: on the heap
+arena = libc.mallinfo2().arena
+libc.free(first)
+print(arena - libc.mallinfo2().arena)  # bytes the free handed back to the kernel
+second = libc.malloc(block)
+print(int(second == first))  # the next step's block is the last one's memory
 """
 
 
-def faults_per_update(mode: str) -> list[float]:
-    command = [sys.executable, "-c", FAULTS_PER_UPDATE, mode]
+def heap(mode: str) -> list[int]:
+    """(blocks mapped for a fresh 1 MiB allocation, heap bytes its free trimmed, whether the next
+    one reuses it) in a fresh interpreter, with glibc's own settings or with keep_freed_memory."""
+    command = [sys.executable, "-c", HEAP, mode]
     proc = subprocess.run(command, capture_output=True, text=True, timeout=120, check=True)
-    return [float(line) for line in proc.stdout.split()[-3:]]
+    return [int(line) for line in proc.stdout.split()[-3:]]
 
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="the setting is glibc's mallopt")
-def test_updates_reuse_freed_memory_instead_of_faulting_in_pages():
-    kept = faults_per_update("keep")
-    # glibc's threshold settles at a point that varies from process to process (once in the
-    # first window, leaving almost nothing to see): up to three fresh processes of it
-    default: list[float] = []
-    for _ in range(3):
-        default += faults_per_update("default")
-        if max(default) > 5 * max(min(kept), 1.0):
-            break
-    # The steady state with the setting: its best window (a one-off growth of the heap, first
-    # touching its padding, may fall into one). glibc alone faults hundreds per update in the
-    # first or second window, until its dynamic mmap threshold settles, and about 0 after that.
-    assert min(kept) < 20, f"{kept} page faults per SAC update with freed memory kept"
-    assert max(default) > 5 * max(min(kept), 1.0), (kept, default)
+def test_freed_memory_stays_on_the_heap_for_the_next_update():
+    """An update's large tensors come back from the heap the last update freed them to, instead of
+    fresh zeroed pages from mmap (a few hundred page faults per SAC update, a cold cache)."""
+    assert heap("default")[0] == 1  # glibc maps a fresh block of this size on its own...
+    assert heap("keep") == [0, 0, 1]  # ... with the setting it stays on the heap, untrimmed, reused
 
 
 def test_threads_and_matmul_precision_are_set_on_every_run_and_checked():

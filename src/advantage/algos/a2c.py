@@ -1,7 +1,7 @@
 """Advantage actor-critic, synchronous (A2C; Mnih et al. 2016, arXiv:1602.01783, Algorithm S3).
 
-The notes' actor-critic: replace the Monte-Carlo return of REINFORCE by a bootstrapped
-n-step estimate, and subtract the critic's value as a baseline,
+The actor-critic of Mnih et al. (§4, Algorithm S3): replace the Monte-Carlo return of REINFORCE
+by a bootstrapped n-step estimate, and subtract the critic's value as a baseline,
 
     ∇_θ J ≈ Ê_t[∇_θ log π_θ(a_t|s_t) Â_t],   Â_t = Σ_{k<n} γ^k r_{t+k} + γ^n V(s_{t+n}) − V(s_t)
 

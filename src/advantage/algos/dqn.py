@@ -124,7 +124,7 @@ class QAgent:
 
     def q_values(self, obs: Tree) -> Tensor:
         """Q(s, ·) ``[B, A]`` for the vector env's observations (leaves ``[B, ...]``)."""
-        # (.forward: nn.Module's call adds ~8 µs of hook checks to a ~25 µs single-observation act)
+        # (.forward: nn.Module's call adds its hook checks to every single-observation act)
         return self.net.forward(tree.to_tensor(self.layout.stored(obs), self.device))
 
     @torch.inference_mode()
@@ -255,7 +255,7 @@ def explore(learner: DQNLearner, obs: np.ndarray) -> np.ndarray:
     if explore.all():
         return random_actions(space, n, rng, mask)
     actions = agent.actions(obs)
-    if explore.any():  # (the random actions are drawn only when needed: a draw costs ~10-40 µs)
+    if explore.any():  # (the random actions are drawn only when needed: a draw costs an act's time)
         valid = None if mask is None else np.asarray(mask)[explore]
         actions[explore] = random_actions(space, int(explore.sum()), rng, valid)
     return actions

@@ -1,4 +1,4 @@
-"""Natural policy gradient (Kakade 2002; Peters & Schaal 2008), as in the lecture notes.
+"""Natural policy gradient (Kakade 2002; Peters & Schaal 2008).
 
 Maximize the linearized surrogate under a quadratic model of the KL trust region:
 

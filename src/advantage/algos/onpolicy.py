@@ -28,7 +28,7 @@ from advantage.core.normalize import ObsNormalizer, RewardScaler
 from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.core.recurrence import Recurrence
 from advantage.core.returns import explained_variance, gae
-from advantage.core.rollout import Carry, Rollout, collect
+from advantage.core.rollout import Carry, Policy, Rollout, collect
 from advantage.core.spaces import ObsLayout
 from advantage.core.tree import Tree
 from advantage.distributed import Solo
@@ -478,20 +478,18 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
     least = math.ceil(cfg.min_rollout * t)
     keep_going = group.preemption(learner.iteration, t, cfg.sync_frac, least, every)
     with torch.inference_mode():
-        learner.obs, episodes, steps = collect(
-            learner.envs,
+        policy = Policy(
             lambda obs, recurrence=None: agent.net.act(
                 obs, learner.generator, recurrence=recurrence, rows=rows
             ),
-            agent.net.value,
-            rollout,
-            learner.obs,
             agent.to_env,
+            agent.net.value,
             agent.prepare,
-            learner.reward_scale,
             agent.device,
             learner.carry,
-            keep_going,
+        )
+        learner.obs, episodes, steps = collect(
+            learner.envs, policy, rollout, learner.obs, learner.reward_scale, keep_going
         )
     distributed.merge(stats, before, group)
     learner.stats_before = None

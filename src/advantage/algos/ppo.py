@@ -1,6 +1,6 @@
 """Proximal Policy Optimization (Schulman et al. 2017, arXiv:1707.06347).
 
-Both variants of the lecture notes ("PPO in 1 hour"; "PPO with adaptive KL penalty"):
+Both variants of the paper (§3 clipped surrogate, §4 adaptive KL penalty):
 
 - ``objective: clip`` (PPO v2):  L^CLIP(θ) = Ê_t[min(r_t(θ) Â_t, clip(r_t(θ), 1−ε, 1+ε) Â_t)],
   r_t(θ) = π_θ(a_t|s_t) / π_θold(a_t|s_t)   (paper eq. 7)
@@ -188,7 +188,7 @@ def update(
             "clip_fraction": float(((log_ratio.exp() - 1).abs() > clip_range).float().mean()),
             "epochs_run": _epoch + 1,
         }
-    if cfg.objective == "kl":  # paper eq. 8, with the thresholds of the notes' pseudocode
+    if cfg.objective == "kl":  # paper §4: d > 1.5 d_targ doubles β, d < d_targ / 1.5 halves it
         if kl > 1.5 * cfg.kl_target:
             learner.extra["beta"] = beta * 2
         elif kl < cfg.kl_target / 1.5:

@@ -1,4 +1,5 @@
-"""REINFORCE / vanilla policy gradient (Williams 1992), with the notes' variance reductions.
+"""REINFORCE / vanilla policy gradient (Williams 1992), with its variance reductions:
+reward-to-go and baselines (Sutton & Barto 2018, §13.3–13.4).
 
 The likelihood-ratio gradient of J(θ) = E_τ[r(τ)] needs no model of the dynamics
 ("Intro to RL Part I", REINFORCE; CS 285 "Policy gradients"):
@@ -22,8 +23,8 @@ Pseudocode::
         Ψ_it from the returns, minus the baseline      # RETURNS
         θ ← θ + α ∇_θ J(θ)  (Adam)                     # UPDATE, then fit V_φ if it is the baseline
 
-``num_envs: 1, episodes_per_update: 1`` is the per-episode update of the notes' pseudocode;
-more episodes per update average the estimate over a batch (vanilla policy gradient).
+``num_envs: 1, episodes_per_update: 1`` is Williams' per-episode update (Sutton & Barto 2018,
+§13.3's pseudocode); more episodes per update average the estimate over a batch (vanilla policy gradient).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ from advantage.core import losses, tree
 from advantage.core.optim import gradient_step
 from advantage.core.recurrence import Recurrence
 from advantage.core.returns import reward_to_go
-from advantage.core.rollout import Episodes, collect_episodes
+from advantage.core.rollout import Episodes, Policy, collect_episodes
 from advantage.core.tree import Tree
 from advantage.errors import TrainingError, UsageError
 from advantage.run.config import hp
@@ -110,16 +111,15 @@ def train(cfg: ReinforceConfig, run: Run | None = None, learner: Learner | None 
         while learner.step < cfg.total_steps and not run.stop_requested:
             learner.iteration += 1
             with torch.no_grad():  # COLLECT: m whole episodes from π_θ (no inference tensors: they train)
-                learner.obs, episodes, finished, steps = collect_episodes(
-                    learner.envs,
+                policy = Policy(
                     lambda obs, recurrence=None: agent.net.act(obs, learner.generator, recurrence=recurrence),
-                    cfg.episodes_per_update,
-                    learner.obs,
                     agent.to_env,
-                    agent.prepare,
-                    learner.reward_scale,
-                    agent.device,
-                    learner.carry,
+                    prepare=agent.prepare,
+                    device=agent.device,
+                    carry=learner.carry,
+                )
+                learner.obs, episodes, finished, steps = collect_episodes(
+                    learner.envs, policy, cfg.episodes_per_update, learner.obs, learner.reward_scale
                 )
             learner.step += steps
             episodes = _to(episodes, agent.device)

@@ -1,7 +1,7 @@
 """Trust Region Policy Optimization (Schulman et al. 2015, arXiv:1502.05477).
 
 The natural-gradient step of NPG, made safe by a backtracking line search (paper §6 and
-appendix C; the notes' "TRPO"): the quadratic model of the KL can be wrong far from
+appendix C): the quadratic model of the KL can be wrong far from
 θ_old, so the step Δ is shrunk by α^j, j = 0 … L−1, until the surrogate really improves
 and the *measured* mean KL is within δ:
 

@@ -199,8 +199,9 @@ def _public_adam(params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, steps, *
     adam(params, grads, exp_avgs, exp_avg_sqs, max_exp_avg_sqs, steps, fused=True, **kwargs)
 
 
-# torch's fused Adam kernel, called on the one buffer without torch.optim's per-step Python (8 µs
-# of a 18 µs step); the public functional Adam, the same kernel, where a torch release lacks it.
+# torch's fused Adam kernel, called on the one buffer without torch.optim's per-step Python (about
+# half of a small network's step: benchmarks/README.md, "Where an update's time goes"); the public
+# functional Adam, the same kernel, where a torch release lacks it.
 # tests/core/test_optim.py pins the two to each other and to torch.optim.Adam, bit for bit.
 FUSED_ADAM = getattr(torch, "_fused_adam_", None) or _public_adam
 
@@ -286,7 +287,7 @@ def fisher_vector_product(
 def natural_gradient_direction(
     g: Tensor, fvp: Callable[[Tensor], Tensor], max_kl: float, cg_iters: int = 10
 ) -> tuple[Tensor, Tensor]:
-    """The natural-gradient step Δ = sqrt(2δ / gᵀF⁻¹g) · F⁻¹g of the notes.
+    """The natural-gradient step Δ = sqrt(2δ / gᵀF⁻¹g) · F⁻¹g (Schulman et al. 2015, appendix C).
 
     The largest step along F⁻¹g whose quadratic KL model ½ ΔᵀFΔ equals δ. Returns
     ``(step, expected_improvement)`` with expected improvement gᵀΔ, the first-order gain

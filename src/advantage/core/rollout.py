@@ -157,27 +157,36 @@ class Rollout:
         return self.rewards.shape[1]
 
 
+@dataclass
+class Policy:
+    """What a collector runs, and how actions and observations cross between it and the envs.
+
+    ``act`` samples (actions, log π, V, distribution parameters) for a batch of observations on
+    ``device`` (default: the CPU), ``act(obs, recurrence)`` for a recurrent policy, which passes its
+    ``carry``; ``value`` is V alone (:func:`collect` bootstraps with it); ``to_env`` turns sampled
+    actions into what the envs take (for Box: a clipped NumPy copy); ``prepare`` turns the envs'
+    observations into the policy's input, updating the normalizer's statistics (if any) with every
+    observation the envs return (the caller folds in the first reset's).
+    """
+
+    act: ActFn
+    to_env: Callable[[Tensor], np.ndarray]
+    value: ValueFn | None = None
+    prepare: PrepareFn | None = None
+    device: torch.device | None = None
+    carry: Carry | None = None
+
+
 def collect(
     envs: SteppedEnvs,
-    act: ActFn,
-    value: ValueFn,
+    policy: Policy,
     rollout: Rollout,
     obs: Tree,
-    to_env: Callable[[Tensor], np.ndarray],
-    prepare: PrepareFn | None = None,
     reward_scale: RewardScaler | None = None,
-    device: torch.device | None = None,
-    carry: Carry | None = None,
     keep_going: Callable[[int], bool] | None = None,
 ) -> tuple[Tree, EpisodeStats, int]:
-    """Fill ``rollout`` with T steps from ``envs`` starting at their observations ``obs``.
-
-    ``act`` and ``value`` run the policy on ``device`` (default: the CPU); ``to_env`` turns
-    a batch of sampled actions into what the envs take (for Box: a clipped numpy copy);
-    ``prepare`` turns the envs' observations into the policy's input, updating the
-    normalizer's statistics (if any) with every observation the envs return (the caller
-    folds in the first reset's). Returns the observations to continue from and the
-    episodes that finished. Call under ``torch.inference_mode()``.
+    """Fill ``rollout`` with T steps of ``policy`` in ``envs``, starting at their observations
+    ``obs``; ``reward_scale`` scales the rewards stored. Call under ``torch.inference_mode()``.
 
     A recurrent policy passes its ``carry``: then ``act(obs, recurrence)`` and
     ``value(obs, recurrence)`` take a one-step sequence (:class:`Recurrence`), the state entering
@@ -193,8 +202,9 @@ def collect(
     is bootstrapped like the last row of a full rollout. Returns (the observations to continue
     from, the finished episodes, the steps collected).
     """
-    device = device or torch.device("cpu")
-    prepare = prepare or _as_is
+    act, value, to_env, carry = policy.act, policy.value, policy.to_env, policy.carry
+    device = policy.device or torch.device("cpu")
+    prepare = policy.prepare or _as_is
     # The rollout lives on the CPU, where the envs' data is: writing through NumPy views
     # of its tensors costs a fraction of a microsecond per field and step.
     obs_buf, rewards_buf = tree.numpy(rollout.obs), rollout.rewards.numpy()
@@ -280,26 +290,19 @@ class Episodes:
 
 
 def collect_episodes(
-    envs: SteppedEnvs,
-    act: ActFn,
-    episodes: int,
-    obs: Tree,
-    to_env: Callable[[Tensor], np.ndarray],
-    prepare: PrepareFn | None = None,
-    reward_scale: RewardScaler | None = None,
-    device: torch.device | None = None,
-    carry: Carry | None = None,
+    envs: SteppedEnvs, policy: Policy, episodes: int, obs: Tree, reward_scale: RewardScaler | None = None
 ) -> tuple[Tree, Episodes, EpisodeStats, int]:
     """Run the policy until ``episodes`` whole episodes, all begun under it, have ended.
 
     Monte-Carlo methods (REINFORCE) need complete trajectories from the current policy:
     an episode already running when collection starts began under an older policy, so
-    it is played to its end but not kept. ``prepare`` and ``carry`` are :func:`collect`'s. Returns (the
+    it is played to its end but not kept (``policy.value`` is not needed). Returns (the
     observations to continue from, the episodes, the statistics of every episode that
     ended, env steps taken).
     """
-    device = device or torch.device("cpu")
-    prepare = prepare or _as_is
+    act, to_env, carry = policy.act, policy.to_env, policy.carry
+    device = policy.device or torch.device("cpu")
+    prepare = policy.prepare or _as_is
     n = envs.num_envs
     fresh = [False] * n  # did env i's current episode start during this collection?
     running: list[list[tuple[int, int, float]]] = [[] for _ in range(n)]  # (step, env, reward)

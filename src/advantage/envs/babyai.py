@@ -27,9 +27,9 @@ positive reward (the mission done), logged and evaluated per episode. Rendered f
 mission as a caption.
 
 minigrid builds each observation by copying the view into a new grid, rotating it cell by cell
-and encoding it (~0.3 ms a step here); :func:`egocentric` reads the same cells straight from
+and encoding it; :func:`egocentric` reads the same cells straight from
 the grid in view coordinates, with minigrid's own visibility rule, and gives the same array
-(checked against minigrid on every MiniGrid family; 2-4× faster).
+(checked against minigrid on every MiniGrid family; faster: benchmarks/README.md, BabyAI).
 """
 
 from __future__ import annotations

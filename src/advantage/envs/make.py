@@ -116,7 +116,7 @@ class FreshEachEpisode(gym.Wrapper):
     random actions leaves a new env's path with the same seed and actions at its first step, so
     a resumed run, which replays the running episode in a new env, could not be exact
     (LunarLander makes a new world at each reset and needs none of this). A new BipedalWalker
-    costs about as much as its reset (~7 ms, which builds the terrain)."""
+    costs about as much as its reset, which builds the terrain."""
 
     def __init__(self, make: Callable[[], gym.Env], first: gym.Env):
         super().__init__(first)

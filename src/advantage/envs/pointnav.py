@@ -39,10 +39,11 @@ that task (Habitat's PointNav; Anderson et al. 2018 for success and SPL) on a 2-
   no progress) everywhere and forward's only where |φ| is small, which a near-linear first layer
   cannot tell apart; the policy stops at once in every episode within 20k steps and stays there
   (small plans, Nature CNN); from (ρ, cos φ, sin φ) the same run moves towards the goal.
-- **Reward** (the notes): R_t = R_success + R_slack + R_progress, with R_success = 2.5 on STOP
-  within 0.2 m (geodesic) of the goal, R_slack = −0.01 per step, and R_progress = d_{t−1} − d_t
+- **Reward** (Wijmans et al. 2020, §4; Savva et al. 2019): R_t = R_success + R_slack + R_progress,
+  with R_success = 2.5 on STOP within 0.2 m (geodesic) of the goal, R_slack = −0.01 per step,
+  and R_progress = d_{t−1} − d_t
   (``progress="delta"``: the decrease of the geodesic distance, a potential-based shaping that
-  leaves the optimal policy as it is) or −d_t (``progress="distance"``: the slides' worked example,
+  leaves the optimal policy as it is) or −d_t (``progress="distance"``: the plain distance penalty,
   T = 1, 2, 3 at distances 5, 3, 1 m: −5.01, −3.01, 1.49). ``reward="sparse"``: success only.
 - ``info``: ``success``, ``spl`` (S · ℓ / max(p, ℓ), ℓ the shortest path from the start, p the
   path the agent took; at the episode's end, else 0), ``distance_to_goal``, ``shortest_path``,

@@ -56,7 +56,7 @@ from torch.nn import functional as F
 
 from advantage.core.ram import require_parameters
 from advantage.core.spaces import Leaf, ObsLayout
-from advantage.errors import UsageError, one_line
+from advantage.errors import UsageError
 
 ENCODER_HELP = (
     "auto | mlp | nature_cnn | impala_cnn, or package.module:Class, your nn.Module "
@@ -120,7 +120,8 @@ class Conv2d(nn.Conv2d):
     """``nn.Conv2d`` that computes a kernel covering its whole (unpadded) input as the linear
     map it is: flattened input × flattened weight, one GEMM. The same parameters and sums;
     oneDNN's convolution kernels run such a 1×1-output layer (Nature CNN's third on 36-39
-    pixel images) at a third of the GEMM's speed forward, a fifth backward (AMD EPYC, B = 256).
+    pixel images) at a fraction of the GEMM's speed, forward and backward (benchmarks/README.md,
+    "The network seam").
     """
 
     def forward(self, x: Tensor) -> Tensor:
@@ -139,8 +140,7 @@ class _Image(nn.Module):
 
     The pixels are laid out channels-last in memory (``torch.channels_last``: the same NCHW
     tensor, strided NHWC), which oneDNN's CPU convolutions run faster, forward and above all
-    backward: Nature CNN on 84x84x4 frames, AMD EPYC, B = 256: 117 against 157 ms; its first
-    layer at B = 32: 3.2 against 5.2 ms; DQN's updates 1.1x. The weights keep their layout
+    backward (benchmarks/README.md, "Atari from pixels"). The weights keep their layout
     (they are views of the optimizer's flat buffer)."""
 
     def __init__(self, leaf: Leaf):
@@ -289,8 +289,8 @@ class GridCNN(nn.Module):
     def forward(self, grid: Tensor, e: Tensor | None = None) -> Tensor:
         index = grid.long() + self.offsets  # [B, H, W, C] codes → distinct rows of one table
         x = torch.zeros(*index.shape[:3], self.codes, device=grid.device).scatter_(3, index, 1.0)
-        if self.bow:  # the sum of the cell's code vectors, as one GEMM: 4x faster backward than
-            x = x @ self.embed.weight  # the embedding's (B = 256, AMD EPYC); [B, H, W, channels]
+        if self.bow:  # the sum of the cell's code vectors, as one GEMM: a faster backward than
+            x = x @ self.embed.weight  # the embedding's (benchmarks/README.md, BabyAI); [B, H, W, channels]
         x = torch.relu(self.stem(x.permute(0, 3, 1, 2)))
         for i, conv in enumerate(self.blocks):
             h = conv(x)
@@ -546,10 +546,6 @@ def build_encoder(layout: ObsLayout, cfg: Any, user: type[nn.Module] | None = No
         )
     encoder.out_dim = int(out.shape[1])
     return encoder
-
-
-def _failure(exc: Exception) -> str:
-    return f"{type(exc).__name__}: {one_line(exc, 200)}"
 
 
 def _torch_dtype(leaf: Leaf) -> torch.dtype:

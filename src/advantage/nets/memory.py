@@ -1,7 +1,7 @@
 """Memory between the encoder and the MLP towers: an LSTM, a GRU or a causal transformer over time.
 
 A recurrent policy π(a_t | h_t) carries a hidden state h_t = f(h_{t−1}, features(o_t)) through
-an episode (DD-PPO's PointNav agents, the notes' 000 deck; Hochreiter & Schmidhuber 1997 for
+an episode (DD-PPO's PointNav agents, Wijmans et al. 2020; Hochreiter & Schmidhuber 1997 for
 the LSTM, Cho et al. 2014 for the GRU). The transformer (:class:`Transformer`, Poliformer's
 memory) attends instead to the last W steps of the episode; its state is their key-value cache.
 Three rules make either correct with our vector env, whose envs restart within a step:

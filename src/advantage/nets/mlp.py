@@ -30,7 +30,7 @@ from torch import Tensor, nn
 
 from advantage.core.ram import require_parameters
 
-FAST_TANH_FROM = 8192  # elements; below, torch.tanh's one op is cheaper than σ's three (AMD EPYC)
+FAST_TANH_FROM = 8192  # elements; below, torch.tanh's one op is cheaper than σ's three (benchmarks/README.md)
 
 
 class _Tanh(torch.autograd.Function):
@@ -53,9 +53,9 @@ class _Tanh(torch.autograd.Function):
 
 def tanh(h: Tensor) -> Tensor:
     """tanh of a layer's fresh output, in place where autograd allows. On large layers as
-    2σ(2x) − 1: the same function to float32 precision (within 2e-7), at a quarter of
-    ``torch.tanh``'s time (its kernel costs about three exps, σ one; AMD EPYC, 256 × 128 floats:
-    16 against 64 µs); on small ones (a rollout step's), ``torch.tanh``, whose one op costs less.
+    2σ(2x) − 1: the same function to float32 precision (within 2e-7), at a fraction of
+    ``torch.tanh``'s time (its kernel costs about three exps, σ one: benchmarks/README.md, "The loss
+    is what trains"); on small ones (a rollout step's), ``torch.tanh``, whose one op costs less.
     Under autograd the large form is :class:`_Tanh`."""
     if h.numel() < FAST_TANH_FROM:
         return torch.tanh_(h)
@@ -70,7 +70,7 @@ ACTIVATIONS = {"tanh": tanh, "relu": torch.relu_}
 
 
 # A layer's three products for all K towers at once, as batched GEMMs, with two exceptions
-# that MKL needs, measured on an AMD EPYC (AVX2) where they cost 3-5x the alternative:
+# that MKL needs, measured where they cost 3-5x the alternative (benchmarks/README.md, issue 15's section):
 # - a width-1 layer of several towers (a critic's head): the batched GEMM runs its products
 #   2-6x slower than K plain matrix-vector products, so it goes tower by tower, or as a
 #   broadcast product;

@@ -69,6 +69,18 @@ def _event(wall_time: float, step: int, body: bytes) -> bytes:
     return b"\x09" + struct.pack("<d", wall_time) + b"\x10" + _varint(step) + body
 
 
+def _stamp(folder: str | os.PathLike[str]) -> int:
+    """The new event file's time in its name: now, or one second past the folder's newest file.
+    TensorBoard reads a folder's event files in the order of their names, and a resumed run's
+    file must come after the ones it continues, even within the second they were written in."""
+    stamps = []
+    for name in os.listdir(folder):
+        parts = name.split(".")
+        if name.startswith("events.out.tfevents.") and len(parts) > 3 and parts[3].isdigit():
+            stamps.append(int(parts[3]))
+    return max([int(time.time()), *(t + 1 for t in stamps)])
+
+
 class EventWriter:
     """Appends TensorBoard scalar events to a new event file in an existing folder."""
 
@@ -76,7 +88,7 @@ class EventWriter:
         """Create the event file in ``folder`` and write the file-version event; with
         ``purge_step``, also the START event that hides earlier files' points from that step on."""
         host, pid = socket.gethostname(), os.getpid()
-        name = f"events.out.tfevents.{int(time.time())}.{host}.{pid}.advantage"
+        name = f"events.out.tfevents.{_stamp(folder)}.{host}.{pid}.advantage"
         self.path = os.path.join(folder, name)
         self._file = open(self.path, "ab")
         self._write(_event(time.time(), 0, _length_delimited(3, b"brain.Event:2")))

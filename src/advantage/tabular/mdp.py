@@ -1,6 +1,6 @@
-"""Finite MDPs with a known model: the (S, A, P, R, s0, γ, H) of the lecture notes.
+"""Finite MDPs with a known model: (S, A, P, R, s0, γ, H) (Puterman 1994, §2.1).
 
-"Intro to RL Part I" and "PPO in 1 hour" define an MDP by the set of states S, actions A,
+An MDP is the set of states S, actions A,
 the transition function P(s'|s, a), the reward function R(s, a, s'), a start state (here a
 start distribution), a discount factor γ and a horizon H. :class:`TabularMDP` holds them as
 arrays, checks them on construction, and is built from user arrays, from the Gymnasium
