@@ -18,7 +18,18 @@ RUNS = sorted(p.name for p in FOLDERS.iterdir())
 
 
 def test_every_family_has_a_committed_run():
-    assert {"ppo", "ppo-gru", "a2c", "reinforce", "trpo", "dqn", "sac", "td3", "q-learning"} <= set(RUNS)
+    assert {
+        "ppo",
+        "ppo-gru",
+        "ppo-atari",
+        "a2c",
+        "reinforce",
+        "trpo",
+        "dqn",
+        "sac",
+        "td3",
+        "q-learning",
+    } <= set(RUNS)
 
 
 @pytest.mark.parametrize("name", RUNS)
