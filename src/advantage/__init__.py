@@ -11,6 +11,7 @@ Underneath, each algorithm is a plain function: ``advantage.algos.ppo.train(conf
 import gymnasium
 
 from advantage.api import A2C, A3C, DDPG, DQN, NPG, PPO, REINFORCE, SAC, TD3, TRPO, QLearning
+from advantage.core.spaces import Words
 from advantage.errors import TrainingError, UsageError
 from advantage.run.callbacks import CheckpointEvery, EvalCallback, Progress, StopOnReward
 
@@ -35,5 +36,6 @@ __all__ = [
     "TRPO",
     "TrainingError",
     "UsageError",
+    "Words",
     "__version__",
 ]

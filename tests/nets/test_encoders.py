@@ -381,3 +381,12 @@ def test_text_features_do_not_depend_on_how_much_padding_follows():
     short = torch.tensor([[2, 3, 0], [4, 0, 0]])
     long = torch.cat([short, torch.zeros(2, 5, dtype=torch.long)], 1)
     torch.testing.assert_close(gru(short), gru(long))
+
+
+def test_words_is_public_where_envs_import_it():
+    """``advantage.Words``, and the path envs were written against before it moved into core."""
+    import advantage
+    from advantage.core.spaces import Words
+    from advantage.envs.spaces import Words as OldPath
+
+    assert advantage.Words is Words is OldPath
