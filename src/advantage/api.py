@@ -58,7 +58,6 @@ class Model:
         after every logged iteration (:mod:`advantage.run.callbacks`: ``EvalCallback``,
         ``StopOnReward``, ``CheckpointEvery``, or any callable taking a ``Progress``); one may stop
         the run, which then ends with a checkpoint, and ``learn`` returns."""
-
         done = self.learner.step if self.learner is not None else 0
         self.config = apply_overrides(self.config, {"total_steps": done + total_steps}, "learn()")
         if self.learner is None:
@@ -118,7 +117,6 @@ class Model:
         """Write the deterministic policy (and with ``value`` its value) as ONNX
         (:mod:`advantage.tools.export`); returns onnxruntime's largest difference from PyTorch on
         sample observations. Needs ``pip install -e ".[export]"``."""
-
         step = self.learner.step if self.learner is not None else None
         return export_onnx(self.algo, self.config.env, self.agent, path, value=value, step=step)
 
@@ -131,7 +129,6 @@ class Model:
         (a name or the class) names it too (importing a module runs its code, which a file from
         elsewhere must not be able to make happen).
         """
-
         path = Path(path)
         if path.is_dir():
             path = path / "checkpoints" / "latest.safetensors"

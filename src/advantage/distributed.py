@@ -128,7 +128,6 @@ class Group(Solo):
         all-gather of up to ~100k floats is faster than gloo's all-reduce, which wakes threads on
         both sides for each of its steps; PPO sums a gradient for every minibatch. Larger tensors
         take the all-reduce."""
-
         if self.backend == "gloo" and tensor.numel() * self.world <= GATHERED_SUM_LIMIT:
             parts = torch.empty(self.world * tensor.numel(), dtype=tensor.dtype)  # gloo: concatenated
             dist.all_gather_single(parts, tensor.reshape(-1))
@@ -137,12 +136,10 @@ class Group(Solo):
 
     def broadcast_(self, tensor: torch.Tensor, src: int = 0) -> torch.Tensor:
         """Rank ``src``'s ``tensor`` on every rank, in place."""
-
         return self._collective(lambda t: dist.broadcast(t, src), tensor)
 
     def gather(self, tensor: torch.Tensor) -> torch.Tensor:
         """Every rank's ``tensor`` (the same shape on each), concatenated along dim 0 in rank order."""
-
         parts = [torch.empty_like(tensor, device=self.device) for _ in range(self.world)]
         dist.all_gather(parts, tensor.to(self.device))
         return torch.cat(parts).to(tensor.device)
@@ -320,7 +317,6 @@ def _store(rank: int, world: int) -> Any:
     not fail restarts them without counting, so the counts part, and a job that may restart
     needs the store unshared (a fresh one each attempt, no prefix): UsageError naming the switch.
     """
-
     shared = os.environ.get("TORCH_DISABLE_SHARE_RDZV_TCP_STORE", "0") != "1"
     nodes = int(os.environ.get("GROUP_WORLD_SIZE", "1"))
     if shared and nodes > 1 and int(os.environ.get("TORCHELASTIC_MAX_RESTARTS", "0")) > 0:
@@ -371,7 +367,6 @@ def whole_env_state(states: list[dict[str, Any]]) -> dict[str, Any]:
 
 def rank_env_state(state: dict[str, Any], group: Solo) -> dict[str, Any]:
     """This rank's share of :func:`whole_env_state`; CheckpointError if the run had other ranks."""
-
     checksums = state.get("rank_checksums")
     ranks = len(checksums) if checksums else 1
     if ranks != group.world:

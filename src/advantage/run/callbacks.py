@@ -85,7 +85,6 @@ class EvalCallback:
 
 def evaluate_now(learner: Any, episodes: int) -> dict[str, float]:
     """Deterministic returns (and the env's metrics) of ``learner``'s agent over ``episodes``."""
-
     returns, metrics = evaluate_agent(learner.agent, learner.cfg, episodes)
     row = {
         "eval_return_mean": float(returns.mean()),

@@ -94,7 +94,6 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         """The checks every run's fields need; each algorithm's config adds its own after these."""
-
         env_module(self.env)  # the name's form; nothing is imported here
         if not all(isinstance(k, str) and k.isidentifier() for k in self.env_kwargs):
             raise UsageError(

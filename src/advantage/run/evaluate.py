@@ -61,7 +61,6 @@ def evaluate_episodes(
 def evaluate_agent(agent: Any, cfg: Any, episodes: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A trained agent's deterministic returns and episode metrics on its run's env in evaluation
     form (an Atari game whole, scored raw), seeded from the run's seed (:func:`evaluate_episodes`)."""
-
     return evaluate_episodes(
         lambda obs, **starts: agent.actions(obs, deterministic=True, **starts),
         env_maker(cfg, evaluation=True),

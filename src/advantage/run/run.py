@@ -85,7 +85,6 @@ class Run:
     def attach(self, learner: Any, payload: Payload, callbacks: list[Callable[[Any], Any]]) -> None:
         """Call ``callbacks`` after each logged iteration of ``learner``'s training;
         ``payload`` gives its checkpoint (for a callback that keeps one)."""
-
         if self.folder is None and any(isinstance(c, CheckpointEvery) for c in callbacks):
             raise UsageError("CheckpointEvery writes into the run folder; give the model a run_dir")
         for c in callbacks:

@@ -294,7 +294,6 @@ def write_trials(trials: list, path: Path) -> None:
 def plots(study: Any, out: Path, complete: int) -> None:
     """Optuna's optimization history, and the hyperparameters' importances (two complete trials
     at least) as PNGs."""
-
     import matplotlib  # start-up time: only when the plots are drawn
 
     matplotlib.use("Agg")
