@@ -115,7 +115,7 @@ def dqn_advantage(steps: int, seed: int, threads: int) -> dict[str, Any]:
     from advantage.algos import dqn
 
     h = DQN_HP
-    cfg = dqn.DQNConfig(
+    cfg = sidebyside.config_of(dqn.DQNConfig,
         env=ENV, seed=seed, total_steps=steps, eval_episodes=0, device="cpu", torch_threads=threads,
         buffer_size=h["buffer_size"], learning_starts=h["learning_starts"], batch_size=h["batch_size"],
         train_freq=h["train_freq"], gradient_steps=h["gradient_steps"],

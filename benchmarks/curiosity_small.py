@@ -59,6 +59,7 @@ def cpu_model() -> str:
 
 def one_run(task: str, kind: str, seed: int, steps: int) -> dict:
     from advantage.algos import ppo
+    from advantage.core.parts import configure
     from advantage.run.config import preset_for
     from advantage.run.run import Run
 
@@ -66,7 +67,7 @@ def one_run(task: str, kind: str, seed: int, steps: int) -> dict:
     fields = preset_for("ppo", fields["env"]) | fields
     fields |= dict(intrinsic=kind, total_steps=steps, seed=seed, torch_threads=1, eval_episodes=0)
     with tempfile.TemporaryDirectory() as tmp:
-        ppo.train(ppo.PPOConfig(**fields), Run(Path(tmp)))
+        ppo.train(configure(ppo.PPOConfig, **fields), Run(Path(tmp)))
         rows = [r for r in csv.DictReader(open(Path(tmp) / "progress.csv")) if r["ep_return_mean"]]
     final = round(float(rows[-1]["ep_return_mean"]), 3)
     if task == "chain":

@@ -26,20 +26,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "envs"
 
 def main(argv: list[str]) -> None:
     from advantage.algos import ppo
-    from advantage.run.config import apply_overrides
+    from advantage.core.parts import apply, configure
     from advantage.run.run import Run
 
     env, memory, steps, seed, *fields = argv
-    cfg = ppo.PPOConfig(env=env, num_envs=8, memory=memory, total_steps=int(steps), seed=int(seed))
+    cfg = configure(ppo.PPOConfig, env=env, num_envs=8, memory=memory, total_steps=int(steps), seed=int(seed))
     own = dict(f.split("=", 1) for f in fields)
-    cfg = apply_overrides(cfg, {"torch_threads": "1", "eval_episodes": "0"} | own, "memory_defaults.py")
+    cfg = apply(cfg, {"torch_threads": "1", "eval_episodes": "0"} | own, "memory_defaults.py")
     run = Run.silent()
     start = time.perf_counter()
     ppo.train(cfg, run)
     print(
         json.dumps(
             {
-                "env": env, "memory": memory, "steps": cfg.total_steps, "seed": cfg.seed,
+                "env": env, "memory": memory, "steps": cfg.run.total_steps, "seed": cfg.run.seed,
                 "extra": own,
                 "recent20": float(np.mean(list(run.returns)[-20:])),
                 "wall": round(time.perf_counter() - start, 1), "seq": cfg.sequence_length,

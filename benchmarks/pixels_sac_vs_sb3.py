@@ -70,7 +70,7 @@ def run_advantage(steps: int, seed: int, threads: int) -> dict[str, Any]:
     from advantage.algos import sac
     from advantage.run.evaluate import evaluate
 
-    cfg = sac.SACConfig(
+    cfg = sidebyside.config_of(sac.SACConfig,
         env=ENV, env_kwargs={"side": SIDE}, encoder="nature_cnn", seed=seed, total_steps=steps,
         eval_episodes=0, device="cpu", torch_threads=threads, buffer_size=HP["buffer_size"],
         learning_starts=HP["learning_starts"], batch_size=HP["batch_size"], learning_rate=HP["learning_rate"],

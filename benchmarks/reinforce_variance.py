@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import statistics
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 import torch
 
 from advantage.algos import reinforce
+from advantage.core.parts import configure
 from advantage.core.rollout import Policy, collect_episodes
 from advantage.run.run import Run
 
@@ -51,8 +51,13 @@ def learning_curves(seeds: list[int], steps: int) -> dict[str, np.ndarray]:
     for name, (returns, baseline) in VARIANTS.items():
         rows = []
         for seed in seeds:
-            cfg = reinforce.ReinforceConfig(
-                env="CartPole-v1", seed=seed, returns=returns, baseline=baseline, total_steps=steps
+            cfg = configure(
+                reinforce.ReinforceConfig,
+                env="CartPole-v1",
+                seed=seed,
+                returns=returns,
+                baseline=baseline,
+                total_steps=steps,
             )
             points = []
             run = _RecordingRun(points)
@@ -81,7 +86,7 @@ class _RecordingRun(Run):
 
 def gradient_variance(batches: int, episodes: int, warmup_steps: int) -> dict[str, float]:
     """tr Cov[ĝ] of each estimator at one fixed policy, over ``batches`` batches of ``episodes``."""
-    cfg = reinforce.ReinforceConfig(env="CartPole-v1", seed=123, total_steps=warmup_steps)
+    cfg = configure(reinforce.ReinforceConfig, env="CartPole-v1", seed=123, total_steps=warmup_steps)
     learner = reinforce.train(cfg)  # a policy that is neither random nor solved, and a fitted critic
     net, agent = learner.agent.net, learner.agent
     drawn = []
@@ -106,7 +111,7 @@ def gradient_variance(batches: int, episodes: int, warmup_steps: int) -> dict[st
     )
     result = {}
     for name, (returns, baseline) in VARIANTS.items():
-        variant = dataclasses.replace(cfg, returns=returns, baseline=baseline)
+        variant = configure(cfg, returns=returns, baseline=baseline)
         grads = []
         for eps in drawn:
             psi = reinforce.monte_carlo_returns(eps, variant, net.value)

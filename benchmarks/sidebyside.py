@@ -54,6 +54,18 @@ Job = Callable[[int, int, int], dict[str, Any]]  # (steps, seed, threads) -> the
 Runs = dict[str, list[dict[str, Any]]]  # library -> its results, one per repeat
 
 
+def config_of(config: Any, **flat: Any) -> Any:
+    """``config`` (a config class, or a config) with hyperparameters by flat name; for a checkout
+    from before configs were made of parts (``ab_vs_sb3.py --old``), its flat dataclass's way."""
+    try:
+        from advantage.core.parts import configure
+    except ImportError:  # an older checkout: one flat dataclass per algorithm
+        import dataclasses
+
+        return config(**flat) if isinstance(config, type) else dataclasses.replace(config, **flat)
+    return configure(config, **flat)
+
+
 def use_toy_envs() -> None:
     """Put ``tests/envs`` on ``sys.path``, so ``toy_envs`` imports in both libraries' runs (and
     advantage finds its env names ``toy_envs:...``)."""
@@ -91,7 +103,8 @@ def advantage_ppo_config(
     other fields (network, annealing)."""
     from advantage.algos import ppo
 
-    return ppo.PPOConfig(
+    return config_of(
+        ppo.PPOConfig,
         env=env,
         seed=seed,
         total_steps=steps,

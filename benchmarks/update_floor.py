@@ -24,7 +24,6 @@ over the blocks. Run from the repository root::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import time
 from collections.abc import Callable
@@ -36,6 +35,7 @@ from vs_sb3 import advantage_config, setting_for  # this folder's: the settings 
 
 from advantage import algos
 from advantage.algos.offpolicy import act_and_store, random_actions
+from advantage.core.parts import configure
 
 PRODUCTS = {
     torch.ops.aten.mm.default, torch.ops.aten.mm.out, torch.ops.aten.bmm.default, torch.ops.aten.bmm.out,
@@ -85,7 +85,7 @@ class Record(TorchDispatchMode):
 def learner_for(algo: str, threads: int) -> Any:
     bench = f"{algo}-pendulum"
     _, _, cfg = advantage_config(setting_for(bench, quick=False), seed=0)
-    cfg = dataclasses.replace(cfg, torch_threads=threads)
+    cfg = configure(cfg, torch_threads=threads)
     learner = algos.get(algo).build(cfg)  # applies torch_threads
     space = learner.envs.single_action_space
     while learner.step < FILL_STEPS:  # uniformly random actions, as before learning_starts

@@ -87,6 +87,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import sidebyside  # this folder's: what the side-by-side benchmarks share
+
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "vs_sb3.json"
 BENCHMARKS = (
@@ -434,7 +436,8 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
     if isinstance(s, PPOSetting):
         from advantage.algos import ppo
 
-        cfg = ppo.PPOConfig(
+        cfg = sidebyside.config_of(
+            ppo.PPOConfig,
             env=s.env,
             seed=seed,
             total_steps=s.total_steps,
@@ -455,7 +458,8 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
     if isinstance(s, A2CSetting):
         from advantage.algos import a2c
 
-        cfg = a2c.A2CConfig(
+        cfg = sidebyside.config_of(
+            a2c.A2CConfig,
             env=s.env,
             seed=seed,
             total_steps=s.total_steps,
@@ -484,7 +488,8 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
             extra = {"alpha": s.alpha, "use_sde": s.use_sde, "log_std_init": s.log_std_init}
         if s.net_arch is not None:
             extra["hidden_sizes"] = s.net_arch
-        cfg = module.Config(
+        cfg = sidebyside.config_of(
+            module.Config,
             env=s.env,
             seed=seed,
             total_steps=s.total_steps,
@@ -503,7 +508,8 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
     if isinstance(s, DQNSetting):
         from advantage.algos import dqn
 
-        cfg = dqn.DQNConfig(
+        cfg = sidebyside.config_of(
+            dqn.DQNConfig,
             env=s.env,
             seed=seed,
             total_steps=s.total_steps,
@@ -523,7 +529,8 @@ def advantage_config(s: Setting, seed: int) -> tuple[str, Callable[..., Any], An
         return "dqn", dqn.train, cfg
     from advantage.algos import trpo
 
-    cfg = trpo.TRPOConfig(
+    cfg = sidebyside.config_of(
+        trpo.TRPOConfig,
         env=s.env,
         seed=seed,
         total_steps=s.total_steps,
@@ -553,7 +560,7 @@ def run_advantage(s: Setting, seed: int, torch_settings: TorchSettings) -> dict[
 
     algo, train, cfg = advantage_config(s, seed)
     # applied by the run's configure_torch
-    cfg = dataclasses.replace(
+    cfg = sidebyside.config_of(
         cfg, torch_threads=torch_settings.threads, matmul_precision=torch_settings.precision
     )
     t0 = time.perf_counter()

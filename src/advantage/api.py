@@ -10,7 +10,6 @@ rank 0 keeps the run folder and writes the files.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -18,11 +17,12 @@ from typing import Any
 import numpy as np
 
 from advantage import algos, distributed
+from advantage.core.parts import apply, to_json
 from advantage.errors import UsageError
 from advantage.nets.encoders import class_path
 from advantage.run.callbacks import Callback, CheckpointEvery, configured
 from advantage.run.checkpoint import save_checkpoint
-from advantage.run.config import apply_overrides, resolve_config
+from advantage.run.config import resolve_config
 from advantage.run.run import Run, lock_folder
 from advantage.tools.export import export_onnx
 from advantage.tools.load import Named, read_checkpoint, restore_checked
@@ -59,7 +59,7 @@ class Model:
         ``StopOnReward``, ``CheckpointEvery``, or any callable taking a ``Progress``); one may stop
         the run, which then ends with a checkpoint, and ``learn`` returns."""
         done = self.learner.step if self.learner is not None else 0
-        self.config = apply_overrides(self.config, {"total_steps": done + total_steps}, "learn()")
+        self.config = apply(self.config, {"total_steps": done + total_steps}, "learn()")
         if self.learner is None:
             self.learner = self._module.build(self.config)
         else:
@@ -68,12 +68,12 @@ class Model:
         folder = self.run_dir if main else None
         run = Run(
             folder,
-            self.config.checkpoint_every,
+            self.config.run.checkpoint_every,
             show_progress=progress and main,
             description=self.algo,
-            keep_checkpoints=self.config.keep_checkpoints,
+            keep_checkpoints=self.config.run.keep_checkpoints,
         )
-        callbacks = [*configured(self.config), *callbacks] if main else []
+        callbacks = [*configured(self.config.run), *callbacks] if main else []
         if distributed.group().world > 1 and any(isinstance(c, CheckpointEvery) for c in callbacks):
             raise UsageError("CheckpointEvery is for one process; a DD-PPO job keeps checkpoint_every's")
         if callbacks:
@@ -84,7 +84,7 @@ class Model:
             return self
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with lock_folder(self.run_dir):  # one process at a time in a run folder
-            run.write_config(self.algo, dataclasses.asdict(self.config))
+            run.write_config(self.algo, to_json(self.config))
             self.learner = self._module.train(self.config, run, self.learner)
         return self
 
@@ -118,7 +118,7 @@ class Model:
         (:mod:`advantage.tools.export`); returns onnxruntime's largest difference from PyTorch on
         sample observations. Needs ``pip install -e ".[export]"``."""
         step = self.learner.step if self.learner is not None else None
-        return export_onnx(self.algo, self.config.env, self.agent, path, value=value, step=step)
+        return export_onnx(self.algo, self.config.task.env, self.agent, path, value=value, step=step)
 
     @classmethod
     def load(cls, path: str | Path, env: str | None = None, encoder: str | type | None = None) -> Model:

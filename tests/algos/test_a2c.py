@@ -8,6 +8,7 @@ from advantage import A2C
 from advantage.algos import a2c
 from advantage.algos.onpolicy import Batch
 from advantage.core.optim import FlatOptimizer, gradient_step
+from advantage.core.parts import configure
 from advantage.envs.make import env_factory
 from advantage.nets.distributions import Categorical, DiagGaussian
 from advantage.nets.policy import ActorCritic
@@ -27,7 +28,7 @@ def test_the_loss_is_the_papers_and_its_gradient_is_taken(dist, ent_coef, norm_a
     batch = Batch(
         obs, actions, torch.zeros(b), torch.zeros(b), torch.zeros(b, 1), torch.randn(b), torch.randn(b)
     )
-    cfg = a2c.A2CConfig(ent_coef=ent_coef, norm_adv=norm_adv, vf_coef=0.3)
+    cfg = configure(a2c.A2CConfig, ent_coef=ent_coef, norm_adv=norm_adv, vf_coef=0.3)
 
     out, values = net(obs)
     params = dist.params(out)
@@ -50,7 +51,7 @@ def test_the_loss_is_the_papers_and_its_gradient_is_taken(dist, ent_coef, norm_a
 
 
 def test_a2c_learns_cartpole():
-    cfg = a2c.A2CConfig(env="CartPole-v1", num_envs=8, total_steps=60_000, learning_rate=1e-3)
+    cfg = configure(a2c.A2CConfig, env="CartPole-v1", num_envs=8, total_steps=60_000, learning_rate=1e-3)
     run = Run.silent()
     learner = a2c.train(cfg, run)
     assert np.mean(list(run.returns)[-20:]) > 100  # random play: ~22

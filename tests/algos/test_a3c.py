@@ -10,12 +10,15 @@ import pytest
 import torch
 
 from advantage.algos import a3c
+from advantage.core.parts import configure
 from advantage.run.checkpoint import load_checkpoint
 from advantage.run.run import Run
 
 
 def test_two_workers_update_the_shared_model_and_finish(tmp_path):
-    cfg = a3c.A3CConfig(env="CartPole-v1", num_workers=2, num_steps=5, total_steps=4000, log_every_s=0.2)
+    cfg = configure(
+        a3c.A3CConfig, env="CartPole-v1", num_workers=2, num_steps=5, total_steps=4000, log_every_s=0.2
+    )
     learner = a3c.build(cfg)
     before = learner.optim.params.clone()
     learner = a3c.train(cfg, Run(tmp_path), learner)
@@ -67,7 +70,7 @@ def test_a3c_rejects_adam():
     from advantage.errors import UsageError
 
     with pytest.raises(UsageError, match="shared RMSprop"):
-        a3c.A3CConfig(optimizer="adam")
+        configure(a3c.A3CConfig, optimizer="adam")
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])

@@ -13,6 +13,7 @@ from toy_envs import MaskedChoiceEnv
 
 from advantage import UsageError
 from advantage.algos import a2c, dqn, ppo, reinforce, sac
+from advantage.core.parts import configure
 from advantage.errors import TrainingError
 from advantage.nets.distributions import Categorical, MultiCategorical, mask_logits, valid_mask
 from advantage.run.evaluate import evaluate
@@ -78,14 +79,16 @@ SMALL = dict(num_envs=4, hidden_sizes=(16,), eval_episodes=0)
     ],
 )
 def test_masked_policies_never_waste_a_step_where_unmasked_ones_do(module, settings):
-    masked = module.train(module.Config(env=ENV, action_mask="info", total_steps=1024, **SMALL, **settings))
+    masked = module.train(
+        configure(module.Config, env=ENV, action_mask="info", total_steps=1024, **SMALL, **settings)
+    )
     if masked.rollout is not None:  # (REINFORCE keeps whole episodes elsewhere)
         assert invalid_actions(masked.rollout) == 0
         assert masked.rollout.obs["action_mask"].shape[-1] == 6  # the info mask is an observation key
     returns = evaluate(masked.agent.actions, lambda: _info_env(), 20, seed=0)
     assert (returns == LENGTH).all()
     # the same env without the mask: 2 of 6 actions are valid, and the observation cannot say which
-    plain = module.train(module.Config(env=ENV, total_steps=1024, **SMALL, **settings))
+    plain = module.train(configure(module.Config, env=ENV, total_steps=1024, **SMALL, **settings))
     wasted = evaluate(plain.agent.actions, lambda: MaskedChoiceEnv(), 20, seed=0)
     assert wasted.mean() < 0.6 * LENGTH
 
@@ -98,8 +101,8 @@ def _info_env():
 
 def test_a_mask_in_the_observation_and_multidiscrete_actions():
     learner = ppo.train(
-        ppo.Config(env=ENV, env_kwargs={"where": "obs", "multi": True}, total_steps=512, num_steps=32,
-                   batch_size=64, epochs=1, **SMALL)
+        configure(ppo.Config, env=ENV, env_kwargs={"where": "obs", "multi": True}, total_steps=512,
+                  num_steps=32, batch_size=64, epochs=1, **SMALL)
     )  # fmt: skip
     mask, actions = learner.rollout.obs["action_mask"].bool(), learner.rollout.actions.long()
     chosen = mask.gather(-1, actions + torch.tensor([0, 6]))
@@ -113,7 +116,7 @@ def test_a_mask_in_the_observation_and_multidiscrete_actions():
 
 
 def test_dqn_explores_and_acts_only_among_valid_actions(tmp_path):
-    cfg = dqn.DQNConfig(
+    cfg = configure(dqn.DQNConfig,
         env=ENV, action_mask="info", total_steps=1500, learning_starts=200, buffer_size=2000,
         hidden_sizes=(16,), exploration_fraction=0.5, eval_episodes=0,
     )  # fmt: skip
@@ -133,7 +136,7 @@ def test_a_masked_policy_exports_with_its_mask_as_an_input(tmp_path):
     pytest.importorskip("onnxruntime")
     from advantage.tools.export import OnnxPolicy, export_onnx
 
-    learner = ppo.build(ppo.Config(env=ENV, action_mask="info", num_steps=32, **SMALL))
+    learner = ppo.build(configure(ppo.Config, env=ENV, action_mask="info", num_steps=32, **SMALL))
     agent = learner.agent
     learner.envs.close()
     assert export_onnx("ppo", ENV, agent, tmp_path / "m.onnx") < 1e-5
@@ -148,15 +151,20 @@ def test_a_masked_policy_exports_with_its_mask_as_an_input(tmp_path):
 @pytest.mark.parametrize(
     "make, error, message",
     [
-        (lambda: ppo.build(ppo.Config(env="CartPole-v1", action_mask="info")), UsageError, "no .action_mask"),
-        (lambda: ppo.Config(env=ENV, action_mask="yes"), UsageError, "auto, info or none"),
         (
-            lambda: ppo.build(ppo.Config(env=ENV, env_kwargs={"where": "obs", "n": 4, "multi": True},
-                                         action_mask="auto", **SMALL)),
+            lambda: ppo.build(configure(ppo.Config, env="CartPole-v1", action_mask="info")),
+            UsageError, "no .action_mask",
+        ),
+        (lambda: configure(ppo.Config, env=ENV, action_mask="yes"), UsageError, "auto, info or none"),
+        (
+            lambda: ppo.build(configure(
+                ppo.Config, env=ENV, env_kwargs={"where": "obs", "n": 4, "multi": True}, action_mask="auto",
+                **SMALL,
+            )),
             None, None,
         ),
         (
-            lambda: sac.build(sac.Config(env="Pendulum-v1", action_mask="info")),
+            lambda: sac.build(configure(sac.Config, env="Pendulum-v1", action_mask="info")),
             UsageError, "masks Discrete or MultiDiscrete",
         ),
     ],
@@ -170,7 +178,7 @@ def test_bad_masks_are_refused_with_the_fix(make, error, message):
 
 
 def test_an_observation_that_allows_nothing_stops_training():
-    learner = ppo.build(ppo.Config(env=ENV, env_kwargs={"where": "obs"}, num_steps=32, **SMALL))
+    learner = ppo.build(configure(ppo.Config, env=ENV, env_kwargs={"where": "obs"}, num_steps=32, **SMALL))
     obs = dict(learner.obs)
     obs["action_mask"] = np.zeros_like(obs["action_mask"])
     learner.envs.close()

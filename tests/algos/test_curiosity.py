@@ -8,12 +8,15 @@ import pytest
 import torch
 
 from advantage.algos import a2c, curiosity, ppo
+from advantage.algos.curiosity import CuriosityPart
 from advantage.algos.onpolicy import estimate_advantages
 from advantage.core.normalize import RewardScaler
+from advantage.core.parts import configure
 from advantage.core.rollout import Rollout
 from advantage.core.spaces import ObsLayout
 from advantage.distributed import Solo
 from advantage.errors import UsageError
+from advantage.nets.part import NetPart
 from advantage.run.run import Run
 
 
@@ -28,6 +31,21 @@ def bonus_of(cur, obs, actions=None, next_obs=None):
     )
 
 
+def bonus_networks(cfg, layout, action_space, algo="ppo"):
+    """The bonus of ``cfg`` on one env, as a learner builds it."""
+    return curiosity.build(
+        cfg.curiosity,
+        cfg.net,
+        algo,
+        layout,
+        action_space,
+        1,
+        cfg.learning_rate,
+        cfg.run.seed,
+        torch.device("cpu"),
+    )
+
+
 def fitting(cfg, cur):
     """What curiosity.fit reads of a learner, in one process (``collected``: DD-PPO's per-rank steps)."""
     generator = torch.Generator().manual_seed(0)
@@ -37,9 +55,9 @@ def fitting(cfg, cur):
 
 
 def vector_rnd(**fields):
-    cfg = ppo.PPOConfig(env="MountainCar-v0", intrinsic="rnd", batch_size=64, epochs=1, **fields)
+    cfg = configure(ppo.PPOConfig, env="MountainCar-v0", intrinsic="rnd", batch_size=64, epochs=1, **fields)
     space = gym.spaces.Box(-10, 10, (2,), np.float32)
-    cur = curiosity.build(cfg, "ppo", ObsLayout(space), gym.spaces.Discrete(3), 1, torch.device("cpu"))
+    cur = bonus_networks(cfg, ObsLayout(space), gym.spaces.Discrete(3))
     learner = fitting(cfg, cur)
     return cfg, cur, learner
 
@@ -108,7 +126,7 @@ def test_intrinsic_gae_runs_on_across_episode_ends_and_extrinsic_stops():
     #   extrinsic r = [1, 0, 1]:  Â_2 = 1;  Â_1 = 0 (terminal);  Â_0 = 1 + 0.5·0 = 1
     #   intrinsic r = [0, 1, 0]:  Â_2 = 0;  Â_1 = 1 + 0.5·0 = 1;  Â_0 = 0 + 0.5·1 = 0.5 (no cut)
     #   Â = 2 Â_ext + 1 Â_int = [2.5, 1, 2]
-    cfg = ppo.PPOConfig(intrinsic="rnd", gamma=0.5, int_gamma=0.5, gae_lambda=1.0)
+    cfg = configure(ppo.PPOConfig, intrinsic="rnd", gamma=0.5, int_gamma=0.5, gae_lambda=1.0)
     layout = ObsLayout(gym.spaces.Box(-1, 1, (1,), np.float32))
     rollout = Rollout.empty(3, 1, layout, (), torch.int64, 2, value_heads=2)
     rollout.rewards[:, 0] = torch.tensor([1.0, 0.0, 1.0])
@@ -165,9 +183,9 @@ class Corridor(gym.Env):
 
 
 def test_icm_inverse_model_learns_the_action():
-    cfg = ppo.PPOConfig(intrinsic="icm", batch_size=64, epochs=1, learning_rate=1e-3)
+    cfg = configure(ppo.PPOConfig, intrinsic="icm", batch_size=64, epochs=1, learning_rate=1e-3)
     layout = ObsLayout(gym.spaces.Discrete(5))
-    cur = curiosity.build(cfg, "ppo", layout, gym.spaces.Discrete(2), 1, torch.device("cpu"))
+    cur = bonus_networks(cfg, layout, gym.spaces.Discrete(2))
     learner = fitting(cfg, cur)
     rng = np.random.default_rng(0)
     pos = rng.integers(1, 4, 2048)  # inside the walls, so that the move shows the action
@@ -186,17 +204,17 @@ def test_icm_inverse_model_learns_the_action():
 
 def test_bad_bonus_settings_are_refused():
     with pytest.raises(UsageError, match="intrinsic must be one of"):
-        ppo.PPOConfig(intrinsic="count")
+        configure(ppo.PPOConfig, intrinsic="count")
     with pytest.raises(UsageError, match="predictor_frac"):
-        ppo.PPOConfig(intrinsic="rnd", predictor_frac=0)
+        configure(ppo.PPOConfig, intrinsic="rnd", predictor_frac=0)
     with pytest.raises(UsageError, match="trains with ppo and a2c"):
         curiosity.build(
-            SimpleNamespace(intrinsic="rnd"), "trpo", None, gym.spaces.Discrete(2), 1, torch.device("cpu")
+            CuriosityPart(intrinsic="rnd"), NetPart(), "trpo", None, gym.spaces.Discrete(2), 1, 1e-3, 0, None
         )
-    cfg = ppo.PPOConfig(env="Pendulum-v1", intrinsic="icm")
+    cfg = configure(ppo.PPOConfig, env="Pendulum-v1", intrinsic="icm")
     box = gym.spaces.Box(-1, 1, (1,), np.float32)
     with pytest.raises(UsageError, match="use intrinsic=rnd"):
-        curiosity.build(cfg, "ppo", ObsLayout(box), box, 1, torch.device("cpu"))
+        bonus_networks(cfg, ObsLayout(box), box)
 
 
 @pytest.mark.parametrize(
@@ -208,7 +226,7 @@ def test_short_runs_log_the_bonus_separately(tmp_path, algo, kind):
     fields |= dict(grid_channels=8, text_hidden=8, torch_threads=1, eval_episodes=0)
     if algo is ppo:
         fields |= dict(batch_size=64, epochs=2)
-    cfg = algo.Config(**fields)
+    cfg = configure(algo.Config, **fields)
     learner = algo.train(cfg, Run(tmp_path))
     assert learner.agent.net.value_heads == 2
     header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
@@ -219,7 +237,9 @@ def test_short_runs_log_the_bonus_separately(tmp_path, algo, kind):
 
 
 def test_rnd_warm_up_counts_its_steps_and_sets_the_whitening():
-    cfg = ppo.PPOConfig(env="MountainCar-v0", intrinsic="rnd", num_envs=2, num_steps=32, rnd_init_steps=50)
+    cfg = configure(
+        ppo.PPOConfig, env="MountainCar-v0", intrinsic="rnd", num_envs=2, num_steps=32, rnd_init_steps=50
+    )
     learner = ppo.build(cfg)
     assert learner.step == 100
     stats = learner.curiosity.obs_stats[""]
@@ -229,7 +249,8 @@ def test_rnd_warm_up_counts_its_steps_and_sets_the_whitening():
 
 
 def chain_run(tmp_path, kind, seed=0):
-    cfg = ppo.PPOConfig(
+    cfg = configure(
+        ppo.PPOConfig,
         env="toy_envs:ChainEnv",
         intrinsic=kind,
         total_steps=40960,
@@ -266,7 +287,7 @@ def test_rnd_with_the_episodic_gate_solves_doorkey_8x8(tmp_path):
         eval_episodes=0,
         torch_threads=1,
     )
-    ppo.train(ppo.PPOConfig(**fields), Run(tmp_path))
+    ppo.train(configure(ppo.PPOConfig, **fields), Run(tmp_path))
     last = (tmp_path / "progress.csv").read_text().splitlines()
     header, row = last[0].split(","), last[-1].split(",")
     assert float(row[header.index("ep_success_mean")]) >= 0.9

@@ -13,6 +13,7 @@ from advantage.algos import dqn
 from advantage.algos.offpolicy import crossed, soft_update
 from advantage.cli import main
 from advantage.core.losses import td_loss
+from advantage.core.parts import configure
 from advantage.errors import ResumeWarning, UsageError
 from advantage.run.checkpoint import load_checkpoint
 
@@ -28,7 +29,7 @@ FAST = {  # a few thousand steps of a small network: seconds
 
 
 def config(**overrides):
-    return dqn.DQNConfig(**(FAST | overrides))
+    return configure(dqn.DQNConfig, **(FAST | overrides))
 
 
 def test_q_targets_known_answer():
@@ -177,7 +178,8 @@ def test_dqn_learns_cartpole():
     """20k steps of the rl-zoo settings with a [128, 128] network (about 7 s): from ~20 (random)
     to the pole balanced for the whole episode ("solved" is 195). DQN on CartPole is
     seed-sensitive: 12 of seeds 0-13 reach 195 here (10 of them 500); seed 3 reaches 500."""
-    cfg = dqn.DQNConfig(
+    cfg = configure(
+        dqn.DQNConfig,
         seed=3,
         total_steps=20_000,
         learning_starts=1000,
@@ -267,7 +269,7 @@ def test_save_replay_is_refused_for_on_policy_algorithms(capsys):
     assert main(["train", "ppo", "CartPole-v1", "--save-replay"]) == 2
     assert "has none" in capsys.readouterr().err
     with pytest.raises(UsageError):
-        dqn.DQNConfig(batch_size=0)
+        configure(dqn.DQNConfig, batch_size=0)
 
 
 def test_progress_csv_gains_the_loss_columns_when_training_starts(tmp_path):

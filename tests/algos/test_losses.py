@@ -22,6 +22,7 @@ from advantage import algos
 from advantage.algos import a2c, a3c, curiosity, dqn, npg, ppo, reinforce, sac, td3
 from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages, minibatches
 from advantage.core.optim import FlatOptimizer, gradient_steps
+from advantage.core.parts import configure, to_json
 
 MASKED = {"env": "toy_envs:MaskedChoiceEnv", "env_kwargs": {"where": "obs"}}
 MULTI = {"env": "toy_envs:MaskedChoiceEnv", "env_kwargs": {"multi": True}}
@@ -77,7 +78,7 @@ ZERO_CASES = [
 )
 def test_a_loss_times_zero_trains_nothing(monkeypatch, algo, modules, fields):
     module = algos.get(algo)
-    cfg = module.Config(**fields, total_steps=160, seed=0)
+    cfg = configure(module.Config, **fields, total_steps=160, seed=0)
 
     def moved() -> list[bool]:
         learner = module.build(cfg)
@@ -98,15 +99,13 @@ def test_a_loss_times_zero_trains_nothing(monkeypatch, algo, modules, fields):
 def test_a3c_workers_train_on_a2cs_loss(monkeypatch):
     """A3C's workers step the shared model with A2C's loss: zeroed, the shared parameters stay."""
     monkeypatch.setattr(a2c, "loss", zeroed(a2c.loss))
-    cfg = a3c.A3CConfig(env="CartPole-v1", num_workers=1, total_steps=80, **SMALL_ON)
+    cfg = configure(a3c.A3CConfig, env="CartPole-v1", num_workers=1, total_steps=80, **SMALL_ON)
     learner = a3c.build(cfg)
     shared, square = learner.optim.params, learner.optim.exp_avg_sq
     before = shared.clone()
     ctx = mp.get_context("spawn")
     step, updates, stop, reports = ctx.Value("q", 0), ctx.Value("q", 0), ctx.Value("b", False), ctx.Queue()
-    a3c._worker(
-        vars(cfg) | {"hidden_sizes": list(cfg.hidden_sizes)}, 0, shared, square, step, updates, stop, reports
-    )
+    a3c._worker(to_json(cfg), 0, shared, square, step, updates, stop, reports)
     kind, _ = reports.get(timeout=10)
     assert kind == "episodes" and updates.value > 0
     assert torch.equal(shared, before)
@@ -117,7 +116,7 @@ def test_a3c_workers_train_on_a2cs_loss(monkeypatch):
 def on_policy_case(algo: str, fields: dict):
     """(optimizer, loss as a function of nothing) of one minibatch of a fresh on-policy learner."""
     module = algos.get(algo)
-    cfg = module.Config(**fields, total_steps=10_000, seed=0)
+    cfg = configure(module.Config, **fields, total_steps=10_000, seed=0)
     learner = module.build(cfg)
     filled, _ = collect_rollout(learner, learner.rollout)
     advantages, returns = estimate_advantages(filled, cfg)
@@ -139,7 +138,7 @@ def off_policy_case(algo: str, fields: dict):
     """(optimizer, loss) pairs of one minibatch of a replay learner whose buffer random play filled;
     each loss draws its noise from the learner's generator as it was."""
     module = algos.get(algo)
-    cfg = module.Config(**fields, total_steps=200, learning_starts=1000, seed=0)
+    cfg = configure(module.Config, **fields, total_steps=200, learning_starts=1000, seed=0)
     learner = module.train(cfg)  # random actions only: fills the buffer
     rng = copy.deepcopy(learner.rng.bit_generator.state)
     batch = learner.replay.sample(cfg.batch_size, learner.rng)

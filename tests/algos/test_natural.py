@@ -8,6 +8,7 @@ import torch
 from advantage import TRPO
 from advantage.algos import npg, trpo
 from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages, fit_critic, new_rollout
+from advantage.core.parts import configure
 from advantage.run.run import Run
 
 
@@ -20,7 +21,7 @@ def one_batch(cfg, algo):
 
 
 def small(cls, **kw):
-    return cls(env="CartPole-v1", num_envs=2, num_steps=256, critic_epochs=2, **kw)
+    return configure(cls, env="CartPole-v1", num_envs=2, num_steps=256, critic_epochs=2, **kw)
 
 
 def test_trpo_step_respects_the_kl_bound_and_improves():
@@ -76,7 +77,8 @@ def test_critic_regression_moves_only_the_critic():
 
 
 def test_trpo_learns_cartpole():
-    cfg = trpo.TRPOConfig(
+    cfg = configure(
+        trpo.TRPOConfig,
         env="CartPole-v1",
         num_envs=2,
         num_steps=512,
@@ -92,7 +94,9 @@ def test_trpo_learns_cartpole():
 
 
 def test_npg_learns_cartpole_and_trpo_api():
-    cfg = npg.NPGConfig(env="CartPole-v1", num_envs=2, num_steps=512, critic_epochs=10, total_steps=15_360)
+    cfg = configure(
+        npg.NPGConfig, env="CartPole-v1", num_envs=2, num_steps=512, critic_epochs=10, total_steps=15_360
+    )
     run = Run.silent()
     npg.train(cfg, run)
     assert np.mean(list(run.returns)[-20:]) > 50

@@ -12,6 +12,7 @@ from toy_envs import CueEnv, GoalSideEnv, MaskedCartPole, TinyEncoder
 from advantage import DQN, PPO
 from advantage.algos import a2c, a3c, dqn, ppo, reinforce
 from advantage.cli import main
+from advantage.core.parts import configure
 from advantage.run.evaluate import evaluate
 
 OPTIMAL = 0.9  # GoalSideEnv: two steps to the right end
@@ -28,7 +29,7 @@ PIXEL_PPO = dict(
 
 
 def test_ppo_learns_from_pixels():
-    cfg = ppo.PPOConfig(env="toy_envs:GoalSideEnv", total_steps=12_000, seed=1, **PIXEL_PPO)
+    cfg = configure(ppo.PPOConfig, env="toy_envs:GoalSideEnv", total_steps=12_000, seed=1, **PIXEL_PPO)
     learner = ppo.train(cfg)
     assert learner.rollout.obs.dtype == torch.uint8  # stored as the env gives them
     assert type(learner.agent.net.front.encoders[0].parts[0]).__name__ == "NatureCNN"
@@ -36,7 +37,7 @@ def test_ppo_learns_from_pixels():
 
 
 def test_dqn_learns_from_channels_last_pixels():
-    cfg = dqn.DQNConfig(
+    cfg = configure(dqn.DQNConfig,
         env="toy_envs:GoalSideEnv", env_kwargs={"channels_last": True}, total_steps=3_000, seed=0,
         buffer_size=5_000, learning_starts=300, batch_size=32, train_freq=2, target_update_interval=200,
         exploration_fraction=0.4, learning_rate=5e-4, hidden_sizes=(64,), eval_episodes=0,
@@ -48,8 +49,13 @@ def test_dqn_learns_from_channels_last_pixels():
 
 def test_ppo_learns_a_dict_of_image_vector_and_instruction():
     # only the instruction ("go left" / "go right") says where the goal is
-    cfg = ppo.PPOConfig(
-        env="toy_envs:GoalSideEnv", env_kwargs={"obs": "dict"}, total_steps=12_000, seed=0, **PIXEL_PPO
+    cfg = configure(
+        ppo.PPOConfig,
+        env="toy_envs:GoalSideEnv",
+        env_kwargs={"obs": "dict"},
+        total_steps=12_000,
+        seed=0,
+        **PIXEL_PPO,
     )
     learner = ppo.train(cfg)
     stored = learner.rollout.obs
@@ -61,7 +67,7 @@ def test_ppo_learns_a_dict_of_image_vector_and_instruction():
 def test_discrete_observations_frozen_lake(algo):
     kwargs = {"map_name": "4x4", "is_slippery": False}
     if algo == "ppo":
-        cfg = ppo.PPOConfig(
+        cfg = configure(ppo.PPOConfig,
             env="FrozenLake-v1", env_kwargs=kwargs, num_envs=8, num_steps=32, batch_size=64, epochs=4,
             ent_coef=0.01, learning_rate=1e-3, total_steps=20_000, eval_episodes=0,
         )  # fmt: skip
@@ -69,7 +75,7 @@ def test_discrete_observations_frozen_lake(algo):
     else:
         # γ = 0.9 keeps the moves' values apart (0.9^k, not 0.99^k, for a goal k steps away):
         # seeds 0-7 all find the goal, where γ = 0.99 leaves 2-3 of 8 looping
-        cfg = dqn.DQNConfig(
+        cfg = configure(dqn.DQNConfig,
             env="FrozenLake-v1", env_kwargs=kwargs, total_steps=8_000, learning_starts=500, gamma=0.9,
             train_freq=4, gradient_steps=4, target_update_interval=200, exploration_fraction=0.5,
             learning_rate=1e-3, buffer_size=8_000, eval_episodes=0,
@@ -81,7 +87,7 @@ def test_discrete_observations_frozen_lake(algo):
 
 
 def test_a2c_with_an_embedding_of_discrete_states_runs_an_update():
-    cfg = a2c.A2CConfig(
+    cfg = configure(a2c.A2CConfig,
         env="FrozenLake-v1", env_kwargs={"is_slippery": False}, discrete_embedding=4, total_steps=400,
         eval_episodes=0,
     )  # fmt: skip
@@ -130,8 +136,8 @@ def cue_return(learner, memory: bool) -> float:
 def test_ppo_with_memory_remembers_what_the_mlp_cannot(memory):
     # the cue is seen once, 4 steps before the action that needs it: only memory can score 1
     kw = dict(num_envs=8, num_steps=32, batch_size=128, epochs=4, learning_rate=3e-3, ent_coef=0.01)
-    recurrent = ppo.train(ppo.PPOConfig(memory=memory, total_steps=8192, **kw, **CUE))
-    feed_forward = ppo.train(ppo.PPOConfig(memory="none", total_steps=8192, **kw, **CUE))
+    recurrent = ppo.train(configure(ppo.PPOConfig, memory=memory, total_steps=8192, **kw, **CUE))
+    feed_forward = ppo.train(configure(ppo.PPOConfig, memory="none", total_steps=8192, **kw, **CUE))
     assert cue_return(recurrent, True) == 1.0
     assert cue_return(feed_forward, False) <= 0.5
 
@@ -139,7 +145,8 @@ def test_ppo_with_memory_remembers_what_the_mlp_cannot(memory):
 @pytest.mark.parametrize("memory", ["lstm", "transformer"])
 def test_a2c_and_reinforce_with_memory_remember_the_cue(memory):
     learner = a2c.train(
-        a2c.A2CConfig(
+        configure(
+            a2c.A2CConfig,
             memory=memory,
             num_envs=8,
             num_steps=10,
@@ -153,8 +160,12 @@ def test_a2c_and_reinforce_with_memory_remember_the_cue(memory):
     assert cue_return(learner, True) == 1.0
     learner = reinforce.train(
         # (Adam at 1e-2 is too fast for the transformer: it learns at 3e-3 and 1e-3)
-        reinforce.ReinforceConfig(
-            memory=memory, learning_rate=1e-2 if memory == "lstm" else 3e-3, total_steps=20_000, **CUE
+        configure(
+            reinforce.ReinforceConfig,
+            memory=memory,
+            learning_rate=1e-2 if memory == "lstm" else 3e-3,
+            total_steps=20_000,
+            **CUE,
         )
     )
     assert cue_return(learner, True) == 1.0
@@ -165,7 +176,7 @@ def test_an_a3c_worker_with_memory_remembers_the_cue():
     # for them, with nothing left to thread timing. Two workers interleave their updates as the OS
     # schedules them, and a loaded CI run once failed at 24k steps; alone the worker is exact
     # (the same parameters, run after run) and learns the cue by 8k steps
-    cfg = a3c.A3CConfig(
+    cfg = configure(a3c.A3CConfig,
         memory="lstm", num_workers=1, num_envs=4, num_steps=10, seq_len=5, learning_rate=3e-3,
         anneal_lr=False, ent_coef=0.01, norm_adv=True, total_steps=16_000, **CUE,
     )  # fmt: skip
@@ -180,7 +191,7 @@ def test_recurrent_ppo_balances_cartpole_without_velocities():
         gae_lambda=0.8, gamma=0.98, epochs=20, learning_rate=1e-3, anneal_clip=True, ortho_init=False,
         activation="relu", hidden_sizes=(64,), share_encoder=False, eval_episodes=0, seed=0,
     )  # fmt: skip
-    recurrent = ppo.train(ppo.PPOConfig(memory="lstm", total_steps=200_000, **kw))
-    feed_forward = ppo.train(ppo.PPOConfig(memory="none", total_steps=200_000, **kw))
+    recurrent = ppo.train(configure(ppo.PPOConfig, memory="lstm", total_steps=200_000, **kw))
+    feed_forward = ppo.train(configure(ppo.PPOConfig, memory="none", total_steps=200_000, **kw))
     assert np.mean(evaluate(recurrent.agent.actions, MaskedCartPole, 10, 0, True)) >= 475
     assert np.mean(evaluate(feed_forward.agent.actions, MaskedCartPole, 10, 0)) < 200

@@ -7,6 +7,7 @@ import torch
 from toy_envs import PixelTargetDictEnv, PixelTargetEnv
 
 from advantage.algos import ddpg, sac, td3
+from advantage.core.parts import configure
 from advantage.run.evaluate import evaluate
 from advantage.run.run import Run
 
@@ -18,8 +19,14 @@ SMALL = dict(env="toy_envs:PixelTargetEnv", buffer_size=20_000, batch_size=64, e
 def test_learns_to_reach_the_target_it_sees(algo):
     """Random play returns −4.8 and standing still −4.0; reading the picture, about −0.5."""
     module = MODULES[algo]
-    cfg = module.Config(
-        **SMALL, encoder="mlp", hidden_sizes=(64, 64), total_steps=3000, learning_starts=500, torch_threads=1
+    cfg = configure(
+        module.Config,
+        **SMALL,
+        encoder="mlp",
+        hidden_sizes=(64, 64),
+        total_steps=3000,
+        learning_starts=500,
+        torch_threads=1,
     )
     learner = module.train(cfg, Run.silent())
     assert learner.agent.encoder is not None  # uint8 pixels, scaled inside the network
@@ -29,7 +36,8 @@ def test_learns_to_reach_the_target_it_sees(algo):
 
 def test_sac_learns_from_a_dict_of_a_picture_and_a_vector():
     """A Dict observation goes through the same seam: one encoder per leaf, their features joined."""
-    cfg = sac.Config(
+    cfg = configure(
+        sac.Config,
         **(SMALL | {"env": "toy_envs:PixelTargetDictEnv"}),
         encoder="mlp",
         hidden_sizes=(64, 64),
@@ -45,9 +53,11 @@ def test_sac_learns_from_a_dict_of_a_picture_and_a_vector():
 @pytest.mark.parametrize("algo", ["sac", "td3", "ddpg"])
 def test_a_cnn_run_resumes_bit_identically(algo):
     module = MODULES[algo]
-    cfg = module.Config(**SMALL, hidden_sizes=(16,), total_steps=300, learning_starts=100, save_replay=True)
+    cfg = configure(
+        module.Config, **SMALL, hidden_sizes=(16,), total_steps=300, learning_starts=100, save_replay=True
+    )
     whole = module.train(cfg)
-    first = module.train(module.Config(**{**vars(cfg), "total_steps": 200}))
+    first = module.train(configure(cfg, total_steps=200))
     tensors, meta = module.checkpoint(first)
     resumed = module.build(cfg)
     module.restore(resumed, tensors, meta)
@@ -61,7 +71,9 @@ def test_a_cnn_run_resumes_bit_identically(algo):
 
 
 def test_the_critics_loss_trains_the_encoder_and_the_actors_does_not():
-    learner = sac.train(sac.Config(**SMALL, hidden_sizes=(16,), total_steps=200, learning_starts=1000))
+    learner = sac.train(
+        configure(sac.Config, **SMALL, hidden_sizes=(16,), total_steps=200, learning_starts=1000)
+    )
     batch = learner.replay.sample(32, learner.rng)
     encoder = list(learner.agent.encoder.parameters())
     terms = sac.loss(learner, batch)
@@ -106,7 +118,9 @@ def test_sac_with_the_shift_augmentation_trains_and_dqn_refuses_it():
     from advantage.algos import dqn
     from advantage.errors import UsageError
 
-    cfg = sac.Config(**SMALL, hidden_sizes=(16,), total_steps=300, learning_starts=100, augment="shift")
+    cfg = configure(
+        sac.Config, **SMALL, hidden_sizes=(16,), total_steps=300, learning_starts=100, augment="shift"
+    )
     assert sac.train(cfg).updates > 0
     with pytest.raises(UsageError, match="augment is for sac, td3 and ddpg"):
-        dqn.Config(augment="shift")
+        configure(dqn.Config, augment="shift")

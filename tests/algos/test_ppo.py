@@ -9,6 +9,7 @@ import torch
 
 from advantage import PPO
 from advantage.algos import ppo
+from advantage.core.parts import configure, to_json
 from advantage.envs.make import env_factory
 from advantage.errors import TrainingError, UsageError
 from advantage.run.checkpoint import load_checkpoint
@@ -22,18 +23,18 @@ def params_of(learner):
 
 def test_cartpole_preset_learns_to_the_maximum():
     model = PPO("CartPole-v1", seed=0)  # the tuned CLI preset
-    model.learn(model.config.total_steps)
+    model.learn(model.config.run.total_steps)
     returns = evaluate(lambda o: model.predict(o), env_factory("CartPole-v1"), 10, seed=0)
     assert returns.mean() == 500.0
 
 
 def test_same_seed_gives_bit_identical_parameters():
-    cfg = ppo.PPOConfig(
-        env="CartPole-v1", num_envs=4, num_steps=64, batch_size=64, epochs=2, total_steps=2048
+    cfg = configure(
+        ppo.PPOConfig, env="CartPole-v1", num_envs=4, num_steps=64, batch_size=64, epochs=2, total_steps=2048
     )
     a, b = ppo.train(cfg), ppo.train(cfg)
     assert torch.equal(params_of(a), params_of(b))
-    c = ppo.train(ppo.PPOConfig(**{**cfg.__dict__, "seed": 1}))
+    c = ppo.train(configure(cfg, seed=1))
     assert not torch.equal(params_of(a), params_of(c))
 
 
@@ -48,19 +49,22 @@ def test_anneal_ent_decays_the_entropy_bonus_as_the_learning_rate(monkeypatch):
         return real_update(learner, rollout, advantages, returns, clip_range, ent_coef)
 
     monkeypatch.setattr(ppo, "update", update)
-    cfg = ppo.PPOConfig(env="CartPole-v1", num_envs=2, num_steps=64, batch_size=64, epochs=1, total_steps=512)
-    ppo.train(ppo.PPOConfig(**{**cfg.__dict__, "ent_coef": 0.05, "anneal_ent": True}))
+    cfg = configure(
+        ppo.PPOConfig, env="CartPole-v1", num_envs=2, num_steps=64, batch_size=64, epochs=1, total_steps=512
+    )
+    ppo.train(configure(cfg, ent_coef=0.05, anneal_ent=True))
     fractions = [ent for ent, _ in seen]
     assert fractions == pytest.approx([lr for _, lr in seen]) and fractions[0] == 1.0
     assert fractions == sorted(fractions, reverse=True) and fractions[-1] == pytest.approx(0.25)
     seen.clear()
-    ppo.train(ppo.PPOConfig(**{**cfg.__dict__, "ent_coef": 0.05}))
+    ppo.train(configure(cfg, ent_coef=0.05))
     assert [ent for ent, _ in seen] == [1.0] * 4
 
 
 @pytest.mark.parametrize("objective", ["clip", "kl"])
 def test_both_objectives_improve_cartpole(objective):
-    cfg = ppo.PPOConfig(
+    cfg = configure(
+        ppo.PPOConfig,
         env="CartPole-v1",
         num_envs=8,
         num_steps=32,
@@ -82,7 +86,8 @@ def test_both_objectives_improve_cartpole(objective):
 
 def test_adaptive_kl_beta_rule():
     # β doubles above 1.5·d_targ and halves below d_targ/1.5 (notes: "PPO with adaptive KL penalty")
-    cfg = ppo.PPOConfig(
+    cfg = configure(
+        ppo.PPOConfig,
         env="CartPole-v1",
         num_envs=2,
         num_steps=32,
@@ -95,13 +100,14 @@ def test_adaptive_kl_beta_rule():
     )
     learner = ppo.train(cfg)
     assert learner.extra["beta"] == 2.0  # any real step exceeds a KL target of 1e-9
-    cfg = ppo.PPOConfig(**{**cfg.__dict__, "kl_target": 1e3})
+    cfg = configure(cfg, kl_target=1e3)
     assert ppo.train(cfg).extra["beta"] == 0.5
 
 
 @pytest.mark.parametrize("env", ["toy_envs:TargetEnv", "Pendulum-v1"])
 def test_multidiscrete_and_box_actions_train(env):
-    cfg = ppo.PPOConfig(
+    cfg = configure(
+        ppo.PPOConfig,
         env=env,
         num_envs=2,
         num_steps=64,
@@ -123,8 +129,15 @@ def test_multidiscrete_and_box_actions_train(env):
 
 
 def test_box_log_probs_are_of_the_unclipped_actions():
-    cfg = ppo.PPOConfig(
-        env="Pendulum-v1", num_envs=1, num_steps=16, batch_size=16, epochs=1, total_steps=16, log_std_init=1.0
+    cfg = configure(
+        ppo.PPOConfig,
+        env="Pendulum-v1",
+        num_envs=1,
+        num_steps=16,
+        batch_size=16,
+        epochs=1,
+        total_steps=16,
+        log_std_init=1.0,
     )
     learner = ppo.build(cfg)
     from advantage.core.rollout import Policy, Rollout, collect
@@ -142,7 +155,8 @@ def test_box_log_probs_are_of_the_unclipped_actions():
 
 
 def test_nan_stops_the_run_naming_the_iteration_and_keeps_the_last_checkpoint(tmp_path):
-    cfg = ppo.PPOConfig(
+    cfg = configure(
+        ppo.PPOConfig,
         env="toy_envs:NanRewardEnv",
         env_kwargs={"after": 3000},
         num_envs=2,
@@ -184,11 +198,17 @@ def test_python_api_save_load_predict(tmp_path):
 
 
 def test_run_folder_contents(tmp_path):
-    cfg = ppo.PPOConfig(
-        env="CartPole-v1", num_envs=2, num_steps=128, batch_size=128, epochs=1, total_steps=2048
+    cfg = configure(
+        ppo.PPOConfig,
+        env="CartPole-v1",
+        num_envs=2,
+        num_steps=128,
+        batch_size=128,
+        epochs=1,
+        total_steps=2048,
     )
     run = Run(tmp_path, checkpoint_every=1024)
-    run.write_config("ppo", cfg.__dict__ | {"hidden_sizes": list(cfg.hidden_sizes)})
+    run.write_config("ppo", to_json(cfg))
     ppo.train(cfg, run)
     assert json.loads((tmp_path / "config.json").read_text())["config"]["clip_range"] == 0.2
     rows = (tmp_path / "progress.csv").read_text().splitlines()
@@ -220,7 +240,7 @@ def test_run_folder_contents(tmp_path):
 @pytest.mark.slow
 def test_pendulum_preset_learns():
     model = PPO("Pendulum-v1", seed=0)  # the tuned preset: 200k steps
-    model.learn(model.config.total_steps)
+    model.learn(model.config.run.total_steps)
     returns = evaluate(lambda o: model.predict(o), env_factory("Pendulum-v1"), 10, seed=0)
     assert returns.mean() > -400  # a random policy scores about −1200
 
@@ -237,7 +257,7 @@ def test_batch_size_means_transitions_whatever_the_network(monkeypatch, memory):
         return original(net, mb, *args)
 
     monkeypatch.setattr(ppo, "loss", counting)
-    cfg = ppo.PPOConfig(
+    cfg = configure(ppo.PPOConfig,
         env="CartPole-v1", num_envs=2, num_steps=64, batch_size=16, epochs=2, total_steps=128,
         memory=memory, memory_size=8, hidden_sizes=(8,), eval_episodes=0,
     )  # fmt: skip
@@ -249,8 +269,10 @@ def test_batch_size_means_transitions_whatever_the_network(monkeypatch, memory):
 
 def test_a_sequence_longer_than_the_minibatch_is_refused():
     with pytest.raises(UsageError, match=r"seq_len \(64\) is longer than batch_size \(16\)"):
-        ppo.PPOConfig(num_steps=64, batch_size=16, memory="lstm", seq_len=64)
-    assert ppo.PPOConfig(num_steps=64, batch_size=16, seq_len=64).seq_len == 64  # no memory: unused
+        configure(ppo.PPOConfig, num_steps=64, batch_size=16, memory="lstm", seq_len=64)
+    assert (
+        configure(ppo.PPOConfig, num_steps=64, batch_size=16, seq_len=64).seq_len == 64
+    )  # no memory: unused
 
 
 def test_model_predict_takes_episode_start_as_the_readme_says():

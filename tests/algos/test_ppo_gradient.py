@@ -7,6 +7,7 @@ import torch
 from advantage.algos.onpolicy import Batch
 from advantage.algos.ppo import PPOConfig, loss
 from advantage.core.optim import FlatOptimizer, gradient_steps
+from advantage.core.parts import configure
 from advantage.nets.distributions import Categorical, DiagGaussian, MultiCategorical
 from advantage.nets.policy import ActorCritic
 
@@ -75,7 +76,9 @@ def test_gradient_matches_autograd(dist_name, objective, clip_range_vf, ent_coef
     mb = minibatch(net, sample_actions)
     if clip_range_vf is not None:
         mb.values_old = mb.values_old + 0.1 * torch.randn_like(mb.values_old)  # some values get clipped
-    cfg = PPOConfig(objective=objective, clip_range_vf=clip_range_vf, ent_coef=ent_coef, vf_coef=0.7)
+    cfg = configure(
+        PPOConfig, objective=objective, clip_range_vf=clip_range_vf, ent_coef=ent_coef, vf_coef=0.7
+    )
 
     opt.zero_grad()
     reference_loss(net, mb, cfg, 0.2, 0.5).backward()
@@ -118,7 +121,7 @@ def test_a_second_gradient_on_the_same_minibatch_is_the_same(dist_name):
     net = ActorCritic(4, dist, (16, 16))
     opt = FlatOptimizer(net, 1e-3)
     mb = minibatch(net, sample_actions)
-    cfg = PPOConfig(ent_coef=0.01)
+    cfg = configure(PPOConfig, ent_coef=0.01)
     gradients(opt, loss(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)["loss"])
     first = opt.grads.clone()
     gradients(opt, loss(net, mb, cfg, 0.2, 0.5, cfg.ent_coef)["loss"])

@@ -11,7 +11,7 @@ from advantage.run.evaluate import evaluate
 @pytest.mark.parametrize("name", ["REINFORCE", "A2C", "A3C", "NPG", "TRPO"])
 def test_cartpole_preset_reaches_500(name):
     model = getattr(api, name)("CartPole-v1", seed=0)
-    model.learn(model.config.total_steps)
+    model.learn(model.config.run.total_steps)
     returns = evaluate(lambda o: model.predict(o), env_factory("CartPole-v1"), 10, seed=0)
     assert returns.mean() >= 475  # CartPole-v1's reward threshold; the maximum is 500
 
@@ -24,6 +24,6 @@ def test_dqn_cartpole_preset_reaches_475_on_half_the_seeds():
     means = []
     for seed in range(8):
         model = api.DQN("CartPole-v1", seed=seed)
-        model.learn(model.config.total_steps)
+        model.learn(model.config.run.total_steps)
         means.append(evaluate(model.predict, env_factory("CartPole-v1"), 20, seed=seed).mean())
     assert sum(m >= 475 for m in means) >= 4, means

@@ -6,6 +6,7 @@ import pytest
 
 from advantage import QLearning
 from advantage.algos import q_learning
+from advantage.core.parts import configure
 from advantage.envs.make import env_factory
 from advantage.errors import UsageError
 from advantage.run.evaluate import evaluate
@@ -14,7 +15,8 @@ from advantage.tabular.mdp import TabularMDP
 
 
 def test_schedules_decay_linearly_then_hold():
-    cfg = q_learning.QLearningConfig(
+    cfg = configure(
+        q_learning.QLearningConfig,
         total_steps=1000,
         exploration_fraction=0.5,
         epsilon_start=1.0,
@@ -30,7 +32,7 @@ def test_schedules_decay_linearly_then_hold():
 
 def test_expected_sarsa_target():
     q_next = np.array([1.0, 3.0, 2.0])
-    cfg = q_learning.QLearningConfig(expected_sarsa=True)
+    cfg = configure(q_learning.QLearningConfig, expected_sarsa=True)
     # ε = 0.3: each action 0.1, the greedy one 0.1 + 0.7 → 0.1·1 + 0.8·3 + 0.1·2 = 2.7
     assert q_learning._next_value(q_next, 0.3, cfg) == pytest.approx(2.7)
     assert q_learning._next_value(q_next, 0.3, q_learning.QLearningConfig()) == 3.0
@@ -38,7 +40,8 @@ def test_expected_sarsa_target():
 
 def test_one_update_by_hand():
     # deterministic FrozenLake from state 14 (left of the goal), action 2 (right): r = 1, terminal
-    cfg = q_learning.QLearningConfig(
+    cfg = configure(
+        q_learning.QLearningConfig,
         env="FrozenLake-v1",
         env_kwargs={"is_slippery": False},
         total_steps=1,
@@ -77,21 +80,21 @@ def test_reaches_the_dp_optimum_on_deterministic_frozenlake():
 
 def test_cliffwalking_preset_finds_the_optimal_path():
     model = QLearning("CliffWalking-v1", seed=0)
-    model.learn(model.config.total_steps)
+    model.learn(model.config.run.total_steps)
     returns = evaluate(model.predict, env_factory("CliffWalking-v1"), 3, seed=0)
     assert (returns == -13.0).all()  # the exact optimum: 13 steps along the cliff
 
 
 def test_continuous_observations_are_refused():
     with pytest.raises(UsageError, match="Discrete observations and actions"):
-        q_learning.build(q_learning.QLearningConfig(env="CartPole-v1"))
+        q_learning.build(configure(q_learning.QLearningConfig, env="CartPole-v1"))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("env_id", "margin"), [("FrozenLake-v1", 0.05), ("Taxi-v4", 0.5)])
 def test_presets_reach_the_exact_optimum(env_id, margin):
     model = QLearning(env_id, seed=0)
-    model.learn(model.config.total_steps)
+    model.learn(model.config.run.total_steps)
     make = env_factory(env_id)
     learned = evaluate(model.predict, make, 1000, seed=1)
     optimum = value_iteration(TabularMDP.from_gym(make(), gamma=model.config.gamma))

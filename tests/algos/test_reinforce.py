@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from advantage.algos import reinforce
+from advantage.core.parts import configure
 from advantage.core.rollout import Episodes, Policy, collect_episodes
 from advantage.envs.vec import VecEnv
 from advantage.run.run import Run
@@ -24,7 +25,7 @@ def two_episodes(truncated=(False, False)):
 
 
 def config(**kw):
-    return reinforce.ReinforceConfig(gamma=0.5, **kw)
+    return configure(reinforce.ReinforceConfig, gamma=0.5, **kw)
 
 
 def test_trajectory_return_credits_every_action_with_the_whole_return():
@@ -83,8 +84,13 @@ def test_collected_episodes_are_whole_and_begun_under_the_current_policy():
 
 @pytest.mark.parametrize(("returns", "base"), [("reward_to_go", "value"), ("trajectory", "average")])
 def test_reinforce_improves_on_cartpole(returns, base):
-    cfg = reinforce.ReinforceConfig(
-        env="CartPole-v1", returns=returns, baseline=base, learning_rate=3e-3, total_steps=30_000
+    cfg = configure(
+        reinforce.ReinforceConfig,
+        env="CartPole-v1",
+        returns=returns,
+        baseline=base,
+        learning_rate=3e-3,
+        total_steps=30_000,
     )
     run = Run.silent()
     reinforce.train(cfg, run)
@@ -102,7 +108,9 @@ def test_per_episode_update(monkeypatch):
         return update(learner, episodes, seen, psi)
 
     monkeypatch.setattr(reinforce, "update", recording)
-    cfg = reinforce.ReinforceConfig(env="CartPole-v1", num_envs=1, episodes_per_update=1, total_steps=600)
+    cfg = configure(
+        reinforce.ReinforceConfig, env="CartPole-v1", num_envs=1, episodes_per_update=1, total_steps=600
+    )
     run = Run.silent()
     learner = reinforce.train(cfg, run)
     assert len(batches) == learner.iteration == learner.optim.steps > 5
@@ -120,7 +128,7 @@ def test_per_episode_update(monkeypatch):
 def test_the_learned_baselines_regression_leaves_the_policy_as_it_is(fields):
     """After policy steps (Adam momentum in every policy parameter), fitting V must not move π: the
     critic has its own optimizer over its own parameters, and it moves."""
-    cfg = reinforce.ReinforceConfig(
+    cfg = configure(reinforce.ReinforceConfig,
         **({"env": "CartPole-v1"} | fields), num_envs=2, episodes_per_update=2, hidden_sizes=(8,),
         total_steps=400, eval_episodes=0,
     )  # fmt: skip

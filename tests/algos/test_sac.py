@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from advantage import SAC
 from advantage.algos import sac
 from advantage.cli import main
+from advantage.core.parts import configure
 from advantage.envs.make import env_factory
 from advantage.nets import squashed_gaussian
 from advantage.run.evaluate import evaluate
@@ -29,7 +30,9 @@ def test_critic_targets_known_answer():
 
 @pytest.mark.parametrize("tuned", [True, False])
 def test_an_update_is_adam_on_the_written_losses(tuned):
-    cfg = sac.SACConfig(total_steps=300, learning_starts=1000, alpha=None if tuned else 0.2, **SMALL)
+    cfg = configure(
+        sac.SACConfig, total_steps=300, learning_starts=1000, alpha=None if tuned else 0.2, **SMALL
+    )
     learner = sac.train(cfg)  # random actions only: fills the buffer, no update yet
     assert learner.updates == 0 and learner.replay.size == 300
     actor, critic = copy.deepcopy(learner.agent.actor), copy.deepcopy(learner.critic)
@@ -100,7 +103,7 @@ def test_a_gsde_update_is_adam_on_the_written_losses():
     """gSDE (Raffin et al. 2021): the actor's and σ's step against autograd of the same losses,
     with μ clipped to ±2, one matrix E for s and s', and σ and the features z learned through the
     noise and the density."""
-    cfg = sac.SACConfig(
+    cfg = configure(sac.SACConfig,
         env="MountainCarContinuous-v0", total_steps=300, learning_starts=1000, alpha=0.1,
         use_sde=True, log_std_init=-1.0, **SMALL,
     )  # fmt: skip
@@ -162,7 +165,7 @@ def test_a_gsde_update_is_adam_on_the_written_losses():
 def test_gsde_holds_each_envs_noise_matrix_for_sde_sample_freq_steps():
     """One matrix E per env, kept for sde_sample_freq steps: the same state gives the same action
     within a period and (almost surely) another one after it."""
-    cfg = sac.SACConfig(
+    cfg = configure(sac.SACConfig,
         env="MountainCarContinuous-v0", total_steps=8, learning_starts=0, num_envs=2, use_sde=True,
         sde_sample_freq=4, log_std_init=0.0, **SMALL,
     )  # fmt: skip
@@ -229,8 +232,14 @@ def test_bad_input_is_one_clear_line(tmp_path, capsys, env, message):
 
 
 def test_vector_envs_store_one_transition_per_env_step():
-    cfg = sac.SACConfig(
-        total_steps=400, num_envs=4, learning_starts=200, train_freq=8, gradient_steps=2, **SMALL
+    cfg = configure(
+        sac.SACConfig,
+        total_steps=400,
+        num_envs=4,
+        learning_starts=200,
+        train_freq=8,
+        gradient_steps=2,
+        **SMALL,
     )
     learner = sac.train(cfg)
     assert learner.step == 400 and learner.replay.size == 400

@@ -12,6 +12,7 @@ import torch.nn.functional as F
 from advantage import DDPG, TD3
 from advantage.algos import ddpg, td3
 from advantage.cli import main
+from advantage.core.parts import configure
 from advantage.envs.make import env_factory
 from advantage.run.evaluate import evaluate
 
@@ -29,7 +30,7 @@ def test_critic_targets_known_answer():
 
 
 def test_target_smoothing_noise_is_clipped_and_actions_stay_in_range():
-    learner = td3.build(td3.TD3Config(target_policy_noise=5.0, target_noise_clip=0.3, **SMALL))
+    learner = td3.build(configure(td3.TD3Config, target_policy_noise=5.0, target_noise_clip=0.3, **SMALL))
     obs = torch.randn(4096, 3)
     clean = torch.tanh(learner.actor_target.tower(0, obs))
     smoothed = td3.smoothed_target_actions(learner, obs)
@@ -38,14 +39,16 @@ def test_target_smoothing_noise_is_clipped_and_actions_stay_in_range():
     diff = (smoothed - clean)[inside]
     assert diff.abs().max() <= 0.3 + 1e-6 and (diff.abs() > 0.29).float().mean() > 0.9  # mostly clipped
     learner.envs.close()
-    plain = ddpg.build(ddpg.DDPGConfig(**SMALL))
+    plain = ddpg.build(configure(ddpg.DDPGConfig, **SMALL))
     torch.testing.assert_close(
         td3.smoothed_target_actions(plain, obs), torch.tanh(plain.actor_target.tower(0, obs))
     )
 
 
 def test_ou_noise_reverts_to_zero_and_restarts_with_each_episode():
-    learner = ddpg.build(ddpg.DDPGConfig(action_noise="ou", action_noise_std=0.0, num_envs=2, **SMALL))
+    learner = ddpg.build(
+        configure(ddpg.DDPGConfig, action_noise="ou", action_noise_std=0.0, num_envs=2, **SMALL)
+    )
     learner.ou_state[:] = 1.0
     learner.envs.episode_length[:] = [5, 0]  # env 1 was just reset
     td3.explore(learner, learner.obs)
@@ -56,7 +59,7 @@ def test_ou_noise_reverts_to_zero_and_restarts_with_each_episode():
 @pytest.mark.parametrize("algo", ["td3", "ddpg"])
 def test_updates_are_adam_on_the_written_losses(algo):
     module = {"td3": td3, "ddpg": ddpg}[algo]
-    cfg = module.Config(total_steps=300, learning_starts=1000, **SMALL)
+    cfg = configure(module.Config, total_steps=300, learning_starts=1000, **SMALL)
     learner = module.train(cfg)
     assert learner.updates == 0
     actor, critic = copy.deepcopy(learner.agent.actor), copy.deepcopy(learner.critic)

@@ -6,7 +6,7 @@ import pytest
 
 from advantage.algos.ppo import PPOConfig
 from advantage.cli import main
-from advantage.run.config import config_fields
+from advantage.core.parts import keys
 
 SHORT = [
     "--total-steps",
@@ -97,13 +97,20 @@ def test_the_summary_of_a_learner_without_on_policy_counters(tmp_path, capsys, a
     assert f"trained {algo} on {env}: 600 steps" in capsys.readouterr().out
 
 
-def test_help_lists_every_hyperparameter(capsys):
+def test_help_lists_every_hyperparameter_under_its_part(capsys):
     assert main(["train", "ppo", "--help"]) == 0
-    out = capsys.readouterr().out
-    for name, _, _, text in config_fields(PPOConfig):
-        line = next(line for line in out.splitlines() if line.strip().startswith(name + " "))
-        assert text in line
-    assert "clip_range" in out and "0.2" in out
+    out = capsys.readouterr().out.splitlines()
+    heading = ""
+    seen = {}
+    for line in out[out.index(next(x for x in out if x.startswith("ppo hyperparameters"))) + 1 :]:
+        if line.startswith("  ") and not line.startswith("    "):
+            heading = line.strip().partition(":")[0] if not line.strip().startswith("ppo's own") else ""
+        elif line.startswith("    "):
+            seen[line.split()[0]] = (heading, line)
+    for key in keys(PPOConfig).values():
+        heading, line = seen[key.name]
+        assert heading == key.part and key.help in line
+    assert "0.2" in seen["clip_range"][1] and seen["memory"][0] == "net" and seen["seed"][0] == "run"
 
 
 def test_list_shows_algorithms_and_presets(capsys):
@@ -113,11 +120,12 @@ def test_list_shows_algorithms_and_presets(capsys):
 
 
 def test_set_accepts_the_usual_number_spellings():
-    from advantage.run.config import apply_overrides, parse_set
+    from advantage.core.parts import apply
+    from advantage.run.config import parse_set
 
     values = parse_set(["learning_rate=1e-3", "total_steps=100_000", "clip_range=.1", "gamma=1"])
-    cfg = apply_overrides(PPOConfig(), values, "--set")
-    assert (cfg.learning_rate, cfg.total_steps, cfg.clip_range, cfg.gamma) == (1e-3, 100_000, 0.1, 1.0)
+    cfg = apply(PPOConfig(), values, "--set")
+    assert (cfg.learning_rate, cfg.run.total_steps, cfg.clip_range, cfg.gamma) == (1e-3, 100_000, 0.1, 1.0)
 
 
 def test_a_reader_that_leaves_early_gets_no_traceback():

@@ -234,7 +234,7 @@ def uninterrupted(request, tmp_path_factory):
 def assert_same(a, b):
     ta, ma = a
     tb, mb = b
-    assert ma["step"] == mb["step"] >= ma["config"]["total_steps"]  # REINFORCE: an episode end past it
+    assert ma["step"] == mb["step"] >= ma["config"]["run"]["total_steps"]  # REINFORCE: an episode end past it
     assert set(ta) == set(tb)
     for name in ta:
         assert torch.equal(ta[name], tb[name]), name
@@ -250,13 +250,15 @@ def test_sigkill_then_resume_is_bit_identical(tmp_path, uninterrupted):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     _, meta = final_state(run_dir)
-    assert meta["step"] < meta["config"]["total_steps"]  # really interrupted
+    assert meta["step"] < meta["config"]["run"]["total_steps"]  # really interrupted
     rows_before = (run_dir / "progress.csv").read_text().count("\n")
     assert main(resume_args(algo, run_dir)) == 0
     assert_same(final_state(run_dir), expected)
     lines = (run_dir / "progress.csv").read_text().splitlines()
     steps = [int(line.split(",")[0]) for line in lines[1:]]
-    assert steps == sorted(set(steps)) and steps[-1] >= meta["config"]["total_steps"]  # none lost or doubled
+    assert (
+        steps == sorted(set(steps)) and steps[-1] >= meta["config"]["run"]["total_steps"]
+    )  # none lost or doubled
     assert rows_before >= 1
     raw = (run_dir / "progress.csv").read_bytes()
     assert raw.count(b"\n") == raw.count(b"\r\n")  # the rows kept by the resume end as the new ones do
@@ -304,7 +306,11 @@ def test_resume_changes_bookkeeping(tmp_path, capsys):
     assert main(["train", "--resume", str(run_dir), *again.split(), "--set", "eval_episodes=2"]) == 0
     assert "torch_threads=1; products may round differently" in capsys.readouterr().err
     config = json.loads((run_dir / "config.json").read_text())["config"]
-    assert (config["torch_threads"], config["checkpoint_every"], config["eval_every"]) == (2, 256, 256)
+    assert (
+        config["run"]["torch_threads"],
+        config["run"]["checkpoint_every"],
+        config["run"]["eval_every"],
+    ) == (2, 256, 256)
     rows = (run_dir / "evaluations.csv").read_text().splitlines()[1:]
     assert [int(row.split(",")[0]) for row in rows] == [768, 1024]  # from the resumed step on
     assert final_state(run_dir)[1]["step"] == 1024

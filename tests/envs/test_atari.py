@@ -13,18 +13,19 @@ pytest.importorskip("ale_py")
 
 import ale_py  # noqa: E402
 
+from advantage.algos.ppo import PPOConfig  # noqa: E402
 from advantage.cli import main  # noqa: E402
+from advantage.core.parts import configure  # noqa: E402
 from advantage.core.replay import FrameReplay, ReplayBuffer  # noqa: E402
 from advantage.envs import atari  # noqa: E402
 from advantage.envs.make import env_factory, env_maker  # noqa: E402
 from advantage.errors import UsageError  # noqa: E402
 from advantage.run.checkpoint import load_checkpoint  # noqa: E402
-from advantage.run.config import RunConfig  # noqa: E402
 from advantage.run.evaluate import with_env_kwargs  # noqa: E402
 
 
 def game(env_id="ALE/Breakout-v5", **options):
-    return env_factory(env_id, atari=options)
+    return env_factory(env_id, atari=atari.AtariPart(**options))
 
 
 def random_play(envs, steps, seed=0):
@@ -265,10 +266,10 @@ def test_a_missing_atari_extra_says_how_to_install_it(monkeypatch, tmp_path, cap
 
 
 def test_eval_env_kwargs_change_the_preprocessing_fields_of_a_game_checked_as_the_config_checks_them():
-    cfg = RunConfig(env="ALE/Pong-v5")
+    cfg = configure(PPOConfig, env="ALE/Pong-v5")
     plain = with_env_kwargs(cfg, {"repeat_action_probability": 0})
-    assert plain.repeat_action_probability == 0.0 and plain.env_kwargs == {}
-    assert env_maker(plain, evaluation=True).repeat_action_probability == 0.0  # v5's own is 0.25
+    assert plain.atari.repeat_action_probability == 0.0 and plain.task.env_kwargs == {}
+    assert env_maker(plain.task, plain.atari, evaluation=True).repeat_action_probability == 0.0  # v5's: 0.25
     with pytest.raises(UsageError, match="must lie in"):
         with_env_kwargs(cfg, {"repeat_action_probability": 1.5})
     with pytest.raises(UsageError, match="must be int"):
@@ -298,8 +299,12 @@ def test_each_algorithm_trains_on_pong_with_its_preset_and_logs_raw_scores(tmp_p
     tiny = ["--total-steps=512", "--set=screen_size=36", "--set=torch_threads=1", "--set=eval_episodes=0"]
     assert main(["train", algo, "ALE/Pong-v5", *tiny, *SMOKE[algo], "--run-dir", str(run), "--quiet"]) == 0
     config = json.loads((run / "config.json").read_text())["config"]
-    assert config["encoder"] == "nature_cnn" and config["total_steps"] == 512  # the Atari preset, then --set
-    assert config["frame_stack"] == 4 and config["repeat_action_probability"] is None  # v5's own 0.25
+    assert (
+        config["net"]["encoder"] == "nature_cnn" and config["run"]["total_steps"] == 512
+    )  # the Atari preset, then --set
+    assert (
+        config["atari"]["frame_stack"] == 4 and config["atari"]["repeat_action_probability"] is None
+    )  # v5's own 0.25
     if algo == "ppo":
         assert config["clip_range"] == 0.1 and config["anneal_clip"]
 

@@ -56,10 +56,13 @@ def test_threads_and_matmul_precision_are_set_on_every_run_and_checked():
     import torch
 
     from advantage.algos import sac
+    from advantage.core.parts import configure
     from advantage.errors import UsageError
     from advantage.nets.device import configure_torch
 
-    cfg = sac.SACConfig(total_steps=300, buffer_size=1000, torch_threads=2, matmul_precision="medium")
+    cfg = configure(
+        sac.SACConfig, total_steps=300, buffer_size=1000, torch_threads=2, matmul_precision="medium"
+    )
     try:
         sac.build(cfg).envs.close()
         assert torch.get_num_threads() == 2 and torch.get_float32_matmul_precision() == "medium"
@@ -67,7 +70,7 @@ def test_threads_and_matmul_precision_are_set_on_every_run_and_checked():
         configure_torch(1)  # the next run's defaults: one thread, IEEE float32
     assert torch.get_num_threads() == 1 and torch.get_float32_matmul_precision() == "highest"
     with pytest.raises(UsageError, match="matmul_precision must be one of highest, high, medium"):
-        sac.build(sac.SACConfig(matmul_precision="bf16"))
+        sac.build(configure(sac.SACConfig, matmul_precision="bf16"))
     for threads in (-1, 1.5, True, 1025):
         with pytest.raises(
             UsageError, match=r"torch_threads must be a whole number from 0 \(one per core\) to 1024"

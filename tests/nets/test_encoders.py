@@ -3,8 +3,6 @@ gradient against autograd on the whole network."""
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -26,6 +24,7 @@ from advantage.nets.encoders import (
     build_encoder,
     has_parameters,
 )
+from advantage.nets.part import NetPart
 from advantage.nets.policy import ActorCritic, QNetwork, build_front
 
 IMAGE_CHW = gym.spaces.Box(0, 255, (3, 40, 40), np.uint8)
@@ -71,7 +70,7 @@ def config(**changes):
         encoder="auto", share_encoder=True, discrete_embedding=0, text_hidden=16, ortho_init=True,
         fusion="concat", grid_embedding="bow", grid_channels=8,
     )  # fmt: skip
-    return SimpleNamespace(**(base | changes))
+    return NetPart(**(base | changes))
 
 
 def batch_of(space: gym.Space, n: int, seed: int = 0):

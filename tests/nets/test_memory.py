@@ -11,6 +11,7 @@ import torch
 from advantage.algos import ppo
 from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages
 from advantage.core.optim import FlatOptimizer, gradient_step
+from advantage.core.parts import configure
 from advantage.core.recurrence import Recurrence
 from advantage.nets.distributions import Categorical
 from advantage.nets.memory import Memory, Transformer
@@ -19,7 +20,7 @@ from advantage.nets.policy import ActorCritic, Front
 
 def learner_on_count_env(memory="lstm", num_envs=2, num_steps=8, **kw):
     # CountEnv(3, terminal): obs 0, 1, 2 then the episode terminates; every 3rd step starts one
-    cfg = ppo.PPOConfig(
+    cfg = configure(ppo.PPOConfig,
         env="toy_envs:CountEnv", env_kwargs={"length": 3, "terminal": True}, num_envs=num_envs,
         num_steps=num_steps, batch_size=num_envs * num_steps, memory=memory, memory_size=4,
         total_steps=10_000, **kw,

@@ -38,7 +38,7 @@ def test_an_old_run_evaluates_and_resumes(name, tmp_path):
     shutil.copytree(FOLDERS / name, folder)
     saved = json.loads((folder / "config.json").read_text())
     module, cfg, _, meta = read_checkpoint(folder / "checkpoints" / "latest.safetensors")
-    assert meta["algo"] == saved["algo"] and cfg.env == saved["config"]["env"]
+    assert meta["algo"] == saved["algo"] and cfg.task.env == saved["config"]["env"]
     assert main(["eval", str(folder), "--episodes", "1"]) == 0
     more = meta["step"] + 64
     assert main(["train", "--resume", str(folder), "--total-steps", str(more), "--quiet"]) == 0
@@ -51,7 +51,9 @@ def test_an_old_config_json_alone_rebuilds_its_run(name, tmp_path):
     algo, module, cfg = read_run_config(FOLDERS / name)
     saved = json.loads((FOLDERS / name / "config.json").read_text())
     assert algo == saved["algo"]
-    assert {k: v for k, v in saved["config"].items() if k in ("env", "seed", "total_steps")} == {
-        k: getattr(cfg, k) for k in ("env", "seed", "total_steps")
-    }
+    assert (saved["config"]["env"], saved["config"]["seed"], saved["config"]["total_steps"]) == (
+        cfg.task.env,
+        cfg.run.seed,
+        cfg.run.total_steps,
+    )
     module.build(cfg).envs.close()

@@ -12,6 +12,7 @@ pytest.importorskip("onnxruntime")
 
 from advantage.algos import dqn, ppo, q_learning, sac, td3  # noqa: E402
 from advantage.cli import main  # noqa: E402
+from advantage.core.parts import configure
 from advantage.core.spaces import ObsLayout  # noqa: E402
 from advantage.tools.export import OnnxPolicy, export_onnx  # noqa: E402
 
@@ -23,7 +24,7 @@ def exported(tmp_path, algo, learner, value=True):
     agent = learner.agent
     learner.envs.close()
     path = tmp_path / f"{algo}.onnx"
-    worst = export_onnx(algo, learner.cfg.env, agent, path, value=value)
+    worst = export_onnx(algo, learner.cfg.task.env, agent, path, value=value)
     layout = agent.layout if hasattr(agent, "layout") else None
     return worst, agent, OnnxPolicy(path, layout) if layout is not None else path
 
@@ -38,7 +39,9 @@ def observations(layout: ObsLayout, n: int, seed: int):
 
 def test_an_mlp_with_relu_and_normalization_folded_in(tmp_path):
     # relu: the fast path's fused add+relu (torch._add_relu_, which no exporter takes) must not be exported
-    learner = ppo.build(ppo.PPOConfig(env="CartPole-v1", num_envs=4, norm_obs=True, activation="relu"))
+    learner = ppo.build(
+        configure(ppo.PPOConfig, env="CartPole-v1", num_envs=4, norm_obs=True, activation="relu")
+    )
     rng = np.random.default_rng(0)
     learner.agent.obs_norm.update(rng.normal(3.0, 2.0, (500, 4)))  # statistics far from (0, 1)
     worst, agent, onnx = exported(tmp_path, "ppo", learner)
@@ -53,7 +56,7 @@ def test_an_mlp_with_relu_and_normalization_folded_in(tmp_path):
 
 
 def test_a_gaussian_policy_is_its_mean_clipped_to_the_bounds(tmp_path):
-    learner = ppo.build(ppo.PPOConfig(env="Pendulum-v1", num_envs=2, log_std_init=-1.0))
+    learner = ppo.build(configure(ppo.PPOConfig, env="Pendulum-v1", num_envs=2, log_std_init=-1.0))
     with torch.no_grad():  # push the means far outside [-2, 2]
         learner.agent.net.body.biases[-1][0].fill_(5.0)
     worst, agent, onnx = exported(tmp_path, "ppo", learner)
@@ -64,7 +67,9 @@ def test_a_gaussian_policy_is_its_mean_clipped_to_the_bounds(tmp_path):
 
 
 def test_a_cnn_on_pixels_and_the_batch_axis_is_dynamic(tmp_path):
-    learner = dqn.build(dqn.DQNConfig(env="toy_envs:GoalSideEnv", hidden_sizes=(32,), buffer_size=1000))
+    learner = dqn.build(
+        configure(dqn.DQNConfig, env="toy_envs:GoalSideEnv", hidden_sizes=(32,), buffer_size=1000)
+    )
     worst, agent, onnx = exported(tmp_path, "dqn", learner)
     assert worst < TOLERANCE
     for n in (1, 5, 33):
@@ -74,7 +79,13 @@ def test_a_cnn_on_pixels_and_the_batch_axis_is_dynamic(tmp_path):
 
 def test_a_dict_with_an_instruction_of_any_length(tmp_path):
     learner = ppo.build(
-        ppo.PPOConfig(env="toy_envs:GoalSideEnv", env_kwargs={"obs": "dict"}, num_envs=2, hidden_sizes=(16,))
+        configure(
+            ppo.PPOConfig,
+            env="toy_envs:GoalSideEnv",
+            env_kwargs={"obs": "dict"},
+            num_envs=2,
+            hidden_sizes=(16,),
+        )
     )
     worst, agent, onnx = exported(tmp_path, "ppo", learner)
     assert worst < TOLERANCE
@@ -87,7 +98,9 @@ def test_a_dict_with_an_instruction_of_any_length(tmp_path):
 @pytest.mark.parametrize("memory", ["lstm", "transformer"])
 def test_a_memory_carries_its_state_and_resets_it_at_episode_starts(tmp_path, memory):
     extra = {"memory_context": 4, "memory_layers": 2} if memory == "transformer" else {}
-    cfg = ppo.PPOConfig(env="CartPole-v1", num_envs=3, memory=memory, memory_size=16, seq_len=0, **extra)
+    cfg = configure(
+        ppo.PPOConfig, env="CartPole-v1", num_envs=3, memory=memory, memory_size=16, seq_len=0, **extra
+    )
     learner = ppo.build(cfg)
     with torch.no_grad():  # a policy whose actions depend on its memory (the transformer's: by
         for p in learner.agent.net.parameters():  # its distance biases, at the default init's scale)
@@ -110,7 +123,9 @@ def test_the_actor_of_sac_and_td3_scaled_to_the_bounds(tmp_path, algo):
     algo, _, sde = algo.partition(":")
     module = {"sac": sac, "td3": td3}[algo]
     extra = {"use_sde": True} if sde else {}
-    learner = module.build(module.Config(env="Pendulum-v1", hidden_sizes=(32, 32), norm_obs=True, **extra))
+    learner = module.build(
+        configure(module.Config, env="Pendulum-v1", hidden_sizes=(32, 32), norm_obs=True, **extra)
+    )
     learner.agent.obs_norm.update(np.random.default_rng(0).normal(1.0, 3.0, (100, 3)))
     if sde:  # means beyond gSDE's clip of μ at ±2, which the export must keep
         with torch.no_grad():
@@ -125,7 +140,7 @@ def test_the_actor_of_sac_and_td3_scaled_to_the_bounds(tmp_path, algo):
 
 
 def test_a_q_table(tmp_path):
-    learner = q_learning.build(q_learning.QLearningConfig(env="FrozenLake-v1", num_envs=1))
+    learner = q_learning.build(configure(q_learning.QLearningConfig, env="FrozenLake-v1", num_envs=1))
     learner.agent.Q[:] = np.random.default_rng(0).normal(size=learner.agent.Q.shape)
     worst, agent, path = exported(tmp_path, "q-learning", learner)
     import onnxruntime
@@ -138,7 +153,7 @@ def test_a_q_table(tmp_path):
 
 
 def test_the_export_leaves_the_agent_untouched(tmp_path):
-    learner = ppo.build(ppo.PPOConfig(env="CartPole-v1", num_envs=2, norm_obs=True))
+    learner = ppo.build(configure(ppo.PPOConfig, env="CartPole-v1", num_envs=2, norm_obs=True))
     learner.agent.net.train()
     before = {k: v.clone() for k, v in learner.agent.net.state_dict().items()}
     exported(tmp_path, "ppo", learner)
@@ -213,7 +228,9 @@ def test_the_python_api_exports_a_reinforce_policy(tmp_path):
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_the_actor_of_sac_and_td3_on_pixels_takes_its_encoder_along(tmp_path, algo):
     module = {"sac": sac, "td3": td3}[algo]
-    learner = module.build(module.Config(env="toy_envs:PixelTargetEnv", hidden_sizes=(16,), buffer_size=1000))
+    learner = module.build(
+        configure(module.Config, env="toy_envs:PixelTargetEnv", hidden_sizes=(16,), buffer_size=1000)
+    )
     assert learner.agent.encoder is not None
     worst, agent, onnx = exported(tmp_path, algo, learner, value=False)
     obs = observations(agent.layout, 8, 0)

@@ -42,9 +42,9 @@ from advantage.algos.onpolicy import (
 )
 from advantage.core import losses
 from advantage.core.optim import gradient_step
+from advantage.core.parts import hp, require_positive
 from advantage.errors import UsageError
 from advantage.nets.policy import ActorCritic
-from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "a2c"
@@ -70,7 +70,7 @@ class A2CConfig(ActorCriticConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("total_steps", "num_envs", "num_steps", "max_grad_norm")
+        require_positive(self, "num_envs", "num_steps", "max_grad_norm")
         if self.optimizer not in ("rmsprop", "adam"):
             raise UsageError(f"optimizer must be rmsprop or adam, got '{self.optimizer}'")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
@@ -82,14 +82,18 @@ class A2CConfig(ActorCriticConfig):
     def optimizer_kwargs(self) -> dict[str, Any]:
         return {"method": self.optimizer, "eps": self.optim_eps, "alpha": self.rms_alpha}
 
+    @property
+    def rollout_steps(self) -> int:
+        return self.num_steps
+
 
 def train(cfg: A2CConfig, run: Run | None = None, learner: Learner | None = None) -> Learner:
     """Train A2C as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build_learner(cfg, ALGO)
     run = run or Run.silent()
     rollout = learner.rollout
-    with run.progress(learner.step, cfg.total_steps):
-        while learner.step < cfg.total_steps and not run.stopping:
+    with run.progress(learner.step, cfg.run.total_steps):
+        while learner.step < cfg.run.total_steps and not run.stopping:
             remaining = start_iteration(learner)
             learner.optim.lr = cfg.learning_rate * (remaining if cfg.anneal_lr else 1.0)
 

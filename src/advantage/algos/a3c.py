@@ -21,7 +21,6 @@ bit for bit.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import queue
@@ -46,9 +45,9 @@ from advantage.algos.onpolicy import (
 )
 from advantage.core.episodes import EpisodeStats
 from advantage.core.optim import gradient_step
+from advantage.core.parts import apply, from_json, hp, require_positive, to_json
 from advantage.core.ram import require_memory
 from advantage.errors import TrainingError, UsageError
-from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "a3c"
@@ -66,7 +65,7 @@ class A3CConfig(a2c.A2CConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("num_workers")
+        require_positive(self, "num_workers")
         if self.optimizer != "rmsprop":
             raise UsageError("A3C applies its updates with the paper's shared RMSprop; set optimizer=rmsprop")
 
@@ -84,10 +83,10 @@ def train(cfg: A3CConfig, run: Run | None = None, learner: Learner | None = None
     reports: mp.Queue = ctx.Queue()
     shared = (shared_params, shared_sq, global_step, updates, stop, reports)
     workers = [
-        ctx.Process(target=_worker, args=(dataclasses.asdict(cfg), i, *shared), daemon=True)
+        ctx.Process(target=_worker, args=(to_json(cfg), i, *shared), daemon=True)
         for i in range(cfg.num_workers)
     ]
-    with run.progress(learner.step, cfg.total_steps):
+    with run.progress(learner.step, cfg.run.total_steps):
         for w in workers:
             w.start()
         try:
@@ -123,7 +122,7 @@ def _watch(
             losses.append(loss)
         except queue.Empty:
             pass
-        done = global_step.value >= cfg.total_steps or run.stop_requested
+        done = global_step.value >= cfg.run.total_steps or run.stop_requested
         if run.stop_requested:
             stop.value = True
         if done or time.monotonic() - last_log >= cfg.log_every_s:
@@ -161,15 +160,13 @@ def _worker(
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     parent = os.getppid()
     try:
-        cfg = A3CConfig(**config)
-        cfg = dataclasses.replace(
-            cfg, seed=cfg.seed + 1000 * (index + 1), hidden_sizes=tuple(cfg.hidden_sizes)
-        )
+        cfg = from_json(A3CConfig, config)
+        cfg = apply(cfg, {"seed": cfg.run.seed + 1000 * (index + 1)}, "the worker's seed")
         local = build_learner(cfg, ALGO)  # own envs, local θ' and gradient buffer, own generator
         local.optim.share(shared_params, shared_sq)  # its steps go to the shared θ
         rollout = local.rollout
         net = local.agent.net
-        while global_step.value < cfg.total_steps and not stop.value and os.getppid() == parent:
+        while global_step.value < cfg.run.total_steps and not stop.value and os.getppid() == parent:
             local.optim.params.copy_(shared_params)  # θ' ← θ
             _, episodes = collect_rollout(local, rollout)
             with global_step.get_lock():
@@ -179,7 +176,7 @@ def _worker(
             batch = Batch.of(rollout, advantages, returns, local.agent.device, cfg.sequence_length)
             terms = a2c.loss(net, batch, cfg)  # A2C's loss, on this worker's rollout
             local.optim.lr = cfg.learning_rate * (
-                max(0.0, 1.0 - step / cfg.total_steps) if cfg.anneal_lr else 1.0
+                max(0.0, 1.0 - step / cfg.run.total_steps) if cfg.anneal_lr else 1.0
             )
             # the paper's "Shared RMSProp": statistics shared by all workers, applied lock-free
             gradient_step(local.optim, terms["loss"], cfg.max_grad_norm)

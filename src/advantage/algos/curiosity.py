@@ -37,7 +37,6 @@ import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
@@ -49,38 +48,54 @@ from advantage import distributed
 from advantage.core import tree
 from advantage.core.normalize import RewardScaler, RunningMeanStd
 from advantage.core.optim import FlatOptimizer, gradient_step
+from advantage.core.parts import hp
 from advantage.core.rollout import Rollout
 from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.core.tree import Tree
 from advantage.distributed import Solo
 from advantage.errors import UsageError
-from advantage.nets.encoders import BUILT_IN, ObsEncoder
+from advantage.nets.encoders import ObsEncoder
+from advantage.nets.part import BUILT_IN, NetPart
 from advantage.run.checkpoint import load_weights
 
 KINDS = ("none", "rnd", "rnd+episodic", "icm", "icm+episodic")
-HELP = (
-    "intrinsic reward for sparse rewards: none | rnd (random network distillation) | icm "
-    "(curiosity module), either +episodic (paid at the first visit in an episode); PPO and A2C"
-)
 ALGOS = ("ppo", "a2c")
 HIDDEN = 256  # the bonus networks' hidden widths
 WIDTH = 128  # RND's output features; ICM's feature space φ
 CLIP = 5.0  # RND: whitened observations clipped to ±5 (§2.4)
 
 
-def check_fields(cfg: Any) -> None:
-    """UsageError for an unknown bonus or weights out of range (a config's __post_init__)."""
-    if cfg.intrinsic not in KINDS:
-        raise UsageError(f"intrinsic must be one of {', '.join(KINDS)}, got '{cfg.intrinsic}'")
-    if not 0 <= cfg.int_gamma <= 1:
-        raise UsageError(f"int_gamma must lie in [0, 1], got {cfg.int_gamma}")
-    if not 0 < cfg.predictor_frac <= 1 or not 0 <= cfg.icm_beta <= 1:
-        raise UsageError(
-            f"predictor_frac must lie in (0, 1] and icm_beta in [0, 1], got {cfg.predictor_frac} "
-            f"and {cfg.icm_beta}"
-        )
-    if cfg.rnd_init_steps < 0:
-        raise UsageError(f"rnd_init_steps must be 0 or more, got {cfg.rnd_init_steps}")
+@dataclass
+class CuriosityPart:
+    """An intrinsic reward for sparse rewards (PPO and A2C): RND or ICM, either episodic."""
+
+    intrinsic: str = hp(
+        "none",
+        "intrinsic reward for sparse rewards: none | rnd (random network distillation) | icm "
+        "(curiosity module), either +episodic (paid at the first visit in an episode); PPO and A2C",
+    )
+    ext_coef: float = hp(2.0, "with a bonus: weight of the extrinsic advantage (RND: 2)")
+    int_coef: float = hp(1.0, "with a bonus: weight of the intrinsic advantage (RND: 1)")
+    int_gamma: float = hp(0.99, "with a bonus: γ of the intrinsic return, which never ends at episode ends")
+    predictor_frac: float = hp(0.25, "RND: the fraction of each minibatch its predictor trains on")
+    rnd_init_steps: int = hp(
+        128, "RND: steps per env of a random policy that initialize its input statistics (vector/image)"
+    )
+    icm_beta: float = hp(0.2, "ICM: β, the forward loss's weight against the inverse loss's 1 − β")
+
+    def __post_init__(self) -> None:
+        """UsageError for an unknown bonus or weights out of range."""
+        if self.intrinsic not in KINDS:
+            raise UsageError(f"intrinsic must be one of {', '.join(KINDS)}, got '{self.intrinsic}'")
+        if not 0 <= self.int_gamma <= 1:
+            raise UsageError(f"int_gamma must lie in [0, 1], got {self.int_gamma}")
+        if not 0 < self.predictor_frac <= 1 or not 0 <= self.icm_beta <= 1:
+            raise UsageError(
+                f"predictor_frac must lie in (0, 1] and icm_beta in [0, 1], got {self.predictor_frac} "
+                f"and {self.icm_beta}"
+            )
+        if self.rnd_init_steps < 0:
+            raise UsageError(f"rnd_init_steps must be 0 or more, got {self.rnd_init_steps}")
 
 
 def _mlp(sizes: list[int]) -> nn.Sequential:
@@ -96,9 +111,9 @@ class Features(nn.Module):
     """Observations (the leaves a bonus reads) → ``[B, out]``: the policy's kinds of leaf encoder,
     then an MLP; orthogonal init with gain √2, as RND's networks."""
 
-    def __init__(self, layout: ObsLayout, leaves: list, cfg: Any, hidden: tuple[int, ...], out: int):
+    def __init__(self, layout: ObsLayout, leaves: list, net: NetPart, hidden: tuple[int, ...], out: int):
         super().__init__()
-        self.encoder = ObsEncoder(layout, cfg, leaves)
+        self.encoder = ObsEncoder(layout, net, leaves)
         self.head = _mlp([self.encoder.out_dim, *hidden, out])
         for m in self.modules():
             if isinstance(m, nn.Conv2d | nn.Linear):
@@ -112,9 +127,9 @@ class Features(nn.Module):
 class ICM(nn.Module):
     """φ, the inverse model g(φ(s), φ(s')) → logits of a, the forward model f(φ(s), one-hot a) → φ̂(s')."""
 
-    def __init__(self, layout: ObsLayout, leaves: list, cfg: Any, actions: int):
+    def __init__(self, layout: ObsLayout, leaves: list, net: NetPart, actions: int):
         super().__init__()
-        self.phi = Features(layout, leaves, cfg, (HIDDEN,), WIDTH)
+        self.phi = Features(layout, leaves, net, (HIDDEN,), WIDTH)
         self.inverse = _mlp([2 * WIDTH, HIDDEN, actions])
         self.forward_model = _mlp([WIDTH + actions, HIDDEN, WIDTH])
         self.actions = actions
@@ -129,16 +144,15 @@ class ICM(nn.Module):
         return inverse, 0.5 * (predicted - phi_next.detach()).square().mean(1)
 
 
-def _encoder_cfg(cfg: Any) -> SimpleNamespace:
-    """The encoder fields the bonus networks are built with: the policy's, without fusion (they
-    read no instruction) and with a built-in encoder where the policy names its own module."""
-    return SimpleNamespace(
-        encoder=cfg.encoder if cfg.encoder in ("auto", *BUILT_IN) else "auto",
-        fusion="concat",
-        grid_channels=cfg.grid_channels,
-        grid_embedding=cfg.grid_embedding,
-        text_hidden=cfg.text_hidden,
-        discrete_embedding=0,
+def _bonus_net(net: NetPart) -> NetPart:
+    """The network part the bonus networks are built with: the policy's encoder fields, without
+    fusion (they read no instruction), with a built-in encoder where the policy names its own
+    module, one-hot Discrete leaves and orthogonal init."""
+    return NetPart(
+        encoder=net.encoder if net.encoder in ("auto", *BUILT_IN) else "auto",
+        grid_channels=net.grid_channels,
+        grid_embedding=net.grid_embedding,
+        text_hidden=net.text_hidden,
         ortho_init=True,
     )
 
@@ -257,20 +271,29 @@ class Curiosity:
 
 
 def build(
-    cfg: Any, algo: str, layout: ObsLayout, action_space: gym.Space, num_envs: int, device
+    part: CuriosityPart,
+    net: NetPart,
+    algo: str,
+    layout: ObsLayout,
+    action_space: gym.Space,
+    num_envs: int,
+    learning_rate: float,
+    seed: int,
+    device: torch.device,
 ) -> Curiosity | None:
-    """The bonus ``cfg.intrinsic`` names (None for ``none``), seeded by the run's seed."""
-    if cfg.intrinsic == "none":
+    """The bonus ``part.intrinsic`` names (None for ``none``), its networks of the policy's
+    encoder kinds (``net``), trained by Adam at ``learning_rate``, seeded from the run's ``seed``."""
+    if part.intrinsic == "none":
         return None
     if algo not in ALGOS:
-        raise UsageError(f"intrinsic={cfg.intrinsic} trains with {' and '.join(ALGOS)}, not {algo}")
-    kind, _, episodic = cfg.intrinsic.partition("+")
+        raise UsageError(f"intrinsic={part.intrinsic} trains with {' and '.join(ALGOS)}, not {algo}")
+    kind, _, episodic = part.intrinsic.partition("+")
     leaves = [leaf for leaf in layout.leaves if leaf.kind != "text" and leaf.key != MASK_KEY]
     if not leaves:
-        raise UsageError(f"intrinsic={cfg.intrinsic} reads the state, and these observations are only text")
-    enc = _encoder_cfg(cfg)
+        raise UsageError(f"intrinsic={part.intrinsic} reads the state, and these observations are only text")
+    enc = _bonus_net(net)
     generator_state = torch.get_rng_state()
-    torch.manual_seed(cfg.seed + 1)  # its own init, apart from the policy's (seeded by cfg.seed)
+    torch.manual_seed(seed + 1)  # its own init, apart from the policy's (seeded by the seed)
     if kind == "rnd":
         target = Features(layout, leaves, enc, (HIDDEN,), WIDTH)
         trained: nn.Module = Features(layout, leaves, enc, (HIDDEN, HIDDEN), WIDTH)
@@ -289,10 +312,10 @@ def build(
     return Curiosity(
         trained=trained,
         target=target,
-        optim=FlatOptimizer(trained, cfg.learning_rate, "adam"),
+        optim=FlatOptimizer(trained, learning_rate, "adam"),
         leaves=leaves,
         obs_stats=stats,
-        scale=RewardScaler(num_envs, cfg.int_gamma, clip=math.inf),
+        scale=RewardScaler(num_envs, part.int_gamma, clip=math.inf),
         episodic=EpisodicCounts(num_envs) if episodic else None,
         is_tree=layout.is_tree,
     )
@@ -430,10 +453,10 @@ def _train(learner: Any, bonus: Bonus) -> dict[str, float]:
     cfg, cur, group = learner.cfg, learner.curiosity, learner.group
     rows = bonus.actions.shape[0]
     device = bonus.actions.device
-    per_minibatch = getattr(cfg, "batch_size", 0) or cfg.num_envs * max(learner.collected)  # A2C: all
+    per_minibatch = cfg.minibatch_rows or cfg.num_envs * max(learner.collected)  # A2C: all
     sums: dict[str, float] = {}
     steps = 0
-    for _ in range(getattr(cfg, "epochs", 1)):
+    for _ in range(cfg.update_epochs):
         slots = distributed.deal(
             group, learner.generator, rows, per_minibatch, learner.local_envs, learner.collected
         )
@@ -442,7 +465,7 @@ def _train(learner: Any, bonus: Bonus) -> dict[str, float]:
             part = slots.part(j)
             if cur.rnd:  # the predictor's random fraction of the minibatch, drawn for all its rows
                 keep = torch.rand(len(slots.local[part]), generator=learner.generator, device=device)
-                picks.append(slots.local[part][slots.mine[part] & (keep < cfg.predictor_frac)])
+                picks.append(slots.local[part][slots.mine[part] & (keep < cfg.curiosity.predictor_frac)])
             else:  # ICM: the rows that are transitions
                 own = slots.own(j)
                 picks.append(own[~bonus.ends[own]])
@@ -451,7 +474,7 @@ def _train(learner: Any, bonus: Bonus) -> dict[str, float]:
             if whole == 0:  # no rank has a row of it
                 continue
             if len(idx):
-                terms = loss(cur, bonus, idx, cfg.icm_beta, whole)
+                terms = loss(cur, bonus, idx, cfg.curiosity.icm_beta, whole)
             else:  # a DD-PPO rank with no row of this minibatch: a zero share
                 terms = {"loss": None}
             gradient_step(cur.optim, terms["loss"], group=group)

@@ -15,8 +15,10 @@ from typing import Any
 from torch import Tensor
 
 from advantage.algos import offpolicy, td3
-from advantage.algos.offpolicy import ContinuousAgent, OffPolicyConfig
-from advantage.run.config import hp
+from advantage.algos.offpolicy import OFF_POLICY_NET, ContinuousAgent, OffPolicyConfig
+from advantage.core.parts import hp, part
+from advantage.envs.make import TaskPart
+from advantage.nets.part import NetPart
 from advantage.run.run import Run
 
 ALGO = "ddpg"
@@ -26,9 +28,9 @@ ALGO = "ddpg"
 class DDPGConfig(OffPolicyConfig):
     """DDPG hyperparameters. Defaults are Stable-Baselines3's, with N(0, 0.1) exploration."""
 
-    env: str = hp("Pendulum-v1", "Gymnasium id with Box actions, or package.module:ClassName")
+    task: TaskPart = part(TaskPart, env="Pendulum-v1")  # Box actions
     learning_rate: float = hp(1e-3, "Adam step size of actor and critic")
-    hidden_sizes: tuple[int, ...] = hp((400, 300), "hidden layer widths of the actor and of the critic")
+    net: NetPart = part(NetPart, **OFF_POLICY_NET | {"hidden_sizes": (400, 300)})
     action_noise: str = hp(
         "normal", "exploration noise: normal | ou (Ornstein-Uhlenbeck, the paper's) | none"
     )

@@ -44,6 +44,7 @@ from torch import Tensor
 
 from advantage.algos import offpolicy
 from advantage.algos.offpolicy import (
+    OFF_POLICY_NET,
     OffPolicyConfig,
     action_mask,
     checkpoint_common,
@@ -55,6 +56,7 @@ from advantage.algos.offpolicy import (
 )
 from advantage.core import losses, tree
 from advantage.core.optim import FlatOptimizer, flat_parameters, gradient_step
+from advantage.core.parts import hp, part, require_positive
 from advantage.core.replay import FrameReplay, ReplayBatch, ReplayBuffer
 from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.core.tree import Tree
@@ -63,9 +65,9 @@ from advantage.envs.make import env_maker
 from advantage.envs.vec import VecEnv, env_spaces, vector_env
 from advantage.errors import UsageError
 from advantage.nets.device import configure_torch, resolve_device
+from advantage.nets.part import NetPart
 from advantage.nets.policy import QNetwork, build_front, masks_actions
 from advantage.run.checkpoint import load_weights, seed_global_rngs
-from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "dqn"
@@ -88,13 +90,11 @@ class DQNConfig(OffPolicyConfig):
     loss: str = hp("huber", "huber (δ = 1, Mnih et al. 2015) | mse")
     double_dqn: bool = hp(False, "Double DQN targets: argmax by the online net, value by the target")
     max_grad_norm: float = hp(10.0, "clip the global gradient norm to this")
-    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the Q-network")
-    activation: str = hp("relu", "tanh | relu")
-    ortho_init: bool = hp(False, "orthogonal init (gain √2, head 1) instead of nn.Linear's uniform")
+    net: NetPart = part(NetPart, **OFF_POLICY_NET | {"hidden_sizes": (64, 64)})
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("target_update_interval", "max_grad_norm")
+        require_positive(self, "target_update_interval", "max_grad_norm")
         if self.augment != "none":
             raise UsageError("augment is for sac, td3 and ddpg on images; dqn takes its frames as they are")
         for name in ("epsilon_start", "epsilon_final", "exploration_fraction"):
@@ -154,9 +154,9 @@ class QAgent:
 def q_network(cfg: DQNConfig, layout: ObsLayout, num_actions: int, masked: bool = False) -> QNetwork:
     """Q(s, ·; w): the encoder ``cfg`` names, then the MLP, initialized from torch's global RNG;
     ``masked``: by the observations' action mask."""
-    front = build_front(layout, cfg, towers=1, masked=masked)
-    net = QNetwork(front, num_actions, tuple(cfg.hidden_sizes), cfg.activation, masked)
-    if cfg.ortho_init:
+    front = build_front(layout, cfg.net, towers=1, masked=masked)
+    net = QNetwork(front, num_actions, tuple(cfg.net.hidden_sizes), cfg.net.activation, masked)
+    if cfg.net.ortho_init:
         net.body.init_orthogonal(np.sqrt(2), (1.0,))
     return net
 
@@ -164,13 +164,14 @@ def q_network(cfg: DQNConfig, layout: ObsLayout, num_actions: int, masked: bool 
 def build_agent(cfg: DQNConfig, observation_space: gym.Space, action_space: gym.Space) -> QAgent:
     if not isinstance(action_space, gym.spaces.Discrete):
         raise UsageError(
-            f"dqn needs Discrete actions; {cfg.env} has {action_space}. For continuous actions use sac or ppo"
+            f"dqn needs Discrete actions; {cfg.task.env} has {action_space}. "
+            "For continuous actions use sac or ppo"
         )
     layout = ObsLayout(observation_space)
-    masked = masks_actions(layout, cfg, action_space, "dqn")
-    torch.manual_seed(cfg.seed)
+    masked = masks_actions(layout, cfg.task.action_mask, action_space, "dqn")
+    torch.manual_seed(cfg.run.seed)
     net = q_network(cfg, layout, int(action_space.n), masked)
-    device = resolve_device(cfg.device, net)
+    device = resolve_device(cfg.run.device, net)
     net.to(device)
     return QAgent(net, layout, int(action_space.n), cfg.epsilon_final, device)
 
@@ -197,9 +198,9 @@ class DQNLearner:
 
 def build(cfg: DQNConfig) -> DQNLearner:
     """Envs, networks, optimizer and the preallocated replay buffer; bad input raises UsageError."""
-    configure_torch(cfg.torch_threads, cfg.matmul_precision)
-    seed_global_rngs(cfg.seed)
-    envs = vector_env(env_maker(cfg), cfg.num_envs, cfg.seed)
+    configure_torch(cfg.run.torch_threads, cfg.run.matmul_precision)
+    seed_global_rngs(cfg.run.seed)
+    envs = vector_env(env_maker(cfg.task, cfg.atari), cfg.num_envs, cfg.run.seed)
     try:
         agent = build_agent(cfg, envs.single_observation_space, envs.single_action_space)
         replay = replay_for(cfg, envs, agent)
@@ -211,8 +212,8 @@ def build(cfg: DQNConfig) -> DQNLearner:
     target.to(agent.device).requires_grad_(False)
     target_params = flat_parameters(target)
     target_params.copy_(optim.params)
-    generator = torch.Generator(device=agent.device).manual_seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)
+    generator = torch.Generator(device=agent.device).manual_seed(cfg.run.seed)
+    rng = np.random.default_rng(cfg.run.seed)
     return DQNLearner(cfg, agent, target, target_params, optim, replay, envs, envs.reset(), rng, generator)
 
 
@@ -227,7 +228,7 @@ def replay_for(cfg: DQNConfig, envs: Any, agent: QAgent) -> ReplayBuffer | Frame
 
 def epsilon(cfg: DQNConfig, step: int) -> float:
     """ε at ``step``: linear from ``epsilon_start`` to ``epsilon_final``, then constant."""
-    progress = min(1.0, step / max(1.0, cfg.exploration_fraction * cfg.total_steps))
+    progress = min(1.0, step / max(1.0, cfg.exploration_fraction * cfg.run.total_steps))
     return cfg.epsilon_start + progress * (cfg.epsilon_final - cfg.epsilon_start)
 
 
@@ -347,7 +348,7 @@ def restore(learner: DQNLearner, tensors: dict[str, Tensor], meta: dict[str, Any
 
 
 def load_agent(cfg: DQNConfig, tensors: dict[str, Tensor]) -> QAgent:
-    observation_space, action_space = env_spaces(env_maker(cfg))
+    observation_space, action_space = env_spaces(env_maker(cfg.task, cfg.atari))
     agent = build_agent(cfg, observation_space, action_space)
     agent.layout.check_state_dict(tensors, "observations")
     load_weights(agent.net, tensors, "agent")

@@ -46,9 +46,10 @@ from advantage.algos.onpolicy import (
 )
 from advantage.core import losses
 from advantage.core.optim import fisher_vector_product, natural_gradient_direction
+from advantage.core.parts import hp, part, require_positive
 from advantage.errors import UsageError
+from advantage.nets.part import NetPart
 from advantage.nets.policy import ActorCritic
-from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "npg"
@@ -71,16 +72,12 @@ class NPGConfig(ActorCriticConfig):
     adam_eps: float = hp(1e-8, "Adam ε of the critic regression")
     critic_epochs: int = hp(10, "passes of the critic regression over each batch")
     critic_batch_size: int = hp(128, "minibatch size of the critic regression")
-    share_encoder: bool = hp(
-        False, "one encoder for actor and critic; off, so that the critic's regression cannot move π"
-    )
+    net: NetPart = part(NetPart, share_encoder=False)  # so that the critic's regression cannot move π
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive(
-            "total_steps", "num_envs", "num_steps", "cg_iters", "critic_epochs", "critic_batch_size"
-        )
-        if self.memory != "none":
+        require_positive(self, "num_envs", "num_steps", "cg_iters", "critic_epochs", "critic_batch_size")
+        if self.net.memory != "none":
             raise UsageError(
                 "npg and trpo take feed-forward policies; memory is for ppo, a2c, a3c and reinforce"
             )
@@ -92,6 +89,10 @@ class NPGConfig(ActorCriticConfig):
     @property
     def optimizer_kwargs(self) -> dict[str, Any]:
         return {"method": "adam", "eps": self.adam_eps}
+
+    @property
+    def rollout_steps(self) -> int:
+        return self.num_steps
 
 
 def train(cfg: NPGConfig, run: Run | None = None, learner: Learner | None = None) -> Learner:
@@ -109,8 +110,8 @@ def natural_gradient_loop(
     learner = learner or build_learner(cfg, algo)
     run = run or Run.silent()
     rollout = learner.rollout
-    with run.progress(learner.step, cfg.total_steps):
-        while learner.step < cfg.total_steps and not run.stop_requested:
+    with run.progress(learner.step, cfg.run.total_steps):
+        while learner.step < cfg.run.total_steps and not run.stop_requested:
             remaining = start_iteration(learner)
             learner.optim.lr = cfg.learning_rate * (remaining if cfg.anneal_lr else 1.0)
 

@@ -22,7 +22,6 @@ algorithm's learner is a dataclass with at least ``cfg, agent, replay, envs, obs
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import warnings
 from collections.abc import Callable, Iterable
@@ -38,25 +37,38 @@ from advantage.core import tree
 from advantage.core.episodes import EpisodeStats
 from advantage.core.normalize import ObsNormalizer
 from advantage.core.optim import FlatOptimizer, flat_parameters
+from advantage.core.parts import hp, part, require_positive, to_json
 from advantage.core.replay import ReplayBuffer
 from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.core.tree import Tree
-from advantage.envs.make import env_maker
+from advantage.envs.atari import AtariPart
+from advantage.envs.make import TaskPart, env_maker
 from advantage.envs.vec import VecEnv, env_spaces, vector_env
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import encoders, squashed_gaussian
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.mlp import MLP
+from advantage.nets.part import NetPart
 from advantage.nets.policy import masks_actions
 from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
-from advantage.run.config import RunConfig, hp
+from advantage.run.config import RunPart
 from advantage.run.run import Run
 from advantage.run.schema import BIT_GENERATOR, TORCH_RNG, count, nullable, optional, record, training_meta
 
+OFF_POLICY_NET = {"hidden_sizes": (256, 256), "activation": "relu", "ortho_init": False}
+
 
 @dataclass
-class OffPolicyConfig(RunConfig):
-    """The fields every replay-buffer method has (defaults: Stable-Baselines3's SAC/TD3)."""
+class OffPolicyConfig:
+    """The parts and fields every replay-buffer method has (defaults: Stable-Baselines3's SAC/TD3).
+
+    Their networks read the ``net`` part's encoder and MLP fields; the actor and the critics share
+    one encoder, trained by the critics' loss, and keep no memory."""
+
+    run: RunPart = part(RunPart)
+    task: TaskPart = part(TaskPart)
+    atari: AtariPart = part(AtariPart)
+    net: NetPart = part(NetPart, **OFF_POLICY_NET)
 
     num_envs: int = hp(1, "parallel envs; each of their steps adds one transition")
     buffer_size: int = hp(1_000_000, "replay capacity in transitions (checked against free memory)")
@@ -69,26 +81,25 @@ class OffPolicyConfig(RunConfig):
     tau: float = hp(0.005, "target update w⁻ ← τ w + (1 − τ) w⁻; 1 copies (hard update)")
     save_replay: bool = hp(False, "put the replay buffer in checkpoints, for an exact resume")
     log_every: int = hp(1000, "environment steps between progress.csv rows")
-    encoder: str = hp("auto", encoders.ENCODER_HELP)
-    ortho_init: bool = hp(False, "orthogonal init of the encoder's layers (SAC, TD3, DDPG: not their MLPs)")
-    discrete_embedding: int = hp(0, encoders.EMBEDDING_HELP)
-    vector_embedding: int = hp(0, encoders.VECTOR_EMBEDDING_HELP)
-    text_hidden: int = hp(64, encoders.TEXT_HELP)
-    fusion: str = hp("concat", encoders.FUSION_HELP)
-    grid_embedding: str = hp("bow", encoders.GRID_HELP)
-    grid_channels: int = hp(64, encoders.GRID_CHANNELS_HELP)
     augment: str = hp(
         "none", "SAC, TD3, DDPG on images: none | shift (DrQ's: each sampled image shifted by up to 4 pixels)"
     )
 
     def __post_init__(self) -> None:
-        super().__post_init__()
-        self.check_network()
-        encoders.check_fields(self)
+        if self.net.memory != "none":
+            raise UsageError(
+                "the off-policy methods (sac, td3, ddpg, dqn) keep no memory; memory is for ppo, a2c, a3c "
+                "and reinforce"
+            )
+        if not self.net.share_encoder:
+            raise UsageError(
+                "sac, td3, ddpg and dqn train one encoder, shared by the actor and the critics, by the "
+                "critics' loss; leave share_encoder at true"
+            )
         if self.augment not in AUGMENTATIONS:
             raise UsageError(f"augment must be one of {', '.join(AUGMENTATIONS)}, got '{self.augment}'")
-        self.require_positive("total_steps", "num_envs", "buffer_size", "batch_size", "learning_rate")
-        self.require_positive("train_freq", "gradient_steps", "log_every")
+        require_positive(self, "num_envs", "buffer_size", "batch_size", "learning_rate")
+        require_positive(self, "train_freq", "gradient_steps", "log_every")
         if self.learning_starts < 0:
             raise UsageError(f"learning_starts must be 0 or more, got {self.learning_starts}")
         if not 0 <= self.gamma <= 1:
@@ -99,6 +110,12 @@ class OffPolicyConfig(RunConfig):
             raise UsageError(
                 f"batch_size ({self.batch_size}) must not exceed buffer_size ({self.buffer_size})"
             )
+
+    @property
+    def gsde_log_std(self) -> float | None:
+        """The initial log σ of gSDE's noise matrix where the actor explores by it (SAC's
+        ``use_sde``), else None."""
+        return None
 
 
 AUGMENTATIONS = ("none", "shift")
@@ -233,30 +250,32 @@ def continuous_spaces(algo: str, env: str, observation_space: gym.Space, action_
 
 
 def build_continuous_agent(
-    cfg: Any, algo: str, observation_space: gym.Space, action_space: gym.Space, stochastic: bool
+    cfg: OffPolicyConfig, algo: str, observation_space: gym.Space, action_space: gym.Space, stochastic: bool
 ) -> ContinuousAgent:
-    """The actor MLP (ReLU, ``cfg.hidden_sizes``), after the shared encoder if the observations
-    need one, seeded by ``cfg.seed``, on ``cfg.device``."""
-    continuous_spaces(algo, cfg.env, observation_space, action_space)
+    """The actor MLP (``cfg.net``'s widths and activation), after the shared encoder if the observations
+    need one, seeded by ``cfg.run.seed``, on ``cfg.run.device``."""
+    continuous_spaces(algo, cfg.task.env, observation_space, action_space)
     layout = ObsLayout(observation_space)
-    masks_actions(layout, cfg, action_space, algo)  # an action_mask is refused: these actions are Box
-    torch.manual_seed(cfg.seed)
+    masks_actions(
+        layout, cfg.task.action_mask, action_space, algo
+    )  # an action_mask is refused: these actions are Box
+    torch.manual_seed(cfg.run.seed)
     encoder = None
-    if any(leaf.kind != "vector" for leaf in layout.leaves) or cfg.encoder not in ("auto", "mlp"):
-        encoder = encoders.build_encoder(layout, cfg)
+    if any(leaf.kind != "vector" for leaf in layout.leaves) or cfg.net.encoder not in ("auto", "mlp"):
+        encoder = encoders.build_encoder(layout, cfg.net)
     width = encoder.out_dim if encoder is not None else sum(leaf.size for leaf in layout.leaves)
     act_dim = int(np.prod(action_space.shape))
-    sde = stochastic and cfg.use_sde
+    sde = stochastic and cfg.gsde_log_std is not None
     outputs = (2 if stochastic and not sde else 1) * act_dim  # SAC: μ and log σ, unless gSDE's σ
-    actor = MLP([width, *cfg.hidden_sizes, outputs], activation="relu")
-    device = resolve_device(cfg.device, actor if encoder is None else nn.ModuleList([encoder, actor]))
+    actor = MLP([width, *cfg.net.hidden_sizes, outputs], activation=cfg.net.activation)
+    device = resolve_device(cfg.run.device, actor if encoder is None else nn.ModuleList([encoder, actor]))
     actor.to(device)
     if encoder is not None:
         encoder.to(device)
     sde_log_std = None
     if sde:  # one σ per (feature, action): the matrix E's scale
-        shape = (cfg.hidden_sizes[-1], act_dim)
-        sde_log_std = nn.Parameter(torch.full(shape, cfg.log_std_init, device=device))
+        shape = (cfg.net.hidden_sizes[-1], act_dim)
+        sde_log_std = nn.Parameter(torch.full(shape, cfg.gsde_log_std, device=device))
     obs_norm = ObsNormalizer(layout) if cfg.norm_obs else None
     # in the space's own dtype: the env state in checkpoints replays exactly these actions
     low, high = (np.asarray(b, dtype=action_space.dtype) for b in (action_space.low, action_space.high))
@@ -278,11 +297,11 @@ class ActorCriticParts:
     obs: np.ndarray
 
 
-def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) -> ActorCriticParts:
+def build_actor_critic(cfg: OffPolicyConfig, algo: str, stochastic: bool, n_critics: int) -> ActorCriticParts:
     """The parts for a fresh run; bad input raises UsageError (and closes the envs)."""
-    configure_torch(cfg.torch_threads, cfg.matmul_precision)
-    seed_global_rngs(cfg.seed)
-    envs = vector_env(env_maker(cfg), cfg.num_envs, cfg.seed)
+    configure_torch(cfg.run.torch_threads, cfg.run.matmul_precision)
+    seed_global_rngs(cfg.run.seed)
+    envs = vector_env(env_maker(cfg.task, cfg.atari), cfg.num_envs, cfg.run.seed)
     act_space = envs.single_action_space
     try:
         agent = build_continuous_agent(cfg, algo, envs.single_observation_space, act_space, stochastic)
@@ -290,9 +309,10 @@ def build_actor_critic(cfg: Any, algo: str, stochastic: bool, n_critics: int) ->
     except UsageError:
         envs.close()
         raise
-    sizes = [agent.actor.weights[0].shape[1] + int(np.prod(act_space.shape)), *cfg.hidden_sizes, 1]
-    critic = MLP(sizes, towers=n_critics, activation="relu").to(agent.device)
-    critic_target = MLP(sizes, towers=n_critics, activation="relu").to(agent.device).requires_grad_(False)
+    sizes = [agent.actor.weights[0].shape[1] + int(np.prod(act_space.shape)), *cfg.net.hidden_sizes, 1]
+    critic = MLP(sizes, towers=n_critics, activation=cfg.net.activation).to(agent.device)
+    critic_target = MLP(sizes, towers=n_critics, activation=cfg.net.activation)
+    critic_target.to(agent.device).requires_grad_(False)
     actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
     # the critics' loss trains the shared encoder: its parameters follow the critics' in their buffer
     critic_optim = FlatOptimizer(nn.ModuleList([critic, *encoder_of(agent)]), cfg.learning_rate)
@@ -352,9 +372,9 @@ def continuous_restore(learner: Any, tensors: dict[str, Tensor], meta: dict[str,
 
 
 def load_continuous_agent(
-    cfg: Any, algo: str, tensors: dict[str, Tensor], stochastic: bool
+    cfg: OffPolicyConfig, algo: str, tensors: dict[str, Tensor], stochastic: bool
 ) -> ContinuousAgent:
-    observation_space, action_space = env_spaces(env_maker(cfg))
+    observation_space, action_space = env_spaces(env_maker(cfg.task, cfg.atari))
     agent = build_continuous_agent(cfg, algo, observation_space, action_space, stochastic)
     load_weights(agent.actor, tensors, "actor")
     if agent.encoder is not None:
@@ -446,15 +466,15 @@ def train_loop(
     """The loop of the module docstring; logs at every multiple of ``log_every`` steps and at each
     checkpoint, which comes every ``checkpoint_every`` steps, however the two compare."""
     cfg, n = learner.cfg, learner.cfg.num_envs
-    with run.progress(learner.step, cfg.total_steps):
-        while learner.step < cfg.total_steps and not run.stop_requested:
+    with run.progress(learner.step, cfg.run.total_steps):
+        while learner.step < cfg.run.total_steps and not run.stop_requested:
             learner.iteration += 1
             finished = EpisodeStats()
             # per set of statistic names (TD3's actor loss comes every other step): their sums
             # stacked in one tensor, one add per update, and how many updates gave that set
             sums: dict[tuple[str, ...], Tensor] = {}
             counts: dict[tuple[str, ...], int] = {}
-            while learner.step < cfg.total_steps:
+            while learner.step < cfg.run.total_steps:
                 episodes = act_and_store(learner, explore)
                 finished.extend(episodes)
                 if after_step is not None:
@@ -501,7 +521,7 @@ def checkpoint_common(learner: Any, algo: str, tensors: dict[str, Tensor]) -> tu
         tensors |= replay_tensors
     meta = {
         "algo": algo,
-        "config": dataclasses.asdict(learner.cfg),
+        "config": to_json(learner.cfg),
         "step": learner.step,
         "iteration": learner.iteration,
         "updates": learner.updates,

@@ -22,52 +22,48 @@ from torch import Tensor
 
 from advantage import distributed
 from advantage.algos import curiosity
+from advantage.algos.curiosity import CuriosityPart
 from advantage.core import tree
 from advantage.core.episodes import EpisodeStats
 from advantage.core.normalize import ObsNormalizer, RewardScaler
 from advantage.core.optim import FlatOptimizer, gradient_step
+from advantage.core.parts import hp, part, to_json
 from advantage.core.recurrence import Recurrence
 from advantage.core.returns import explained_variance, gae
 from advantage.core.rollout import Carry, Policy, Rollout, collect
 from advantage.core.spaces import ObsLayout
 from advantage.core.tree import Tree
 from advantage.distributed import Solo
-from advantage.envs.make import env_maker
+from advantage.envs.atari import AtariPart
+from advantage.envs.make import TaskPart, env_maker
 from advantage.envs.vec import VecEnv, env_spaces, vector_env
 from advantage.errors import CheckpointError, TrainingError, UsageError
-from advantage.nets import encoders
 from advantage.nets import memory as memories
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.distributions import distribution_for
-from advantage.nets.memory import MEMORY_HELP, MEMORY_KINDS, SIZE_HELP
+from advantage.nets.part import NetPart
 from advantage.nets.policy import ActorCritic, build_front, masks_actions
 from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
-from advantage.run.config import RunConfig, hp
+from advantage.run.config import RunPart
 from advantage.run.run import Run
 from advantage.run.schema import TORCH_RNG, count, items, mapping, optional, real, training_meta
 
 
 @dataclass
-class ActorCriticConfig(RunConfig):
-    """The agent's fields every on-policy algorithm's config has: network and normalization."""
+class ActorCriticConfig:
+    """What every on-policy algorithm's config has: the run, the task, Atari's preprocessing, the
+    network, a curiosity bonus, and the family's own fields (normalization, DD-PPO, sequences).
 
-    hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of the actor and of the critic")
-    activation: str = hp("tanh", "tanh | relu")
-    ortho_init: bool = hp(True, "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head")
+    An algorithm's config adds its hyperparameters (every one has ``num_envs``, ``learning_rate``,
+    ``gamma`` and ``optimizer_kwargs``), and says how it collects and trains through the
+    properties below."""
+
+    run: RunPart = part(RunPart)
+    task: TaskPart = part(TaskPart)
+    atari: AtariPart = part(AtariPart)
+    net: NetPart = part(NetPart)
+    curiosity: CuriosityPart = part(CuriosityPart)
     log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
-    encoder: str = hp("auto", encoders.ENCODER_HELP)
-    share_encoder: bool = hp(True, encoders.SHARE_HELP)
-    discrete_embedding: int = hp(0, encoders.EMBEDDING_HELP)
-    vector_embedding: int = hp(0, encoders.VECTOR_EMBEDDING_HELP)
-    text_hidden: int = hp(64, encoders.TEXT_HELP)
-    fusion: str = hp("concat", encoders.FUSION_HELP)
-    grid_embedding: str = hp("bow", encoders.GRID_HELP)
-    grid_channels: int = hp(64, encoders.GRID_CHANNELS_HELP)
-    memory: str = hp("none", MEMORY_HELP)
-    memory_size: int = hp(128, SIZE_HELP)
-    memory_context: int = hp(memories.TRANSFORMER_DEFAULTS["memory_context"], memories.CONTEXT_HELP)
-    memory_layers: int = hp(memories.TRANSFORMER_DEFAULTS["memory_layers"], memories.LAYERS_HELP)
-    memory_heads: int = hp(memories.TRANSFORMER_DEFAULTS["memory_heads"], memories.HEADS_HELP)
     seq_len: int = hp(
         0,
         "with memory: train on sequences of this many steps (0: the longest that divides num_steps "
@@ -81,56 +77,59 @@ class ActorCriticConfig(RunConfig):
         0.6, "DD-PPO: once this fraction of the ranks has a whole rollout, the rest stop (1: never)"
     )
     min_rollout: float = hp(0.25, "DD-PPO: a rank stopped early keeps at least this fraction of its rollout")
-    intrinsic: str = hp("none", curiosity.HELP)
-    ext_coef: float = hp(2.0, "with a bonus: weight of the extrinsic advantage (RND: 2)")
-    int_coef: float = hp(1.0, "with a bonus: weight of the intrinsic advantage (RND: 1)")
-    int_gamma: float = hp(0.99, "with a bonus: γ of the intrinsic return, which never ends at episode ends")
-    predictor_frac: float = hp(0.25, "RND: the fraction of each minibatch its predictor trains on")
-    rnd_init_steps: int = hp(
-        128, "RND: steps per env of a random policy that initialize its input statistics (vector/image)"
-    )
-    icm_beta: float = hp(0.2, "ICM: β, the forward loss's weight against the inverse loss's 1 − β")
 
     def __post_init__(self) -> None:
-        super().__post_init__()
-        self.check_network()
-        encoders.check_fields(self)
-        curiosity.check_fields(self)
-        if self.memory not in MEMORY_KINDS:
-            raise UsageError(f"memory must be one of {', '.join(MEMORY_KINDS)}, got '{self.memory}'")
-        if not 1 <= self.memory_size <= encoders.MAX_WIDTH:
-            raise UsageError(
-                f"memory_size must be a width from 1 to {encoders.MAX_WIDTH}, got {self.memory_size}"
-            )
-        memories.check_transformer_fields(self)
         if not 0 < self.sync_frac <= 1 or not 0 < self.min_rollout <= 1:
             raise UsageError(
                 f"sync_frac and min_rollout are fractions in (0, 1], got {self.sync_frac} and "
                 f"{self.min_rollout}"
             )
-        steps = getattr(self, "num_steps", None)
-        if self.seq_len < 0 or (steps is not None and self.seq_len and steps % self.seq_len):
+        steps = self.rollout_steps
+        if self.seq_len < 0 or (steps and self.seq_len and steps % self.seq_len):
             raise UsageError(
                 f"seq_len must divide num_steps ({steps}) into whole sequences (0: chosen to fit "
                 f"batch_size), got {self.seq_len}"
             )
-        batch = getattr(self, "batch_size", None)
-        if self.memory != "none" and batch is not None and self.seq_len > batch:
+        batch = self.minibatch_rows
+        if self.net.memory != "none" and batch and self.seq_len > batch:
             raise UsageError(
                 f"seq_len ({self.seq_len}) is longer than batch_size ({batch}): a minibatch of batch_size "
                 "transitions holds whole sequences; lower seq_len (0 chooses one) or raise batch_size"
             )
 
     @property
+    def rollout_steps(self) -> int:
+        """Steps per env of each rollout (``num_steps``); 0 where the algorithm collects whole
+        episodes instead (REINFORCE)."""
+        return 0
+
+    @property
+    def minibatch_rows(self) -> int:
+        """Transitions per minibatch (PPO's ``batch_size``); 0 where each step takes the whole
+        rollout (A2C, NPG, TRPO)."""
+        return 0
+
+    @property
+    def update_epochs(self) -> int:
+        """Passes over each rollout (PPO's ``epochs``); 1 elsewhere."""
+        return 1
+
+    @property
+    def critic_apart(self) -> bool:
+        """Whether the critic's regression steps apart from the policy's (REINFORCE's value
+        baseline), on an optimizer of its own parameters so that it does not move π."""
+        return False
+
+    @property
     def sequence_length(self) -> int:
         """Steps per training sequence of a recurrent policy: ``seq_len``, or (0) the longest divisor
         of ``num_steps`` of at most batch_size / 4 steps, so that a minibatch of ``batch_size``
         transitions holds at least four sequences (A2C, whose minibatch is the rollout: all of it)."""
-        steps = getattr(self, "num_steps", 0)
+        steps = self.rollout_steps
         if self.seq_len or not steps:
             return self.seq_len or steps
-        batch = getattr(self, "batch_size", None)
-        if batch is None:
+        batch = self.minibatch_rows
+        if not batch:
             return steps
         longest = max(1, batch // 4)
         return max(d for d in range(1, min(steps, longest) + 1) if steps % d == 0)
@@ -225,18 +224,24 @@ class Agent:
 
 
 def build_agent(
-    cfg: Any, algo: str, observation_space: gym.Space, action_space: gym.Space, group: Solo | None = None
+    cfg: ActorCriticConfig,
+    algo: str,
+    observation_space: gym.Space,
+    action_space: gym.Space,
+    group: Solo | None = None,
 ) -> Agent:
-    """The agent for ``cfg`` with freshly initialized weights (seeded by ``cfg.seed``); a rank of an
+    """The agent for ``cfg`` with freshly initialized weights (seeded by ``cfg.run.seed``); a rank of an
     NCCL job puts it on its own GPU."""
     layout = ObsLayout(observation_space)
-    dist = distribution_for(action_space, algo, getattr(cfg, "log_std_init", 0.0))
-    masked = masks_actions(layout, cfg, action_space, algo)
-    torch.manual_seed(cfg.seed)
-    front = build_front(layout, cfg, towers=2, masked=masked)
-    heads = 1 if getattr(cfg, "intrinsic", "none") == "none" else 2  # a bonus's return: the second head
-    net = ActorCritic(front, dist, tuple(cfg.hidden_sizes), cfg.activation, cfg.ortho_init, heads, masked)
-    device = resolve_device(cfg.device, net)
+    dist = distribution_for(action_space, algo, cfg.log_std_init)
+    masked = masks_actions(layout, cfg.task.action_mask, action_space, algo)
+    torch.manual_seed(cfg.run.seed)
+    front = build_front(layout, cfg.net, towers=2, masked=masked)
+    heads = 1 if cfg.curiosity.intrinsic == "none" else 2  # a bonus's return: the second head
+    net = ActorCritic(
+        front, dist, tuple(cfg.net.hidden_sizes), cfg.net.activation, cfg.net.ortho_init, heads, masked
+    )
+    device = resolve_device(cfg.run.device, net)
     if group is not None and device.type == "cuda" and group.world > 1:
         device = torch.device("cuda", group.local_rank)
     net.to(device)
@@ -248,7 +253,7 @@ def build_agent(
 class Learner:
     """Everything a training run carries from one iteration to the next."""
 
-    cfg: Any
+    cfg: ActorCriticConfig
     agent: Agent
     optim: FlatOptimizer
     envs: VecEnv
@@ -275,7 +280,7 @@ class Learner:
 DISTRIBUTED_ALGOS = ("ppo", "a2c")
 
 
-def build_learner(cfg: Any, algo: str) -> Learner:
+def build_learner(cfg: ActorCriticConfig, algo: str) -> Learner:
     """Envs, agent, optimizer and generator for a fresh run; bad input raises UsageError.
 
     In a DD-PPO job (:func:`advantage.distributed.join`) this is one rank's learner: its share of
@@ -285,26 +290,29 @@ def build_learner(cfg: Any, algo: str) -> Learner:
     if group.world > 1 and algo not in DISTRIBUTED_ALGOS:
         raise UsageError(f"--distributed trains {' and '.join(DISTRIBUTED_ALGOS)}, not {algo}")
     n = distributed.local_envs(cfg.num_envs, group)
-    threads = cfg.torch_threads or max(1, len(os.sched_getaffinity(0)) // group.local_world)
-    configure_torch(threads, cfg.matmul_precision)
-    seed_global_rngs(distributed.rank_seed(cfg.seed, group.rank))
-    envs = vector_env(env_maker(cfg), n, cfg.seed, group.rank * n)
+    threads = cfg.run.torch_threads or max(1, len(os.sched_getaffinity(0)) // group.local_world)
+    configure_torch(threads, cfg.run.matmul_precision)
+    seed_global_rngs(distributed.rank_seed(cfg.run.seed, group.rank))
+    envs = vector_env(env_maker(cfg.task, cfg.atari), n, cfg.run.seed, group.rank * n)
     try:
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space, group)
-        rollout = new_rollout(cfg, agent, n) if hasattr(cfg, "num_steps") else None  # REINFORCE: episodes
+        rollout = new_rollout(cfg, agent, n) if cfg.rollout_steps else None  # REINFORCE: episodes
         if rollout is not None and agent.net.recurrent:  # a minibatch is whole sequences (A2C: the rollout)
             length = cfg.sequence_length
-            rows = max(1, getattr(cfg, "batch_size", n * cfg.num_steps) // length) * length
+            rows = max(1, (cfg.minibatch_rows or n * cfg.rollout_steps) // length) * length
             memories.require_attention_memory(agent.net.front.memory, rows, length)
-        bonus = curiosity.build(cfg, algo, agent.layout, envs.single_action_space, n, agent.device)
+        bonus = curiosity.build(
+            cfg.curiosity, cfg.net, algo, agent.layout, envs.single_action_space, n, cfg.learning_rate,
+            cfg.run.seed, agent.device,
+        )  # fmt: skip
     except UsageError:
         envs.close()
         raise
     optim = FlatOptimizer(agent.net, cfg.learning_rate, **cfg.optimizer_kwargs)
     critic_optim = None
-    if getattr(cfg, "baseline", None) == "value":  # its regression must not move π (see fit_critic)
+    if cfg.critic_apart:  # its regression must not move π (see fit_critic)
         critic_optim = optim.part(agent.net.critic_elements(), cfg.learning_rate)
-    generator = torch.Generator(device=agent.device).manual_seed(cfg.seed)
+    generator = torch.Generator(device=agent.device).manual_seed(cfg.run.seed)
     reward_scale = RewardScaler(n, cfg.gamma) if cfg.norm_reward else None
     before = distributed.snapshot(running_stats(agent, reward_scale), group)
     obs = envs.reset()
@@ -317,7 +325,7 @@ def build_learner(cfg: Any, algo: str) -> Learner:
             distributed.merge(running_stats(agent, reward_scale), before, group)
 
         obs, warm_up_steps = curiosity.warm_up(
-            bonus, envs, obs, agent.prepare, cfg.rnd_init_steps, cfg.seed, group, settle
+            bonus, envs, obs, agent.prepare, cfg.curiosity.rnd_init_steps, cfg.run.seed, group, settle
         )
     carry = None
     if agent.net.recurrent:  # every env starts an episode at its first step
@@ -361,7 +369,7 @@ def learner_checkpoint(learner: Learner, algo: str) -> tuple[dict[str, Tensor], 
     tensors |= rng_tensors
     meta = {
         "algo": algo,
-        "config": dataclasses.asdict(learner.cfg),
+        "config": to_json(learner.cfg),
         "step": learner.step,
         "iteration": learner.iteration,
         "extra": learner.extra,
@@ -427,9 +435,9 @@ def restore_learner(learner: Learner, tensors: dict[str, Tensor], meta: dict[str
     learner.obs = learner.envs.restore(env_state)
 
 
-def load_agent(cfg: Any, tensors: dict[str, Tensor], algo: str) -> Agent:
+def load_agent(cfg: ActorCriticConfig, tensors: dict[str, Tensor], algo: str) -> Agent:
     """The trained agent of a checkpoint, for evaluation and prediction (no optimizer, no envs)."""
-    observation_space, action_space = env_spaces(env_maker(cfg))
+    observation_space, action_space = env_spaces(env_maker(cfg.task, cfg.atari))
     agent = build_agent(cfg, algo, observation_space, action_space)
     agent.load_state_dict(tensors)
     agent.net.eval()
@@ -440,11 +448,11 @@ def load_agent(cfg: Any, tensors: dict[str, Tensor], algo: str) -> Agent:
 # The steps of one on-policy iteration, shared by the algorithms' train() loops.
 
 
-def new_rollout(cfg: Any, agent: Agent, num_envs: int | None = None) -> Rollout:
+def new_rollout(cfg: ActorCriticConfig, agent: Agent, num_envs: int | None = None) -> Rollout:
     """The T × N storage; N is ``cfg.num_envs`` unless this is one rank's share (``num_envs``)."""
     dist = agent.net.dist
     return Rollout.empty(
-        cfg.num_steps,
+        cfg.rollout_steps,
         num_envs or cfg.num_envs,
         agent.layout,
         dist.action_shape,
@@ -461,8 +469,8 @@ def start_iteration(learner: Learner) -> float:
     steps where DD-PPO's preemption has made rollouts shorter (and iterations more) than planned."""
     learner.iteration += 1
     cfg = learner.cfg
-    iterations = math.ceil(cfg.total_steps / (cfg.num_envs * cfg.num_steps))
-    return max(1.0 - (learner.iteration - 1) / iterations, 1.0 - learner.step / cfg.total_steps)
+    iterations = math.ceil(cfg.run.total_steps / (cfg.num_envs * cfg.rollout_steps))
+    return max(1.0 - (learner.iteration - 1) / iterations, 1.0 - learner.step / cfg.run.total_steps)
 
 
 def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, EpisodeStats]:
@@ -500,7 +508,7 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
 
 @torch.no_grad()
 def estimate_advantages(
-    rollout: Rollout, cfg: Any, bonus: curiosity.Bonus | None = None
+    rollout: Rollout, cfg: ActorCriticConfig, bonus: curiosity.Bonus | None = None
 ) -> tuple[Tensor, Tensor]:
     """ADVANTAGE: GAE(γ, λ) advantages and TD(λ) returns; truncation bootstrapped, termination not.
 
@@ -533,11 +541,13 @@ def estimate_advantages(
         rollout.next_values[..., 1],
         never,
         never,
-        cfg.int_gamma,
+        cfg.curiosity.int_gamma,
         cfg.gae_lambda,
     )
     bonus.stats |= {"return_ext": float(ext_ret.mean()), "return_int": float(int_ret.mean())}
-    return cfg.ext_coef * ext_adv + cfg.int_coef * int_adv, torch.stack([ext_ret, int_ret], -1)
+    return cfg.curiosity.ext_coef * ext_adv + cfg.curiosity.int_coef * int_adv, torch.stack(
+        [ext_ret, int_ret], -1
+    )
 
 
 def end_iteration(
@@ -564,8 +574,8 @@ def end_iteration(
         stats, (run.stop_agreed, due) = group.mean_stats(stats, (run.stop_requested, due))
         run.stop_requested |= run.stop_agreed
         every = EpisodeStats()
-        for part in group.gather_json([episodes.returns, episodes.lengths, episodes.metrics]):
-            every.extend(EpisodeStats(*part))  # every rank's episodes
+        for share in group.gather_json([episodes.returns, episodes.lengths, episodes.metrics]):
+            every.extend(EpisodeStats(*share))  # every rank's episodes
         episodes = every
     # (explained variance is a diagnostic, undefined — NaN — when the returns do not vary, as a
     # 5-step rollout of one env sometimes gives; only the losses stop a run)

@@ -48,10 +48,10 @@ from advantage.algos.onpolicy import (
 )
 from advantage.core import losses
 from advantage.core.optim import gradient_step
+from advantage.core.parts import hp, require_positive
 from advantage.core.rollout import Rollout
 from advantage.errors import UsageError
 from advantage.nets.policy import ActorCritic
-from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "ppo"
@@ -92,9 +92,21 @@ class PPOConfig(ActorCriticConfig):
     def optimizer_kwargs(self) -> dict[str, Any]:
         return {"method": "adam", "eps": self.adam_eps}
 
+    @property
+    def rollout_steps(self) -> int:
+        return self.num_steps
+
+    @property
+    def minibatch_rows(self) -> int:
+        return self.batch_size
+
+    @property
+    def update_epochs(self) -> int:
+        return self.epochs
+
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("total_steps", "num_envs", "num_steps", "batch_size", "epochs", "max_grad_norm")
+        require_positive(self, "num_envs", "num_steps", "batch_size", "epochs", "max_grad_norm")
         if self.objective not in ("clip", "kl"):
             raise UsageError(f"objective must be clip or kl, got '{self.objective}'")
         if not 0 <= self.gamma <= 1 or not 0 <= self.gae_lambda <= 1:
@@ -116,8 +128,8 @@ def train(cfg: PPOConfig, run: Run | None = None, learner: Learner | None = None
     learner.extra.setdefault("beta", cfg.kl_beta)
     run = run or Run.silent()
     rollout = learner.rollout
-    with run.progress(learner.step, cfg.total_steps):
-        while learner.step < cfg.total_steps and not run.stopping:
+    with run.progress(learner.step, cfg.run.total_steps):
+        while learner.step < cfg.run.total_steps and not run.stopping:
             remaining = start_iteration(learner)
             learner.optim.lr = cfg.learning_rate * (remaining if cfg.anneal_lr else 1.0)
             clip_range = cfg.clip_range * (remaining if cfg.anneal_clip else 1.0)

@@ -20,9 +20,8 @@ algorithms; ``advantage solve`` gives the exact optimum to compare with.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -30,11 +29,13 @@ import torch
 
 from advantage.algos.offpolicy import crossed
 from advantage.core.episodes import EpisodeStats
-from advantage.envs.make import env_maker
+from advantage.core.parts import hp, part, require_positive, to_json
+from advantage.envs.atari import preprocessing_defaults
+from advantage.envs.make import TaskPart, env_maker
 from advantage.envs.vec import VecEnv, vector_env
 from advantage.errors import CheckpointError, UsageError
 from advantage.run.checkpoint import seed_global_rngs
-from advantage.run.config import RunConfig, hp
+from advantage.run.config import RunPart
 from advantage.run.run import Run
 from advantage.run.schema import BIT_GENERATOR, training_meta
 
@@ -42,10 +43,15 @@ ALGO = "q-learning"
 
 
 @dataclass
-class QLearningConfig(RunConfig):
-    """Tabular Q-learning hyperparameters."""
+class QLearningConfig:
+    """Tabular Q-learning hyperparameters: the run, the task (Discrete observations and actions),
+    and the algorithm's own; no network, no Atari."""
 
-    env: str = hp("FrozenLake-v1", "a Gymnasium id with Discrete observations and actions")
+    FORMER_KEYS: ClassVar[dict[str, Any]] = preprocessing_defaults()  # every config of format 1 had them
+    atari: ClassVar[None] = None  # toy-text tasks: no Atari preprocessing
+    net: ClassVar[None] = None  # a table, no network
+    run: RunPart = part(RunPart)
+    task: TaskPart = part(TaskPart, env="FrozenLake-v1")
     num_envs: int = hp(1, "envs stepped side by side (each transition is one update)")
     learning_rate: float = hp(0.1, "α at the start of the run")
     learning_rate_final: float = hp(0.01, "α at the end of the decay")
@@ -58,8 +64,7 @@ class QLearningConfig(RunConfig):
     log_every: int = hp(1000, "environment steps between progress.csv rows")
 
     def __post_init__(self) -> None:
-        super().__post_init__()
-        self.require_positive("total_steps", "num_envs", "log_every")
+        require_positive(self, "num_envs", "log_every")
         for name in ("learning_rate", "learning_rate_final"):
             if not 0 < getattr(self, name) <= 1:
                 raise UsageError(f"{name} must lie in (0, 1], got {getattr(self, name)}")
@@ -96,22 +101,22 @@ class QLearner:
 
 
 def build(cfg: QLearningConfig) -> QLearner:
-    seed_global_rngs(cfg.seed)
-    envs = vector_env(env_maker(cfg), cfg.num_envs, cfg.seed)
+    seed_global_rngs(cfg.run.seed)
+    envs = vector_env(env_maker(cfg.task, cfg.atari), cfg.num_envs, cfg.run.seed)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     if not (isinstance(obs_space, gym.spaces.Discrete) and isinstance(act_space, gym.spaces.Discrete)):
         envs.close()
         raise UsageError(
-            f"tabular Q-learning needs Discrete observations and actions; {cfg.env} has {obs_space} and "
+            f"tabular Q-learning needs Discrete observations and actions; {cfg.task.env} has {obs_space} and "
             f"{act_space}: use a deep method (e.g. ppo) instead"
         )
     Q = np.full((int(obs_space.n), int(act_space.n)), cfg.q_init, dtype=np.float64)
-    return QLearner(cfg, TabularAgent(Q), envs, envs.reset(), np.random.default_rng(cfg.seed))
+    return QLearner(cfg, TabularAgent(Q), envs, envs.reset(), np.random.default_rng(cfg.run.seed))
 
 
 def schedules(cfg: QLearningConfig, step: int) -> tuple[float, float]:
     """(ε, α) at ``step``: linear from the start values to the final ones, then constant."""
-    progress = min(1.0, step / max(1.0, cfg.exploration_fraction * cfg.total_steps))
+    progress = min(1.0, step / max(1.0, cfg.exploration_fraction * cfg.run.total_steps))
     epsilon = cfg.epsilon_start + progress * (cfg.epsilon_final - cfg.epsilon_start)
     alpha = cfg.learning_rate + progress * (cfg.learning_rate_final - cfg.learning_rate)
     return epsilon, alpha
@@ -122,12 +127,12 @@ def train(cfg: QLearningConfig, run: Run | None = None, learner: QLearner | None
     learner = learner or build(cfg)
     run = run or Run.silent()
     Q, rng, n = learner.agent.Q, learner.rng, cfg.num_envs
-    with run.progress(learner.step, cfg.total_steps):
-        while learner.step < cfg.total_steps and not run.stop_requested:
+    with run.progress(learner.step, cfg.run.total_steps):
+        while learner.step < cfg.run.total_steps and not run.stop_requested:
             learner.iteration += 1
             finished = EpisodeStats()
             errors = []
-            while learner.step < cfg.total_steps:
+            while learner.step < cfg.run.total_steps:
                 epsilon, alpha = schedules(cfg, learner.step)
                 s = learner.obs
                 explore = rng.random(n) < epsilon  # ACT: ε-greedy
@@ -167,7 +172,7 @@ def checkpoint(learner: QLearner) -> tuple[dict[str, torch.Tensor], dict[str, An
     tensors = {"q": torch.from_numpy(learner.agent.Q.copy())}
     meta = {
         "algo": ALGO,
-        "config": dataclasses.asdict(learner.cfg),
+        "config": to_json(learner.cfg),
         "step": learner.step,
         "iteration": learner.iteration,
         "env_state": learner.envs.state(),

@@ -48,12 +48,12 @@ from advantage.algos.onpolicy import (
 )
 from advantage.core import losses, tree
 from advantage.core.optim import gradient_step
+from advantage.core.parts import hp, require_positive
 from advantage.core.recurrence import Recurrence
 from advantage.core.returns import reward_to_go
 from advantage.core.rollout import Episodes, Policy, collect_episodes
 from advantage.core.tree import Tree
 from advantage.errors import TrainingError, UsageError
-from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "reinforce"
@@ -82,13 +82,8 @@ class ReinforceConfig(ActorCriticConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive(
-            "total_steps",
-            "num_envs",
-            "episodes_per_update",
-            "critic_epochs",
-            "critic_batch_size",
-            "max_grad_norm",
+        require_positive(
+            self, "num_envs", "episodes_per_update", "critic_epochs", "critic_batch_size", "max_grad_norm"
         )
         if self.returns not in RETURNS:
             raise UsageError(f"returns must be one of {', '.join(RETURNS)}, got '{self.returns}'")
@@ -101,14 +96,18 @@ class ReinforceConfig(ActorCriticConfig):
     def optimizer_kwargs(self) -> dict[str, Any]:
         return {"method": "adam", "eps": self.adam_eps}
 
+    @property
+    def critic_apart(self) -> bool:
+        return self.baseline == "value"
+
 
 def train(cfg: ReinforceConfig, run: Run | None = None, learner: Learner | None = None) -> Learner:
     """Train REINFORCE as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build_learner(cfg, ALGO)
     run = run or Run.silent()
     agent = learner.agent
-    with run.progress(learner.step, cfg.total_steps):
-        while learner.step < cfg.total_steps and not run.stop_requested:
+    with run.progress(learner.step, cfg.run.total_steps):
+        while learner.step < cfg.run.total_steps and not run.stop_requested:
             learner.iteration += 1
             with torch.no_grad():  # COLLECT: m whole episodes from π_θ (no inference tensors: they train)
                 policy = Policy(

@@ -51,12 +51,13 @@ from advantage.algos.offpolicy import (
     update_obs_stats,
 )
 from advantage.core.optim import FlatOptimizer, gradient_steps
+from advantage.core.parts import hp, part, require_positive
 from advantage.core.replay import ReplayBuffer
+from advantage.envs.make import TaskPart
 from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
 from advantage.nets import squashed_gaussian
 from advantage.nets.mlp import MLP
-from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "sac"
@@ -66,8 +67,7 @@ ALGO = "sac"
 class SACConfig(OffPolicyConfig):
     """SAC hyperparameters. Defaults are Stable-Baselines3's (from Haarnoja et al. 2018)."""
 
-    env: str = hp("Pendulum-v1", "Gymnasium id with Box actions, or package.module:ClassName")
-    hidden_sizes: tuple[int, ...] = hp((256, 256), "hidden layer widths of the actor and of each critic")
+    task: TaskPart = part(TaskPart, env="Pendulum-v1")  # Box actions
     alpha: float | None = hp(None, "fixed temperature α; None tunes α toward target_entropy")
     alpha_init: float = hp(1.0, "α at the start when it is tuned")
     target_entropy: float | None = hp(None, "H̄ of the temperature loss; None means −dim(A)")
@@ -79,8 +79,8 @@ class SACConfig(OffPolicyConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("target_update_interval", "alpha_init")
-        if self.use_sde and not self.hidden_sizes:
+        require_positive(self, "target_update_interval", "alpha_init")
+        if self.use_sde and not self.net.hidden_sizes:
             raise UsageError("use_sde needs a hidden layer (its noise is linear in the last one's features)")
         if self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
             raise UsageError(
@@ -88,6 +88,10 @@ class SACConfig(OffPolicyConfig):
             )
         if self.alpha is not None and self.alpha < 0:
             raise UsageError(f"alpha must be 0 or more (or None to tune it), got {self.alpha}")
+
+    @property
+    def gsde_log_std(self) -> float | None:
+        return self.log_std_init if self.use_sde else None
 
 
 def build_agent(cfg: SACConfig, observation_space: gym.Space, action_space: gym.Space) -> ContinuousAgent:
@@ -128,12 +132,12 @@ def build(cfg: SACConfig) -> SACLearner:
     target_entropy = float(-act_dim if cfg.target_entropy is None else cfg.target_entropy)
     sde_log_std = parts.agent.sde_log_std  # Adam is elementwise: its own optimizer is the same as one
     sde_optim = FlatOptimizer(nn.ParameterList([sde_log_std]), cfg.learning_rate) if cfg.use_sde else None
-    generator = torch.Generator(device=device).manual_seed(cfg.seed)
+    generator = torch.Generator(device=device).manual_seed(cfg.run.seed)
     exploration = parts.agent.exploration(cfg.num_envs, generator) if cfg.use_sde else None
     return SACLearner(
         cfg, parts.agent, parts.critic, parts.critic_target, parts.target_params, parts.actor_optim,
         parts.critic_optim, alpha_optim, temperature[0], target_entropy, parts.replay, parts.envs, parts.obs,
-        np.random.default_rng(cfg.seed), generator, sde_optim, exploration,
+        np.random.default_rng(cfg.run.seed), generator, sde_optim, exploration,
     )  # fmt: skip
 
 

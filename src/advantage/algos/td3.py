@@ -32,6 +32,7 @@ from torch import Tensor
 
 from advantage.algos import offpolicy
 from advantage.algos.offpolicy import (
+    OFF_POLICY_NET,
     ContinuousAgent,
     OffPolicyConfig,
     build_actor_critic,
@@ -45,11 +46,13 @@ from advantage.algos.offpolicy import (
     update_obs_stats,
 )
 from advantage.core.optim import FlatOptimizer, flat_parameters, gradient_steps
+from advantage.core.parts import hp, part, require_positive
 from advantage.core.replay import ReplayBuffer
+from advantage.envs.make import TaskPart
 from advantage.envs.vec import VecEnv
 from advantage.errors import UsageError
 from advantage.nets.mlp import MLP
-from advantage.run.config import hp
+from advantage.nets.part import NetPart
 from advantage.run.run import Run
 
 ALGO = "td3"
@@ -60,9 +63,9 @@ NOISES = ("normal", "ou", "none")
 class TD3Config(OffPolicyConfig):
     """TD3 hyperparameters. Defaults are Stable-Baselines3's (the paper's), with N(0, 0.1) exploration."""
 
-    env: str = hp("Pendulum-v1", "Gymnasium id with Box actions, or package.module:ClassName")
+    task: TaskPart = part(TaskPart, env="Pendulum-v1")  # Box actions
     learning_rate: float = hp(1e-3, "Adam step size of actor and critics")
-    hidden_sizes: tuple[int, ...] = hp((400, 300), "hidden layer widths of the actor and of each critic")
+    net: NetPart = part(NetPart, **OFF_POLICY_NET | {"hidden_sizes": (400, 300)})
     policy_delay: int = hp(2, "critic steps per actor (and target) step")
     target_policy_noise: float = hp(0.2, "σ̃ of the target action's smoothing noise")
     target_noise_clip: float = hp(0.5, "c: the smoothing noise is clipped to [−c, c]")
@@ -74,13 +77,13 @@ class TD3Config(OffPolicyConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.require_positive("policy_delay")
+        require_positive(self, "policy_delay")
         check_noise(self)
         if self.target_policy_noise < 0 or self.target_noise_clip < 0:
             raise UsageError("target_policy_noise and target_noise_clip must be 0 or more")
 
 
-def check_noise(cfg: Any) -> None:
+def check_noise(cfg: TD3Config) -> None:
     if cfg.action_noise not in NOISES:
         raise UsageError(f"action_noise must be one of {', '.join(NOISES)}, got '{cfg.action_noise}'")
     if cfg.action_noise_std < 0 or cfg.ou_theta < 0:
@@ -89,7 +92,7 @@ def check_noise(cfg: Any) -> None:
 
 @dataclass
 class TD3Learner:
-    cfg: Any  # TD3Config or DDPGConfig
+    cfg: TD3Config  # or DDPGConfig, which has TD3's other fields as constants
     agent: ContinuousAgent
     actor_target: MLP
     actor_target_params: Tensor
@@ -109,17 +112,19 @@ class TD3Learner:
     updates: int = 0
 
 
-def build(cfg: Any, algo: str = ALGO) -> TD3Learner:
+def build(cfg: TD3Config, algo: str = ALGO) -> TD3Learner:
     parts = build_actor_critic(cfg, algo, stochastic=False, n_critics=cfg.n_critics)
     agent = parts.agent
     obs_dim, act_dim = agent.actor.weights[0].shape[1], agent.actor.weights[-1].shape[2]
-    actor_target = MLP([obs_dim, *cfg.hidden_sizes, act_dim], activation="relu").to(agent.device)
+    actor_target = MLP([obs_dim, *cfg.net.hidden_sizes, act_dim], activation=cfg.net.activation).to(
+        agent.device
+    )
     actor_target_params = flat_parameters(actor_target.requires_grad_(False))
     actor_target_params.copy_(parts.actor_optim.params)
     return TD3Learner(
         cfg, agent, actor_target, actor_target_params, parts.critic, parts.critic_target, parts.target_params,
         parts.actor_optim, parts.critic_optim, parts.replay, parts.envs, parts.obs,
-        np.random.default_rng(cfg.seed), torch.Generator(device=agent.device).manual_seed(cfg.seed),
+        np.random.default_rng(cfg.run.seed), torch.Generator(device=agent.device).manual_seed(cfg.run.seed),
         np.zeros((cfg.num_envs, act_dim)),
     )  # fmt: skip
 
@@ -200,7 +205,7 @@ def loss(learner: TD3Learner, batch: Any, actor: bool = True) -> dict[str, Tenso
 
 
 def train(
-    cfg: Any, run: Run | None = None, learner: TD3Learner | None = None, algo: str = ALGO
+    cfg: TD3Config, run: Run | None = None, learner: TD3Learner | None = None, algo: str = ALGO
 ) -> TD3Learner:
     """Train as configured; continues ``learner`` (a resumed run) if given."""
     learner = learner or build(cfg, algo)
@@ -230,7 +235,7 @@ def restore(learner: TD3Learner, tensors: dict[str, Tensor], meta: dict[str, Any
     continuous_restore(learner, tensors, meta)
 
 
-def load_agent(cfg: Any, tensors: dict[str, Tensor], algo: str = ALGO) -> ContinuousAgent:
+def load_agent(cfg: TD3Config, tensors: dict[str, Tensor], algo: str = ALGO) -> ContinuousAgent:
     return load_continuous_agent(cfg, algo, tensors, stochastic=False)
 
 

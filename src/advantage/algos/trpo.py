@@ -24,8 +24,8 @@ import torch
 from advantage.algos import npg, onpolicy
 from advantage.algos.onpolicy import Batch, Learner, build_learner, learner_checkpoint, restore_learner
 from advantage.core.optim import backtracking_line_search
+from advantage.core.parts import hp
 from advantage.errors import UsageError
-from advantage.run.config import hp
 from advantage.run.run import Run
 
 ALGO = "trpo"

@@ -11,7 +11,7 @@ import numpy as np
 
 from advantage.cli.common import ENCODER_FLAG_HELP, read_run_checkpoint
 from advantage.errors import UsageError
-from advantage.run.config import MAX_SEED, parse_set
+from advantage.run.config import MAX_SEED, Config, parse_set
 
 
 def add(sub: Any) -> None:
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     path, module, cfg, tensors, meta = read_run_checkpoint(args, "eval")
     if args.env_kwargs:
         cfg = with_env_kwargs(cfg, parse_set(args.env_kwargs))
-    make = env_maker(cfg, evaluation=True)
+    make = env_maker(cfg.task, cfg.atari, evaluation=True)
     deterministic = not args.stochastic
     if args.onnx is not None:
         policy, play, memory = _onnx_policy(args.onnx, make)
@@ -75,30 +75,30 @@ def run(args: argparse.Namespace) -> int:
     kind = "deterministic" if deterministic else "stochastic"
     shown = "".join(f", {key} {values.mean():.3f}" for key, values in metrics.items())
     print(
-        f"{meta['algo']} on {cfg.env} at step {meta['step']:,} ({path.name}{source}): "
+        f"{meta['algo']} on {cfg.task.env} at step {meta['step']:,} ({path.name}{source}): "
         f"return {returns.mean():.2f} ± {returns.std():.2f}{shown} over {args.episodes} {kind} episodes"
     )
     if args.video is not None:
         if callable(make):  # a Gymnasium env renders itself; an Atari game has a screen of its own
             make = env_factory(
-                cfg.env,
-                cfg.env_kwargs,
-                cfg.max_episode_steps,
+                cfg.task.env,
+                cfg.task.env_kwargs,
+                cfg.task.max_episode_steps,
                 render_mode="rgb_array",
-                mask_from_info=cfg.action_mask == "info",
+                mask_from_info=cfg.task.action_mask == "info",
             )
         try:
             total = record_video(play, make, args.video, args.seed)
         except Exception as exc:  # renderers fail in many library-specific ways
             raise UsageError(
-                f"could not render {cfg.env} ({type(exc).__name__}: {exc}); on a machine without a "
+                f"could not render {cfg.task.env} ({type(exc).__name__}: {exc}); on a machine without a "
                 "display, MuJoCo needs MUJOCO_GL=egl (or osmesa) and the matching system library"
             ) from None
         print(f"video of one episode (return {total:.2f}) written to {args.video}")
     return 0
 
 
-def _checkpoint_policy(module: Any, cfg: Any, tensors: Any, deterministic: bool, seed: int) -> tuple:
+def _checkpoint_policy(module: Any, cfg: Config, tensors: Any, deterministic: bool, seed: int) -> tuple:
     """(batch policy, one-observation policy for the video, whether it is recurrent) of the agent."""
     import torch
 

@@ -29,9 +29,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--onnx names the file to write, ending in .onnx; got {args.onnx}")
     path, module, cfg, tensors, meta = read_run_checkpoint(args, "export")
     agent = with_checks(lambda: module.load_agent(cfg, tensors))
-    worst = export_onnx(meta["algo"], cfg.env, agent, args.onnx, value=args.value, step=meta["step"])
+    worst = export_onnx(meta["algo"], cfg.task.env, agent, args.onnx, value=args.value, step=meta["step"])
     print(
-        f"{meta['algo']} on {cfg.env} at step {meta['step']:,} ({path.name}) exported to {args.onnx}; "
+        f"{meta['algo']} on {cfg.task.env} at step {meta['step']:,} ({path.name}) exported to {args.onnx}; "
         f"onnxruntime against PyTorch on sample observations: max |difference| {worst:.2e}"
     )
     return 0

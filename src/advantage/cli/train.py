@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import json
 import os
 import shutil
@@ -18,15 +17,10 @@ from typing import Any
 
 from advantage import algos
 from advantage.cli.common import ENCODER_FLAG_HELP, Reported, rank_prefix, show, slug
+from advantage.core.parts import apply, keys, part_classes, to_json
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.run.checkpoint import atomic_write_bytes
-from advantage.run.config import (
-    apply_overrides,
-    config_fields,
-    load_yaml_file,
-    parse_set,
-    resolve_config,
-)
+from advantage.run.config import Config, load_yaml_file, parse_set, resolve_config
 
 
 def add(sub: Any) -> None:
@@ -95,7 +89,7 @@ def _train(args: argparse.Namespace) -> int:
     # every restart of the job, so that a restarted job (torchrun --max-restarts) finds it
     stamp = os.environ.get("TORCHELASTIC_RUN_ID", "")[:8] if group.world > 1 else ""
     folder = args.run_dir or Path("runs") / (
-        f"{args.algo}-{slug(cfg.env)}-s{cfg.seed}-{stamp or time.strftime('%Y%m%d-%H%M%S')}"
+        f"{args.algo}-{slug(cfg.task.env)}-s{cfg.run.seed}-{stamp or time.strftime('%Y%m%d-%H%M%S')}"
     )
     if group.world > 1 and int(os.environ.get("TORCHELASTIC_RESTART_COUNT", "0")) > 0:
         if (folder / "config.json").is_file():  # torchrun restarted the job: continue the run
@@ -110,7 +104,7 @@ def _train(args: argparse.Namespace) -> int:
         raise
     run = _make_run(folder, args.algo, cfg, args)
     if group.is_main:
-        run.write_config(args.algo, dataclasses.asdict(cfg))
+        run.write_config(args.algo, to_json(cfg))
     with lock:
         return _train_and_report(module, args.algo, cfg, run, learner, args)
 
@@ -122,7 +116,7 @@ def _rank_config(module: Any, args: argparse.Namespace) -> Any:
     return cfg
 
 
-def check_distributed(algo: str, cfg: Any) -> None:
+def check_distributed(algo: str, cfg: Config) -> None:
     """UsageError unless a DD-PPO job can run ``algo`` with ``cfg`` (its envs divide over the ranks)."""
     from advantage import distributed
     from advantage.algos.onpolicy import DISTRIBUTED_ALGOS
@@ -149,7 +143,7 @@ def _agreed(work: Any, compare: bool = False) -> Any:
     except UsageError as exc:
         result, error = None, str(exc)
     config = result[0] if isinstance(result, tuple) else result
-    digest = distributed.fingerprint(dataclasses.asdict(config)) if compare and error is None else ""
+    digest = distributed.fingerprint(to_json(config)) if compare and error is None else ""
     reports = group.gather_json([error, digest])
     failed = [(r, e) for r, (e, _) in enumerate(reports) if e is not None]
     message = None
@@ -217,17 +211,17 @@ def cli_config(module: Any, algo: str, env: str, args: argparse.Namespace) -> An
         "checkpoint_every": args.checkpoint_every,
         "eval_every": args.eval_every,
         "device": args.device,
-        "save_replay": _save_replay_flag(module.Config(), algo, args),
+        "save_replay": _save_replay_flag(module.Config, algo, args),
     }
     layers.append(({k: v for k, v in flags.items() if v is not None}, "the command line"))
     return resolve_config(module.Config, algo, env, layers)
 
 
-def _save_replay_flag(cfg: Any, algo: str, args: argparse.Namespace) -> bool | None:
+def _save_replay_flag(config_cls: type, algo: str, args: argparse.Namespace) -> bool | None:
     if not args.save_replay:
         return None
-    if not hasattr(cfg, "save_replay"):
-        with_replay = sorted(a for a in algos.ALGOS if hasattr(algos.get(a).Config, "save_replay"))
+    if "save_replay" not in keys(config_cls):
+        with_replay = sorted(a for a in algos.ALGOS if "save_replay" in keys(algos.get(a).Config))
         raise UsageError(
             f"--save-replay is for the algorithms with a replay buffer ({', '.join(with_replay)}); "
             f"{algo} has none, and its checkpoints already resume exactly"
@@ -273,17 +267,17 @@ def _resume(args: argparse.Namespace, restarted: Any = None) -> int:
             changes = resumable
         else:  # the job's own command: its config is checked against the folder's below
             changes = {k: v for k, v in (("total_steps", args.total_steps), ("device", args.device)) if v}
-        if _save_replay_flag(module.Config(), algo, args):
+        if _save_replay_flag(module.Config, algo, args):
             changes["save_replay"] = True
-        cfg = apply_overrides(saved, changes, "the command line")
+        cfg = apply(saved, changes, "the command line")
         if restarted is None and _numerics(cfg) != _numerics(saved) and group.is_main:
             print(
-                f"advantage: warning: {folder} ran with device={saved.device}, torch_threads="
-                f"{saved.torch_threads}; products may round differently now, so the resumed run "
+                f"advantage: warning: {folder} ran with device={saved.run.device}, torch_threads="
+                f"{saved.run.torch_threads}; products may round differently now, so the resumed run "
                 "may not match an uninterrupted one bit for bit",
                 file=sys.stderr,
             )
-        if restarted is not None and dataclasses.asdict(restarted) != dataclasses.asdict(cfg):
+        if restarted is not None and restarted != cfg:
             raise UsageError(
                 f"run folder {folder} holds a run of another config than this command's; "
                 "choose another --run-dir"
@@ -320,8 +314,8 @@ def _resume(args: argparse.Namespace, restarted: Any = None) -> int:
                 )
         run = _make_run(folder, algo, cfg, args)
         run.restore(meta)
-        if dataclasses.asdict(cfg) != dataclasses.asdict(saved) and group.is_main:
-            run.write_config(algo, dataclasses.asdict(cfg))
+        if cfg != saved and group.is_main:
+            run.write_config(algo, to_json(cfg))
         return _train_and_report(module, algo, cfg, run, learner, args)
 
 
@@ -340,7 +334,7 @@ def _resume_changes(args: argparse.Namespace) -> dict[str, Any]:
             "(to continue elsewhere, copy the folder and resume the copy)"
         )
     changes = parse_set(args.set)
-    learned = sorted(set(changes) - (BOOKKEEPING - {"seed"}))
+    learned = sorted(k for k in changes if k.rpartition(".")[2] not in BOOKKEEPING - {"seed"})
     if learned:
         allowed = ", ".join(sorted(BOOKKEEPING - {"seed"}))
         raise UsageError(
@@ -356,36 +350,36 @@ def _resume_changes(args: argparse.Namespace) -> dict[str, Any]:
     return changes | {k: v for k, v in flags.items() if v is not None}
 
 
-def _numerics(cfg: Any) -> tuple:
+def _numerics(cfg: Config) -> tuple:
     """The fields that decide how a run's products round (not what it computes)."""
-    return cfg.device, cfg.torch_threads
+    return cfg.run.device, cfg.run.torch_threads
 
 
-def _make_run(folder: Path, algo: str, cfg: Any, args: argparse.Namespace):
+def _make_run(folder: Path, algo: str, cfg: Config, args: argparse.Namespace):
     """The run's bookkeeping; a DD-PPO job's rank 0 keeps the folder, the other ranks nothing."""
     from advantage import distributed
     from advantage.run.run import Run
 
     if not distributed.group().is_main:
-        return Run(None, cfg.checkpoint_every)
+        return Run(None, cfg.run.checkpoint_every)
     interactive = sys.stdout.isatty() and not args.quiet
     return Run(
         folder,
-        cfg.checkpoint_every,
+        cfg.run.checkpoint_every,
         show_progress=interactive,
-        description=f"{algo} {cfg.env}",
-        keep_checkpoints=cfg.keep_checkpoints,
+        description=f"{algo} {cfg.task.env}",
+        keep_checkpoints=cfg.run.keep_checkpoints,
     )
 
 
 def _train_and_report(
-    module: Any, algo: str, cfg: Any, run: Any, learner: Any, args: argparse.Namespace
+    module: Any, algo: str, cfg: Config, run: Any, learner: Any, args: argparse.Namespace
 ) -> int:
     from advantage import distributed
     from advantage.run.callbacks import configured
     from advantage.run.evaluate import evaluate_agent
 
-    callbacks = configured(cfg) if distributed.group().is_main else []
+    callbacks = configured(cfg.run) if distributed.group().is_main else []
     if callbacks:
         run.attach(learner, lambda: module.checkpoint(learner), callbacks)
     start, start_step = time.perf_counter(), learner.step
@@ -407,18 +401,18 @@ def _train_and_report(
     summary = {"steps": learner.step, "train_seconds": round(run.elapsed_before + seconds, 3)}
     if start_step:
         summary |= {"resumed_at": start_step, "session_seconds": round(seconds, 3)}
-    if cfg.eval_episodes > 0:
-        returns, metrics = evaluate_agent(learner.agent, cfg, cfg.eval_episodes)
+    if cfg.run.eval_episodes > 0:
+        returns, metrics = evaluate_agent(learner.agent, cfg, cfg.run.eval_episodes)
         summary |= {"mean": float(returns.mean()), "std": float(returns.std()), "returns": returns.tolist()}
         summary |= {key: float(values.mean()) for key, values in metrics.items()}
         atomic_write_bytes(run.folder / "eval.json", (json.dumps(summary, indent=2) + "\n").encode())
     if not args.quiet:
-        line = f"trained {algo} on {cfg.env}: {learner.step:,} steps in {summary['train_seconds']:.1f} s"
+        line = f"trained {algo} on {cfg.task.env}: {learner.step:,} steps in {summary['train_seconds']:.1f} s"
         if start_step:
             done = learner.step - start_step
             line += f" (resumed at step {start_step:,}: {done:,} steps in {seconds:.1f} s)"
         if "mean" in summary:
-            stats = f"{summary['mean']:.1f} ± {summary['std']:.1f} over {cfg.eval_episodes} episodes"
+            stats = f"{summary['mean']:.1f} ± {summary['std']:.1f} over {cfg.run.eval_episodes} episodes"
             line += f"; evaluation return {stats}"
         print(line)
         extra = getattr(learner, "extra", {})  # DD-PPO's preemption counts (on-policy learners only)
@@ -484,9 +478,19 @@ def train_help(algo: str | None) -> str:
         ]
         return "\n".join(lines)
     module = algos.get(algo)
-    lines += ["", f"{algo} hyperparameters (--set KEY=VALUE):"]
-    rows = [(name, show(default), text) for name, _, default, text in config_fields(module.Config)]
-    width = max(len(n) for n, _, _ in rows)
-    dwidth = max(len(d) for _, d, _ in rows)
-    lines += [f"  {n:<{width}}  {d:<{dwidth}}  {t}" for n, d, t in rows]
+    lines += ["", f"{algo} hyperparameters (--set KEY=VALUE, or PART.KEY=VALUE), by part:"]
+    table = keys(module.Config)
+    width = max(len(k.name) for k in table.values())
+    dwidth = max(len(show(k.default)) for k in table.values())
+    docs = {"": f"{algo}'s own"} | {
+        name: f"{name}: {(cls.__doc__ or '').splitlines()[0]}"
+        for name, cls in part_classes(module.Config).items()
+    }
+    for part, doc in docs.items():
+        lines += ["", f"  {doc}"]
+        lines += [
+            f"    {k.name:<{width}}  {show(k.default):<{dwidth}}  {k.help}"
+            for k in table.values()
+            if k.part == part
+        ]
     return "\n".join(lines)

@@ -1,8 +1,8 @@
 """Atari 2600 games from pixels: the standard preprocessing on ale-py's native vector env.
 
 Mnih et al. 2015 (Nature DQN) and Machado et al. 2018 ("Revisiting the Arcade Learning
-Environment") fixed how agents see and play Atari. Every option is a config field
-(:class:`advantage.run.config.RunConfig`) with the usual default:
+Environment") fixed how agents see and play Atari. Every option is a field of the config's
+``atari`` part (:class:`AtariPart`) with the usual default:
 
 =========================  =========  ====================================================
 field                      default    what it does
@@ -54,6 +54,7 @@ import gymnasium as gym
 import numpy as np
 
 from advantage.core.episodes import EpisodeStats
+from advantage.core.parts import hp
 from advantage.core.ram import require_memory
 from advantage.core.spaces import ObsLayout
 from advantage.envs.vec import ActionLog, checksum, episode_seed, saved_actions
@@ -63,22 +64,54 @@ RESEED_STEPS = 10_000
 ALE_ENV_BYTES = 4 << 20  # one emulator with its frame buffers, measured (about 3 MiB), rounded up
 RAW_SCREEN = (210, 160)  # the Atari's own frame, height × width
 
-# The config fields of the preprocessing, with their defaults (RunConfig declares them).
-FIELDS = {
-    "noop_max": 30,
-    "frame_skip": 4,
-    "max_pool": True,
-    "screen_size": 84,
-    "grayscale": True,
-    "frame_stack": 4,
-    "episodic_life": True,
-    "fire_reset": True,
-    "clip_rewards": True,
-    "repeat_action_probability": None,
-    "full_action_space": False,
-    "max_frames": 108_000,
-    "env_threads": 0,
-}
+
+@dataclass
+class AtariPart:
+    """Atari's preprocessing (ALE game ids only), Mnih et al. 2015 / Machado et al. 2018."""
+
+    noop_max: int = hp(30, "up to noop_max - 1 random no-ops after each reset (0: none)")
+    frame_skip: int = hp(4, "emulator frames per action")
+    max_pool: bool = hp(True, "max-pool the last two frames of each action (flickering sprites)")
+    screen_size: int = hp(84, "frames resized to screen_size x screen_size")
+    grayscale: bool = hp(True, "grey frames (false: RGB)")
+    frame_stack: int = hp(4, "the observation is the last frame_stack frames")
+    episodic_life: bool = hp(True, "a lost life ends the training episode, not the game")
+    fire_reset: bool = hp(True, "press FIRE after each reset in games that have it")
+    clip_rewards: bool = hp(True, "train on sign(reward); scores are logged raw")
+    repeat_action_probability: float | None = hp(
+        None, "sticky actions; None: the id's own (0.25 for v5 ids, 0 for v4 ones)"
+    )
+    full_action_space: bool = hp(False, "all 18 joystick actions (false: the game's minimal set)")
+    max_frames: int = hp(108_000, "truncate a game at this many emulator frames (30 min)")
+    env_threads: int = hp(0, "threads stepping the emulators (0: one per core, at most num_envs)")
+
+    def __post_init__(self) -> None:
+        for name in ("noop_max", "env_threads"):
+            if getattr(self, name) < 0:
+                raise UsageError(f"{name} must be 0 or more, got {getattr(self, name)}")
+        for name in ("frame_skip", "frame_stack", "max_frames"):
+            if getattr(self, name) < 1:
+                hint = " (1: the last frame alone)" if name == "frame_stack" else ""
+                raise UsageError(f"{name} must be at least 1{hint}, got {getattr(self, name)}")
+        if not 1 <= self.screen_size <= 1024:
+            raise UsageError(f"screen_size must lie in [1, 1024] pixels, got {self.screen_size}")
+        if self.repeat_action_probability is not None and not 0 <= self.repeat_action_probability <= 1:
+            raise UsageError(
+                f"repeat_action_probability must lie in [0, 1], got {self.repeat_action_probability}"
+            )
+
+    def changed(self) -> list[str]:
+        """The fields set away from their defaults."""
+        default = AtariPart()
+        return [f.name for f in dataclasses.fields(self) if getattr(self, f.name) != getattr(default, f.name)]
+
+
+def preprocessing_defaults() -> dict[str, Any]:
+    """The preprocessing fields with their defaults (a saved config of the format before parts had
+    them all, whatever its algorithm)."""
+    return {f.name: getattr(AtariPart(), f.name) for f in dataclasses.fields(AtariPart)}
+
+
 INSTALL = "pip install 'advantage[atari]'"
 
 
@@ -147,20 +180,21 @@ class AtariGame:
 
 
 def atari_game(
-    name: str, env_kwargs: dict, max_episode_steps: int | None, options: dict[str, Any] | None
+    name: str, env_kwargs: dict, max_episode_steps: int | None, options: AtariPart | None
 ) -> AtariGame | None:
-    """The :class:`AtariGame` of an ALE id with the config's preprocessing ``options`` (the
-    fields of :data:`FIELDS`), or None for any other env. UsageError where the options do not
-    apply: preprocessing asked of an env that does not have it."""
-    options = FIELDS | (options or {})
+    """The :class:`AtariGame` of an ALE id with the config's preprocessing ``options``, or None
+    for any other env. UsageError where the options do not apply: preprocessing asked of an env
+    that does not have it."""
+    options = options or AtariPart()
     spec = ale_spec(name)
-    if spec is not None and (named := sorted(FIELDS.keys() & env_kwargs.keys())):
+    fields = [f.name for f in dataclasses.fields(AtariPart)]
+    if spec is not None and (named := sorted(set(fields) & env_kwargs.keys())):
         raise UsageError(
             f"{', '.join(named)} in env_kwargs would make '{name}' by gymnasium.make without the "
             f"Atari preprocessing; set the preprocessing field instead: --set {named[0]}=VALUE"
         )
     if spec is None or env_kwargs:
-        changed = sorted(k for k, v in options.items() if v != FIELDS[k])
+        changed = sorted(options.changed())
         if changed:
             what = f"'{name}' with env_kwargs" if spec is not None else f"'{name}'"
             raise UsageError(
@@ -168,18 +202,17 @@ def atari_game(
                 "have (it is for ALE game ids without env_kwargs); remove them"
             )
         return None
-    sticky = options["repeat_action_probability"]
+    sticky = options.repeat_action_probability
     if sticky is None:
         sticky = float(spec.kwargs.get("repeat_action_probability", 0.25))
-    max_frames = options["max_frames"]
+    max_frames = options.max_frames
     if max_episode_steps is not None:
-        max_frames = min(max_frames, max_episode_steps * options["frame_skip"])
-    size = options["screen_size"]
+        max_frames = min(max_frames, max_episode_steps * options.frame_skip)
+    o, size = options, options.screen_size
     return AtariGame(
-        name, spec.kwargs["game"], options["noop_max"], options["frame_skip"], options["max_pool"],
-        size, size, options["grayscale"], options["frame_stack"], options["episodic_life"],
-        options["fire_reset"], options["clip_rewards"], sticky, options["full_action_space"],
-        max_frames, options["env_threads"],
+        name, spec.kwargs["game"], o.noop_max, o.frame_skip, o.max_pool, size, size, o.grayscale,
+        o.frame_stack, o.episodic_life, o.fire_reset, o.clip_rewards, sticky, o.full_action_space,
+        max_frames, o.env_threads,
     )  # fmt: skip
 
 

@@ -20,15 +20,16 @@ from __future__ import annotations
 import difflib
 import importlib
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from advantage.core.parts import MAX_STEPS, hp
 from advantage.core.spaces import MASK_KEY
 from advantage.envs import babyai
-from advantage.envs.atari import FIELDS as ATARI_FIELDS
-from advantage.envs.atari import AtariGame, atari_game
+from advantage.envs.atari import AtariGame, AtariPart, atari_game
 from advantage.envs.pointnav import POINTNAV_ID, PointNav
 from advantage.errors import UsageError, one_line
 
@@ -188,7 +189,7 @@ def env_factory(
     env_kwargs: dict[str, Any] | None = None,
     max_episode_steps: int | None = None,
     render_mode: str | None = None,
-    atari: dict[str, Any] | None = None,
+    atari: AtariPart | None = None,
     mask_from_info: bool = False,
 ) -> Callable[[], gym.Env] | AtariGame | PointNav:
     """A zero-argument function making one environment, or for an Atari game id the
@@ -264,11 +265,47 @@ def env_factory(
     return make
 
 
-def env_maker(cfg: Any, evaluation: bool = False) -> Callable[[], gym.Env] | AtariGame | PointNav:
-    """:func:`env_factory` of a run's config; ``evaluation`` plays an Atari game whole, scored raw."""
-    atari = {name: getattr(cfg, name) for name in ATARI_FIELDS}
-    info_mask = getattr(cfg, "action_mask", "auto") == "info"
-    make = env_factory(cfg.env, cfg.env_kwargs, cfg.max_episode_steps, atari=atari, mask_from_info=info_mask)
+@dataclass
+class TaskPart:
+    """The task: which environment, made how, with what time limit and action masking."""
+
+    env: str = hp("CartPole-v1", "Gymnasium id, or package.module:ClassName of a gymnasium.Env")
+    env_kwargs: dict = hp({}, "keyword arguments for the env constructor, e.g. {map_name: 8x8}")
+    max_episode_steps: int | None = hp(
+        None, "time limit (truncation); replaces a registered id's own, is added to an Env class"
+    )
+    action_mask: str = hp(
+        "auto",
+        "auto: a Dict observation's 'action_mask' key masks invalid actions | info: the env's "
+        "info['action_mask'] does | none: no masking (the key is an observation like the others)",
+    )
+
+    def __post_init__(self) -> None:
+        env_module(self.env)  # the name's form; nothing is imported here
+        if not all(isinstance(k, str) and k.isidentifier() for k in self.env_kwargs):
+            raise UsageError(
+                f"env_kwargs keys must be argument names, got {sorted(map(str, self.env_kwargs))}"
+            )
+        if self.max_episode_steps is not None and not 1 <= self.max_episode_steps <= MAX_STEPS:
+            raise UsageError(
+                f"max_episode_steps must lie in [1, {MAX_STEPS:.0e}] (or None), got {self.max_episode_steps}"
+            )
+        if self.action_mask not in ("auto", "info", "none"):
+            raise UsageError(f"action_mask must be auto, info or none, got '{self.action_mask}'")
+
+
+def env_maker(
+    task: TaskPart, atari: AtariPart | None = None, evaluation: bool = False
+) -> Callable[[], gym.Env] | AtariGame | PointNav:
+    """:func:`env_factory` of a run's task and Atari preprocessing; ``evaluation`` plays an
+    Atari game whole, scored raw."""
+    make = env_factory(
+        task.env,
+        task.env_kwargs,
+        task.max_episode_steps,
+        atari=atari,
+        mask_from_info=task.action_mask == "info",
+    )
     return make.for_evaluation() if evaluation and isinstance(make, AtariGame) else make
 
 

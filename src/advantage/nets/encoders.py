@@ -2,7 +2,7 @@
 
 The contract every encoder keeps (built-in or the user's own ``nn.Module``)::
 
-    encoder = Cls(observation_space, cfg)        # the env's gymnasium space, the run's config
+    encoder = Cls(observation_space, net)        # the env's gymnasium space, the network part
     features = encoder(obs)                      # obs: tree of tensors [B, ...] as stored
                                                  # features: float32 [B, F], F fixed
 
@@ -57,56 +57,10 @@ from torch.nn import functional as F
 from advantage.core.ram import require_parameters
 from advantage.core.spaces import Leaf, ObsLayout
 from advantage.errors import UsageError
+from advantage.nets.part import BUILT_IN, NetPart, is_class_path
 
-ENCODER_HELP = (
-    "auto | mlp | nature_cnn | impala_cnn, or package.module:Class, your nn.Module "
-    "(built with the observation space and config, returning features [B, F])"
-)
-SHARE_HELP = "one encoder for actor and critic (Atari convention) rather than one each"
-EMBEDDING_HELP = "Discrete observations: 0 one-hot, else a learned embedding of this width"
-VECTOR_EMBEDDING_HELP = (
-    "Dict observations: each vector leaf through a linear + ReLU layer of this width first "
-    "(Wijmans et al.'s 32 for the goal); 0 as it is"
-)
-TEXT_HELP = "width of the token embedding and of the GRU that read Text observations"
-FUSIONS = ("concat", "gated_attention", "film")
-FUSION_HELP = (
-    "how an instruction (text observation) meets the image or grid: concat (features side by side) | "
-    "gated_attention (σ(W e + b) gates the conv channels, Chaplot et al. 2018) | film (γ(e)·x + β(e) "
-    "per channel, Perez et al. 2018)"
-)
-GRID_EMBEDDINGS = ("bow", "onehot")
-GRID_HELP = (
-    "grid observations (BabyAI's cells of object, colour, state codes): bow, a learned vector per "
-    "code summed per cell (BabyAI 1.1) | onehot planes; then 3×3 convolutions"
-)
-GRID_CHANNELS_HELP = "channels of the grid encoder's convolutions (its features: one per channel)"
 GRID_BLOCKS = 2  # residual conv blocks after the first convolution, as BabyAI 1.1's FiLM blocks
 NATURE_MIN_SIDE = 36  # the smallest image side Nature CNN's three convolutions leave ≥ 1 pixel of
-MAX_WIDTH = 1 << 16
-
-
-def check_fields(cfg: Any) -> None:
-    """UsageError for an encoder setting no network could be built with."""
-    name = cfg.encoder
-    if name not in ("auto", *BUILT_IN) and not _is_class_path(name):
-        raise UsageError(f"encoder must be auto, {', '.join(BUILT_IN)} or package.module:Class, got '{name}'")
-    for field in ("discrete_embedding", "vector_embedding", "text_hidden", "grid_channels"):
-        value = getattr(cfg, field, 0)
-        least = int(field not in ("discrete_embedding", "vector_embedding"))
-        if not least <= value <= MAX_WIDTH:
-            raise UsageError(f"{field} must be a width from {least} to {MAX_WIDTH}, got {value}")
-    if cfg.fusion not in FUSIONS:
-        raise UsageError(f"fusion must be one of {', '.join(FUSIONS)}, got '{cfg.fusion}'")
-    if cfg.grid_embedding not in GRID_EMBEDDINGS:
-        raise UsageError(
-            f"grid_embedding must be one of {', '.join(GRID_EMBEDDINGS)}, got '{cfg.grid_embedding}'"
-        )
-
-
-def _is_class_path(name: str) -> bool:
-    module, sep, cls = name.partition(":")
-    return bool(sep) and all(p.isidentifier() for p in module.split(".")) and cls.isidentifier()
 
 
 def _orthogonal(module: nn.Module, gain: float) -> None:
@@ -262,7 +216,7 @@ class GridCNN(nn.Module):
     'same'-padded, and a max over the grid (BabyAI 1.1's end pooling): one feature per channel.
     ``gated_attention`` gates the last maps; the max commutes with a positive gate."""
 
-    def __init__(self, leaf: Leaf, cfg: Any, fusion: str = "concat"):
+    def __init__(self, leaf: Leaf, net: NetPart, fusion: str = "concat"):
         super().__init__()
         sizes = leaf.space.nvec.reshape(-1, leaf.shape[-1])[0]
         if not (leaf.space.nvec == sizes).all():
@@ -270,7 +224,7 @@ class GridCNN(nn.Module):
                 f"grid observation '{leaf.key or 'obs'}' must take the same codes in every cell, "
                 f"got nvec {leaf.space.nvec.tolist()}"
             )
-        channels, self.bow = cfg.grid_channels, cfg.grid_embedding == "bow"
+        channels, self.bow = net.grid_channels, net.grid_embedding == "bow"
         self.register_buffer("offsets", torch.tensor([0, *sizes[:-1]]).cumsum(0), persistent=False)
         codes = int(sizes.sum())
         self.embed = nn.Embedding(codes, channels) if self.bow else None
@@ -279,11 +233,11 @@ class GridCNN(nn.Module):
         self.blocks = nn.ModuleList(nn.Conv2d(channels, channels, 3, padding=1) for _ in range(GRID_BLOCKS))
         film = fusion == "film"
         self.films = nn.ModuleList(
-            Modulation("film", cfg.text_hidden, channels) for _ in range(GRID_BLOCKS if film else 0)
+            Modulation("film", net.text_hidden, channels) for _ in range(GRID_BLOCKS if film else 0)
         )
-        self.gate = Modulation(fusion, cfg.text_hidden, channels) if fusion == "gated_attention" else None
+        self.gate = Modulation(fusion, net.text_hidden, channels) if fusion == "gated_attention" else None
         self.out_dim = channels
-        if cfg.ortho_init:
+        if net.ortho_init:
             _orthogonal(self, math.sqrt(2))
 
     def forward(self, grid: Tensor, e: Tensor | None = None) -> Tensor:
@@ -305,34 +259,34 @@ class Grounded(nn.Module):
     the text leaf's features modulate the visual leaf's maps, and the fused features stand for
     both; every other leaf is encoded on its own, all concatenated in key order."""
 
-    def __init__(self, layout: ObsLayout, cfg: Any):
+    def __init__(self, layout: ObsLayout, net: NetPart):
         super().__init__()
         texts = [leaf for leaf in layout.leaves if leaf.kind == "text"]
         visuals = [leaf for leaf in layout.leaves if leaf.kind in ("image", "grid")]
         if len(texts) != 1 or len(visuals) != 1:
             raise UsageError(
-                f"fusion {cfg.fusion} fuses one text observation (an instruction) into one image or grid; "
+                f"fusion {net.fusion} fuses one text observation (an instruction) into one image or grid; "
                 f"this env observes {layout}; use --set fusion=concat"
             )
         text, visual = texts[0], visuals[0]
         self.text_key, self.visual_key = text.key, visual.key
-        self.text = TextGRU(text, cfg.text_hidden)
+        self.text = TextGRU(text, net.text_hidden)
         if visual.kind == "grid":
-            self.visual, self.modulate = GridCNN(visual, cfg, cfg.fusion), None
+            self.visual, self.modulate = GridCNN(visual, net, net.fusion), None
         else:
-            self.visual = _leaf_encoder(visual, cfg)
+            self.visual = _leaf_encoder(visual, net)
             if not isinstance(self.visual, NatureCNN | ImpalaCNN):
                 raise UsageError(
-                    f"fusion {cfg.fusion} acts on convolutional maps, and encoder {cfg.encoder} has none; "
+                    f"fusion {net.fusion} acts on convolutional maps, and encoder {net.encoder} has none; "
                     "use --set encoder=nature_cnn (or impala_cnn)"
                 )
             v = self.visual
             with torch.no_grad():
                 channels = v.convs[:-1](torch.zeros(1, v.channels, v.height, v.width)).shape[1]
-            self.modulate = Modulation(cfg.fusion, cfg.text_hidden, channels)
+            self.modulate = Modulation(net.fusion, net.text_hidden, channels)
         others = [leaf for leaf in layout.leaves if leaf.key not in (text.key, visual.key)]
         self.keys = [leaf.key for leaf in others]
-        self.parts = nn.ModuleList(_leaf_encoder(leaf, cfg) for leaf in others)
+        self.parts = nn.ModuleList(_leaf_encoder(leaf, net) for leaf in others)
         self.order = [leaf.key for leaf in layout.leaves if leaf.key != text.key]  # fused at visual's place
         self.out_dim = self.visual.out_dim + sum(p.out_dim for p in self.parts)
 
@@ -428,26 +382,25 @@ class TextGRU(nn.Module):
         return last.squeeze(1) * (lengths > 0).unsqueeze(1)
 
 
-BUILT_IN = ("mlp", "nature_cnn", "impala_cnn")
 IMAGE_ENCODERS = {"mlp": FlatPixels, "nature_cnn": NatureCNN, "impala_cnn": ImpalaCNN}
 
 
-def _leaf_encoder(leaf: Leaf, cfg: Any) -> nn.Module:
+def _leaf_encoder(leaf: Leaf, net: NetPart) -> nn.Module:
     if leaf.kind == "image":
-        name = cfg.encoder
+        name = net.encoder
         if name == "auto":
             name = "nature_cnn" if min(leaf.image_layout()[1:3]) >= NATURE_MIN_SIDE else "impala_cnn"
-        return IMAGE_ENCODERS[name](leaf, cfg.ortho_init)
-    if leaf.kind == "discrete" and cfg.discrete_embedding > 0:
-        return Embedding(leaf, cfg.discrete_embedding)
+        return IMAGE_ENCODERS[name](leaf, net.ortho_init)
+    if leaf.kind == "discrete" and net.discrete_embedding > 0:
+        return Embedding(leaf, net.discrete_embedding)
     if leaf.kind in ("discrete", "multi"):
         return OneHot(leaf)
     if leaf.kind == "text":
-        return TextGRU(leaf, cfg.text_hidden)
+        return TextGRU(leaf, net.text_hidden)
     if leaf.kind == "grid":
-        return OneHot(leaf) if cfg.encoder == "mlp" else GridCNN(leaf, cfg)
-    if getattr(cfg, "vector_embedding", 0) > 0:
-        return VectorEmbedding(leaf, cfg.vector_embedding)
+        return OneHot(leaf) if net.encoder == "mlp" else GridCNN(leaf, net)
+    if net.vector_embedding > 0:
+        return VectorEmbedding(leaf, net.vector_embedding)
     return Flat(leaf)
 
 
@@ -455,12 +408,12 @@ class ObsEncoder(nn.Module):
     """One encoder per leaf of the layout (or of those ``leaves`` of it), features concatenated
     in key order."""
 
-    def __init__(self, layout: ObsLayout, cfg: Any, leaves: Sequence[Leaf] | None = None):
+    def __init__(self, layout: ObsLayout, net: NetPart, leaves: Sequence[Leaf] | None = None):
         super().__init__()
         leaves = layout.leaves if leaves is None else leaves
         self.is_tree = layout.is_tree
         self.keys = [leaf.key for leaf in leaves]
-        self.parts = nn.ModuleList(_leaf_encoder(leaf, cfg) for leaf in leaves)
+        self.parts = nn.ModuleList(_leaf_encoder(leaf, net) for leaf in leaves)
         self.out_dim = sum(p.out_dim for p in self.parts)
 
     def forward(self, obs: Any) -> Tensor:
@@ -477,7 +430,7 @@ def class_path(cls: type) -> str:
 def trusted_encoder(saved: str, named: str | None, how: str) -> None:
     """Refuse an encoder read from a checkpoint that would import a module the user did not name
     (``named``: what they gave; ``how``: how to name it, NAME where the name goes)."""
-    if not _is_class_path(saved) or named == saved:
+    if not is_class_path(saved) or named == saved:
         return
     if named is not None:
         raise UsageError(f"the checkpoint's encoder is '{saved}', not '{named}'; name its own encoder")
@@ -503,30 +456,30 @@ def user_encoder_class(path: str) -> type[nn.Module]:
     return cls
 
 
-def build_encoder(layout: ObsLayout, cfg: Any, user: type[nn.Module] | None = None) -> nn.Module:
-    """The encoder ``cfg.encoder`` names for ``layout`` (``user``: the class already resolved),
+def build_encoder(layout: ObsLayout, net: NetPart, user: type[nn.Module] | None = None) -> nn.Module:
+    """The encoder ``net.encoder`` names for ``layout`` (``user``: the class already resolved),
     with ``out_dim`` set; a user module is probed once on a zero observation."""
-    if user is None and cfg.encoder not in ("auto", *BUILT_IN):
-        user = user_encoder_class(cfg.encoder)
+    if user is None and net.encoder not in ("auto", *BUILT_IN):
+        user = user_encoder_class(net.encoder)
     if user is None:
         images = [leaf for leaf in layout.leaves if leaf.kind == "image"]
-        if cfg.encoder in ("nature_cnn", "impala_cnn") and not images:
+        if net.encoder in ("nature_cnn", "impala_cnn") and not images:
             raise UsageError(
-                f"encoder {cfg.encoder} reads images, and the observations are {layout}, none an image; "
+                f"encoder {net.encoder} reads images, and the observations are {layout}, none an image; "
                 "use --set encoder=auto (or mlp)"
             )
-        return ObsEncoder(layout, cfg) if cfg.fusion == "concat" else Grounded(layout, cfg)
+        return ObsEncoder(layout, net) if net.fusion == "concat" else Grounded(layout, net)
     name = f"{user.__module__}:{user.__qualname__}"
-    if cfg.fusion != "concat":
+    if net.fusion != "concat":
         raise UsageError(
-            f"fusion {cfg.fusion} is a built-in encoder's; encoder {name} fuses its inputs itself: "
+            f"fusion {net.fusion} is a built-in encoder's; encoder {name} fuses its inputs itself: "
             "leave fusion at concat"
         )
     try:
-        encoder = user(layout.space, cfg)
+        encoder = user(layout.space, net)
     except Exception as exc:
         raise UsageError(
-            f"encoder {name}(observation_space, cfg) failed: {type(exc).__name__}: {exc}"
+            f"encoder {name}(observation_space, net) failed: {type(exc).__name__}: {exc}"
         ) from None
     if not isinstance(encoder, nn.Module):
         raise UsageError(f"encoder {name} must be a torch.nn.Module, got {type(encoder).__name__}")

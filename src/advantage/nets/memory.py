@@ -32,54 +32,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import torch
 from torch import Tensor, nn
 
 from advantage.core.ram import require_memory, require_parameters
 from advantage.core.recurrence import Recurrence
-from advantage.errors import UsageError
-
-MEMORY_KINDS = ("none", "lstm", "gru", "transformer")
-MEMORY_HELP = (
-    "none | lstm | gru | transformer: a memory between the encoder and the MLP (resets at episode starts)"
-)
-SIZE_HELP = "width H of the memory's hidden state (the transformer's model width)"
-CONTEXT_HELP = "memory=transformer: W, the past steps each step attends to (its key-value cache)"
-LAYERS_HELP = "memory=transformer: causal self-attention blocks"
-HEADS_HELP = "memory=transformer: attention heads (they divide memory_size)"
-TRANSFORMER_DEFAULTS = {"memory_context": 32, "memory_layers": 1, "memory_heads": 4}
+from advantage.nets.part import NetPart
 
 
-def check_transformer_fields(cfg: Any) -> None:
-    """UsageError for transformer fields out of range, or set for a memory that is not one."""
-    changed = [k for k, v in TRANSFORMER_DEFAULTS.items() if getattr(cfg, k) != v]
-    if cfg.memory != "transformer":
-        if changed:
-            raise UsageError(
-                f"{', '.join(changed)} shape memory=transformer, and this run's memory is {cfg.memory}: "
-                "leave them at their defaults or set memory=transformer"
-            )
-        return
-    if cfg.memory_context < 1 or cfg.memory_layers < 1 or cfg.memory_heads < 1:
-        raise UsageError(
-            f"memory_context, memory_layers and memory_heads must be at least 1, got {cfg.memory_context}, "
-            f"{cfg.memory_layers} and {cfg.memory_heads}"
-        )
-    if cfg.memory_size % cfg.memory_heads:
-        raise UsageError(
-            f"memory_heads ({cfg.memory_heads}) must divide memory_size ({cfg.memory_size}) into equal heads"
-        )
-
-
-def build_memory(kind: str, in_dim: int, cfg: Any, towers: int = 1) -> Memory | Transformer:
-    """``cfg.memory`` of width ``cfg.memory_size`` over features of ``in_dim``, one per tower."""
-    if kind == "transformer":
+def build_memory(net: NetPart, in_dim: int, towers: int = 1) -> Memory | Transformer:
+    """``net.memory`` of width ``net.memory_size`` over features of ``in_dim``, one per tower."""
+    if net.memory == "transformer":
         return Transformer(
-            in_dim, cfg.memory_size, towers, cfg.memory_context, cfg.memory_layers, cfg.memory_heads
+            in_dim, net.memory_size, towers, net.memory_context, net.memory_layers, net.memory_heads
         )
-    return Memory(kind, in_dim, cfg.memory_size, towers)
+    return Memory(net.memory, in_dim, net.memory_size, towers)
 
 
 class Memory(nn.Module):

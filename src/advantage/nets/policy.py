@@ -40,6 +40,7 @@ from advantage.nets.distributions import Distribution, mask_logits, valid_mask
 from advantage.nets.encoders import build_encoder, has_parameters
 from advantage.nets.memory import build_memory
 from advantage.nets.mlp import MLP
+from advantage.nets.part import NetPart
 
 
 class Front(nn.Module):
@@ -80,11 +81,11 @@ class Front(nn.Module):
         return self.encoders[k if len(self.encoders) > 1 else 0](obs)
 
 
-def masks_actions(layout: ObsLayout, cfg: Any, action_space: gym.Space, algo: str) -> bool:
-    """Whether the agent masks its actions by the observations' ``action_mask`` (``cfg.action_mask``
-    not "none"); UsageError for a mask that does not fit the actions."""
+def masks_actions(layout: ObsLayout, action_mask: str, action_space: gym.Space, algo: str) -> bool:
+    """Whether the agent masks its actions by the observations' ``action_mask`` (the task's
+    ``action_mask`` not "none"); UsageError for a mask that does not fit the actions."""
     leaf = layout.mask
-    if leaf is None or getattr(cfg, "action_mask", "auto") == "none":
+    if leaf is None or action_mask == "none":
         return False
     if isinstance(action_space, gym.spaces.Discrete):
         n = int(action_space.n)
@@ -104,34 +105,33 @@ def masks_actions(layout: ObsLayout, cfg: Any, action_space: gym.Space, algo: st
 
 
 def build_front(
-    layout: ObsLayout, cfg: Any, towers: int, user: type[nn.Module] | None = None, masked: bool = False
+    layout: ObsLayout, net: NetPart, towers: int, user: type[nn.Module] | None = None, masked: bool = False
 ) -> Front:
-    """The front for ``layout``: no encoder for one flat vector (unless ``cfg.encoder`` names a
-    module or ``user`` is given), else one encoder, or one per tower when ``cfg.share_encoder`` is
-    off and there is something to learn; then ``cfg.memory`` (one per encoder), if not "none".
+    """The front for ``layout``: no encoder for one flat vector (unless ``net.encoder`` names a
+    module or ``user`` is given), else one encoder, or one per tower when ``net.share_encoder`` is
+    off and there is something to learn; then ``net.memory`` (one per encoder), if not "none".
     ``masked``: the action mask is the heads', not an input of the encoders."""
     layout = layout.unmasked() if masked else layout
-    kind = getattr(cfg, "memory", "none")
     leaf = layout.single
     plain = leaf is not None and leaf.kind == "vector" and len(leaf.shape) == 1
-    fused = getattr(cfg, "fusion", "concat") != "concat"  # build_encoder refuses it on a vector
-    if plain and user is None and cfg.encoder in ("auto", "mlp") and not fused:
-        if getattr(cfg, "vector_embedding", 0) > 0:
+    fused = net.fusion != "concat"  # build_encoder refuses it on a vector
+    if plain and user is None and net.encoder in ("auto", "mlp") and not fused:
+        if net.vector_embedding > 0:
             raise UsageError(
                 "vector_embedding embeds the vectors of a Dict observation; this one is a single vector, "
                 "which the MLP reads as it is: leave vector_embedding at 0 (or widen hidden_sizes)"
             )
         encoders, width = [], leaf.size
     else:
-        first = build_encoder(layout, cfg, user)
+        first = build_encoder(layout, net, user)
         encoders, width = [first], first.out_dim
-        separate = not getattr(cfg, "share_encoder", True) and (has_parameters(first) or kind != "none")
+        separate = not net.share_encoder and (has_parameters(first) or net.memory != "none")
         if towers > 1 and separate:
-            encoders += [build_encoder(layout, cfg, user) for _ in range(towers - 1)]
+            encoders += [build_encoder(layout, net, user) for _ in range(towers - 1)]
     towers_memory = len(encoders) if len(encoders) > 1 else 1
-    if not encoders and towers > 1 and not getattr(cfg, "share_encoder", True):
+    if not encoders and towers > 1 and not net.share_encoder:
         towers_memory = towers  # a flat vector and a memory for each of actor and critic
-    memory = None if kind == "none" else build_memory(kind, width, cfg, towers_memory)
+    memory = None if net.memory == "none" else build_memory(net, width, towers_memory)
     return Front(encoders, width, memory)
 
 

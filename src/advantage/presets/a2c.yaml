@@ -5,7 +5,7 @@ CartPole-v1:
   total_steps: 500000
 
 # Atari from pixels (every ALE game: ALE/*-v5 with sticky actions, *NoFrameskip-v4 without),
-# with the standard preprocessing of advantage.envs.atari (RunConfig's Atari fields).
+# with the standard preprocessing of advantage.envs.atari (the atari part's fields, AtariPart).
 # rl-baselines3-zoo (Mnih et al. 2016's A2C): 16 envs × 5 steps, RMSprop lr 7e-4 (α 0.99,
 # ε 1e-5), entropy 0.01, value weight 0.25, Nature CNN shared; 10M steps (40M frames).
 "ALE/*": &a2c-atari

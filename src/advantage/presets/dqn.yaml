@@ -41,7 +41,7 @@ Acrobot-v1:
   hidden_sizes: [256, 256]
 
 # Atari from pixels (every ALE game: ALE/*-v5 with sticky actions, *NoFrameskip-v4 without),
-# with the standard preprocessing of advantage.envs.atari (RunConfig's Atari fields).
+# with the standard preprocessing of advantage.envs.atari (the atari part's fields, AtariPart).
 # Nature DQN as rl-baselines3-zoo runs it: replay of 100k transitions (frames stored once:
 # 0.7 GiB; 1M would be 7 GiB), learning from 100k steps, Adam 1e-4, target copied every 1k
 # steps, a gradient step of 32 every 4 steps, ε from 1 to 0.01 over the first 10%; Nature CNN

@@ -64,7 +64,7 @@ InvertedPendulum-v5: *ppo-mujoco
 InvertedDoublePendulum-v5: *ppo-mujoco
 
 # Atari from pixels (every ALE game: ALE/*-v5 with sticky actions, *NoFrameskip-v4 without),
-# with the standard preprocessing of advantage.envs.atari (RunConfig's Atari fields).
+# with the standard preprocessing of advantage.envs.atari (the atari part's fields, AtariPart).
 # CleanRL ppo_atari / rl-baselines3-zoo: 8 envs × 128 steps, 4 epochs of 4 minibatches, lr 2.5e-4
 # and clip 0.1 both annealed, value clipping 0.1, entropy 0.01, Nature CNN shared by the linear
 # policy and value heads; 10M steps (40M frames). Published (CleanRL, PongNoFrameskip-v4, 10M

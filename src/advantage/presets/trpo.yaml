@@ -40,7 +40,7 @@ InvertedPendulum-v5: *trpo-mujoco
 InvertedDoublePendulum-v5: *trpo-mujoco
 
 # Atari from pixels (every ALE game: ALE/*-v5 with sticky actions, *NoFrameskip-v4 without),
-# with the standard preprocessing of advantage.envs.atari (RunConfig's Atari fields).
+# with the standard preprocessing of advantage.envs.atari (the atari part's fields, AtariPart).
 # The TRPO paper's Atari table (B. Rider, Breakout, Enduro, Pong, Q*bert, Seaquest, S. Invaders)
 # as OpenAI Baselines' trpo_mpi runs it: δ = 0.001, γ 0.98, GAE λ 1, 10 CG iterations of damping
 # 1e-3, critic Adam 1e-4 for 3 passes; 8 envs × 512 steps per iteration, Nature CNN; 10M steps.

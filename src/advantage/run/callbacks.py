@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from advantage.errors import UsageError
+from advantage.run.config import RunPart
 from advantage.run.evaluate import evaluate_agent
 
 
@@ -130,6 +131,6 @@ class CheckpointEvery:
             progress.run.checkpoint(progress.step, keep=True)
 
 
-def configured(cfg: Any) -> list[Callback]:
-    """The callbacks a run's config asks for: :class:`EvalCallback` with ``eval_every``."""
-    return [EvalCallback(cfg.eval_every, cfg.eval_episodes)] if cfg.eval_every else []
+def configured(run: RunPart) -> list[Callback]:
+    """The callbacks a run's part asks for: :class:`EvalCallback` with ``eval_every``."""
+    return [EvalCallback(run.eval_every, run.eval_episodes)] if run.eval_every else []

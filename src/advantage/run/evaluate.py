@@ -10,12 +10,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from advantage.envs.atari import FIELDS as ATARI_FIELDS
-from advantage.envs.atari import AtariGame, ale_spec, screen_frames
+from advantage.core.parts import apply
+from advantage.envs.atari import AtariGame, ale_spec, preprocessing_defaults, screen_frames
 from advantage.envs.make import env_maker
 from advantage.envs.vec import env_spaces, episode_seed, vector_env
 from advantage.errors import UsageError
-from advantage.run.config import apply_overrides
+from advantage.run.config import Config
 
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes never reuse the training episodes' seeds
 
@@ -58,14 +58,14 @@ def evaluate_episodes(
     return returns, metrics
 
 
-def evaluate_agent(agent: Any, cfg: Any, episodes: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def evaluate_agent(agent: Any, cfg: Config, episodes: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A trained agent's deterministic returns and episode metrics on its run's env in evaluation
     form (an Atari game whole, scored raw), seeded from the run's seed (:func:`evaluate_episodes`)."""
     return evaluate_episodes(
         lambda obs, **starts: agent.actions(obs, deterministic=True, **starts),
-        env_maker(cfg, evaluation=True),
+        env_maker(cfg.task, cfg.atari, evaluation=True),
         episodes,
-        cfg.seed,
+        cfg.run.seed,
         getattr(agent, "recurrent", False),
     )
 
@@ -125,15 +125,17 @@ def write_video(frames: Iterator[tuple[np.ndarray, float]], path: Path, fps: int
     return total
 
 
-def with_env_kwargs(cfg: Any, changes: dict[str, Any]) -> Any:
+def with_env_kwargs(cfg: Config, changes: dict[str, Any]) -> Any:
     """The run's config with ``changes`` to its env_kwargs (e.g. PointNav's ``split=val``), for an
     env whose spaces are the run's; UsageError naming the clash where they are not. For an Atari
     game, a change named after a preprocessing field changes that field (checked as the config
     checks it), e.g. ``repeat_action_probability=0``: the game without sticky actions."""
-    fields = {k: v for k, v in changes.items() if k in ATARI_FIELDS} if ale_spec(cfg.env) else {}
+    preprocessing = preprocessing_defaults() if cfg.atari is not None and ale_spec(cfg.task.env) else {}
+    fields = {k: v for k, v in changes.items() if k in preprocessing}
     kwargs = {k: v for k, v in changes.items() if k not in fields}
-    changed = apply_overrides(cfg, {"env_kwargs": cfg.env_kwargs | kwargs} | fields, "--env-kwargs")
-    before, after = env_spaces(env_maker(cfg)), env_spaces(env_maker(changed))
+    changed = apply(cfg, {"env_kwargs": cfg.task.env_kwargs | kwargs} | fields, "--env-kwargs")
+    before = env_spaces(env_maker(cfg.task, cfg.atari))
+    after = env_spaces(env_maker(changed.task, changed.atari))
     if before != after:
         shown = " ".join(f"{k}={v}" for k, v in changes.items())
         raise UsageError(

@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 
 from advantage import algos
+from advantage.core.parts import flat, keys
 from advantage.errors import UsageError
-from advantage.run.config import BOOKKEEPING, config_fields
+from advantage.run.config import BOOKKEEPING
 from advantage.run.plot import pyplot
 
 X_AXES = ("steps", "frames", "time")
@@ -47,7 +48,7 @@ class Curve:
 
     @property
     def atari(self) -> bool:
-        env = self.config["env"]
+        env = str(self.config.get("env", ""))
         return env.startswith("ALE/") or env.endswith("NoFrameskip-v4")
 
 
@@ -85,12 +86,13 @@ def read_run(run: Path, metric: str, x: str = "steps", min_episodes: int = 0) ->
 
 
 def _with_defaults(algo: Any, config: dict[str, Any]) -> dict[str, Any]:
-    """A saved config with the fields an older version did not write at their defaults (so that it
-    groups with a newer run of the same settings)."""
+    """A saved config (either format) by flat name, with the fields an older version did not write
+    at their defaults (so that it groups with a newer run of the same settings)."""
     if not isinstance(algo, str) or algo not in algos.ALGOS or not isinstance(config, dict):
         return config
-    defaults = {name: json.loads(json.dumps(d)) for name, _, d, _ in config_fields(algos.get(algo).Config)}
-    return defaults | config
+    cls = algos.get(algo).Config
+    defaults = {k.name: json.loads(json.dumps(k.default)) for k in keys(cls).values()}
+    return defaults | flat(cls, config)
 
 
 def smooth(y: np.ndarray, k: int) -> np.ndarray:

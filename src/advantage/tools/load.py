@@ -29,11 +29,12 @@ from typing import Any
 import torch
 
 from advantage import algos
+from advantage.core.parts import from_json
 from advantage.envs.make import trusted_env
 from advantage.errors import CheckpointError, TrainingError, UsageError, one_line
 from advantage.nets.encoders import trusted_encoder
+from advantage.nets.part import NetPart
 from advantage.run.checkpoint import load_checkpoint
-from advantage.run.config import config_from_json
 from advantage.run.schema import EDITED, anything, fail, mapping, record, short, text
 
 
@@ -65,7 +66,8 @@ def read_checkpoint(
     replay = meta.get("replay")
     if replay is not None and not replay["pos"] <= replay["size"] <= cfg.buffer_size:
         fail("replay", f"must satisfy pos <= size <= buffer_size ({cfg.buffer_size:,})")
-    _check_network_size(cfg, tensors, path)
+    if cfg.net is not None:
+        _check_network_size(cfg.net, tensors, path)
     for name, t in tensors.items():
         if t.is_floating_point() and not bool(torch.isfinite(t).all()):
             raise CheckpointError(f"checkpoint {path} holds NaN or infinite values in '{name}'; {EDITED}")
@@ -95,16 +97,16 @@ def _trusted_config(module: Any, algo: str, config: dict, named: Named, where: s
     """The saved config, checked like ``--set`` values; its env and encoder only if they import
     nothing the user did not name."""
     try:
-        cfg = config_from_json(module.Config, config)
+        cfg = from_json(module.Config, config)
     except UsageError as exc:
         raise CheckpointError(f"{where} has a config advantage cannot use ({exc}); {EDITED}") from None
-    trusted_env(cfg.env, named.env, named.env_how.replace("ALGO", algo))
-    if hasattr(cfg, "encoder"):
-        trusted_encoder(cfg.encoder, named.encoder, named.encoder_how.replace("ALGO", algo))
+    trusted_env(cfg.task.env, named.env, named.env_how.replace("ALGO", algo))
+    if cfg.net is not None:
+        trusted_encoder(cfg.net.encoder, named.encoder, named.encoder_how.replace("ALGO", algo))
     return cfg
 
 
-def _check_network_size(cfg: Any, tensors: dict[str, torch.Tensor], path: Path) -> None:
+def _check_network_size(net: NetPart, tensors: dict[str, torch.Tensor], path: Path) -> None:
     """Refuse hidden layers or a memory larger than the file could hold, before a network is
     allocated.
 
@@ -112,12 +114,12 @@ def _check_network_size(cfg: Any, tensors: dict[str, torch.Tensor], path: Path) 
     hidden weights and biases), a memory of size H at least 3 H² (a GRU's recurrent weights; an
     LSTM's are 4 H², a transformer block's 12 H²), and every network a run trains is saved in its checkpoint.
     """
-    sizes = getattr(cfg, "hidden_sizes", ())
+    sizes = net.hidden_sizes
     least = sum(a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True)) + sum(sizes)
     what = f"hidden_sizes {list(sizes)}"
-    if getattr(cfg, "memory", "none") != "none":
-        least += 3 * cfg.memory_size**2
-        what += f" and memory_size {cfg.memory_size}"
+    if net.memory != "none":
+        least += 3 * net.memory_size**2
+        what += f" and memory_size {net.memory_size}"
     held = sum(t.numel() for t in tensors.values() if t.is_floating_point())
     if least > held:
         raise CheckpointError(

@@ -35,9 +35,10 @@ from typing import Any
 import yaml
 
 from advantage import algos
+from advantage.core.parts import keys
 from advantage.errors import TrainingError, UsageError
 from advantage.run.callbacks import evaluate_now
-from advantage.run.config import config_fields, load_yaml_file, resolve_config
+from advantage.run.config import load_yaml_file, resolve_config
 from advantage.run.run import Run
 
 TUNE_EXTRA = 'pip install -e ".[tune]"'
@@ -73,7 +74,8 @@ def load_space(algo: str, path: str | None = None) -> dict[str, dict[str, Any]]:
         if not file.is_file():
             raise UsageError(f"{algo} has no search space of its own; give one with --space FILE.yaml")
         space, where = yaml.safe_load(file.read_text()) or {}, f"the {algo} search space"
-    fields = {name for name, _, _, _ in config_fields(algos.get(algo).Config)}
+    table = keys(algos.get(algo).Config)
+    fields = set(table) | {".".join(k.path) for k in table.values()}
     if not space:
         raise UsageError(f"{where} is empty; name at least one hyperparameter to search")
     for name, spec in space.items():
