@@ -140,3 +140,20 @@ def test_a_reader_that_leaves_early_gets_no_traceback():
         timeout=120,
     )
     assert proc.stdout.startswith("usage: advantage train") and proc.stderr == ""
+
+
+def test_no_preset_trains_on_the_plain_defaults(tmp_path, capsys):
+    """CartPole-v1 has a tuned PPO preset (num_envs 16, num_steps 32); --no-preset leaves the
+    algorithm's own defaults, with --set still applied on top."""
+    common = ["--total-steps", "512", "--quiet", "--set", "eval_episodes=0"]
+    tuned, plain = tmp_path / "tuned", tmp_path / "plain"
+    assert main(["train", "ppo", "CartPole-v1", *common, "--run-dir", str(tuned)]) == 0
+    plain_args = ["--no-preset", "--set", "num_steps=64", "--set", "batch_size=64", "--run-dir", str(plain)]
+    assert main(["train", "ppo", "CartPole-v1", *common, *plain_args]) == 0
+    preset = json.loads((tuned / "config.json").read_text())["config"]
+    defaults = json.loads((plain / "config.json").read_text())["config"]
+    assert preset["num_envs"] == 16 and defaults["num_envs"] == PPOConfig().num_envs == 1
+    assert defaults["num_steps"] == 64 and defaults["gae_lambda"] == PPOConfig().gae_lambda
+    capsys.readouterr()
+    assert main(["train", "--resume", str(plain), "--no-preset", "--total-steps", "1024"]) == 2
+    assert "drop --no-preset" in capsys.readouterr().err

@@ -33,6 +33,9 @@ def add(sub: Any) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a hyperparameter"
     )
     train.add_argument("--config", metavar="FILE", help="YAML file of hyperparameters (applied before --set)")
+    train.add_argument(
+        "--no-preset", action="store_true", help="the algorithm's plain defaults, without its tuned preset for ENV"
+    )
     train.add_argument("--seed", type=int, help="random seed (default 0)")
     train.add_argument("--total-steps", type=int, help="environment steps to train for")
     train.add_argument("--run-dir", type=Path, help="run folder (default runs/ALGO-ENV-sSEED-TIME)")
@@ -202,7 +205,7 @@ def _claim_new_folder(folder: Path) -> Any:
 
 
 def cli_config(module: Any, algo: str, env: str, args: argparse.Namespace) -> Any:
-    """Defaults ← preset for the env ← --config file ← --set ← dedicated flags."""
+    """Defaults ← preset for the env (unless --no-preset) ← --config file ← --set ← dedicated flags."""
     layers = [(load_yaml_file(args.config), args.config)] if args.config else []
     layers.append((parse_set(args.set), "--set"))
     flags = {
@@ -214,7 +217,7 @@ def cli_config(module: Any, algo: str, env: str, args: argparse.Namespace) -> An
         "save_replay": _save_replay_flag(module.Config, algo, args),
     }
     layers.append(({k: v for k, v in flags.items() if v is not None}, "the command line"))
-    return resolve_config(module.Config, algo, env, layers)
+    return resolve_config(module.Config, algo, env, layers, preset=not args.no_preset)
 
 
 def _save_replay_flag(config_cls: type, algo: str, args: argparse.Namespace) -> bool | None:
@@ -324,8 +327,9 @@ def _resume_changes(args: argparse.Namespace) -> dict[str, Any]:
     threads), never what the run learns with, nor its seed."""
     from advantage.run.config import BOOKKEEPING
 
-    if args.config:
-        raise UsageError("a resumed run keeps its config; drop --config, or start a new run")
+    if args.config or args.no_preset:
+        flag = "--config" if args.config else "--no-preset"
+        raise UsageError(f"a resumed run keeps its config; drop {flag}, or start a new run")
     if args.seed is not None:
         raise UsageError("a resumed run keeps its seed; drop --seed, or start a new run with it")
     if args.run_dir is not None and args.run_dir.resolve() != args.resume.resolve():
@@ -457,9 +461,9 @@ def _what_is_kept(run: Any) -> str:
 
 def train_help(algo: str | None) -> str:
     lines = [
-        "usage: advantage train ALGO ENV [--set KEY=VALUE]... [--config FILE] [--seed N] [--total-steps N]",
-        "                       [--run-dir DIR] [--checkpoint-every STEPS] [--device auto|cpu|cuda]",
-        "                       [--quiet] [--save-replay]",
+        "usage: advantage train ALGO ENV [--set KEY=VALUE]... [--config FILE] [--no-preset] [--seed N]",
+        "                       [--total-steps N] [--run-dir DIR] [--checkpoint-every STEPS]",
+        "                       [--device auto|cpu|cuda] [--quiet] [--save-replay]",
         "       advantage train [ALGO ENV] --resume RUN_DIR [--total-steps N] [--save-replay]",
         "                       [--checkpoint-every STEPS] [--device auto|cpu|cuda] [--encoder NAME]",
         "                       [--set KEY=VALUE for bookkeeping only: torch_threads, eval_every, ...]",
@@ -467,8 +471,8 @@ def train_help(algo: str | None) -> str:
         "       imports nothing itself)",
         "",
         "ENV is a registered Gymnasium id (CartPole-v1) or package.module:ClassName of a gymnasium.Env.",
-        "Hyperparameters come from the defaults, then the algorithm's tuned preset for ENV, then",
-        "--config, then --set, then --seed/--total-steps/--checkpoint-every/--device.",
+        "Hyperparameters come from the defaults, then the algorithm's tuned preset for ENV (not with",
+        "--no-preset), then --config, then --set, then --seed/--total-steps/--checkpoint-every/--device.",
     ]
     if algo is None:
         lines += [
