@@ -34,7 +34,7 @@ def add(sub: Any) -> None:
     )
     train.add_argument("--config", metavar="FILE", help="YAML file of hyperparameters (applied before --set)")
     train.add_argument(
-        "--no-preset", action="store_true", help="the algorithm's plain defaults, without its tuned preset for ENV"
+        "--no-preset", action="store_true", help="the plain defaults, without the tuned preset for ENV"
     )
     train.add_argument("--seed", type=int, help="random seed (default 0)")
     train.add_argument("--total-steps", type=int, help="environment steps to train for")
