@@ -1,0 +1,166 @@
+"""Benchmark suites: a manifest of runs, each an ordinary run folder, kept as committed results.
+
+A suite is ``benchmarks/suites/SUITE.yaml``::
+
+    description: one line saying what the suite measures
+    seeds: [0, 1, 2]
+    eval_episodes: 20          # deterministic evaluation episodes at the end of each run
+    runs:
+      ppo-cartpole:            # a name, also the results folder's
+        algo: ppo
+        env: CartPole-v1
+        steps: 50000           # optional: the preset's total_steps otherwise
+        set: {gamma: 0.99}     # optional --set overrides
+        preset: true           # optional: false trains on the plain defaults (--no-preset)
+        reference: {score: 500, source: rl-zoo}   # optional: the published figure beside it
+        note: what was checked where a run falls short   # optional, printed under the table
+
+``python -m benchmarks run SUITE`` trains each (run, seed) with ``advantage train`` in
+``benchmarks/runs/SUITE/NAME-sSEED`` (not committed; ``--resume``\\ d while it exists), and copies
+what it keeps into ``benchmarks/results/SUITE/NAME/sSEED/``: ``eval.json`` (every episode's
+return), ``progress.csv``, ``config.json`` and ``machine.json`` (CPU model, versions, commit).
+A (run, seed) whose results are there is never trained again, so a suite continues across
+sessions and machines, one commit of results at a time.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from benchmarks.sidebyside import cpu_model
+
+ROOT = Path(__file__).resolve().parent
+SUITES = ROOT / "suites"
+RESULTS = ROOT / "results"
+RUNS = ROOT / "runs"
+KEPT = ("progress.csv", "config.json", "eval.json")  # eval.json last: its presence marks a result whole
+RUN_FIELDS = {"algo", "env", "steps", "set", "preset", "reference", "note"}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a suite, at every seed of the suite."""
+
+    name: str
+    algo: str
+    env: str
+    steps: int | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+    preset: bool = True
+    reference: dict[str, Any] | None = None
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    description: str
+    seeds: tuple[int, ...]
+    eval_episodes: int
+    runs: tuple[Run, ...]
+
+    def results(self, run: Run, seed: int) -> Path:
+        return RESULTS / self.name / run.name / f"s{seed}"
+
+
+def names() -> list[str]:
+    return sorted(p.stem for p in SUITES.glob("*.yaml"))
+
+
+def load(name: str) -> Suite:
+    """The suite ``name``; SystemExit naming the fix for a manifest that does not parse."""
+    path = SUITES / f"{name}.yaml"
+    if not path.is_file():
+        raise SystemExit(f"no suite '{name}' (benchmarks/suites/ has: {', '.join(names()) or 'none'})")
+    data = yaml.safe_load(path.read_text()) or {}
+    where = f"benchmarks/suites/{name}.yaml"
+    for key in ("description", "seeds", "eval_episodes", "runs"):
+        if key not in data:
+            raise SystemExit(f"{where} needs '{key}'")
+    runs = []
+    for run_name, spec in data["runs"].items():
+        unknown = set(spec) - RUN_FIELDS
+        if unknown or not {"algo", "env"} <= set(spec):
+            raise SystemExit(f"{where}: run '{run_name}' needs algo and env, and takes {sorted(RUN_FIELDS)}")
+        runs.append(
+            Run(
+                run_name,
+                spec["algo"],
+                spec["env"],
+                spec.get("steps"),
+                dict(spec.get("set") or {}),
+                bool(spec.get("preset", True)),
+                spec.get("reference"),
+                str(spec.get("note", "")),
+            )
+        )
+    return Suite(name, data["description"], tuple(data["seeds"]), int(data["eval_episodes"]), tuple(runs))
+
+
+def command(suite: Suite, run: Run, seed: int, folder: Path) -> list[str]:
+    """The ``advantage train`` command of one (run, seed): a resume where its folder has begun."""
+    base = [sys.executable, "-m", "advantage", "train"]
+    steps = ["--total-steps", str(run.steps)] if run.steps else []
+    if (folder / "config.json").is_file():
+        return [*base, "--resume", str(folder), *steps, "--quiet"]
+    sets = [f"--set={k}={json.dumps(v)}" for k, v in run.overrides.items()]
+    sets.append(f"--set=eval_episodes={suite.eval_episodes}")
+    return [
+        *base, run.algo, run.env, "--seed", str(seed), "--run-dir", str(folder), *steps, *sets,
+        *([] if run.preset else ["--no-preset"]), "--quiet",
+    ]  # fmt: skip
+
+
+def machine() -> dict[str, Any]:
+    """Where a result was measured: the CPU, the versions, the commit."""
+    packages = {}
+    for name in ("advantage", "torch", "gymnasium", "numpy"):
+        try:
+            packages[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            packages[name] = "not installed"
+    git = ["git", "-C", str(ROOT)]
+    commit = subprocess.run(
+        [*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
+    changed = subprocess.run([*git, "status", "--porcelain", "../src"], capture_output=True, text=True).stdout
+    commit += " with uncommitted changes to src/" if changed.strip() else ""
+    return {"cpu": cpu_model(), "python": platform.python_version(), "commit": commit, **packages}
+
+
+def run_suite(name: str, seeds: list[int] | None, only: list[str] | None, runs_dir: Path = RUNS) -> int:
+    """Train what the suite has no results for yet; returns the number of (run, seed) trained."""
+    suite = load(name)
+    chosen = [r for r in suite.runs if not only or r.name in only]
+    if only and len(chosen) != len(set(only)):
+        missing = sorted(set(only) - {r.name for r in suite.runs})
+        raise SystemExit(f"suite {name} has no run {', '.join(missing)}")
+    trained = 0
+    for run in chosen:
+        for seed in seeds if seeds is not None else suite.seeds:
+            kept = suite.results(run, seed)
+            if (kept / "eval.json").is_file():
+                print(f"{run.name} s{seed}: committed, skipped")
+                continue
+            folder = runs_dir / name / f"{run.name}-s{seed}"
+            folder.parent.mkdir(parents=True, exist_ok=True)
+            cmd = command(suite, run, seed, folder)
+            print(f"{run.name} s{seed}: {' '.join(cmd[2:])}", flush=True)
+            if subprocess.run(cmd, check=False).returncode != 0:
+                raise SystemExit(f"{run.name} s{seed} failed; its folder {folder} resumes on the next run")
+            kept.mkdir(parents=True, exist_ok=True)
+            (kept / "machine.json").write_text(json.dumps(machine(), indent=2) + "\n")
+            for file in KEPT:
+                shutil.copyfile(folder / file, kept / file)
+            trained += 1
+    return trained

@@ -1,0 +1,135 @@
+"""The benchmark suites and their report: rliable's estimators on known answers, a suite run
+kept as results and never rerun, and benchmarks/README.md exactly what the committed results
+give (CI fails where a figure drifted from its data)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks import aggregate, report, suite  # noqa: E402
+
+
+def test_iqm_is_the_mean_of_the_middle_half_as_scipy_trims_it():
+    assert aggregate.iqm(np.array([1, 2, 3, 4, 100, -100, 5, 6])) == pytest.approx(3.5)  # cuts 2 a side
+    assert aggregate.iqm(np.array([7.0])) == 7.0
+    scores = np.arange(12, dtype=float).reshape(4, 3)  # 4 seeds × 3 tasks: all 12 scores pooled
+    assert aggregate.iqm(scores) == pytest.approx(np.arange(3, 9).mean())
+    assert aggregate.median(scores) == pytest.approx(np.median(scores.mean(0)))
+
+
+def test_the_stratified_bootstrap_resamples_seeds_within_each_task():
+    same = np.full((5, 2), 3.0)
+    assert aggregate.stratified_bootstrap_ci(same) == (3.0, 3.0)
+    rng = np.random.default_rng(1)
+    scores = rng.normal(10, 1, (200, 1))
+    low, high = aggregate.stratified_bootstrap_ci(scores, aggregate.mean, reps=500)
+    assert low < 10 < high and high - low == pytest.approx(2 * 1.96 / np.sqrt(200), rel=0.25)
+    assert aggregate.stratified_bootstrap_ci(scores) == aggregate.stratified_bootstrap_ci(scores)  # seeded
+    with pytest.raises(ValueError, match="finite"):
+        aggregate.iqm(np.array([1.0, np.nan]))
+
+
+def test_profiles_and_probability_of_improvement():
+    scores = np.array([[0.0, 1.0], [2.0, 3.0]])
+    assert aggregate.performance_profile(scores, [-1, 0.5, 2.5, 3]).tolist() == [1.0, 0.75, 0.25, 0.0]
+    x, y = np.array([[2.0], [3.0]]), np.array([[1.0], [3.0]])
+    assert aggregate.probability_of_improvement(x, y) == pytest.approx((1 + 1 + 0 + 0.5) / 4)
+    assert aggregate.probability_of_improvement(y, x) == pytest.approx(1 - 0.625)
+
+
+def test_the_estimators_agree_with_rliable():
+    rly = pytest.importorskip("rliable.metrics")
+    rng = np.random.default_rng(0)
+    scores = rng.normal(0, 1, (10, 4))
+    assert aggregate.iqm(scores) == pytest.approx(rly.aggregate_iqm(scores))
+    assert aggregate.median(scores) == pytest.approx(rly.aggregate_median(scores))
+    x, y = rng.normal(0.5, 1, (10, 4)), scores
+    assert aggregate.probability_of_improvement(x, y) == pytest.approx(rly.probability_of_improvement(x, y))
+
+
+def test_the_bootstrap_interval_agrees_with_rliables():
+    pytest.importorskip("rliable.metrics")
+    try:
+        from rliable import library, metrics
+    except Exception as exc:  # rliable 1.2's arch dependency breaks under pandas 3 (a TypeError)
+        pytest.skip(f"rliable.library does not import here ({type(exc).__name__}: {exc})")
+    scores = np.random.default_rng(0).normal(0, 1, (10, 4))
+    _, theirs = library.get_interval_estimates(
+        {"x": scores}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=4000
+    )  # their own random draws: the intervals agree to the bootstrap's noise
+    ours = aggregate.stratified_bootstrap_ci(scores, reps=4000)
+    assert np.allclose(ours, theirs["x"][:, 0], atol=0.05)
+
+
+def test_the_readme_is_what_the_committed_results_give():
+    assert report.report(check=True) == 0, "run `python -m benchmarks report` and commit benchmarks/README.md"
+
+
+@pytest.fixture
+def tiny_suite(tmp_path, monkeypatch):
+    suites, results = tmp_path / "suites", tmp_path / "results"
+    suites.mkdir()
+    (suites / "tiny.yaml").write_text(
+        "description: tabular Q-learning, briefly\nseeds: [0, 1]\neval_episodes: 3\nruns:\n"
+        "  q-frozen: {algo: q-learning, env: FrozenLake-v1, steps: 2000, set: {gamma: 0.9},"
+        " reference: {score: 0.74, source: the optimum}}\n"
+        "  q-cliff: {algo: q-learning, env: CliffWalking-v1, steps: 500}\n"
+    )
+    monkeypatch.setattr(suite, "SUITES", suites)
+    monkeypatch.setattr(suite, "RESULTS", results)
+    return tmp_path
+
+
+def test_a_suite_keeps_each_seed_as_results_and_never_trains_it_again(tiny_suite, capsys):
+    runs = tiny_suite / "runs"
+    assert suite.run_suite("tiny", None, ["q-frozen"], runs) == 2
+    kept = tiny_suite / "results" / "tiny" / "q-frozen" / "s1"
+    assert sorted(p.name for p in kept.iterdir()) == [
+        "config.json",
+        "eval.json",
+        "machine.json",
+        "progress.csv",
+    ]
+    evaluation = json.loads((kept / "eval.json").read_text())
+    assert len(evaluation["returns"]) == 3 and evaluation["steps"] == 2000
+    config = json.loads((kept / "config.json").read_text())["config"]
+    assert config["gamma"] == 0.9 and config["run"]["seed"] == 1
+    assert json.loads((kept / "machine.json").read_text())["cpu"]
+    assert suite.run_suite("tiny", None, ["q-frozen"], runs) == 0
+    assert "q-frozen s0: committed, skipped" in capsys.readouterr().out
+    # a begun folder without results resumes; a new one starts with the seed, the steps, --set
+    folder = runs / "tiny" / "q-frozen-s0"
+    run = suite.load("tiny").runs[0]
+    assert suite.command(suite.load("tiny"), run, 0, folder)[4:6] == ["--resume", str(folder)]
+    fresh = suite.command(suite.load("tiny"), run, 5, runs / "new")
+    assert fresh[4:8] == ["q-learning", "FrozenLake-v1", "--seed", "5"] and "--set=gamma=0.9" in fresh
+
+
+def test_the_report_writes_each_suite_from_its_results_and_refuses_a_broken_one(tiny_suite, monkeypatch):
+    suite.run_suite("tiny", [0], ["q-frozen"], tiny_suite / "runs")
+    monkeypatch.setattr(report, "names", suite.names)
+    readme = tiny_suite / "README.md"
+    readme.write_text("# Benchmarks\n\nprose that stays\n")
+    assert report.report(check=True, readme=readme) == 1  # the suite's section is missing
+    assert report.report(readme=readme) == 0
+    text = readme.read_text()
+    assert text.startswith("# Benchmarks\n\nprose that stays\n") and "## Suite: tiny" in text
+    row = next(line for line in text.splitlines() if line.startswith("| q-frozen"))
+    mean = json.loads((tiny_suite / "results/tiny/q-frozen/s0/eval.json").read_text())["mean"]
+    assert f"| 1/2 | s0: {mean:.1f} |" in row and "0.74 (the optimum)" in row
+    assert "| q-cliff | q-learning | CliffWalking-v1 | — | 0/2 | not run yet |" in text
+    assert report.report(check=True, readme=readme) == 0
+    (tiny_suite / "results/tiny/q-frozen/s0/machine.json").unlink()
+    with pytest.raises(SystemExit, match="incomplete result"):
+        report.report(check=True, readme=readme)
+    readme.write_text(text.replace("suite tiny", "suite gone"))
+    with pytest.raises(SystemExit, match="suite gone, which has no manifest"):
+        report.report(readme=readme)
