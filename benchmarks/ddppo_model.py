@@ -52,7 +52,8 @@ def speedup(world: int, args: argparse.Namespace, cutoff: bool) -> tuple[float, 
     return world * collected * one / (wait + update + sync), sync, collected
 
 
-def main() -> None:
+def parser() -> argparse.ArgumentParser:
+    """The model's inputs, with the paper's setting as defaults."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--params", type=float, default=25e6, help="trained parameters")
     parser.add_argument("--iteration-s", type=float, default=3.4, help="one GPU's iteration, seconds")
@@ -62,7 +63,11 @@ def main() -> None:
     parser.add_argument("--bandwidth", type=float, default=12e9, help="bytes/s of an all-reduce link")
     parser.add_argument("--latency", type=float, default=20e-6, help="seconds per ring step")
     parser.add_argument("--sync-frac", type=float, default=0.6)
-    args = parser.parse_args()
+    return parser
+
+
+def main() -> None:
+    args = parser().parse_args()
     print(
         f"{args.params:,.0f} parameters, {args.iteration_s} s per iteration "
         f"({args.rollout_share:.0%} collecting, spread {args.spread:.0%}), {args.syncs} all-reduces, "

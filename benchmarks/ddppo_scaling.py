@@ -4,6 +4,7 @@ threshold's effect when one rank is slowed.
     python benchmarks/ddppo_scaling.py [--repeats 3] [--steps 49152] \\
         [--out benchmarks/results/ddppo/scaling.json]
     python benchmarks/ddppo_scaling.py --collectives   # gloo's latency, 2 ranks on this machine
+                                                       # → benchmarks/results/ddppo/collectives.json
 
 PPO on Hopper-v5 (MuJoCo), each process with 4 envs × 512 steps (weak scaling: the 2-rank job
 does twice the single process's work per iteration, each rank the same as the single process),
@@ -118,7 +119,8 @@ CASES = [
 
 def collectives() -> None:
     """(In each of 2 torchrun ranks) microseconds per gloo all-reduce and per all-gather of a flat
-    float32 buffer, the two ways to sum a gradient over the ranks; rank 0 prints them."""
+    float32 buffer, the two ways to sum a gradient over the ranks; rank 0 prints them and writes
+    them to ``results/ddppo/collectives.json``."""
     import torch
     import torch.distributed as dist
 
@@ -144,6 +146,14 @@ def collectives() -> None:
         print(f"{'floats':>10} {'all_reduce µs':>14} {'all_gather µs':>14}")
         for size, reduce, gather in rows:
             print(f"{size:>10,} {reduce:>14,.0f} {gather:>14,.0f}")
+        out = Path(__file__).parent / "results" / "ddppo" / "collectives.json"
+        summary = {
+            "cpu": cpu_model(),
+            "ranks": world,
+            "load_average_1min": os.getloadavg()[0],  # other work on the cores inflates the times
+            "rows": [{"floats": n, "all_reduce_us": r, "all_gather_us": g} for n, r, g in rows],
+        }
+        out.write_text(json.dumps(summary, indent=1) + "\n")
     dist.destroy_process_group()
 
 

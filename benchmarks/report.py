@@ -6,9 +6,12 @@ Each suite's table sits between two markers::
     ...
     <!-- end generated: suite SUITE -->
 
-``python -m benchmarks report`` rewrites what lies between them (and adds the section of a suite
-the README does not have yet, at its end); ``--check`` changes nothing and fails where the
-README differs from what the results give, which CI runs. Every figure comes from a result file:
+and each of the other tables (:data:`TABLES`: a speed table from its committed JSON, a model's
+table from its code) between ``<!-- generated: table NAME (...) -->`` and
+``<!-- end generated: table NAME -->``. ``python -m benchmarks report`` rewrites what lies
+between them (and adds the section of a suite the README does not have yet, at its end);
+``--check`` changes nothing and fails where the README differs from what the results give,
+which CI runs. Every figure comes from a result file:
 a result that is incomplete, a marker without its suite, or a seed's evaluation without its
 returns is an error, never a stale number; a run not measured yet says so in its row.
 """
@@ -25,9 +28,76 @@ from benchmarks import aggregate
 from benchmarks.suite import KEPT, ROOT, Suite, load, names
 
 README = ROOT / "README.md"
-BEGIN = "<!-- generated: suite {name} (python -m benchmarks report) -->"
-END = "<!-- end generated: suite {name} -->"
-MARKER = re.compile(r"<!-- generated: suite ([\w.-]+) \(python -m benchmarks report\) -->")
+BEGIN = "<!-- generated: {kind} {name} (python -m benchmarks report) -->"
+END = "<!-- end generated: {kind} {name} -->"
+MARKER = re.compile(r"<!-- generated: (suite|table) ([\w.-]+) \(python -m benchmarks report\) -->")
+RESULTS = ROOT / "results"
+
+
+def _json(path: Path) -> dict:
+    if not path.is_file():
+        raise SystemExit(f"{path} is missing: a generated table has no data")
+    return json.loads(path.read_text())
+
+
+def ddppo_scaling() -> str:
+    """1 process against 2 torchrun ranks, and the straggler cases (``ddppo_scaling.py``)."""
+    data = _json(RESULTS / "ddppo" / "scaling.json")
+    lines = [
+        f"{data['cpu']}, {data['cores']} cores; the straggler sleeps {data['delay_s'] * 1e3:g} ms more "
+        "per env step. Medians of the runs in `results/ddppo/scaling.json`.",
+        "",
+        "| case | steps/s | efficiency | rollouts collected | runs (steps/s) |",
+        "|---|---:|---:|---:|---|",
+    ]
+    for case in data["cases"]:
+        single = case["case"].endswith("1 process")
+        efficiency = "—" if single else f"{case['efficiency']:.0%}"
+        runs = ", ".join(f"{sps:,.0f}" for sps, _ in case["runs"])
+        share = f"{case['collected']:.0%}"
+        lines.append(f"| {case['case']} | {case['steps_per_s']:,.0f} | {efficiency} | {share} | {runs} |")
+    return "\n".join(lines)
+
+
+def ddppo_collectives() -> str:
+    """gloo's all-reduce and all-gather between 2 ranks of this machine (``--collectives``)."""
+    data = _json(RESULTS / "ddppo" / "collectives.json")
+    lines = [
+        f"{data['cpu']}, {data['ranks']} ranks, load average {data['load_average_1min']:.1f} while measured "
+        "(`results/ddppo/collectives.json`).",
+        "",
+        "| floats | `all_reduce` µs | `all_gather` µs |",
+        "|---:|---:|---:|",
+    ]
+    lines += [
+        f"| {r['floats']:,} | {r['all_reduce_us']:,.0f} | {r['all_gather_us']:,.0f} |" for r in data["rows"]
+    ]
+    return "\n".join(lines)
+
+
+def ddppo_model() -> str:
+    """The scaling model's table at its defaults, for rollout spreads of 10% and 30%."""
+    from benchmarks import ddppo_model as model
+
+    def at(spread: float) -> object:
+        return model.parser().parse_args(["--spread", str(spread)])
+
+    lines = [
+        "| GPUs | all-reduce per iteration | speedup, no cut-off (σ/μ 10% / 30%) "
+        "| with cut-off 0.6 (10% / 30%) |",
+        "|---:|---:|---:|---:|",
+    ]
+    for world in (8, 16, 32, 64, 128):
+        plain = [model.speedup(world, at(s), cutoff=False) for s in (0.1, 0.3)]
+        cut = [model.speedup(world, at(s), cutoff=True) for s in (0.1, 0.3)]
+        lines.append(
+            f"| {world} | {plain[0][1] * 1e3:.0f} ms | {plain[0][0]:.1f}× / {plain[1][0]:.1f}× "
+            f"| {cut[0][0]:.1f}× / {cut[1][0]:.1f}× |"
+        )
+    return "\n".join(lines)
+
+
+TABLES = {"ddppo-scaling": ddppo_scaling, "ddppo-collectives": ddppo_collectives, "ddppo-model": ddppo_model}
 
 
 def seed_scores(suite: Suite) -> dict[str, dict[int, dict]]:
@@ -91,6 +161,20 @@ def table(suite: Suite) -> str:
             f"| {float(np.median([done[s]['eval']['train_seconds'] for s in done])):.0f} |"
         )
         machines |= {(m["machine"]["cpu"], m["machine"]["commit"]) for m in done.values()}
+    pairs = [run for run in suite.runs if run.against and scores[run.name] and scores[run.against]]
+    if pairs:
+        lines += [
+            "",
+            "| run | against | median | its median | P(run > against) | at least its median |",
+            "|---|---|---:|---:|---:|---|",
+        ]
+        for run in pairs:
+            ours = np.array([[v["eval"]["mean"]] for v in scores[run.name].values()])
+            theirs = np.array([[v["eval"]["mean"]] for v in scores[run.against].values()])
+            better = aggregate.probability_of_improvement(ours, theirs)
+            a, b = float(np.median(ours)), float(np.median(theirs))
+            verdict = "yes" if a >= b else "**no**"
+            lines.append(f"| {run.name} | {run.against} | {a:.1f} | {b:.1f} | {better:.2f} | {verdict} |")
     notes = [f"- {run.name}: {run.note}" for run in suite.runs if run.note]
     if notes:
         lines += ["", *notes]
@@ -100,28 +184,29 @@ def table(suite: Suite) -> str:
     return "\n".join(lines)
 
 
-def section(name: str) -> str:
-    return f"{BEGIN.format(name=name)}\n{table(load(name))}\n{END.format(name=name)}"
+def section(kind: str, name: str) -> str:
+    body = table(load(name)) if kind == "suite" else TABLES[name]()
+    return f"{BEGIN.format(kind=kind, name=name)}\n{body}\n{END.format(kind=kind, name=name)}"
 
 
 def generate(text: str) -> str:
-    """``text`` (the README) with every suite's section regenerated, new suites' appended."""
-    for name in MARKER.findall(text):
-        if name not in names():
-            raise SystemExit(
-                f"benchmarks/README.md has a generated section of suite {name}, which has no manifest"
-            )
-    for name in names():
-        begin, end = BEGIN.format(name=name), END.format(name=name)
+    """``text`` (the README) with every generated section regenerated, new suites' appended."""
+    for kind, name in MARKER.findall(text):
+        if name not in (names() if kind == "suite" else TABLES):
+            known = "which has no manifest" if kind == "suite" else f"which is not one of {', '.join(TABLES)}"
+            raise SystemExit(f"benchmarks/README.md has a generated section of {kind} {name}, {known}")
+    wanted = [("suite", name) for name in names()] + [("table", name) for name in TABLES]
+    for kind, name in wanted:
+        begin, end = BEGIN.format(kind=kind, name=name), END.format(kind=kind, name=name)
         if begin in text:
             head, _, rest = text.partition(begin)
             if end not in rest:
                 raise SystemExit(
-                    f"benchmarks/README.md opens the section of suite {name} and never closes it"
+                    f"benchmarks/README.md opens the section of {kind} {name} and never closes it"
                 )
-            text = head + section(name) + rest.partition(end)[2]
-        else:
-            text = text.rstrip("\n") + f"\n\n## Suite: {name}\n\n{section(name)}\n"
+            text = head + section(kind, name) + rest.partition(end)[2]
+        elif kind == "suite":
+            text = text.rstrip("\n") + f"\n\n## Suite: {name}\n\n{section(kind, name)}\n"
     return text
 
 

@@ -14,6 +14,17 @@ A suite is ``benchmarks/suites/SUITE.yaml``::
         preset: true           # optional: false trains on the plain defaults (--no-preset)
         reference: {score: 500, source: rl-zoo}   # optional: the published figure beside it
         note: what was checked where a run falls short   # optional, printed under the table
+      sb3-ppo-cartpole:
+        lib: sb3               # Stable-Baselines3's own defaults (benchmarks/sb3_run.py); steps needed
+        algo: ppo
+        env: CartPole-v1
+        steps: 100000
+      ppo-cartpole-plain:
+        algo: ppo
+        env: CartPole-v1
+        steps: 100000
+        preset: false
+        against: sb3-ppo-cartpole   # the report compares the two: medians, P(this > that)
 
 ``python -m benchmarks run SUITE`` trains each (run, seed) with ``advantage train`` in
 ``benchmarks/runs/SUITE/NAME-sSEED`` (not committed; ``--resume``\\ d while it exists), and copies
@@ -44,7 +55,8 @@ SUITES = ROOT / "suites"
 RESULTS = ROOT / "results"
 RUNS = ROOT / "runs"
 KEPT = ("progress.csv", "config.json", "eval.json")  # eval.json last: its presence marks a result whole
-RUN_FIELDS = {"algo", "env", "steps", "set", "preset", "reference", "note"}
+RUN_FIELDS = {"algo", "env", "steps", "set", "preset", "reference", "note", "lib", "against"}
+LIBS = ("advantage", "sb3")
 
 
 @dataclass(frozen=True)
@@ -59,6 +71,8 @@ class Run:
     preset: bool = True
     reference: dict[str, Any] | None = None
     note: str = ""
+    lib: str = "advantage"
+    against: str = ""
 
 
 @dataclass(frozen=True)
@@ -102,13 +116,31 @@ def load(name: str) -> Suite:
                 bool(spec.get("preset", True)),
                 spec.get("reference"),
                 str(spec.get("note", "")),
+                spec.get("lib", "advantage"),
+                spec.get("against", ""),
             )
         )
+        if runs[-1].lib not in LIBS or (runs[-1].lib == "sb3" and not runs[-1].steps):
+            raise SystemExit(
+                f"{where}: run '{run_name}': lib is one of {LIBS}, and an sb3 run names its steps"
+            )
+    known = {r.name for r in runs}
+    for run in runs:
+        if run.against and run.against not in known:
+            raise SystemExit(f"{where}: run '{run.name}' is against '{run.against}', which the suite lacks")
     return Suite(name, data["description"], tuple(data["seeds"]), int(data["eval_episodes"]), tuple(runs))
 
 
 def command(suite: Suite, run: Run, seed: int, folder: Path) -> list[str]:
-    """The ``advantage train`` command of one (run, seed): a resume where its folder has begun."""
+    """The ``advantage train`` command of one (run, seed): a resume where its folder has begun;
+    an SB3 run's ``benchmarks.sb3_run``, from the start."""
+    if run.lib == "sb3":
+        sets = [f"--set={k}={json.dumps(v)}" for k, v in run.overrides.items()]
+        return [
+            sys.executable, "-m", "benchmarks.sb3_run", run.algo, run.env, "--seed", str(seed),
+            "--steps", str(run.steps), "--eval-episodes", str(suite.eval_episodes), "--run-dir", str(folder),
+            *sets,
+        ]  # fmt: skip
     base = [sys.executable, "-m", "advantage", "train"]
     steps = ["--total-steps", str(run.steps)] if run.steps else []
     if (folder / "config.json").is_file():
@@ -156,7 +188,7 @@ def run_suite(name: str, seeds: list[int] | None, only: list[str] | None, runs_d
             folder.parent.mkdir(parents=True, exist_ok=True)
             cmd = command(suite, run, seed, folder)
             print(f"{run.name} s{seed}: {' '.join(cmd[2:])}", flush=True)
-            if subprocess.run(cmd, check=False).returncode != 0:
+            if subprocess.run(cmd, check=False, cwd=ROOT.parent).returncode != 0:
                 raise SystemExit(f"{run.name} s{seed} failed; its folder {folder} resumes on the next run")
             kept.mkdir(parents=True, exist_ok=True)
             (kept / "machine.json").write_text(json.dumps(machine(), indent=2) + "\n")

@@ -82,6 +82,9 @@ def tiny_suite(tmp_path, monkeypatch):
         "  q-frozen: {algo: q-learning, env: FrozenLake-v1, steps: 2000, set: {gamma: 0.9},"
         " reference: {score: 0.74, source: the optimum}}\n"
         "  q-cliff: {algo: q-learning, env: CliffWalking-v1, steps: 500}\n"
+        "  q-myopic: {algo: q-learning, env: FrozenLake-v1, steps: 2000, set: {gamma: 0.5},"
+        " against: q-frozen}\n"
+        "  sb3-ppo: {lib: sb3, algo: ppo, env: FrozenLake-v1, steps: 3000}\n"
     )
     monkeypatch.setattr(suite, "SUITES", suites)
     monkeypatch.setattr(suite, "RESULTS", results)
@@ -111,10 +114,13 @@ def test_a_suite_keeps_each_seed_as_results_and_never_trains_it_again(tiny_suite
     assert suite.command(suite.load("tiny"), run, 0, folder)[4:6] == ["--resume", str(folder)]
     fresh = suite.command(suite.load("tiny"), run, 5, runs / "new")
     assert fresh[4:8] == ["q-learning", "FrozenLake-v1", "--seed", "5"] and "--set=gamma=0.9" in fresh
+    sb3 = suite.command(suite.load("tiny"), suite.load("tiny").runs[3], 1, runs / "sb3")
+    assert sb3[1:4] == ["-m", "benchmarks.sb3_run", "ppo"] and sb3[sb3.index("--steps") + 1] == "3000"
 
 
 def test_the_report_writes_each_suite_from_its_results_and_refuses_a_broken_one(tiny_suite, monkeypatch):
     suite.run_suite("tiny", [0], ["q-frozen"], tiny_suite / "runs")
+    suite.run_suite("tiny", [0, 1], ["q-myopic"], tiny_suite / "runs")
     monkeypatch.setattr(report, "names", suite.names)
     readme = tiny_suite / "README.md"
     readme.write_text("# Benchmarks\n\nprose that stays\n")
@@ -126,10 +132,31 @@ def test_the_report_writes_each_suite_from_its_results_and_refuses_a_broken_one(
     mean = json.loads((tiny_suite / "results/tiny/q-frozen/s0/eval.json").read_text())["mean"]
     assert f"| 1/2 | s0: {mean:.1f} |" in row and "0.74 (the optimum)" in row
     assert "| q-cliff | q-learning | CliffWalking-v1 | — | 0/2 | not run yet |" in text
+    myopic = [
+        json.loads((tiny_suite / f"results/tiny/q-myopic/s{s}/eval.json").read_text())["mean"] for s in (0, 1)
+    ]
+    better = aggregate.probability_of_improvement(np.array([myopic]).T, np.array([[mean]]))
+    verdict = "yes" if np.median(myopic) >= mean else "**no**"
+    assert (
+        f"| q-myopic | q-frozen | {np.median(myopic):.1f} | {mean:.1f} | {better:.2f} | {verdict} |" in text
+    )
     assert report.report(check=True, readme=readme) == 0
     (tiny_suite / "results/tiny/q-frozen/s0/machine.json").unlink()
     with pytest.raises(SystemExit, match="incomplete result"):
         report.report(check=True, readme=readme)
     readme.write_text(text.replace("suite tiny", "suite gone"))
     with pytest.raises(SystemExit, match="suite gone, which has no manifest"):
+        report.report(readme=readme)
+
+
+def test_a_generated_table_without_its_data_is_an_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "RESULTS", tmp_path)
+    with pytest.raises(SystemExit, match="scaling.json is missing"):
+        report.TABLES["ddppo-scaling"]()
+    text = (
+        "<!-- generated: table nope (python -m benchmarks report) -->\n<!-- end generated: table nope -->\n"
+    )
+    readme = tmp_path / "README.md"
+    readme.write_text(text)
+    with pytest.raises(SystemExit, match="table nope, which is not one of ddppo-scaling"):
         report.report(readme=readme)
