@@ -20,11 +20,12 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--seeds", type=int, nargs="+", help="these seeds only (default: the suite's)")
     run.add_argument("--only", action="append", metavar="RUN", help="this run only (repeatable)")
     run.add_argument("--runs-dir", type=Path, default=RUNS, help="where the run folders live")
+    run.add_argument("--jobs", type=int, default=1, help="runs at a time (one per core)")
     rep = sub.add_parser("report", help="regenerate benchmarks/README.md's suite sections")
     rep.add_argument("--check", action="store_true", help="change nothing; fail if the README is stale")
     args = parser.parse_args(argv)
     if args.command == "run":
-        trained = run_suite(args.suite, args.seeds, args.only, args.runs_dir)
+        trained = run_suite(args.suite, args.seeds, args.only, args.runs_dir, args.jobs)
         print(f"{trained} run(s) trained; commit benchmarks/results/{args.suite}/ and run the report")
         return 0
     return report(check=args.check)

@@ -41,6 +41,7 @@ import platform
 import shutil
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -170,29 +171,49 @@ def machine() -> dict[str, Any]:
     return {"cpu": cpu_model(), "python": platform.python_version(), "commit": commit, **packages}
 
 
-def run_suite(name: str, seeds: list[int] | None, only: list[str] | None, runs_dir: Path = RUNS) -> int:
-    """Train what the suite has no results for yet; returns the number of (run, seed) trained."""
+def run_suite(
+    name: str, seeds: list[int] | None, only: list[str] | None, runs_dir: Path = RUNS, jobs: int = 1
+) -> int:
+    """Train what the suite has no results for yet, ``jobs`` runs at a time (each run one torch
+    thread: one job per core); returns the number of (run, seed) trained. A run that fails is
+    named at the end, after the others have gone on; its folder resumes next time."""
     suite = load(name)
     chosen = [r for r in suite.runs if not only or r.name in only]
     if only and len(chosen) != len(set(only)):
         missing = sorted(set(only) - {r.name for r in suite.runs})
         raise SystemExit(f"suite {name} has no run {', '.join(missing)}")
-    trained = 0
+    pending = []
     for run in chosen:
         for seed in seeds if seeds is not None else suite.seeds:
-            kept = suite.results(run, seed)
-            if (kept / "eval.json").is_file():
+            if (suite.results(run, seed) / "eval.json").is_file():
                 print(f"{run.name} s{seed}: committed, skipped")
-                continue
+            else:
+                pending.append((run, seed))
+    running: dict[subprocess.Popen, tuple[Run, int, Path]] = {}
+    trained, failed = 0, []
+    while pending or running:
+        while pending and len(running) < jobs:
+            run, seed = pending.pop(0)
             folder = runs_dir / name / f"{run.name}-s{seed}"
             folder.parent.mkdir(parents=True, exist_ok=True)
             cmd = command(suite, run, seed, folder)
             print(f"{run.name} s{seed}: {' '.join(cmd[2:])}", flush=True)
-            if subprocess.run(cmd, check=False, cwd=ROOT.parent).returncode != 0:
-                raise SystemExit(f"{run.name} s{seed} failed; its folder {folder} resumes on the next run")
-            kept.mkdir(parents=True, exist_ok=True)
-            (kept / "machine.json").write_text(json.dumps(machine(), indent=2) + "\n")
-            for file in KEPT:
-                shutil.copyfile(folder / file, kept / file)
-            trained += 1
+            running[subprocess.Popen(cmd, cwd=ROOT.parent)] = (run, seed, folder)
+        done = next((p for p in running if p.poll() is not None), None)
+        if done is None:
+            time.sleep(0.5)
+            continue
+        run, seed, folder = running.pop(done)
+        if done.returncode != 0:
+            failed.append(f"{run.name} s{seed} ({folder})")
+            continue
+        kept = suite.results(run, seed)
+        kept.mkdir(parents=True, exist_ok=True)
+        (kept / "machine.json").write_text(json.dumps(machine(), indent=2) + "\n")
+        for file in KEPT:
+            shutil.copyfile(folder / file, kept / file)
+        print(f"{run.name} s{seed}: kept in {kept}", flush=True)
+        trained += 1
+    if failed:
+        raise SystemExit(f"failed (their folders resume on the next run): {', '.join(failed)}")
     return trained

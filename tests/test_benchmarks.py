@@ -93,7 +93,7 @@ def tiny_suite(tmp_path, monkeypatch):
 
 def test_a_suite_keeps_each_seed_as_results_and_never_trains_it_again(tiny_suite, capsys):
     runs = tiny_suite / "runs"
-    assert suite.run_suite("tiny", None, ["q-frozen"], runs) == 2
+    assert suite.run_suite("tiny", None, ["q-frozen"], runs, jobs=2) == 2
     kept = tiny_suite / "results" / "tiny" / "q-frozen" / "s1"
     assert sorted(p.name for p in kept.iterdir()) == [
         "config.json",
