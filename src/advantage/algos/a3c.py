@@ -66,6 +66,10 @@ class A3CConfig(a2c.A2CConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         require_positive(self, "num_workers")
+        if self.task.env_workers:
+            raise UsageError(
+                "a3c's worker processes each step their own envs; env_workers is for the other algorithms"
+            )
         if self.optimizer != "rmsprop":
             raise UsageError("A3C applies its updates with the paper's shared RMSprop; set optimizer=rmsprop")
 

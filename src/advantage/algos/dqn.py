@@ -61,8 +61,8 @@ from advantage.core.replay import FrameReplay, ReplayBatch, ReplayBuffer
 from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.core.tree import Tree
 from advantage.envs.atari import AtariVecEnv
-from advantage.envs.make import env_maker
-from advantage.envs.vec import VecEnv, env_spaces, vector_env
+from advantage.envs.make import env_maker, training_envs
+from advantage.envs.vec import VecEnv, env_spaces
 from advantage.errors import UsageError
 from advantage.nets.device import configure_torch, resolve_device
 from advantage.nets.part import NetPart
@@ -200,7 +200,7 @@ def build(cfg: DQNConfig) -> DQNLearner:
     """Envs, networks, optimizer and the preallocated replay buffer; bad input raises UsageError."""
     configure_torch(cfg.run.torch_threads, cfg.run.matmul_precision)
     seed_global_rngs(cfg.run.seed)
-    envs = vector_env(env_maker(cfg.task, cfg.atari), cfg.num_envs, cfg.run.seed)
+    envs = training_envs(cfg.task, cfg.atari, cfg.num_envs, cfg.run.seed)
     try:
         agent = build_agent(cfg, envs.single_observation_space, envs.single_action_space)
         replay = replay_for(cfg, envs, agent)

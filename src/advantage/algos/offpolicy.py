@@ -42,8 +42,8 @@ from advantage.core.replay import ReplayBuffer
 from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.core.tree import Tree
 from advantage.envs.atari import AtariPart
-from advantage.envs.make import TaskPart, env_maker
-from advantage.envs.vec import VecEnv, env_spaces, vector_env
+from advantage.envs.make import TaskPart, env_maker, training_envs
+from advantage.envs.vec import VecEnv, env_spaces
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.nets import encoders, squashed_gaussian
 from advantage.nets.device import configure_torch, resolve_device
@@ -301,7 +301,7 @@ def build_actor_critic(cfg: OffPolicyConfig, algo: str, stochastic: bool, n_crit
     """The parts for a fresh run; bad input raises UsageError (and closes the envs)."""
     configure_torch(cfg.run.torch_threads, cfg.run.matmul_precision)
     seed_global_rngs(cfg.run.seed)
-    envs = vector_env(env_maker(cfg.task, cfg.atari), cfg.num_envs, cfg.run.seed)
+    envs = training_envs(cfg.task, cfg.atari, cfg.num_envs, cfg.run.seed)
     act_space = envs.single_action_space
     try:
         agent = build_continuous_agent(cfg, algo, envs.single_observation_space, act_space, stochastic)

@@ -35,8 +35,8 @@ from advantage.core.spaces import ObsLayout
 from advantage.core.tree import Tree
 from advantage.distributed import Solo
 from advantage.envs.atari import AtariPart
-from advantage.envs.make import TaskPart, env_maker
-from advantage.envs.vec import VecEnv, env_spaces, vector_env
+from advantage.envs.make import TaskPart, env_maker, training_envs
+from advantage.envs.vec import VecEnv, env_spaces
 from advantage.errors import CheckpointError, TrainingError, UsageError
 from advantage.nets import memory as memories
 from advantage.nets.device import configure_torch, resolve_device
@@ -293,7 +293,7 @@ def build_learner(cfg: ActorCriticConfig, algo: str) -> Learner:
     threads = cfg.run.torch_threads or max(1, len(os.sched_getaffinity(0)) // group.local_world)
     configure_torch(threads, cfg.run.matmul_precision)
     seed_global_rngs(distributed.rank_seed(cfg.run.seed, group.rank))
-    envs = vector_env(env_maker(cfg.task, cfg.atari), n, cfg.run.seed, group.rank * n)
+    envs = training_envs(cfg.task, cfg.atari, n, cfg.run.seed, group.rank * n)
     try:
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space, group)
         rollout = new_rollout(cfg, agent, n) if cfg.rollout_steps else None  # REINFORCE: episodes

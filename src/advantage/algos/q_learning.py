@@ -31,8 +31,8 @@ from advantage.algos.offpolicy import crossed
 from advantage.core.episodes import EpisodeStats
 from advantage.core.parts import hp, part, require_positive, to_json
 from advantage.envs.atari import preprocessing_defaults
-from advantage.envs.make import TaskPart, env_maker
-from advantage.envs.vec import VecEnv, vector_env
+from advantage.envs.make import TaskPart, training_envs
+from advantage.envs.vec import VecEnv
 from advantage.errors import CheckpointError, UsageError
 from advantage.run.checkpoint import seed_global_rngs
 from advantage.run.config import RunPart
@@ -102,7 +102,7 @@ class QLearner:
 
 def build(cfg: QLearningConfig) -> QLearner:
     seed_global_rngs(cfg.run.seed)
-    envs = vector_env(env_maker(cfg.task, cfg.atari), cfg.num_envs, cfg.run.seed)
+    envs = training_envs(cfg.task, cfg.atari, cfg.num_envs, cfg.run.seed)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     if not (isinstance(obs_space, gym.spaces.Discrete) and isinstance(act_space, gym.spaces.Discrete)):
         envs.close()

@@ -31,6 +31,8 @@ from advantage.core.spaces import MASK_KEY
 from advantage.envs import babyai
 from advantage.envs.atari import AtariGame, AtariPart, atari_game
 from advantage.envs.pointnav import POINTNAV_ID, PointNav
+from advantage.envs.vec import vector_env
+from advantage.envs.workers import WorkerVecEnv
 from advantage.errors import UsageError, one_line
 
 FORMS = (
@@ -218,20 +220,8 @@ def env_factory(
     own = {k: kwargs.pop(k) for k in babyai.OWN_KEYWORDS if k in kwargs} if grid else {}
     if grid:
         babyai.register()
-
-    def make_one() -> gym.Env:
-        if cls is not None:
-            env = cls(**kwargs)
-            return gym.wrappers.TimeLimit(env, max_episode_steps) if max_episode_steps is not None else env
-        # The passive checker re-validates every step's output; spaces are checked here instead.
-        return gym.make(env_id, max_episode_steps=max_episode_steps, disable_env_checker=True, **kwargs)
-
-    def make() -> gym.Env:
-        env = make_one()
-        env = FreshEachEpisode(make_one, env) if _keeps_state_across_episodes(env) else env
-        env = babyai.Symbolic(env, **own) if grid else env
-        return InfoActionMask(env) if mask_from_info else env
-
+    registers = env_module(name) if cls is None else None
+    make = GymMaker(env_id, cls, kwargs, max_episode_steps, registers, own if grid else None, mask_from_info)
     try:
         env = make()
         if mask_from_info:  # the mask comes with the first observation: a reset shows it is there
@@ -265,6 +255,42 @@ def env_factory(
     return make
 
 
+@dataclass(frozen=True)
+class GymMaker:
+    """Makes one env of a name, as :func:`env_factory` resolved it. Plain data (a class is
+    pickled by its import path), so an env worker process (:mod:`advantage.envs.workers`) makes
+    its own envs from it, importing only what the name itself imports."""
+
+    env_id: str
+    cls: type[gym.Env] | None  # a package.module:ClassName, else None: a registered id
+    kwargs: dict[str, Any]
+    max_episode_steps: int | None
+    registers: str | None  # the module whose import registers env_id (package.module:Id-v0)
+    grid: dict[str, Any] | None  # a MiniGrid/BabyAI env: its own keywords (babyai.OWN_KEYWORDS)
+    mask_from_info: bool
+
+    def one(self) -> gym.Env:
+        if self.cls is not None:
+            env = self.cls(**self.kwargs)
+            steps = self.max_episode_steps
+            return gym.wrappers.TimeLimit(env, steps) if steps is not None else env
+        if self.env_id not in gym.registry:  # a fresh worker process: register the id again
+            if self.grid is not None:
+                babyai.register()
+            if self.registers is not None:
+                importlib.import_module(self.registers)
+        # The passive checker re-validates every step's output; spaces are checked here instead.
+        return gym.make(
+            self.env_id, max_episode_steps=self.max_episode_steps, disable_env_checker=True, **self.kwargs
+        )
+
+    def __call__(self) -> gym.Env:
+        env = self.one()
+        env = FreshEachEpisode(self.one, env) if _keeps_state_across_episodes(env) else env
+        env = babyai.Symbolic(env, **self.grid) if self.grid is not None else env
+        return InfoActionMask(env) if self.mask_from_info else env
+
+
 @dataclass
 class TaskPart:
     """The task: which environment, made how, with what time limit and action masking."""
@@ -279,6 +305,11 @@ class TaskPart:
         "auto: a Dict observation's 'action_mask' key masks invalid actions | info: the env's "
         "info['action_mask'] does | none: no masking (the key is an observation like the others)",
     )
+    env_workers: int = hp(
+        0,
+        "processes stepping the envs, each a slice of them (0: in this process); the same "
+        "transitions bit for bit, for envs whose step costs more than a policy's forward pass",
+    )
 
     def __post_init__(self) -> None:
         env_module(self.env)  # the name's form; nothing is imported here
@@ -292,6 +323,19 @@ class TaskPart:
             )
         if self.action_mask not in ("auto", "info", "none"):
             raise UsageError(f"action_mask must be auto, info or none, got '{self.action_mask}'")
+        if self.env_workers < 0:
+            raise UsageError(f"env_workers must be 0 (in this process) or more, got {self.env_workers}")
+
+
+def training_envs(
+    task: TaskPart, atari: AtariPart | None, num_envs: int, seed: int, first_env: int = 0
+) -> Any:
+    """The vector env a run trains on: ``num_envs`` envs of the task (env ``first_env`` … of the
+    run's whole set), stepped in this process or by ``task.env_workers`` worker processes."""
+    make = env_maker(task, atari)
+    if task.env_workers:
+        return WorkerVecEnv(make, num_envs, seed, first_env, task.env_workers)
+    return vector_env(make, num_envs, seed, first_env)
 
 
 def env_maker(

@@ -211,6 +211,10 @@ class VecEnv:
         self.log.forget()
         return tree.copy(obs), rewards, terminated, truncated, final_obs, finished
 
+    def checked_obs(self) -> tree.Tree:
+        """The observations the checksum of :meth:`state` covers (the last step's)."""
+        return self._obs
+
     def state(self) -> dict[str, Any]:
         """JSON-serializable state: per env, its episode index and the actions since reset."""
         running = [
