@@ -13,6 +13,12 @@ runs:
     algo: a2c
     env: LunarLander-v3
     reference: {score: "155.8 ± 80.4", source: rl-zoo}
+    note: >-
+      below rl-zoo's single run. SB3 at the same setting, side by side over 7 seeds
+      (`vs_sb3.py --only a2c-lunarlander`, the hand-written section above), gave seed means
+      averaging 40.5 against advantage's -3.7, a difference of 44 ± 37 that the seeds cannot tell
+      from noise; both far below rl-zoo. Not fixed: retuning the preset (`advantage tune`) is the
+      lever left.
   dqn-lunarlander:
     algo: dqn
     env: LunarLander-v3
