@@ -97,7 +97,41 @@ def ddppo_model() -> str:
     return "\n".join(lines)
 
 
-TABLES = {"ddppo-scaling": ddppo_scaling, "ddppo-collectives": ddppo_collectives, "ddppo-model": ddppo_model}
+def workers_stepping() -> str:
+    """Steps/s of N envs in one process, in env workers, and in Gymnasium's and SB3's vector envs."""
+    data = _json(RESULTS / "workers" / "stepping.json")
+    medians = data["median_steps_per_s"]
+    ways = list(next(iter(medians.values())))
+    ours = [w for w in ways if w.startswith("env_workers=")]
+    peers = [w for w in ways if w not in ours and w != "in-process"]
+    lines = [
+        f"{data['cpu']}, {data['cores']} cores, {data['envs']} envs, {data['steps']:,} vector steps of "
+        f"random actions, median of {data['repeats']} (`results/workers/stepping.json`); load average "
+        f"{data['load_average_1min']:.1f} at the end.",
+        "",
+        "| env | "
+        + " | ".join(ways)
+        + " | "
+        + " | ".join(f"{w} / in-process" for w in ours)
+        + "".join(f" | {w} / best peer" for w in ours)
+        + " |",
+        "|---|" + "---:|" * (len(ways) + 2 * len(ours)),
+    ]
+    for env, row in medians.items():
+        cells = [f"{row[w]:,.0f}" for w in ways]
+        cells += [f"{row[w] / row['in-process']:.2f}×" for w in ours]
+        best = max((row[p] for p in peers), default=None)
+        cells += [f"{row[w] / best:.2f}×" if best else "—" for w in ours]
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+TABLES = {
+    "ddppo-scaling": ddppo_scaling,
+    "ddppo-collectives": ddppo_collectives,
+    "ddppo-model": ddppo_model,
+    "workers-stepping": workers_stepping,
+}
 
 
 def seed_scores(suite: Suite) -> dict[str, dict[int, dict]]:

@@ -156,6 +156,24 @@ def test_workers_that_cannot_help_are_refused_with_the_fix():
         configure(ppo.PPOConfig, env_workers=-1)
     with pytest.raises(UsageError, match="a3c's worker processes each step their own envs"):
         configure(a3c.A3CConfig, env_workers=2)
+    cores = len(os.sched_getaffinity(0))
+    with pytest.warns(UserWarning, match=f"more than the {cores} CPU cores"):
+        training_envs(configure(ppo.PPOConfig, env_workers=cores + 1).task, None, cores + 1, 0).close()
+
+
+def test_babyai_trains_the_same_with_workers():
+    """A grid and an instruction (BabyAI) in shared memory: the same PPO parameters bit for bit."""
+    pytest.importorskip("minigrid")
+    common = dict(
+        env="BabyAI-GoToRedBall-v0", num_envs=4, num_steps=32, batch_size=64, epochs=1, total_steps=256
+    )
+    alone = ppo.train(configure(ppo.PPOConfig, **common))
+    shared = ppo.train(configure(ppo.PPOConfig, env_workers=2, **common))
+    for a, b in zip(alone.agent.net.parameters(), shared.agent.net.parameters(), strict=True):
+        assert torch.equal(a, b)
+    alone.envs.close()
+    shared.envs.close()
+    assert not mp.active_children()
 
 
 def test_ctrl_c_with_workers_checkpoints_and_resumes_bit_identically_with_another_number(tmp_path):

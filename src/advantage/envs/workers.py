@@ -29,6 +29,7 @@ import multiprocessing as mp
 import os
 import signal
 import traceback
+import warnings
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 from typing import Any
@@ -120,6 +121,13 @@ class WorkerVecEnv:
             raise UsageError(
                 f"env_workers ({workers}) must be at least 1 and at most num_envs ({num_envs}): each worker "
                 "steps a slice of the envs"
+            )
+        cores = len(os.sched_getaffinity(0))
+        if workers > cores:
+            warnings.warn(
+                f"env_workers={workers} is more than the {cores} CPU cores this process may use: the "
+                "workers will take turns on them, which is slower than one per core",
+                stacklevel=2,
             )
         self.num_envs, self.seed, self.first_env = num_envs, seed, first_env
         probe = vector_env(make, 1, seed, first_env)  # the spaces, the layout, the metrics' names

@@ -1,0 +1,127 @@
+"""Env worker processes: steps/s of N envs stepped in one process, by advantage's ``env_workers``,
+by Gymnasium's ``AsyncVectorEnv`` and by SB3's ``SubprocVecEnv``, random actions.
+
+    python benchmarks/env_workers.py [--envs 8] [--steps 3000] [--repeats 3] \\
+        [--out benchmarks/results/workers/stepping.json]
+    python benchmarks/env_workers.py --envs 64 --workers 1 2 4 8 16 --only BipedalWalker-v3 \\
+        --no-peers --out benchmarks/results/workers/scaling.json   # the curve, on a larger machine
+
+Each (env, way) is timed in a fresh subprocess, the ways interleaved repeat by repeat so that
+drift hits all alike; steps/s counts env steps (vector steps × N) over ``--steps`` vector steps
+after a warm-up of 100, the median of ``--repeats``. Gymnasium's and SB3's vector envs run one
+process per env (their design; Gymnasium's falls back to pickling the observations where its
+shared memory cannot hold the space, as for BabyAI's instruction); advantage's 2 workers step
+N/2 envs each. The actions are drawn
+up front from the action space, the same for every way. Needs the ``bench`` extra (SB3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from sidebyside import cpu_model  # noqa: E402
+
+ENVS = {  # env-bound tasks: a step costs more than a small policy's forward pass
+    "BipedalWalker-v3": {},
+    "BabyAI-GoToLocal-v0": {},
+    "advantage/PointNav-v0": {"size": "small"},
+}
+PEERS = ("gymnasium-async", "sb3-subproc")
+
+
+def measure(env: str, way: str, n: int, steps: int) -> float:
+    """Env steps/s of ``way`` stepping ``n`` envs of ``env`` (in this process)."""
+    from advantage.envs.make import env_factory
+
+    make = env_factory(env, ENVS[env])
+    if way == "in-process":
+        from advantage.envs.vec import vector_env
+
+        envs = vector_env(make, n, 0)
+    elif way.startswith("env_workers="):
+        from advantage.envs.workers import WorkerVecEnv
+
+        envs = WorkerVecEnv(make, n, 0, workers=int(way.partition("=")[2]))
+    elif way == "gymnasium-async":
+        import gymnasium as gym
+
+        same_step = gym.vector.AutoresetMode.SAME_STEP
+        try:
+            envs = gym.vector.AsyncVectorEnv([make] * n, autoreset_mode=same_step)
+        except ValueError:  # a space its shared memory cannot hold (BabyAI's instruction): pickled
+            envs = gym.vector.AsyncVectorEnv([make] * n, autoreset_mode=same_step, shared_memory=False)
+    else:
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+
+        envs = SubprocVecEnv([make] * n)
+    space = make().action_space
+    space.seed(0)
+    actions = np.stack([np.stack([space.sample() for _ in range(n)]) for _ in range(steps + 100)])
+    if way == "gymnasium-async":
+        envs.reset(seed=0)
+    else:
+        envs.reset()
+    for t in range(100):
+        envs.step(actions[t])
+    start = time.perf_counter()
+    for t in range(100, steps + 100):
+        envs.step(actions[t])
+    seconds = time.perf_counter() - start
+    envs.close()
+    return steps * n / seconds
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--envs", type=int, default=8)
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--only", action="append", help="these envs only")
+    parser.add_argument("--workers", type=int, nargs="+", default=[2], help="env_workers to time")
+    parser.add_argument("--no-peers", action="store_true", help="without Gymnasium's and SB3's")
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/workers/stepping.json"))
+    parser.add_argument("--worker", nargs=2, metavar=("ENV", "WAY"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        print(json.dumps(measure(*args.worker, args.envs, args.steps)))
+        return
+    envs = args.only or list(ENVS)
+    ways = ["in-process", *(f"env_workers={k}" for k in args.workers), *(() if args.no_peers else PEERS)]
+    runs: dict[str, dict[str, list[float]]] = {e: {w: [] for w in ways} for e in envs}
+    for _ in range(args.repeats):
+        for env in envs:
+            for way in ways:
+                cmd = [sys.executable, __file__, "--worker", env, way, "--envs", str(args.envs)]
+                cmd += ["--steps", str(args.steps)]
+                out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=dict(os.environ))
+                runs[env][way].append(json.loads(out.stdout.strip().splitlines()[-1]))
+                print(f"{env} {way}: {runs[env][way][-1]:,.0f} steps/s", flush=True)
+    summary = {
+        "cpu": cpu_model(),
+        "cores": len(os.sched_getaffinity(0)),
+        "load_average_1min": os.getloadavg()[0],
+        "envs": args.envs,
+        "steps": args.steps,
+        "repeats": args.repeats,
+        "median_steps_per_s": {
+            e: {w: statistics.median(v) for w, v in ways.items()} for e, ways in runs.items()
+        },
+        "runs": runs,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(summary, indent=1) + "\n")
+    print(f"written: {args.out}")
+
+
+if __name__ == "__main__":
+    main()
