@@ -156,6 +156,9 @@ def test_workers_that_cannot_help_are_refused_with_the_fix():
         configure(ppo.PPOConfig, env_workers=-1)
     with pytest.raises(UsageError, match="a3c's worker processes each step their own envs"):
         configure(a3c.A3CConfig, env_workers=2)
+    pytest.importorskip("ale_py")
+    with pytest.raises(UsageError, match="ale-py's own threads"):
+        WorkerVecEnv(env_factory("ALE/Pong-v5"), 2, 0, workers=2)
     cores = len(os.sched_getaffinity(0))
     with pytest.warns(UserWarning, match=f"more than the {cores} CPU cores"):
         training_envs(configure(ppo.PPOConfig, env_workers=cores + 1).task, None, cores + 1, 0).close()
