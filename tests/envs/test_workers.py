@@ -25,7 +25,9 @@ from advantage.errors import TrainingError, UsageError
 
 
 def segments() -> set[str]:
-    return {p.name for p in Path("/dev/shm").iterdir()} if Path("/dev/shm").is_dir() else set()
+    """Python's shared-memory segments (torch's, of A3C's tests beside these, are named otherwise)."""
+    shm = Path("/dev/shm")
+    return {p.name for p in shm.glob("psm_*")} if shm.is_dir() else set()
 
 
 def same(a, b) -> bool:
