@@ -51,6 +51,7 @@ def lockstep(a, b, steps: int, seed: int = 0) -> tuple:
     return out
 
 
+@pytest.mark.filterwarnings("ignore:env_workers=3 is more than")  # a 2-core machine: 3 take turns
 @pytest.mark.parametrize(
     "name, kwargs", [("CartPole-v1", {}), (POINTNAV_ID, {"split": "train", "size": "small"})]
 )

@@ -190,6 +190,8 @@ class WorkerVecEnv:
             reply = pipe.recv_bytes()
         except (EOFError, OSError):
             raise self._died(k) from None
+        if reply.startswith(b"U"):  # bad input seen where the envs are made (e.g. too many for memory)
+            raise UsageError(reply[1:].decode())
         if reply.startswith(b"E"):
             message, _, trace = reply[1:].decode().partition("\n")
             raise TrainingError(message) from _WorkerTraceback(trace)
@@ -365,9 +367,14 @@ def _serve(
                 pipe.send_bytes(b"E" + f"{message}\n{traceback.format_exc()}".encode())
                 return
     except Exception as exc:
-        message = str(exc) if isinstance(exc, TrainingError | UsageError) else f"{type(exc).__name__}: {exc}"
+        message = str(exc) if isinstance(exc, TrainingError) else f"{type(exc).__name__}: {exc}"
+        reply = (
+            b"U" + str(exc).encode()
+            if isinstance(exc, UsageError)
+            else b"E" + f"{message}\n{traceback.format_exc()}".encode()
+        )
         try:
-            pipe.send_bytes(b"E" + f"{message}\n{traceback.format_exc()}".encode())
+            pipe.send_bytes(reply)
         except (BrokenPipeError, OSError):
             pass
     finally:
