@@ -29,7 +29,8 @@ A suite is ``benchmarks/suites/SUITE.yaml``::
 ``python -m benchmarks run SUITE`` trains each (run, seed) with ``advantage train`` in
 ``benchmarks/runs/SUITE/NAME-sSEED`` (not committed; ``--resume``\\ d while it exists), and copies
 what it keeps into ``benchmarks/results/SUITE/NAME/sSEED/``: ``eval.json`` (every episode's
-return), ``progress.csv``, ``config.json`` and ``machine.json`` (CPU model, versions, commit).
+return), ``progress.csv`` (at most 1,000 evenly spaced rows), ``config.json`` and
+``machine.json`` (CPU model, versions, commit).
 A (run, seed) whose results are there is never trained again, so a suite continues across
 sessions and machines, one commit of results at a time.
 """
@@ -47,6 +48,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from benchmarks.sidebyside import cpu_model
@@ -55,6 +57,7 @@ ROOT = Path(__file__).resolve().parent
 SUITES = ROOT / "suites"
 RESULTS = ROOT / "results"
 RUNS = ROOT / "runs"
+PROGRESS_ROWS = 1000  # a kept progress.csv's rows at most: a curve's shape, not every iteration
 KEPT = ("progress.csv", "config.json", "eval.json")  # eval.json last: its presence marks a result whole
 RUN_FIELDS = {"algo", "env", "steps", "set", "preset", "reference", "note", "lib", "against"}
 LIBS = ("advantage", "sb3")
@@ -171,6 +174,16 @@ def machine() -> dict[str, Any]:
     return {"cpu": cpu_model(), "python": platform.python_version(), "commit": commit, **packages}
 
 
+def thin_csv(source: Path, target: Path, rows: int = PROGRESS_ROWS) -> None:
+    """``source``'s header and at most ``rows`` of its rows, evenly spaced, the last one kept."""
+    lines = source.read_text().splitlines(keepends=True)
+    header, body = lines[:1], lines[1:]
+    if len(body) > rows:
+        picks = np.unique(np.linspace(0, len(body) - 1, rows).round().astype(int))
+        body = [body[i] for i in picks]
+    target.write_text("".join(header + body))
+
+
 def run_suite(
     name: str, seeds: list[int] | None, only: list[str] | None, runs_dir: Path = RUNS, jobs: int = 1
 ) -> int:
@@ -204,16 +217,19 @@ def run_suite(
             time.sleep(0.5)
             continue
         run, seed, folder = running.pop(done)
-        if done.returncode != 0:
+        if done.returncode != 0 or not (folder / "eval.json").is_file():  # failed, or stopped (Ctrl-C)
             failed.append(f"{run.name} s{seed} ({folder})")
             continue
         kept = suite.results(run, seed)
         kept.mkdir(parents=True, exist_ok=True)
         (kept / "machine.json").write_text(json.dumps(machine(), indent=2) + "\n")
         for file in KEPT:
-            shutil.copyfile(folder / file, kept / file)
+            if file == "progress.csv":
+                thin_csv(folder / file, kept / file)
+            else:
+                shutil.copyfile(folder / file, kept / file)
         print(f"{run.name} s{seed}: kept in {kept}", flush=True)
         trained += 1
     if failed:
-        raise SystemExit(f"failed (their folders resume on the next run): {', '.join(failed)}")
+        raise SystemExit(f"failed or stopped (their folders resume on the next run): {', '.join(failed)}")
     return trained

@@ -160,3 +160,15 @@ def test_a_generated_table_without_its_data_is_an_error(tmp_path, monkeypatch):
     readme.write_text(text)
     with pytest.raises(SystemExit, match="table nope, which is not one of ddppo-scaling"):
         report.report(readme=readme)
+
+
+def test_a_kept_progress_csv_is_thinned_evenly_keeping_its_last_row(tmp_path):
+    source = tmp_path / "progress.csv"
+    source.write_text("step,return\n" + "".join(f"{i},{i / 2}\n" for i in range(1, 2501)))
+    suite.thin_csv(source, tmp_path / "kept.csv", rows=1000)
+    lines = (tmp_path / "kept.csv").read_text().splitlines()
+    steps = [int(line.split(",")[0]) for line in lines[1:]]
+    assert lines[0] == "step,return" and len(steps) == 1000 and steps[0] == 1 and steps[-1] == 2500
+    assert steps == sorted(set(steps))
+    suite.thin_csv(source, tmp_path / "all.csv", rows=5000)
+    assert (tmp_path / "all.csv").read_text() == source.read_text()

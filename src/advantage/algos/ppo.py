@@ -67,7 +67,9 @@ class PPOConfig(ActorCriticConfig):
     batch_size: int = hp(64, "M: minibatch size of each SGD step")
     epochs: int = hp(10, "K: passes over each rollout; more reuse, but the ratio drifts further")
     learning_rate: float = hp(3e-4, "Adam step size; annealed linearly to 0 if anneal_lr")
-    anneal_lr: bool = hp(True, "decay the learning rate linearly over the run")
+    anneal_lr: bool = hp(
+        False, "decay the learning rate linearly over the run (off: SB3's default, better at plain defaults)"
+    )
     adam_eps: float = hp(1e-5, "Adam ε; 1e-5 rather than 1e-8 as in the PPO reference code")
     gamma: float = hp(0.99, "γ: discount; the effective horizon is ~1/(1−γ) steps")
     gae_lambda: float = hp(0.95, "λ of GAE: 0 is one-step TD (low variance), 1 Monte Carlo (unbiased)")

@@ -2,6 +2,7 @@
 # CartPole-v1: solves (deterministic return 500) in 50k steps, ~3 s on one CPU core;
 # checked on seeds 0-11 (eleven 500.0, one 499.75 over 20 episodes).
 CartPole-v1:
+  anneal_lr: true
   num_envs: 16
   num_steps: 32
   batch_size: 256
@@ -28,6 +29,7 @@ MountainCar-v0:
 # Pendulum-v1: rl-baselines3-zoo's settings without gSDE; deterministic return about −220
 # after 200k steps (~20 s), from about −1200 for a random policy.
 Pendulum-v1:
+  anneal_lr: true
   num_envs: 4
   num_steps: 1024
   batch_size: 64
