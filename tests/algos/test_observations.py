@@ -135,7 +135,9 @@ def cue_return(learner, memory: bool) -> float:
 @pytest.mark.parametrize("memory", ["lstm", "gru", "transformer"])
 def test_ppo_with_memory_remembers_what_the_mlp_cannot(memory):
     # the cue is seen once, 4 steps before the action that needs it: only memory can score 1
-    kw = dict(num_envs=8, num_steps=32, batch_size=128, epochs=4, learning_rate=3e-3, ent_coef=0.01)
+    kw = dict(
+        num_envs=8, num_steps=32, batch_size=128, epochs=4, learning_rate=3e-3, ent_coef=0.01, anneal_lr=True
+    )
     recurrent = ppo.train(configure(ppo.PPOConfig, memory=memory, total_steps=8192, **kw, **CUE))
     feed_forward = ppo.train(configure(ppo.PPOConfig, memory="none", total_steps=8192, **kw, **CUE))
     assert cue_return(recurrent, True) == 1.0

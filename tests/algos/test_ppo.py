@@ -52,7 +52,7 @@ def test_anneal_ent_decays_the_entropy_bonus_as_the_learning_rate(monkeypatch):
     cfg = configure(
         ppo.PPOConfig, env="CartPole-v1", num_envs=2, num_steps=64, batch_size=64, epochs=1, total_steps=512
     )
-    ppo.train(configure(cfg, ent_coef=0.05, anneal_ent=True))
+    ppo.train(configure(cfg, ent_coef=0.05, anneal_ent=True, anneal_lr=True))
     fractions = [ent for ent, _ in seen]
     assert fractions == pytest.approx([lr for _, lr in seen]) and fractions[0] == 1.0
     assert fractions == sorted(fractions, reverse=True) and fractions[-1] == pytest.approx(0.25)
@@ -206,6 +206,7 @@ def test_run_folder_contents(tmp_path):
         batch_size=128,
         epochs=1,
         total_steps=2048,
+        anneal_lr=True,  # the logged learning rate below decays
     )
     run = Run(tmp_path, checkpoint_every=1024)
     run.write_config("ppo", to_json(cfg))
