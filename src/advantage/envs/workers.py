@@ -228,9 +228,10 @@ class WorkerVecEnv:
         finished = EpisodeStats()
         if ended.any():
             final_obs = tree.tree_map(np.zeros_like, self.obs)
-            for i in np.flatnonzero(ended):
-                for into, source in _leaf_pairs(final_obs, self.final):
-                    into[i] = source[i]
+            rows = np.flatnonzero(ended)
+            for into, source in _leaf_pairs(final_obs, self.final):
+                into[rows] = source[rows]
+            for i in rows:
                 finished.returns.append(float(self.ended[i, 0]))
                 finished.lengths.append(int(self.ended[i, 1]))
                 for j, key in enumerate(self.metric_keys):
@@ -336,9 +337,11 @@ def _serve(
                     rewards[...] = r
                     done = term | trunc
                     flags[:, 0], flags[:, 1], flags[:, 2] = term, trunc, done
-                    for row, i in enumerate(np.flatnonzero(done)):
+                    rows = np.flatnonzero(done)
+                    if len(rows):
                         for into, source in _leaf_pairs(final, final_obs):
-                            into[i] = source[i]
+                            into[rows] = source[rows]
+                    for row, i in enumerate(rows):
                         ended[i, 0], ended[i, 1] = finished.returns[row], finished.lengths[row]
                         for j, key in enumerate(getattr(envs, "metric_keys", ())):
                             ended[i, 2 + j] = finished.metrics[key][row]
