@@ -8,10 +8,11 @@ by Gymnasium's ``AsyncVectorEnv`` and by SB3's ``SubprocVecEnv``, random actions
 
 Each (env, way) is timed in a fresh subprocess, the ways interleaved repeat by repeat so that
 drift hits all alike; steps/s counts env steps (vector steps × N) over ``--steps`` vector steps
-after a warm-up of 100, the median of ``--repeats``. Gymnasium's and SB3's vector envs run one
+after a warm-up of ``WARM_UP`` (long enough for PointNav's processes to have generated the
+floor plans they draw from, which each keeps in its own cache), the median of ``--repeats``. Gymnasium's and SB3's vector envs run one
 process per env (their design; Gymnasium's falls back to pickling the observations where its
 shared memory cannot hold the space, as for BabyAI's instruction); advantage's 2 workers step
-N/2 envs each. The actions are drawn
+N/2 envs each (this process and one worker process). The actions are drawn
 up front from the action space, the same for every way. Needs the ``bench`` extra (SB3).
 """
 
@@ -37,6 +38,7 @@ ENVS = {  # env-bound tasks: a step costs more than a small policy's forward pas
     "advantage/PointNav-v0": {"size": "small"},
 }
 PEERS = ("gymnasium-async", "sb3-subproc")
+WARM_UP = 1000  # vector steps
 
 
 def measure(env: str, way: str, n: int, steps: int) -> float:
@@ -66,15 +68,15 @@ def measure(env: str, way: str, n: int, steps: int) -> float:
         envs = SubprocVecEnv([make] * n)
     space = make().action_space
     space.seed(0)
-    actions = np.stack([np.stack([space.sample() for _ in range(n)]) for _ in range(steps + 100)])
+    actions = np.stack([np.stack([space.sample() for _ in range(n)]) for _ in range(steps + WARM_UP)])
     if way == "gymnasium-async":
         envs.reset(seed=0)
     else:
         envs.reset()
-    for t in range(100):
+    for t in range(WARM_UP):
         envs.step(actions[t])
     start = time.perf_counter()
-    for t in range(100, steps + 100):
+    for t in range(WARM_UP, steps + WARM_UP):
         envs.step(actions[t])
     seconds = time.perf_counter() - start
     envs.close()

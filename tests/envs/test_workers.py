@@ -122,13 +122,30 @@ def test_workers_end_with_the_process_that_made_them(tmp_path):
     assert not any(Path(f"/proc/{p}").exists() for p in pids)
 
 
+def test_a_script_that_never_closes_its_workers_still_exits():
+    """Workers ignore SIGTERM, which multiprocessing sends its daemons at exit: the vector env is
+    closed before that, or the interpreter would wait on them for ever."""
+    import subprocess
+    import sys
+
+    script = (
+        "from advantage.envs.make import env_factory\n"
+        "from advantage.envs.workers import WorkerVecEnv\n"
+        "envs = WorkerVecEnv(env_factory('CartPole-v1'), 4, 0, workers=2)\n"
+        "envs.reset()\n"
+    )
+    before = segments()
+    subprocess.run([sys.executable, "-c", script], timeout=30, check=True)
+    assert segments() <= before
+
+
 def test_an_env_that_raises_in_a_worker_stops_the_run_naming_the_env():
     before = segments()
-    make = env_factory("toy_envs:FaultyEnv", {"fail_after": 30})
-    envs = WorkerVecEnv(make, 4, 0, workers=2)
+    make = env_factory("toy_envs:FaultyEnv", {"fail_after": 30, "where": "worker"})
+    envs = WorkerVecEnv(make, 4, 0, workers=2)  # envs 0-1 in this process, 2-3 in the worker
     envs.reset()
     with pytest.raises(
-        TrainingError, match=r"raised ValueError in step\(\) \(env 0, .*lost its state"
+        TrainingError, match=r"raised ValueError in step\(\) \(env 2, .*lost its state"
     ) as caught:
         for _ in range(40):
             envs.step(np.zeros(4, dtype=np.int64))
@@ -141,7 +158,7 @@ def test_a_killed_worker_is_seen_within_a_second():
     before = segments()
     envs = WorkerVecEnv(env_factory("CartPole-v1"), 4, 0, workers=2)
     envs.reset()
-    os.kill(envs.procs[1].pid, signal.SIGKILL)
+    os.kill(envs.procs[0].pid, signal.SIGKILL)  # the worker of envs 2-3
     start = time.perf_counter()
     with pytest.raises(TrainingError, match=r"env worker 1 \(envs 2-3\) was killed by signal 9"):
         for _ in range(10):
@@ -153,8 +170,11 @@ def test_a_killed_worker_is_seen_within_a_second():
 
 def test_workers_that_cannot_help_are_refused_with_the_fix():
     task = configure(ppo.PPOConfig, env_workers=5, num_envs=4).task
-    with pytest.raises(UsageError, match=r"env_workers \(5\) must be at least 1 and at most num_envs \(4\)"):
+    with pytest.raises(UsageError, match=r"env_workers \(5\) must be at least 2 and at most num_envs \(4\)"):
         training_envs(task, None, 4, 0)
+    alone = training_envs(configure(ppo.PPOConfig, env_workers=1).task, None, 4, 0)
+    assert isinstance(alone, VecEnv)  # 1: this process alone, as 0
+    alone.close()
     with pytest.raises(UsageError, match="env_workers must be 0"):
         configure(ppo.PPOConfig, env_workers=-1)
     with pytest.raises(UsageError, match="a3c's worker processes each step their own envs"):
@@ -223,7 +243,8 @@ def test_an_env_failing_in_a_worker_ends_the_command_in_one_line_with_its_traceb
     from advantage.cli import main
 
     run = tmp_path / "run"
-    args = ["train", "ppo", "toy_envs:FaultyEnv", "--set=env_kwargs={fail_after: 40}", "--set=env_workers=2"]
+    args = ["train", "ppo", "toy_envs:FaultyEnv", "--set=env_kwargs={fail_after: 40, where: worker}"]
+    args += ["--set=env_workers=2"]
     args += [
         "--set=num_envs=2",
         "--set=num_steps=64",

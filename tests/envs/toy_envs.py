@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 
@@ -111,10 +112,12 @@ class NanRewardEnv(CountEnv):
 
 class FaultyEnv(gym.Env):
     """CartPole-shaped observations; raises in ``step`` after ``fail_after`` steps (``mode="raise"``)
-    or returns an infinite observation from then on (``mode="inf"``): envs gone wrong."""
+    or returns an infinite observation from then on (``mode="inf"``): envs gone wrong. With
+    ``where="worker"`` only the copies in an env worker process fail."""
 
-    def __init__(self, fail_after: int = 50, mode: str = "raise"):
-        self.fail_after = fail_after
+    def __init__(self, fail_after: int = 50, mode: str = "raise", where: str = "anywhere"):
+        in_worker = multiprocessing.parent_process() is not None
+        self.fail_after = fail_after if where == "anywhere" or in_worker else 2**62
         self.mode = mode
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float32)
         self.action_space = gym.spaces.Discrete(2)

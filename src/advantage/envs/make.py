@@ -307,8 +307,9 @@ class TaskPart:
     )
     env_workers: int = hp(
         0,
-        "processes stepping the envs, each a slice of them (0: in this process); the same "
-        "transitions bit for bit, for envs whose step costs more than a policy's forward pass",
+        "processes stepping the envs, each a slice of them: this one and env_workers - 1 others "
+        "(0 or 1: this one alone); the same transitions bit for bit, for envs whose step costs more "
+        "than a policy's forward pass",
     )
 
     def __post_init__(self) -> None:
@@ -331,9 +332,10 @@ def training_envs(
     task: TaskPart, atari: AtariPart | None, num_envs: int, seed: int, first_env: int = 0
 ) -> Any:
     """The vector env a run trains on: ``num_envs`` envs of the task (env ``first_env`` … of the
-    run's whole set), stepped in this process or by ``task.env_workers`` worker processes."""
+    run's whole set), stepped in this process or, from ``task.env_workers`` 2 on, by this process
+    and ``env_workers − 1`` worker processes."""
     make = env_maker(task, atari)
-    if task.env_workers:
+    if task.env_workers > 1:
         return WorkerVecEnv(make, num_envs, seed, first_env, task.env_workers)
     return vector_env(make, num_envs, seed, first_env)
 

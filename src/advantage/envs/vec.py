@@ -153,7 +153,7 @@ class VecEnv:
             self.layout.write(target, i, raw)
         except (ValueError, TypeError, KeyError, IndexError, UsageError) as exc:
             raise TrainingError(
-                f"env {i} returned an observation that does not fit its observation_space "
+                f"env {self.first_env + i} returned an observation that does not fit its observation_space "
                 f"({self.layout}): {one_line(exc, 200)}; make the env's observations match its space"
             ) from None
 
@@ -163,7 +163,7 @@ class VecEnv:
                 seed=episode_seed(self.seed, self.first_env + i, self.episode_index[i])
             )
         except Exception as exc:
-            raise _env_failed(exc, i, "reset()", self.episode_index[i], 0) from exc
+            raise _env_failed(exc, self.first_env + i, "reset()", self.episode_index[i], 0) from exc
         self.log.restart(i)
         self.episode_return[i] = 0.0
         self.episode_length[i] = 0
@@ -192,7 +192,9 @@ class VecEnv:
             try:
                 o, r, term, trunc, info = env.step(actions[i])
             except Exception as exc:
-                raise _env_failed(exc, i, "step()", self.episode_index[i], self.episode_length[i]) from exc
+                raise _env_failed(
+                    exc, self.first_env + i, "step()", self.episode_index[i], self.episode_length[i]
+                ) from exc
             rewards[i] = r
             self.episode_return[i] += r
             self.episode_length[i] += 1
@@ -301,6 +303,7 @@ def _actions_of(space: gym.Space, raw: np.ndarray, history: np.ndarray) -> bool:
 
 
 def _env_failed(exc: Exception, i: int, call: str, episode: int, t: int) -> TrainingError:
+    """``i``: the env's index in the run's whole set (what its episodes' seeds derive from)."""
     return TrainingError(
         f"the environment raised {type(exc).__name__} in {call} (env {i}, episode {episode}, "
         f"step {t}): {one_line(exc, 200)}"

@@ -1,25 +1,28 @@
 """Env worker processes: K processes step slices of a run's envs, the results in shared memory.
 
-:class:`WorkerVecEnv` is a :class:`~advantage.envs.vec.VecEnv` whose envs live in ``workers``
-processes. Worker k holds the vector env of envs ``start_k … start_k + n_k − 1`` of this one,
-built exactly as the in-process path builds it (``vector_env(maker, n_k, seed, first_env +
-start_k)``): every episode's seed still derives from (seed, global env index, episode), every
-episode ends with the same-step reset and its real final observation, and an env's state is
-still (episode, actions since its replay point). So a run with K workers takes the same
-transitions as one with none, bit for bit, and its checkpoint's env state is the same JSON:
-it resumes with any K, 0 included.
+:class:`WorkerVecEnv` is a :class:`~advantage.envs.vec.VecEnv` whose envs are stepped by K
+processes at once: the training process steps the first slice itself (it would only wait
+otherwise) and K − 1 worker processes the others. Slice k holds the vector env of envs
+``start_k … start_k + n_k − 1`` of this one, built exactly as the in-process path builds it
+(``vector_env(maker, n_k, seed, first_env + start_k)``): every episode's seed still derives
+from (seed, global env index, episode), every episode ends with the same-step reset and its
+real final observation, and an env's state is still (episode, actions since its replay
+point). So a run with K processes takes the same transitions as one with none, bit for bit,
+and its checkpoint's env state is the same JSON: it resumes with any K, 0 included.
 
 Per step nothing is pickled. The actions, observations (each leaf of the observation tree in
 its own dtype: images stay uint8), rewards, flags, final observations and each ended episode's
 return, length and metrics sit in shared memory, allocated once; a step is one byte down each
-worker's pipe and one byte back. A checkpoint's state and a restore travel as JSON.
+worker's pipe and one byte back, each side polling its pipe for a moment before it sleeps on
+it (where every process has a core of its own), so that a reply that comes within the moment
+costs no wake-up. A checkpoint's state and a restore travel as JSON.
 
 A worker whose env raises sends its traceback and the run stops with a TrainingError naming
 the env; a worker that dies (a signal, the OOM killer) is seen within a second. Workers ignore
 Ctrl-C and SIGTERM, which the training process handles (it checkpoints, asking them for their
 state, then closes them), and exit when their pipe closes, so a killed training process leaves
-none behind; the shared memory is unlinked on close, and by Python's resource tracker if the
-training process dies first.
+none behind; the shared memory is unlinked on close (or at the interpreter's exit), and by
+Python's resource tracker if the training process dies first.
 """
 
 from __future__ import annotations
@@ -28,10 +31,12 @@ import json
 import multiprocessing as mp
 import os
 import signal
+import time
 import traceback
 import warnings
 from dataclasses import dataclass
 from multiprocessing import shared_memory
+from multiprocessing.util import Finalize
 from typing import Any
 
 import numpy as np
@@ -44,6 +49,7 @@ from advantage.envs.vec import checksum, vector_env
 from advantage.errors import CheckpointError, TrainingError, UsageError
 
 POLL_S = 1.0  # how long a wait for a worker goes before checking that it is alive
+SPIN_S = 0.0005  # how long a wait polls its pipe before it sleeps (where each process has a core)
 
 
 @dataclass(frozen=True)
@@ -109,58 +115,93 @@ def _put(target: tree.Tree, source: tree.Tree) -> None:
         target[...] = source
 
 
+class Slice:
+    """One slice's rows of the shared arrays, and the writing of its vector env's results there."""
+
+    def __init__(self, arrays: tuple, start: int, stop: int, metric_keys: tuple[str, ...]):
+        obs, final, checked, rewards, flags, ended = arrays
+        self.obs, self.final, self.checked = (_rows(x, start, stop) for x in (obs, final, checked))
+        self.rewards, self.flags, self.ended = rewards[start:stop], flags[start:stop], ended[start:stop]
+        self.metric_keys = metric_keys
+
+    def put_step(self, results: tuple) -> None:
+        o, r, term, trunc, final_obs, finished = results
+        _put(self.obs, o)
+        self.rewards[...] = r
+        done = term | trunc
+        self.flags[:, 0], self.flags[:, 1], self.flags[:, 2] = term, trunc, done
+        rows = np.flatnonzero(done)
+        if len(rows):
+            for into, source in _leaf_pairs(self.final, final_obs):
+                into[rows] = source[rows]
+        for row, i in enumerate(rows):
+            self.ended[i, 0], self.ended[i, 1] = finished.returns[row], finished.lengths[row]
+            for j, key in enumerate(self.metric_keys):
+                self.ended[i, 2 + j] = finished.metrics[key][row]
+
+
 class WorkerVecEnv:
-    """:class:`~advantage.envs.vec.VecEnv`'s contract, its envs stepped by ``workers`` processes."""
+    """:class:`~advantage.envs.vec.VecEnv`'s contract, its envs stepped by ``workers`` processes:
+    this one and ``workers − 1`` worker processes."""
 
     def __init__(self, make: Any, num_envs: int, seed: int, first_env: int = 0, workers: int = 2):
         if isinstance(make, AtariGame):
             raise UsageError(
                 "Atari games step on ale-py's own threads (env_threads); leave env_workers at 0 for them"
             )
-        if not 1 <= workers <= num_envs:
+        if not 2 <= workers <= num_envs:
             raise UsageError(
-                f"env_workers ({workers}) must be at least 1 and at most num_envs ({num_envs}): each worker "
-                "steps a slice of the envs"
+                f"env_workers ({workers}) must be at least 2 and at most num_envs ({num_envs}): each of "
+                "the processes (this one and env_workers - 1 others) steps a slice of the envs"
             )
         cores = len(os.sched_getaffinity(0))
         if workers > cores:
             warnings.warn(
                 f"env_workers={workers} is more than the {cores} CPU cores this process may use: the "
-                "workers will take turns on them, which is slower than one per core",
+                "processes will take turns on them, which is slower than one per core",
                 stacklevel=2,
             )
+        # waiting for a reply: poll the pipe for a moment before sleeping on it, where each process
+        # has a core (with more processes than cores a poller takes the core of the one it waits for)
+        self.spin_s = SPIN_S if workers <= cores else 0.0
         self.num_envs, self.seed, self.first_env = num_envs, seed, first_env
-        probe = vector_env(make, 1, seed, first_env)  # the spaces, the layout, the metrics' names
-        try:
-            self.single_observation_space = probe.single_observation_space
-            self.single_action_space = probe.single_action_space
-            self.metric_keys = tuple(getattr(probe, "metric_keys", ()))
-            self.layout: ObsLayout = probe.layout
-        finally:
-            probe.close()
-        self.exact = True
+        bounds = np.linspace(0, num_envs, workers + 1).round().astype(int)
+        mine, *slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self.slices = slices  # the worker processes', in their order
         self.shared = Shared()
+        self.pipes: list = []
+        self.procs: list = []
+        # closed by close(), or at the interpreter's exit before multiprocessing terminates its
+        # daemons: a worker ignores SIGTERM, so a vector env left open would hang the exit
+        self._shutdown = Finalize(self, _shut_down, (self.pipes, self.procs, self.shared), exitpriority=10)
+        self.local = vector_env(make, mine[1], seed, first_env)  # this process's slice
+        self.single_observation_space = self.local.single_observation_space
+        self.single_action_space = self.local.single_action_space
+        self.metric_keys = tuple(getattr(self.local, "metric_keys", ()))
+        self.layout: ObsLayout = self.local.layout
+        self.exact = True
         n = num_envs
-        self.obs, obs_desc = _tree_buffers(self.shared, self.layout.empty(n))
-        self.final, final_desc = _tree_buffers(self.shared, self.layout.empty(n))
-        # what the envs' own state checksums cover (PointNav's: its observations before the depth)
-        self.checked, checked_desc = _tree_buffers(self.shared, self.layout.empty(n))
-        self.rewards, rewards_desc = self.shared.create((n,), np.float64)
-        self.flags, flags_desc = self.shared.create((n, 3), np.bool_)  # terminated, truncated, ended
-        self.ended, ended_desc = self.shared.create((n, 2 + len(self.metric_keys)), np.float64)
+        arrays, described = zip(
+            _tree_buffers(self.shared, self.layout.empty(n)),  # observations
+            _tree_buffers(self.shared, self.layout.empty(n)),  # final observations
+            # what the envs' own state checksums cover (PointNav's: its observations before the depth)
+            _tree_buffers(self.shared, self.layout.empty(n)),
+            self.shared.create((n,), np.float64),  # rewards
+            self.shared.create((n, 3), np.bool_),  # terminated, truncated, ended
+            self.shared.create((n, 2 + len(self.metric_keys)), np.float64),  # return, length, metrics
+            strict=True,
+        )
+        self.obs, self.final, self.checked, self.rewards, self.flags, self.ended = arrays
+        self.mine = Slice(arrays, *mine, self.metric_keys)
         self.actions: np.ndarray | None = None  # made at the first step, in the actions' own dtype
-        bounds = np.linspace(0, n, workers + 1).round().astype(int)
-        self.slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
         # fork: a worker starts in milliseconds, with the envs' modules already imported, and a
         # user's script needs no `if __name__ == "__main__"` guard (spawn re-runs the script). A
         # worker only steps envs: it never touches torch, whose threads fork does not copy.
         ctx = mp.get_context("fork")
-        self.pipes, self.procs = [], []
-        described = (obs_desc, final_desc, checked_desc, rewards_desc, flags_desc, ended_desc)
         for start, stop in self.slices:
             here, there = ctx.Pipe()
             inherited = [*self.pipes, here]  # the fork copies them: the worker closes its copies
-            args = (make, stop - start, seed, first_env + start, start, stop, described, there, inherited)
+            args = (make, seed, first_env, start, stop, described, self.spin_s, there, inherited)
             proc = ctx.Process(target=_serve, args=args, daemon=True)
             proc.start()
             there.close()
@@ -183,9 +224,10 @@ class WorkerVecEnv:
 
     def _answer(self, k: int) -> bytes:
         pipe, proc = self.pipes[k], self.procs[k]
-        while not pipe.poll(POLL_S):
-            if not proc.is_alive():
-                raise self._died(k)
+        if not _polled(pipe, self.spin_s):
+            while not pipe.poll(POLL_S):
+                if not proc.is_alive():
+                    raise self._died(k)
         try:
             reply = pipe.recv_bytes()
         except (EOFError, OSError):
@@ -207,11 +249,14 @@ class WorkerVecEnv:
         code = proc.exitcode
         how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited ({code})"
         start, stop = self.slices[k]
-        return TrainingError(f"env worker {k} (envs {start}-{stop - 1}) {how}; its envs are lost")
+        return TrainingError(f"env worker {k + 1} (envs {start}-{stop - 1}) {how}; its envs are lost")
 
     # ------------------------------------------------------------------ the VecEnv contract
     def reset(self) -> tree.Tree:
-        self._all(b"reset")
+        self._send(b"reset")
+        _put(self.mine.obs, self.local.reset())
+        for k in range(len(self.pipes)):
+            self._answer(k)
         return tree.copy(self.obs)
 
     def step(
@@ -222,7 +267,10 @@ class WorkerVecEnv:
             self.actions, desc = self.shared.create(actions.shape, actions.dtype)
             self._all(b"A" + json.dumps([desc.name, list(desc.shape), desc.dtype]).encode())
         self.actions[...] = actions
-        self._all(b"step")
+        self._send(b"step")
+        self.mine.put_step(self.local.step(actions[: self.local.num_envs]))
+        for k in range(len(self.pipes)):
+            self._answer(k)
         terminated, truncated, ended = (self.flags[:, j].copy() for j in range(3))
         final_obs = None
         finished = EpisodeStats()
@@ -239,9 +287,11 @@ class WorkerVecEnv:
         return tree.copy(self.obs), self.rewards.copy(), terminated, truncated, final_obs, finished
 
     def state(self) -> dict[str, Any]:
-        envs = []
-        for reply in self._all(b"state"):
-            envs += json.loads(reply[1:])["envs"]
+        self._send(b"state")
+        _put(self.mine.checked, self.local.checked_obs())
+        envs = self.local.state()["envs"]
+        for k in range(len(self.pipes)):
+            envs += json.loads(self._answer(k)[1:])["envs"]
         return {"seed": self.seed, "envs": envs, "obs_checksum": checksum(self.checked)}
 
     def restore(self, state: dict[str, Any]) -> tree.Tree:
@@ -251,9 +301,14 @@ class WorkerVecEnv:
                 "resume with the run's own num_envs"
             )
         self.seed = int(state["seed"])
+
+        def part(start: int, stop: int) -> dict[str, Any]:
+            return {"seed": self.seed, "envs": state["envs"][start:stop], "obs_checksum": None}
+
         for (start, stop), pipe in zip(self.slices, self.pipes, strict=True):
-            part = {"seed": self.seed, "envs": state["envs"][start:stop], "obs_checksum": None}
-            pipe.send_bytes(b"R" + json.dumps(part).encode())
+            pipe.send_bytes(b"R" + json.dumps(part(start, stop)).encode())
+        _put(self.mine.obs, self.local.restore(part(0, self.local.num_envs)))
+        _put(self.mine.checked, self.local.checked_obs())
         for k in range(len(self.pipes)):
             reply = self._answer(k)
             if reply.startswith(b"C"):
@@ -262,20 +317,39 @@ class WorkerVecEnv:
         return tree.copy(self.obs)
 
     def close(self) -> None:
-        for pipe in self.pipes:
-            try:
-                pipe.send_bytes(b"close")
-            except (BrokenPipeError, OSError):
-                pass
-        for proc in self.procs:
-            proc.join(5)
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
-        for pipe in self.pipes:
-            pipe.close()
-        self.pipes, self.procs = [], []
-        self.shared.close(unlink=True)
+        if self._shutdown.still_active():
+            self._shutdown()
+            self.local.close()
+
+
+def _polled(pipe: Any, seconds: float) -> bool:
+    """Whether ``pipe`` has a message within ``seconds``, asked without sleeping (spinning)."""
+    if seconds <= 0:
+        return False
+    deadline = time.perf_counter() + seconds
+    while not pipe.poll(0):
+        if time.perf_counter() > deadline:
+            return False
+    return True
+
+
+def _shut_down(pipes: list, procs: list, shared: Shared) -> None:
+    """Ask each worker to close, kill one that has not within 5 s, unlink the shared memory."""
+    for pipe in pipes:
+        try:
+            pipe.send_bytes(b"close")
+        except (BrokenPipeError, OSError):
+            pass
+    for proc in procs:
+        proc.join(5)
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+    for pipe in pipes:
+        pipe.close()
+    pipes.clear()
+    procs.clear()
+    shared.close(unlink=True)
 
 
 class _WorkerTraceback(Exception):
@@ -294,19 +368,19 @@ def _leaf_pairs(a: tree.Tree, b: tree.Tree) -> list[tuple[np.ndarray, np.ndarray
 
 def _serve(
     make: Any,
-    count: int,
     seed: int,
     first_env: int,
     start: int,
     stop: int,
     described: tuple,
+    spin_s: float,
     pipe: Any,
     siblings: list,
 ) -> None:
-    """A worker: its envs' vector env, stepped on each request, its results in shared memory.
-    ``siblings``: the training process's ends of this worker's pipe and of those made before it,
-    which the fork copied; closed, so that each pipe ends (and its worker exits) with the
-    training process."""
+    """A worker: the vector env of envs ``start … stop − 1``, stepped on each request, its results
+    in shared memory. ``siblings``: the training process's ends of this worker's pipe and of those
+    made before it, which the fork copied; closed, so that each pipe ends (and its worker exits)
+    with the training process."""
     for end in siblings:
         end.close()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the training process handles Ctrl-C and SIGTERM
@@ -314,51 +388,39 @@ def _serve(
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     shared = Shared()
     obs_desc, final_desc, checked_desc, rewards_desc, flags_desc, ended_desc = described
-    obs = _rows(_tree_map_buffers(shared, obs_desc), start, stop)
-    final = _rows(_tree_map_buffers(shared, final_desc), start, stop)
-    checked = _rows(_tree_map_buffers(shared, checked_desc), start, stop)
-    rewards = shared.map(rewards_desc)[start:stop]
-    flags = shared.map(flags_desc)[start:stop]
-    ended = shared.map(ended_desc)[start:stop]
+    arrays = (
+        *(_tree_map_buffers(shared, d) for d in (obs_desc, final_desc, checked_desc)),
+        *(shared.map(d) for d in (rewards_desc, flags_desc, ended_desc)),
+    )
     actions = None
     envs = None
     try:
-        envs = vector_env(make, count, seed, first_env)
+        envs = vector_env(make, stop - start, seed, first_env + start)
+        mine = Slice(arrays, start, stop, tuple(getattr(envs, "metric_keys", ())))
         pipe.send_bytes(b"ok")
         while True:
             try:
+                _polled(pipe, spin_s)
                 request = pipe.recv_bytes()
             except (EOFError, OSError):  # the training process is gone
                 return
             try:
                 if request == b"step":
-                    o, r, term, trunc, final_obs, finished = envs.step(actions)
-                    _put(obs, o)
-                    rewards[...] = r
-                    done = term | trunc
-                    flags[:, 0], flags[:, 1], flags[:, 2] = term, trunc, done
-                    rows = np.flatnonzero(done)
-                    if len(rows):
-                        for into, source in _leaf_pairs(final, final_obs):
-                            into[rows] = source[rows]
-                    for row, i in enumerate(rows):
-                        ended[i, 0], ended[i, 1] = finished.returns[row], finished.lengths[row]
-                        for j, key in enumerate(getattr(envs, "metric_keys", ())):
-                            ended[i, 2 + j] = finished.metrics[key][row]
+                    mine.put_step(envs.step(actions))
                     pipe.send_bytes(b"ok")
                 elif request == b"reset":
-                    _put(obs, envs.reset())
+                    _put(mine.obs, envs.reset())
                     pipe.send_bytes(b"ok")
                 elif request.startswith(b"A"):
                     name, shape, dtype = json.loads(request[1:])
                     actions = shared.map(Buffer(name, tuple(shape), dtype))[start:stop]
                     pipe.send_bytes(b"ok")
                 elif request == b"state":
-                    _put(checked, envs.checked_obs())
+                    _put(mine.checked, envs.checked_obs())
                     pipe.send_bytes(b"S" + json.dumps(envs.state()).encode())
                 elif request.startswith(b"R"):
-                    _put(obs, envs.restore(json.loads(request[1:])))
-                    _put(checked, envs.checked_obs())
+                    _put(mine.obs, envs.restore(json.loads(request[1:])))
+                    _put(mine.checked, envs.checked_obs())
                     pipe.send_bytes(b"ok")
                 elif request == b"close":
                     return
