@@ -259,3 +259,97 @@ def test_an_env_failing_in_a_worker_ends_the_command_in_one_line_with_its_traceb
     log = (run / "error.log").read_text()
     assert "the simulator lost its state" in log and "Traceback" in log
     assert not mp.active_children()
+
+
+def test_asynchronous_halves_take_the_in_process_envs_transitions():
+    """Stepped half by half (send, recv), the envs give what one process's give for the same
+    actions; the state between steps is the same JSON, and resumes synchronously."""
+    before = segments()
+    make = env_factory("CartPole-v1", {}, max_episode_steps=40)
+    plain = VecEnv(make, 6, 3)
+    halves = WorkerVecEnv(make, 6, 3, workers=2, asynchronous=True)
+    try:
+        assert halves.halves == (slice(0, 3), slice(3, 6))
+        assert same(plain.reset(), halves.reset())
+        space = plain.single_action_space
+        space.seed(0)
+        for t in range(120):
+            actions = np.stack([space.sample() for _ in range(6)])
+            want = plain.step(actions)
+            halves.send(0, actions[:3])
+            if t % 2:  # a half may be received before the other is sent
+                got = [halves.recv(0)]
+                halves.send(1, actions[3:])
+            else:
+                halves.send(1, actions[3:])
+                got = [halves.recv(0)]
+            got.append(halves.recv(1))
+            ended = np.flatnonzero(want[2] | want[3])
+            returns = dict(zip(ended.tolist(), want[5].returns, strict=True))
+            for (obs, rewards, terminated, truncated, _, episodes), rows in zip(
+                got, halves.halves, strict=True
+            ):
+                assert same(obs, tree.index(want[0], rows))
+                assert np.array_equal(rewards, want[1][rows])
+                assert np.array_equal(terminated, want[2][rows]) and np.array_equal(truncated, want[3][rows])
+                assert episodes.returns == [returns[i] for i in ended if rows.start <= i < rows.stop]
+        halves.send(1, np.zeros(3, dtype=np.int64))
+        with pytest.raises(RuntimeError, match="receive the halves sent"):
+            halves.state()
+        with pytest.raises(RuntimeError, match="half 0 is not the next sent"):
+            halves.recv(0)
+        halves.recv(1)
+        halves.send(0, np.zeros(3, dtype=np.int64))
+        halves.recv(0)
+        last = plain.step(np.zeros(6, dtype=np.int64))[0]
+        state = halves.state()
+        assert state == plain.state()
+        sync = WorkerVecEnv(make, 6, 3, workers=2)
+        try:
+            assert same(sync.restore(state), last) and sync.exact
+            lockstep(sync, plain, 30, seed=1)
+        finally:
+            sync.close()
+    finally:
+        halves.close()
+        plain.close()
+    assert not mp.active_children() and segments() <= before
+
+
+def test_ppo_on_asynchronous_halves_is_deterministic_whatever_the_workers():
+    """The same seed gives the same parameters with 1 or 2 workers stepping the halves (the order
+    in which the policy sees the envs is the halves', not the workers'), with memory and
+    normalized observations and rewards too; off-policy algorithms refuse the option."""
+    common = dict(env="CartPole-v1", num_envs=4, num_steps=32, batch_size=64, epochs=2, total_steps=512)
+    common |= dict(norm_obs=True, norm_reward=True, env_async=True)
+    for extra in ({}, {"memory": "lstm", "memory_size": 16, "seq_len": 8}):
+        one = ppo.train(configure(ppo.PPOConfig, env_workers=1, **common, **extra))
+        two = ppo.train(configure(ppo.PPOConfig, env_workers=2, **common, **extra))
+        for a, b in zip(one.agent.net.parameters(), two.agent.net.parameters(), strict=True):
+            assert torch.equal(a, b)
+        one.envs.close()
+        two.envs.close()
+    with pytest.raises(UsageError, match="env_async overlaps the policy's step"):
+        dqn.train(configure(dqn.DQNConfig, env="CartPole-v1", env_workers=1, env_async=True))
+    with pytest.raises(UsageError, match="set env_workers to 1 or more"):
+        configure(ppo.PPOConfig, env_async=True)
+    assert not mp.active_children()
+
+
+def test_an_asynchronous_run_resumes_as_it_would_have_gone_on(tmp_path):
+    from advantage.cli import main
+    from advantage.run.checkpoint import load_checkpoint
+
+    args = "train ppo CartPole-v1 --quiet --set=eval_episodes=0 --set=num_envs=4 --set=num_steps=32".split()
+    args += ["--set=batch_size=64", "--set=norm_obs=true", "--set=env_async=true", "--set=env_workers=2"]
+    args += ["--set=anneal_lr=false", "--set=anneal_clip=false"]  # the preset's schedules end at total_steps
+    assert main([*args, "--total-steps", "768", "--run-dir", str(tmp_path / "whole")]) == 0
+    assert main([*args, "--total-steps", "256", "--run-dir", str(tmp_path / "cut")]) == 0
+    resume = ["train", "--resume", str(tmp_path / "cut"), "--total-steps", "768", "--quiet"]
+    assert main([*resume, "--set", "env_workers=1"]) == 0  # another number of workers
+    (ta, ma), (tb, mb) = (
+        load_checkpoint(tmp_path / name / "checkpoints" / "latest.safetensors") for name in ("whole", "cut")
+    )
+    assert ma["step"] == mb["step"] == 768 and set(ta) == set(tb)
+    assert all(torch.equal(ta[k], tb[k]) for k in ta)
+    assert ma["env_state"] == mb["env_state"]

@@ -66,7 +66,7 @@ class A3CConfig(a2c.A2CConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         require_positive(self, "num_workers")
-        if self.task.env_workers > 1:
+        if self.task.env_workers > 1 or self.task.env_async:
             raise UsageError(
                 "a3c's worker processes each step their own envs; env_workers is for the other algorithms"
             )

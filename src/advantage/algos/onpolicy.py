@@ -31,6 +31,7 @@ from advantage.core.parts import hp, part, to_json
 from advantage.core.recurrence import Recurrence
 from advantage.core.returns import explained_variance, gae
 from advantage.core.rollout import Carry, Policy, Rollout, collect
+from advantage.core.rows import Rows
 from advantage.core.spaces import ObsLayout
 from advantage.core.tree import Tree
 from advantage.distributed import Solo
@@ -293,7 +294,9 @@ def build_learner(cfg: ActorCriticConfig, algo: str) -> Learner:
     threads = cfg.run.torch_threads or max(1, len(os.sched_getaffinity(0)) // group.local_world)
     configure_torch(threads, cfg.run.matmul_precision)
     seed_global_rngs(distributed.rank_seed(cfg.run.seed, group.rank))
-    envs = training_envs(cfg.task, cfg.atari, n, cfg.run.seed, group.rank * n)
+    envs = training_envs(
+        cfg.task, cfg.atari, n, cfg.run.seed, group.rank * n, rollouts=bool(cfg.rollout_steps)
+    )
     try:
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space, group)
         rollout = new_rollout(cfg, agent, n) if cfg.rollout_steps else None  # REINFORCE: episodes
@@ -479,6 +482,7 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
     episodes that ended."""
     agent, group, cfg = learner.agent, learner.group, learner.cfg
     rows = group.rows(learner.local_envs)  # DD-PPO: the noise of every rank's envs, this rank's rows
+    envs = learner.local_envs
     stats = running_stats(agent, learner.reward_scale)
     before = learner.stats_before or distributed.snapshot(stats, group)
     t = rollout.num_steps
@@ -487,8 +491,8 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
     keep_going = group.preemption(learner.iteration, t, cfg.sync_frac, least, every)
     with torch.inference_mode():
         policy = Policy(
-            lambda obs, recurrence=None: agent.net.act(
-                obs, learner.generator, recurrence=recurrence, rows=rows
+            lambda obs, recurrence=None, envs_rows=None: agent.net.act(
+                obs, learner.generator, recurrence=recurrence, rows=Rows.within(rows, envs_rows, envs)
             ),
             agent.to_env,
             agent.net.value,

@@ -141,10 +141,12 @@ class RewardScaler:
         self.clip = clip
         self.eps = eps
 
-    def __call__(self, rewards: np.ndarray, done: np.ndarray) -> np.ndarray:
-        self.returns = self.returns * self.gamma + rewards
-        self.stats.update(self.returns)
-        self.returns[done] = 0.0
+    def __call__(self, rewards: np.ndarray, done: np.ndarray, envs: slice = slice(None)) -> np.ndarray:
+        """``rewards`` of the envs ``envs`` (all by default), scaled; their returns move on."""
+        returns = self.returns[envs] * self.gamma + rewards
+        self.stats.update(returns)
+        returns[done] = 0.0
+        self.returns[envs] = returns
         return self.divide(rewards)
 
     def fold_rollout(self, rewards: np.ndarray) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -50,13 +51,35 @@ class Carry:
         state = self.state * (~starts).view(-1, *[1] * (self.state.dim() - 1))
         return Recurrence(state, starts.unsqueeze(0))
 
-    def step(self, act: Callable[..., tuple], obs: Tree, device: torch.device) -> tuple[tuple, Recurrence]:
+    def step(
+        self, act: Callable[..., tuple], obs: Tree, device: torch.device, part: slice | None = None, **kw: Any
+    ) -> tuple[tuple, Recurrence]:
         """``act(obs as a one-step sequence, the state entering it)``, then the carry holds the state
-        after the step; returns (what ``act`` returned, the entering :class:`Recurrence`)."""
-        recurrence = self.entering(device)
-        out = act(_one_step(obs), recurrence)
-        self.state = recurrence.final
+        after the step; returns (what ``act`` returned, the entering :class:`Recurrence`). With
+        ``part``, the observations are those envs' (rows), and only their state moves on."""
+        if part is None:
+            recurrence = self.entering(device)
+            out = act(_one_step(obs), recurrence, **kw)
+            self.state = recurrence.final
+            return out, recurrence
+        starts = torch.as_tensor(self.starts[part], device=device)
+        entering = self.state[part] * (~starts).view(-1, *[1] * (self.state.dim() - 1))
+        recurrence = Recurrence(entering, starts.unsqueeze(0))
+        out = act(_one_step(obs), recurrence, **kw)
+        self.state = self.state.clone()  # the stored states of earlier steps stay as they were
+        self.state[part] = recurrence.final
         return out, recurrence
+
+
+def _assign_rows(target: Tree, t: int | None, part: slice, source: Tree) -> None:
+    """``target[t, part] = source`` (``target[part]`` if ``t`` is None), leaf by leaf."""
+    if isinstance(target, dict):
+        for k in target:
+            _assign_rows(target[k], t, part, source[k])
+    elif t is None:
+        target[part] = source
+    else:
+        target[t, part] = source
 
 
 def _one_step(obs: Tree) -> Tree:
@@ -188,6 +211,12 @@ def collect(
     """Fill ``rollout`` with T steps of ``policy`` in ``envs``, starting at their observations
     ``obs``; ``reward_scale`` scales the rewards stored. Call under ``torch.inference_mode()``.
 
+    Envs that step in two halves (an asynchronous :class:`~advantage.envs.workers.WorkerVecEnv`,
+    ``halves``) are stepped one half while the policy acts on the other: ``act(obs, ...,
+    envs_rows=half)`` then gets those envs' rows (its noise is drawn as for all envs, their rows
+    kept), the statistics and the reward scale move on half by half, and each half's step t is
+    stored where the synchronous path stores it.
+
     A recurrent policy passes its ``carry``: then ``act(obs, recurrence)`` and
     ``value(obs, recurrence)`` take a one-step sequence (:class:`Recurrence`), the state entering
     every step (zero at an episode start) and the start flags are stored in the rollout, the
@@ -218,48 +247,91 @@ def collect(
     finished = EpisodeStats()
     done_at = np.zeros(rollout.terminated.shape, dtype=bool)
     final_values = np.zeros(rollout.values.shape, dtype=np.float32)
-    seen = prepare(obs, False)  # the statistics already hold these
-    steps = rollout.num_steps
-    for t in range(rollout.num_steps):
-        tree.assign(obs_buf, t, seen)
-        obs_t = tree.to_device(tree.index(rollout.obs, t), device)
-        if carry is None:
-            actions, log_probs, values, params = act(obs_t)
-        else:
-            rollout.starts[t] = torch.from_numpy(carry.starts)
-            (actions, log_probs, values, params), recurrence = carry.step(act, obs_t, device)
-            if t % rollout.state_every == 0:
-                rollout.states[t // rollout.state_every] = recurrence.state.cpu()
-        actions_buf[t] = actions.cpu().numpy()
-        log_probs_buf[t] = log_probs.cpu().numpy()
-        values_buf[t] = values.cpu().numpy()
-        params_buf[t] = params.cpu().numpy()
+    everyone = slice(0, rollout.num_envs)
+    halves = getattr(envs, "halves", ())
+    if halves:  # filled half by half
+        obs = tree.copy(obs)
+    seen = tree.copy(prepare(obs, False)) if halves else prepare(obs, False)  # the statistics hold these
 
-        obs, rewards, terminated, truncated, final_obs, episodes = envs.step(to_env(actions))
+    def act_on(t: int, part: slice) -> np.ndarray:
+        """The policy's step t in the envs ``part``: stored, and the actions for the envs."""
+        if part == everyone:
+            tree.assign(obs_buf, t, seen)
+            obs_t = tree.index(rollout.obs, t)
+        else:
+            _assign_rows(obs_buf, t, part, tree.tree_map(lambda x: x[part], seen))
+            obs_t = tree.tree_map(lambda x: x[t, part], rollout.obs)
+        obs_t = tree.to_device(obs_t, device)
+        where = {} if part == everyone else {"envs_rows": part}
+        if carry is None:
+            actions, log_probs, values, params = act(obs_t, **where)
+        else:
+            rollout.starts[t, part] = torch.from_numpy(carry.starts[part])
+            (actions, log_probs, values, params), recurrence = carry.step(
+                act, obs_t, device, None if part == everyone else part, **where
+            )
+            if t % rollout.state_every == 0:
+                rollout.states[t // rollout.state_every, part] = recurrence.state.cpu()
+        actions_buf[t, part] = actions.cpu().numpy()
+        log_probs_buf[t, part] = log_probs.cpu().numpy()
+        values_buf[t, part] = values.cpu().numpy()
+        params_buf[t, part] = params.cpu().numpy()
+        return to_env(actions)
+
+    def store(t: int, part: slice, results: tuple) -> None:
+        """What the envs ``part`` gave for step t: rewards, ends, the truncated episodes' values."""
+        nonlocal seen, obs
+        next_obs, rewards, terminated, truncated, final_obs, episodes = results
         if reward_scale is not None:
-            rewards = reward_scale(rewards, terminated | truncated)
-        rewards_buf[t] = rewards
-        terminated_buf[t] = terminated
-        truncated_buf[t] = truncated
+            rewards = reward_scale(rewards, terminated | truncated, part)
+        rewards_buf[t, part] = rewards
+        terminated_buf[t, part] = terminated
+        truncated_buf[t, part] = truncated
         if final_obs is not None:
             finished.extend(episodes)
-            done_at[t] = terminated | truncated
+            done_at[t, part] = terminated | truncated
             if truncated.any():
                 idx = np.flatnonzero(truncated)
                 last = on_device(prepare(tree.index(final_obs, idx), False))
                 if carry is None:
-                    final_values[t, idx] = value(last).cpu().numpy()
+                    final_values[t, part.start + idx] = value(last).cpu().numpy()
                 else:  # the ended episode's own state, after its last step
                     own = Recurrence(
-                        carry.state[idx], torch.zeros(1, len(idx), dtype=torch.bool, device=device)
+                        carry.state[part.start + idx],
+                        torch.zeros(1, len(idx), dtype=torch.bool, device=device),
                     )
-                    final_values[t, idx] = value(_one_step(last), own).cpu().numpy()
+                    final_values[t, part.start + idx] = value(_one_step(last), own).cpu().numpy()
         if carry is not None:
-            carry.starts = terminated | truncated
-        seen = prepare(obs, True)
-        if keep_going is not None and not keep_going(t + 1):
-            steps = t + 1
-            break
+            if part == everyone:
+                carry.starts = terminated | truncated
+            else:
+                carry.starts = carry.starts.copy()
+                carry.starts[part] = terminated | truncated
+        if part == everyone:
+            obs, seen = next_obs, prepare(next_obs, True)
+        else:
+            _assign_rows(obs, None, part, next_obs)
+            _assign_rows(seen, None, part, prepare(next_obs, True))
+
+    steps = rollout.num_steps
+    if halves:
+        # two halves in turn: each acts while the other steps (an asynchronous WorkerVecEnv)
+        for t in range(rollout.num_steps):
+            for h, part in enumerate(halves):
+                if t > 0:
+                    store(t - 1, part, envs.recv(h))
+                envs.send(h, act_on(t, part))
+            if keep_going is not None and not keep_going(t + 1):
+                steps = t + 1
+                break
+        for h, part in enumerate(halves):
+            store(steps - 1, part, envs.recv(h))
+    else:
+        for t in range(rollout.num_steps):
+            store(t, everyone, envs.step(act_on(t, everyone)))
+            if keep_going is not None and not keep_going(t + 1):
+                steps = t + 1
+                break
 
     # V(s_{t+1}): the next row's value inside an episode, the real final observation's
     # value where one ended (0 if terminal), and one more forward pass after the last step.

@@ -23,3 +23,12 @@ class Rows:
         """``sample(shape)`` as drawn for the whole batch (``total`` rows), this rank's rows of it."""
         whole = sample((self.total, *shape[1:]), **kwargs)
         return whole[self.start : self.start + shape[0]]
+
+    @staticmethod
+    def within(rows: Rows | None, part: slice | None, num_envs: int) -> Rows | None:
+        """The rows of the envs ``part`` of a process's ``num_envs`` whose rows are ``rows``
+        (None: all of one process's batch); None where ``part`` is None (all of them)."""
+        if part is None:
+            return rows
+        base, total = (0, num_envs) if rows is None else (rows.start, rows.total)
+        return Rows(base + part.start, total)

@@ -311,6 +311,11 @@ class TaskPart:
         "(0 or 1: this one alone); the same transitions bit for bit, for envs whose step costs more "
         "than a policy's forward pass",
     )
+    env_async: bool = hp(
+        False,
+        "step the envs in two halves, one while the policy acts on the other, all in env_workers "
+        "worker processes (on-policy rollouts; deterministic, though not the synchronous run's bits)",
+    )
 
     def __post_init__(self) -> None:
         env_module(self.env)  # the name's form; nothing is imported here
@@ -326,17 +331,30 @@ class TaskPart:
             raise UsageError(f"action_mask must be auto, info or none, got '{self.action_mask}'")
         if self.env_workers < 0:
             raise UsageError(f"env_workers must be 0 (in this process) or more, got {self.env_workers}")
+        if self.env_async and self.env_workers < 1:
+            raise UsageError("env_async steps the envs in worker processes: set env_workers to 1 or more")
 
 
 def training_envs(
-    task: TaskPart, atari: AtariPart | None, num_envs: int, seed: int, first_env: int = 0
+    task: TaskPart,
+    atari: AtariPart | None,
+    num_envs: int,
+    seed: int,
+    first_env: int = 0,
+    rollouts: bool = False,
 ) -> Any:
     """The vector env a run trains on: ``num_envs`` envs of the task (env ``first_env`` … of the
     run's whole set), stepped in this process or, from ``task.env_workers`` 2 on, by this process
-    and ``env_workers − 1`` worker processes."""
+    and ``env_workers − 1`` worker processes; ``env_async``: by ``env_workers`` worker processes,
+    in two halves, which only an on-policy rollout (``rollouts``) steps one at a time."""
+    if task.env_async and not rollouts:
+        raise UsageError(
+            "env_async overlaps the policy's step with the envs' in on-policy rollouts (PPO, A2C, "
+            "NPG, TRPO); this algorithm steps all its envs at once: leave env_async false"
+        )
     make = env_maker(task, atari)
-    if task.env_workers > 1:
-        return WorkerVecEnv(make, num_envs, seed, first_env, task.env_workers)
+    if task.env_async or task.env_workers > 1:
+        return WorkerVecEnv(make, num_envs, seed, first_env, task.env_workers, task.env_async)
     return vector_env(make, num_envs, seed, first_env)
 
 

@@ -142,14 +142,29 @@ class Slice:
 
 class WorkerVecEnv:
     """:class:`~advantage.envs.vec.VecEnv`'s contract, its envs stepped by ``workers`` processes:
-    this one and ``workers − 1`` worker processes."""
+    this one and ``workers − 1`` worker processes; or, ``asynchronous``, by ``workers`` worker
+    processes in two halves that step one while the policy acts on the other (:meth:`send`,
+    :meth:`recv`)."""
 
-    def __init__(self, make: Any, num_envs: int, seed: int, first_env: int = 0, workers: int = 2):
+    def __init__(
+        self,
+        make: Any,
+        num_envs: int,
+        seed: int,
+        first_env: int = 0,
+        workers: int = 2,
+        asynchronous: bool = False,
+    ):
         if isinstance(make, AtariGame):
             raise UsageError(
                 "Atari games step on ale-py's own threads (env_threads); leave env_workers at 0 for them"
             )
-        if not 2 <= workers <= num_envs:
+        if asynchronous and not 1 <= workers <= num_envs // 2:
+            raise UsageError(
+                f"env_async needs env_workers ({workers}) between 1 and half of num_envs ({num_envs}): "
+                "each worker steps a share of each half of the envs"
+            )
+        if not asynchronous and not 2 <= workers <= num_envs:
             raise UsageError(
                 f"env_workers ({workers}) must be at least 2 and at most num_envs ({num_envs}): each of "
                 "the processes (this one and env_workers - 1 others) steps a slice of the envs"
@@ -163,22 +178,39 @@ class WorkerVecEnv:
             )
         # waiting for a reply: poll the pipe for a moment before sleeping on it, where each process
         # has a core (with more processes than cores a poller takes the core of the one it waits for)
-        self.spin_s = SPIN_S if workers <= cores else 0.0
+        processes = workers + 1 if asynchronous else workers
+        self.spin_s = SPIN_S if processes <= cores else 0.0
         self.num_envs, self.seed, self.first_env = num_envs, seed, first_env
-        bounds = np.linspace(0, num_envs, workers + 1).round().astype(int)
-        mine, *slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-        self.slices = slices  # the worker processes', in their order
+        self.asynchronous = asynchronous
+        # the envs' slices: (worker, its part, start, stop); worker -1 is this process
+        if asynchronous:
+            half = num_envs // 2
+            self.halves = (slice(0, half), slice(half, num_envs))
+            places = [
+                (k, h, start + offset, stop + offset)
+                for h, (offset, size) in enumerate(((0, half), (half, num_envs - half)))
+                for k, (start, stop) in enumerate(_split(size, workers))
+            ]
+        else:
+            self.halves = ()
+            places = [(k - 1, 0, start, stop) for k, (start, stop) in enumerate(_split(num_envs, workers))]
+        self.places = places
         self.shared = Shared()
         self.pipes: list = []
         self.procs: list = []
         # closed by close(), or at the interpreter's exit before multiprocessing terminates its
         # daemons: a worker ignores SIGTERM, so a vector env left open would hang the exit
         self._shutdown = Finalize(self, _shut_down, (self.pipes, self.procs, self.shared), exitpriority=10)
-        self.local = vector_env(make, mine[1], seed, first_env)  # this process's slice
-        self.single_observation_space = self.local.single_observation_space
-        self.single_action_space = self.local.single_action_space
-        self.metric_keys = tuple(getattr(self.local, "metric_keys", ()))
-        self.layout: ObsLayout = self.local.layout
+        if asynchronous:  # the spaces, the layout, the metrics' names, from an env of its own
+            probe, self.local = vector_env(make, 1, seed, first_env), None
+        else:  # this process's slice
+            probe = self.local = vector_env(make, places[0][3], seed, first_env)
+        self.single_observation_space = probe.single_observation_space
+        self.single_action_space = probe.single_action_space
+        self.metric_keys = tuple(getattr(probe, "metric_keys", ()))
+        self.layout: ObsLayout = probe.layout
+        if asynchronous:
+            probe.close()
         self.exact = True
         n = num_envs
         arrays, described = zip(
@@ -192,16 +224,18 @@ class WorkerVecEnv:
             strict=True,
         )
         self.obs, self.final, self.checked, self.rewards, self.flags, self.ended = arrays
-        self.mine = Slice(arrays, *mine, self.metric_keys)
+        self.mine = None if asynchronous else Slice(arrays, *places[0][2:], self.metric_keys)
         self.actions: np.ndarray | None = None  # made at the first step, in the actions' own dtype
+        self.in_flight: list[int] = []  # the halves sent and not yet received
         # fork: a worker starts in milliseconds, with the envs' modules already imported, and a
         # user's script needs no `if __name__ == "__main__"` guard (spawn re-runs the script). A
         # worker only steps envs: it never touches torch, whose threads fork does not copy.
         ctx = mp.get_context("fork")
-        for start, stop in self.slices:
+        for k in range(workers if asynchronous else workers - 1):
+            parts = [(start, stop) for w, _, start, stop in places if w == k]
             here, there = ctx.Pipe()
             inherited = [*self.pipes, here]  # the fork copies them: the worker closes its copies
-            args = (make, seed, first_env, start, stop, described, self.spin_s, there, inherited)
+            args = (make, seed, first_env, parts, described, self.spin_s, there, inherited)
             proc = ctx.Process(target=_serve, args=args, daemon=True)
             proc.start()
             there.close()
@@ -239,8 +273,7 @@ class WorkerVecEnv:
             raise TrainingError(message) from _WorkerTraceback(trace)
         return reply
 
-    def _all(self, message: bytes) -> list[bytes]:
-        self._send(message)
+    def _answers(self) -> list[bytes]:
         return [self._answer(k) for k in range(len(self.pipes))]
 
     def _died(self, k: int) -> TrainingError:
@@ -248,53 +281,110 @@ class WorkerVecEnv:
         proc.join(POLL_S)
         code = proc.exitcode
         how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited ({code})"
-        start, stop = self.slices[k]
-        return TrainingError(f"env worker {k + 1} (envs {start}-{stop - 1}) {how}; its envs are lost")
+        envs = ", ".join(f"{start}-{stop - 1}" for w, _, start, stop in self.places if w == k)
+        number = k if self.asynchronous else k + 1  # the training process is the first otherwise
+        return TrainingError(f"env worker {number} (envs {envs}) {how}; its envs are lost")
+
+    def _settled(self) -> None:
+        if self.in_flight:
+            raise RuntimeError("receive the halves sent (recv) before stepping, saving or restoring all envs")
 
     # ------------------------------------------------------------------ the VecEnv contract
     def reset(self) -> tree.Tree:
+        self._settled()
         self._send(b"reset")
-        _put(self.mine.obs, self.local.reset())
-        for k in range(len(self.pipes)):
-            self._answer(k)
+        if self.local is not None:
+            _put(self.mine.obs, self.local.reset())
+        self._answers()
         return tree.copy(self.obs)
+
+    def _share_actions(self, actions: np.ndarray) -> None:
+        """The shared array the workers read their actions from, made anew if ``actions`` (some
+        rows of them) change shape or dtype."""
+        shape = (self.num_envs, *actions.shape[1:])
+        if self.actions is None or self.actions.dtype != actions.dtype or self.actions.shape != shape:
+            self.actions, desc = self.shared.create(shape, actions.dtype)
+            self._send(b"A" + json.dumps([desc.name, list(desc.shape), desc.dtype]).encode())
+            self._answers()
 
     def step(
         self, actions: np.ndarray
     ) -> tuple[tree.Tree, np.ndarray, np.ndarray, np.ndarray, tree.Tree | None, EpisodeStats]:
+        self._settled()
         actions = np.asarray(actions)
-        if self.actions is None or self.actions.dtype != actions.dtype or self.actions.shape != actions.shape:
-            self.actions, desc = self.shared.create(actions.shape, actions.dtype)
-            self._all(b"A" + json.dumps([desc.name, list(desc.shape), desc.dtype]).encode())
+        if self.asynchronous:  # both halves at once
+            for h, rows in enumerate(self.halves):
+                self.send(h, actions[rows])
+            for h in range(2):
+                self.recv(h)
+            return self._results(slice(None))
+        self._share_actions(actions)
         self.actions[...] = actions
-        self._send(b"step")
+        self._send(b"step\0")
         self.mine.put_step(self.local.step(actions[: self.local.num_envs]))
-        for k in range(len(self.pipes)):
-            self._answer(k)
-        terminated, truncated, ended = (self.flags[:, j].copy() for j in range(3))
+        self._answers()
+        return self._results(slice(None))
+
+    def send(self, half: int, actions: np.ndarray) -> None:
+        """Start stepping the envs of ``halves[half]`` with ``actions`` (its rows); :meth:`recv`
+        returns what they give. The halves are received in the order they were sent."""
+        actions = np.asarray(actions)
+        self._share_actions(actions)
+        self.actions[self.halves[half]] = actions
+        self._send(b"step" + bytes([half]))
+        self.in_flight.append(half)
+
+    def recv(
+        self, half: int
+    ) -> tuple[tree.Tree, np.ndarray, np.ndarray, np.ndarray, tree.Tree | None, EpisodeStats]:
+        """What ``step`` gives, for the rows of ``halves[half]``, sent before."""
+        if not self.in_flight or self.in_flight[0] != half:
+            raise RuntimeError(f"half {half} is not the next sent (in flight: {self.in_flight})")
+        for reply in self._answers():
+            assert reply == b"ok" + bytes([half]), reply
+        self.in_flight.pop(0)
+        return self._results(self.halves[half])
+
+    def _results(
+        self, rows: slice
+    ) -> tuple[tree.Tree, np.ndarray, np.ndarray, np.ndarray, tree.Tree | None, EpisodeStats]:
+        """The last step's results of ``rows``, copied out of the shared arrays."""
+        obs = _rows(self.obs, rows.start or 0, rows.stop or self.num_envs)
+        flags, ends = self.flags[rows], self.ended[rows]
+        terminated, truncated, ended = (flags[:, j].copy() for j in range(3))
         final_obs = None
         finished = EpisodeStats()
         if ended.any():
-            final_obs = tree.tree_map(np.zeros_like, self.obs)
-            rows = np.flatnonzero(ended)
-            for into, source in _leaf_pairs(final_obs, self.final):
-                into[rows] = source[rows]
-            for i in rows:
-                finished.returns.append(float(self.ended[i, 0]))
-                finished.lengths.append(int(self.ended[i, 1]))
+            final = _rows(self.final, rows.start or 0, rows.stop or self.num_envs)
+            final_obs = tree.tree_map(np.zeros_like, obs)
+            where = np.flatnonzero(ended)
+            for into, source in _leaf_pairs(final_obs, final):
+                into[where] = source[where]
+            for i in where:
+                finished.returns.append(float(ends[i, 0]))
+                finished.lengths.append(int(ends[i, 1]))
                 for j, key in enumerate(self.metric_keys):
-                    finished.metrics.setdefault(key, []).append(float(self.ended[i, 2 + j]))
-        return tree.copy(self.obs), self.rewards.copy(), terminated, truncated, final_obs, finished
+                    finished.metrics.setdefault(key, []).append(float(ends[i, 2 + j]))
+        return tree.copy(obs), self.rewards[rows].copy(), terminated, truncated, final_obs, finished
 
     def state(self) -> dict[str, Any]:
+        self._settled()
         self._send(b"state")
-        _put(self.mine.checked, self.local.checked_obs())
-        envs = self.local.state()["envs"]
-        for k in range(len(self.pipes)):
-            envs += json.loads(self._answer(k)[1:])["envs"]
+        envs: list[Any] = [None] * self.num_envs
+        if self.local is not None:
+            _put(self.mine.checked, self.local.checked_obs())
+            envs[: self.local.num_envs] = self.local.state()["envs"]
+        for k, reply in enumerate(self._answers()):
+            parts = json.loads(reply[1:])
+            for (_, _, start, stop), part in zip(self._places_of(k), parts, strict=True):
+                envs[start:stop] = part["envs"]
         return {"seed": self.seed, "envs": envs, "obs_checksum": checksum(self.checked)}
 
+    def _places_of(self, k: int) -> list[tuple[int, int, int, int]]:
+        return [place for place in self.places if place[0] == k]
+
     def restore(self, state: dict[str, Any]) -> tree.Tree:
+        self._settled()
         if len(state["envs"]) != self.num_envs:
             raise CheckpointError(
                 f"checkpoint has {len(state['envs'])} envs but this run has {self.num_envs}; "
@@ -305,12 +395,13 @@ class WorkerVecEnv:
         def part(start: int, stop: int) -> dict[str, Any]:
             return {"seed": self.seed, "envs": state["envs"][start:stop], "obs_checksum": None}
 
-        for (start, stop), pipe in zip(self.slices, self.pipes, strict=True):
-            pipe.send_bytes(b"R" + json.dumps(part(start, stop)).encode())
-        _put(self.mine.obs, self.local.restore(part(0, self.local.num_envs)))
-        _put(self.mine.checked, self.local.checked_obs())
-        for k in range(len(self.pipes)):
-            reply = self._answer(k)
+        for k, pipe in enumerate(self.pipes):
+            parts = [part(start, stop) for _, _, start, stop in self._places_of(k)]
+            pipe.send_bytes(b"R" + json.dumps(parts).encode())
+        if self.local is not None:
+            _put(self.mine.obs, self.local.restore(part(0, self.local.num_envs)))
+            _put(self.mine.checked, self.local.checked_obs())
+        for reply in self._answers():
             if reply.startswith(b"C"):
                 raise CheckpointError(reply[1:].decode())
         self.exact = checksum(self.checked) == state.get("obs_checksum")
@@ -319,7 +410,14 @@ class WorkerVecEnv:
     def close(self) -> None:
         if self._shutdown.still_active():
             self._shutdown()
-            self.local.close()
+            if self.local is not None:
+                self.local.close()
+
+
+def _split(n: int, k: int) -> list[tuple[int, int]]:
+    """``range(n)`` in ``k`` contiguous slices as even as can be."""
+    bounds = np.linspace(0, n, k + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
 
 
 def _polled(pipe: Any, seconds: float) -> bool:
@@ -370,17 +468,17 @@ def _serve(
     make: Any,
     seed: int,
     first_env: int,
-    start: int,
-    stop: int,
+    parts: list[tuple[int, int]],
     described: tuple,
     spin_s: float,
     pipe: Any,
     siblings: list,
 ) -> None:
-    """A worker: the vector env of envs ``start … stop − 1``, stepped on each request, its results
-    in shared memory. ``siblings``: the training process's ends of this worker's pipe and of those
-    made before it, which the fork copied; closed, so that each pipe ends (and its worker exits)
-    with the training process."""
+    """A worker: a vector env of envs ``start … stop − 1`` for each of its ``parts`` (one; or two,
+    its shares of an asynchronous env's halves), stepped on each request, the results in shared
+    memory. ``siblings``: the training process's ends of this worker's pipe and of those made
+    before it, which the fork copied; closed, so that each pipe ends (and its worker exits) with
+    the training process."""
     for end in siblings:
         end.close()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the training process handles Ctrl-C and SIGTERM
@@ -392,11 +490,15 @@ def _serve(
         *(_tree_map_buffers(shared, d) for d in (obs_desc, final_desc, checked_desc)),
         *(shared.map(d) for d in (rewards_desc, flags_desc, ended_desc)),
     )
-    actions = None
-    envs = None
+    actions: list[np.ndarray] = []
+    envs: list[Any] = []
     try:
-        envs = vector_env(make, stop - start, seed, first_env + start)
-        mine = Slice(arrays, start, stop, tuple(getattr(envs, "metric_keys", ())))
+        for start, stop in parts:
+            envs.append(vector_env(make, stop - start, seed, first_env + start))
+        mine = [
+            Slice(arrays, start, stop, tuple(getattr(e, "metric_keys", ())))
+            for (start, stop), e in zip(parts, envs, strict=True)
+        ]
         pipe.send_bytes(b"ok")
         while True:
             try:
@@ -405,22 +507,27 @@ def _serve(
             except (EOFError, OSError):  # the training process is gone
                 return
             try:
-                if request == b"step":
-                    mine.put_step(envs.step(actions))
-                    pipe.send_bytes(b"ok")
+                if request.startswith(b"step"):
+                    p = request[4]
+                    mine[p].put_step(envs[p].step(actions[p]))
+                    pipe.send_bytes(b"ok" + bytes([p]))
                 elif request == b"reset":
-                    _put(mine.obs, envs.reset())
+                    for e, m in zip(envs, mine, strict=True):
+                        _put(m.obs, e.reset())
                     pipe.send_bytes(b"ok")
                 elif request.startswith(b"A"):
                     name, shape, dtype = json.loads(request[1:])
-                    actions = shared.map(Buffer(name, tuple(shape), dtype))[start:stop]
+                    whole = shared.map(Buffer(name, tuple(shape), dtype))
+                    actions = [whole[start:stop] for start, stop in parts]
                     pipe.send_bytes(b"ok")
                 elif request == b"state":
-                    _put(mine.checked, envs.checked_obs())
-                    pipe.send_bytes(b"S" + json.dumps(envs.state()).encode())
+                    for e, m in zip(envs, mine, strict=True):
+                        _put(m.checked, e.checked_obs())
+                    pipe.send_bytes(b"S" + json.dumps([e.state() for e in envs]).encode())
                 elif request.startswith(b"R"):
-                    _put(mine.obs, envs.restore(json.loads(request[1:])))
-                    _put(mine.checked, envs.checked_obs())
+                    for e, m, saved in zip(envs, mine, json.loads(request[1:]), strict=True):
+                        _put(m.obs, e.restore(saved))
+                        _put(m.checked, e.checked_obs())
                     pipe.send_bytes(b"ok")
                 elif request == b"close":
                     return
@@ -443,6 +550,6 @@ def _serve(
         except (BrokenPipeError, OSError):
             pass
     finally:
-        if envs is not None:
-            envs.close()
+        for e in envs:
+            e.close()
         shared.close(unlink=False)

@@ -26,7 +26,7 @@ MAX_SEED = 2**32 - 1  # NumPy's global generator takes seeds below 2^32
 # config (``advantage plot``), and a resumed run may change any of them but the seed
 BOOKKEEPING = frozenset({
     "seed", "total_steps", "checkpoint_every", "keep_checkpoints", "device", "torch_threads",
-    "env_threads", "env_workers", "eval_every", "eval_episodes",
+    "env_async", "env_threads", "env_workers", "eval_every", "eval_episodes",
 })  # fmt: skip
 
 
