@@ -1,5 +1,6 @@
-"""Env worker processes: steps/s of N envs stepped in one process, by advantage's ``env_workers``,
-by Gymnasium's ``AsyncVectorEnv`` and by SB3's ``SubprocVecEnv``, random actions.
+"""Env worker processes: steps/s of N envs stepped in one process, by advantage's ``env_workers``
+(synchronous, and ``env_async``), by Gymnasium's ``AsyncVectorEnv`` and by SB3's
+``SubprocVecEnv``, random actions.
 
     python benchmarks/env_workers.py [--envs 8] [--steps 3000] [--repeats 3] \\
         [--out benchmarks/results/workers/stepping.json]
@@ -8,12 +9,17 @@ by Gymnasium's ``AsyncVectorEnv`` and by SB3's ``SubprocVecEnv``, random actions
 
 Each (env, way) is timed in a fresh subprocess, the ways interleaved repeat by repeat so that
 drift hits all alike; steps/s counts env steps (vector steps × N) over ``--steps`` vector steps
-after a warm-up of ``WARM_UP`` (long enough for PointNav's processes to have generated the
-floor plans they draw from, which each keeps in its own cache), the median of ``--repeats``. Gymnasium's and SB3's vector envs run one
-process per env (their design; Gymnasium's falls back to pickling the observations where its
-shared memory cannot hold the space, as for BabyAI's instruction); advantage's 2 workers step
-N/2 envs each (this process and one worker process). The actions are drawn
-up front from the action space, the same for every way. Needs the ``bench`` extra (SB3).
+after a warm-up (``WARM_UP``: long enough for PointNav's processes to have generated the floor
+plans they draw from, which each keeps in its own cache), the median of ``--repeats``. With
+``--only``, the envs named replace theirs in an existing ``--out``.
+
+The ways: ``env_workers=K`` steps the envs in K processes, this one and K − 1 workers;
+``env_async,K`` in K worker processes, in two halves sent and received in turn as an on-policy
+rollout does (here with no policy between, so it measures the stepping alone); Gymnasium's and
+SB3's vector envs run one process per env (their design; Gymnasium's falls back to pickling the
+observations where its shared memory cannot hold the space, as for BabyAI's instruction). The
+actions are drawn up front from the action space, the same for every way. Needs the ``bench``
+extra (SB3).
 """
 
 from __future__ import annotations
@@ -37,8 +43,12 @@ ENVS = {  # env-bound tasks: a step costs more than a small policy's forward pas
     "BabyAI-GoToLocal-v0": {},
     "advantage/PointNav-v0": {"size": "small"},
 }
+# vector steps before the clock starts: PointNav's processes each generate the 500 floor plans
+# their episodes draw from into a cache of their own (random actions end an episode every ~4
+# steps; 6,000 steps give each of two processes ~6,000 draws, every plan drawn but e^-12 of them)
+WARM_UP = {"advantage/PointNav-v0": 6000}
+WARM_UP_STEPS = 1000
 PEERS = ("gymnasium-async", "sb3-subproc")
-WARM_UP = 1000  # vector steps
 
 
 def measure(env: str, way: str, n: int, steps: int) -> float:
@@ -54,6 +64,10 @@ def measure(env: str, way: str, n: int, steps: int) -> float:
         from advantage.envs.workers import WorkerVecEnv
 
         envs = WorkerVecEnv(make, n, 0, workers=int(way.partition("=")[2]))
+    elif way.startswith("env_async,"):
+        from advantage.envs.workers import WorkerVecEnv
+
+        envs = WorkerVecEnv(make, n, 0, workers=int(way.partition(",")[2]), asynchronous=True)
     elif way == "gymnasium-async":
         import gymnasium as gym
 
@@ -66,18 +80,31 @@ def measure(env: str, way: str, n: int, steps: int) -> float:
         from stable_baselines3.common.vec_env import SubprocVecEnv
 
         envs = SubprocVecEnv([make] * n)
+    warm = WARM_UP.get(env, WARM_UP_STEPS)
     space = make().action_space
     space.seed(0)
-    actions = np.stack([np.stack([space.sample() for _ in range(n)]) for _ in range(steps + WARM_UP)])
+    actions = np.stack([np.stack([space.sample() for _ in range(n)]) for _ in range(steps + warm)])
     if way == "gymnasium-async":
         envs.reset(seed=0)
     else:
         envs.reset()
-    for t in range(WARM_UP):
-        envs.step(actions[t])
+
+    def play(first: int, last: int) -> None:
+        if not way.startswith("env_async,"):
+            for t in range(first, last):
+                envs.step(actions[t])
+            return
+        for t in range(first, last):  # as a rollout: each half sent once the other is
+            for h, rows in enumerate(envs.halves):
+                if t > first:
+                    envs.recv(h)
+                envs.send(h, actions[t][rows])
+        for h in range(2):
+            envs.recv(h)
+
+    play(0, warm)
     start = time.perf_counter()
-    for t in range(WARM_UP, steps + WARM_UP):
-        envs.step(actions[t])
+    play(warm, steps + warm)
     seconds = time.perf_counter() - start
     envs.close()
     return steps * n / seconds
@@ -98,7 +125,9 @@ def main() -> None:
         print(json.dumps(measure(*args.worker, args.envs, args.steps)))
         return
     envs = args.only or list(ENVS)
-    ways = ["in-process", *(f"env_workers={k}" for k in args.workers), *(() if args.no_peers else PEERS)]
+    ways = ["in-process", *(f"env_workers={k}" for k in args.workers if k > 1)]
+    ways += [f"env_async,{k}" for k in args.workers]
+    ways += [] if args.no_peers else list(PEERS)
     runs: dict[str, dict[str, list[float]]] = {e: {w: [] for w in ways} for e in envs}
     for _ in range(args.repeats):
         for env in envs:
@@ -108,6 +137,11 @@ def main() -> None:
                 out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=dict(os.environ))
                 runs[env][way].append(json.loads(out.stdout.strip().splitlines()[-1]))
                 print(f"{env} {way}: {runs[env][way][-1]:,.0f} steps/s", flush=True)
+    medians = {e: {w: statistics.median(v) for w, v in ways.items()} for e, ways in runs.items()}
+    if args.only and args.out.exists():  # the other envs' figures stay as they were
+        earlier = json.loads(args.out.read_text())
+        medians = earlier["median_steps_per_s"] | medians
+        runs = earlier["runs"] | runs
     summary = {
         "cpu": cpu_model(),
         "cores": len(os.sched_getaffinity(0)),
@@ -115,9 +149,8 @@ def main() -> None:
         "envs": args.envs,
         "steps": args.steps,
         "repeats": args.repeats,
-        "median_steps_per_s": {
-            e: {w: statistics.median(v) for w, v in ways.items()} for e, ways in runs.items()
-        },
+        "warm_up": {e: WARM_UP.get(e, WARM_UP_STEPS) for e in medians},
+        "median_steps_per_s": medians,
         "runs": runs,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -102,12 +102,13 @@ def workers_stepping() -> str:
     data = _json(RESULTS / "workers" / "stepping.json")
     medians = data["median_steps_per_s"]
     ways = list(next(iter(medians.values())))
-    ours = [w for w in ways if w.startswith("env_workers=")]
+    ours = [w for w in ways if w.startswith(("env_workers=", "env_async,"))]
     peers = [w for w in ways if w not in ours and w != "in-process"]
+    warm = ", ".join(f"{env} {steps:,}" for env, steps in data["warm_up"].items())
     lines = [
         f"{data['cpu']}, {data['cores']} cores, {data['envs']} envs, {data['steps']:,} vector steps of "
-        f"random actions, median of {data['repeats']} (`results/workers/stepping.json`); load average "
-        f"{data['load_average_1min']:.1f} at the end.",
+        f"random actions after a warm-up ({warm}), median of {data['repeats']} "
+        f"(`results/workers/stepping.json`); load average {data['load_average_1min']:.1f} at the end.",
         "",
         "| env | "
         + " | ".join(ways)
@@ -126,11 +127,40 @@ def workers_stepping() -> str:
     return "\n".join(lines)
 
 
+def workers_learning() -> str:
+    """PPO on a BabyAI level in one process, with env workers, and on asynchronous halves."""
+    data = _json(RESULTS / "workers" / "babyai_learning.json")
+    runs = data["runs"]
+    base = runs["in-process"]["wall_s"]
+    lines = [
+        f"{data['cpu']}, {data['cores']} cores; `advantage train ppo {data['level']} --seed {data['seed']} "
+        f"--total-steps {data['steps']}` (the preset), each way a fresh process, one after another "
+        "(`results/workers/babyai_learning.json`). The synchronous runs logged "
+        + (
+            "**the same rows and ended with the same parameters, bit for bit**"
+            if data["synchronous_runs_identical"]
+            else "**different rows**"
+        )
+        + ".",
+        "",
+        "| way | wall s | env steps/s (whole process) | wall / in-process | success, last 100 training "
+        "episodes |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name, r in runs.items():
+        lines.append(
+            f"| {name} | {r['wall_s']:.1f} | {r['steps_per_s']:,.0f} | {r['wall_s'] / base:.2f}× | "
+            f"{r['success_last_100']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
 TABLES = {
     "ddppo-scaling": ddppo_scaling,
     "ddppo-collectives": ddppo_collectives,
     "ddppo-model": ddppo_model,
     "workers-stepping": workers_stepping,
+    "workers-learning": workers_learning,
 }
 
 
