@@ -40,6 +40,15 @@ def test_a_flat_name_and_its_dotted_form_set_the_same_value():
         apply(ppo.PPOConfig(), {"run.memory": "lstm"}, "--set")
     with pytest.raises(UsageError, match="did you mean clip_range"):
         lookup(ppo.PPOConfig, "clip_rang", "--set")
+    nested = apply(
+        ppo.PPOConfig(), {"net": {"memory": "lstm"}, "run": {"seed": 3}}, "my.yaml"
+    )  # as config.json
+    assert nested == dotted
+    with pytest.raises(
+        UsageError, match=r"unknown hyperparameter 'net\.seed' in my\.yaml \(it is run\.seed\)"
+    ):
+        apply(ppo.PPOConfig(), {"net": {"seed": 3}}, "my.yaml")
+    assert apply(ppo.PPOConfig(), {"env_kwargs": {"g": 9.8}}, "--set").task.env_kwargs == {"g": 9.8}  # a leaf
 
 
 def test_each_part_checks_its_own_fields_with_all_its_new_values_at_once():

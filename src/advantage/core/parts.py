@@ -103,17 +103,31 @@ def lookup(cls: type, name: str, source: str) -> Key:
 
 
 def apply(config: C, overrides: dict[str, Any], source: str) -> C:
-    """A copy of ``config`` with ``overrides`` (flat or dotted names) checked and applied; each
-    part changed is rebuilt once, so its checks see all its new values together. ``source``
-    names the overrides in errors."""
+    """A copy of ``config`` with ``overrides`` (flat or dotted names, or a part's name holding a
+    mapping of its leaves, as config.json nests them) checked and applied; each part changed is
+    rebuilt once, so its checks see all its new values together. ``source`` names the overrides
+    in errors."""
     tree: dict[str, Any] = {}
-    for name, new in overrides.items():
+    for name, new in _dotted(type(config), overrides).items():
         key = lookup(type(config), name, source)
         node = tree
         for step in key.path[:-1]:
             node = node.setdefault(step, {})
         node[key.path[-1]] = coerce(key.name, key.type, new)
     return _replace(config, tree)
+
+
+def _dotted(cls: type, overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` with each part given as a mapping (``net: {memory: lstm}``) spelled out by
+    dotted names (``net.memory``)."""
+    parts = part_classes(cls)
+    out: dict[str, Any] = {}
+    for name, new in overrides.items():
+        if name in parts and isinstance(new, dict):
+            out |= {f"{name}.{k}": v for k, v in _dotted(parts[name], new).items()}
+        else:
+            out[name] = new
+    return out
 
 
 def _replace(obj: Any, tree: dict[str, Any]) -> Any:

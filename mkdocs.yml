@@ -1,0 +1,48 @@
+site_name: advantage
+site_description: Reinforcement learning from the lecture notes, correct, fast and safe, on real Gymnasium environments.
+repo_name: advantage
+docs_dir: docs
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - search.suggest
+    - content.code.copy
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Guides:
+      - Presets, --set and config files: guides/configuration.md
+      - Checkpoints and resume: guides/checkpoints.md
+      - The security model: guides/security.md
+      - Env worker processes: guides/env-workers.md
+  - API reference: reference/api.md
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            show_source: false
+            show_root_heading: true
+            separate_signature: true
+            show_signature_annotations: true
+            members_order: source
+            docstring_style: sphinx
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+validation:
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
