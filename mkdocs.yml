@@ -18,6 +18,7 @@ nav:
       - The security model: guides/security.md
       - Env worker processes: guides/env-workers.md
   - API reference: reference/api.md
+  - Benchmarks: benchmarks.md
 plugins:
   - search
   - mkdocstrings:

@@ -122,12 +122,13 @@ def test_the_report_writes_each_suite_from_its_results_and_refuses_a_broken_one(
     suite.run_suite("tiny", [0], ["q-frozen"], tiny_suite / "runs")
     suite.run_suite("tiny", [0, 1], ["q-myopic"], tiny_suite / "runs")
     monkeypatch.setattr(report, "names", suite.names)
-    readme = tiny_suite / "README.md"
+    readme, page = tiny_suite / "README.md", tiny_suite / "benchmarks.md"
     readme.write_text("# Benchmarks\n\nprose that stays\n")
-    assert report.report(check=True, readme=readme) == 1  # the suite's section is missing
-    assert report.report(readme=readme) == 0
+    assert report.report(check=True, readme=readme, page=page) == 1  # the suite's section is missing
+    assert report.report(readme=readme, page=page) == 0
     text = readme.read_text()
     assert text.startswith("# Benchmarks\n\nprose that stays\n") and "## Suite: tiny" in text
+    assert "## Suite: tiny" in page.read_text()  # the site's page: the same tables
     row = next(line for line in text.splitlines() if line.startswith("| q-frozen"))
     mean = json.loads((tiny_suite / "results/tiny/q-frozen/s0/eval.json").read_text())["mean"]
     assert f"| 1/2 | s0: {mean:.1f} |" in row and "0.74 (the optimum)" in row
@@ -140,13 +141,13 @@ def test_the_report_writes_each_suite_from_its_results_and_refuses_a_broken_one(
     assert (
         f"| q-myopic | q-frozen | {np.median(myopic):.1f} | {mean:.1f} | {better:.2f} | {verdict} |" in text
     )
-    assert report.report(check=True, readme=readme) == 0
+    assert report.report(check=True, readme=readme, page=page) == 0
     (tiny_suite / "results/tiny/q-frozen/s0/machine.json").unlink()
     with pytest.raises(SystemExit, match="incomplete result"):
-        report.report(check=True, readme=readme)
+        report.report(check=True, readme=readme, page=page)
     readme.write_text(text.replace("suite tiny", "suite gone"))
     with pytest.raises(SystemExit, match="suite gone, which has no manifest"):
-        report.report(readme=readme)
+        report.report(readme=readme, page=page)
 
 
 def test_a_generated_table_without_its_data_is_an_error(tmp_path, monkeypatch):
@@ -158,8 +159,9 @@ def test_a_generated_table_without_its_data_is_an_error(tmp_path, monkeypatch):
     )
     readme = tmp_path / "README.md"
     readme.write_text(text)
+    page = tmp_path / "benchmarks.md"
     with pytest.raises(SystemExit, match="table nope, which is not one of ddppo-scaling"):
-        report.report(readme=readme)
+        report.report(readme=readme, page=page)
 
 
 def test_a_kept_progress_csv_is_thinned_evenly_keeping_its_last_row(tmp_path):
