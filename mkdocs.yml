@@ -17,6 +17,7 @@ nav:
       - Checkpoints and resume: guides/checkpoints.md
       - The security model: guides/security.md
       - Env worker processes: guides/env-workers.md
+      - Experiment trackers: guides/trackers.md
   - API reference: reference/api.md
   - Benchmarks: benchmarks.md
 plugins:

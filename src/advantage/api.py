@@ -24,6 +24,7 @@ from advantage.run.callbacks import Callback, CheckpointEvery, configured
 from advantage.run.checkpoint import save_checkpoint
 from advantage.run.config import resolve_config
 from advantage.run.run import Run, lock_folder
+from advantage.run.trackers import close_all
 from advantage.tools.export import export_onnx
 from advantage.tools.load import Named, read_checkpoint, restore_checked
 
@@ -79,14 +80,17 @@ class Model:
         if callbacks:
             learner = self.learner
             run.attach(learner, lambda: self._module.checkpoint(learner), callbacks)
-        if folder is None:
-            self.learner = self._module.train(self.config, run, self.learner)
+        try:
+            if folder is None:
+                self.learner = self._module.train(self.config, run, self.learner)
+                return self
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            with lock_folder(self.run_dir):  # one process at a time in a run folder
+                run.write_config(self.algo, to_json(self.config))
+                self.learner = self._module.train(self.config, run, self.learner)
             return self
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        with lock_folder(self.run_dir):  # one process at a time in a run folder
-            run.write_config(self.algo, to_json(self.config))
-            self.learner = self._module.train(self.config, run, self.learner)
-        return self
+        finally:
+            close_all(callbacks)
 
     @property
     def agent(self) -> Any:

@@ -382,6 +382,7 @@ def _train_and_report(
     from advantage import distributed
     from advantage.run.callbacks import configured
     from advantage.run.evaluate import evaluate_agent
+    from advantage.run.trackers import close_all
 
     callbacks = configured(cfg.run) if distributed.group().is_main else []
     if callbacks:
@@ -390,6 +391,7 @@ def _train_and_report(
     try:
         learner = module.train(cfg, run, learner)
     except (TrainingError, OSError) as exc:
+        close_all(callbacks)
         if run.folder is None:  # a DD-PPO rank other than 0: rank 0 keeps the folder
             raise
         raise TrainingError(f"{_what_failed(exc, run)}; {_what_is_kept(run)}") from None
@@ -399,6 +401,7 @@ def _train_and_report(
     if not distributed.group().is_main:
         return 0
     if run.stop_requested:
+        close_all(callbacks)
         print(f"stopped at step {learner.step:,}; continue with `advantage train --resume {run.folder}`")
         return 0
     # the whole run's training time: a resumed run adds the earlier sessions' (up to its checkpoint)
@@ -410,6 +413,7 @@ def _train_and_report(
         summary |= {"mean": float(returns.mean()), "std": float(returns.std()), "returns": returns.tolist()}
         summary |= {key: float(values.mean()) for key, values in metrics.items()}
         atomic_write_bytes(run.folder / "eval.json", (json.dumps(summary, indent=2) + "\n").encode())
+    close_all(callbacks, summary)
     if not args.quiet:
         line = f"trained {algo} on {cfg.task.env}: {learner.step:,} steps in {summary['train_seconds']:.1f} s"
         if start_step:

@@ -25,6 +25,7 @@ from typing import Any
 from advantage.errors import UsageError
 from advantage.run.config import RunPart
 from advantage.run.evaluate import evaluate_agent
+from advantage.run.trackers import trackers
 
 
 @dataclass(frozen=True)
@@ -132,5 +133,7 @@ class CheckpointEvery:
 
 
 def configured(run: RunPart) -> list[Callback]:
-    """The callbacks a run's part asks for: :class:`EvalCallback` with ``eval_every``."""
-    return [EvalCallback(run.eval_every, run.eval_episodes)] if run.eval_every else []
+    """The callbacks a run's part asks for: :class:`EvalCallback` with ``eval_every``, and the
+    experiment trackers of ``track`` (:mod:`advantage.run.trackers`)."""
+    evaluations = [EvalCallback(run.eval_every, run.eval_episodes)] if run.eval_every else []
+    return [*evaluations, *trackers(run.track, run.track_project)]

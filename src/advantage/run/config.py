@@ -26,7 +26,7 @@ MAX_SEED = 2**32 - 1  # NumPy's global generator takes seeds below 2^32
 # config (``advantage plot``), and a resumed run may change any of them but the seed
 BOOKKEEPING = frozenset({
     "seed", "total_steps", "checkpoint_every", "keep_checkpoints", "device", "torch_threads",
-    "env_async", "env_threads", "env_workers", "eval_every", "eval_episodes",
+    "env_async", "env_threads", "env_workers", "eval_every", "eval_episodes", "track", "track_project",
 })  # fmt: skip
 
 
@@ -62,6 +62,12 @@ class RunPart:
         "the cores; "
         "SAC/TD3/DDPG's 256-wide ones gain from 2 on an idle 2-core machine (1.3-1.5x)",
     )
+    track: str = hp(
+        "",
+        "experiment trackers to log to as well: wandb, mlflow or wandb,mlflow (each configured by its "
+        "own settings: WANDB_MODE, MLFLOW_TRACKING_URI, ...); a resumed run goes on in the same tracked run",
+    )
+    track_project: str = hp("advantage", "the W&B project and the MLflow experiment of the tracked run")
     matmul_precision: str = hp(
         "highest",
         "float32 matmuls: highest (IEEE) | high (TF32 on NVIDIA GPUs) | medium (bfloat16 products "
@@ -76,6 +82,9 @@ class RunPart:
         for name in ("eval_episodes", "eval_every", "checkpoint_every"):
             if getattr(self, name) < 0:
                 raise UsageError(f"{name} must be 0 or more, got {getattr(self, name)}")
+        unknown = [t for t in self.track.split(",") if t.strip() and t.strip() not in ("wandb", "mlflow")]
+        if unknown:
+            raise UsageError(f"track names wandb and/or mlflow (comma-separated), not {', '.join(unknown)}")
         if self.eval_every and not self.eval_episodes:
             raise UsageError(
                 "eval_every evaluates eval_episodes episodes each time; set eval_episodes to 1 or more"
