@@ -18,6 +18,7 @@ nav:
       - The security model: guides/security.md
       - Env worker processes: guides/env-workers.md
       - Experiment trackers: guides/trackers.md
+      - ONNX export, tuning and comparing runs: guides/export-and-tuning.md
   - API reference: reference/api.md
   - Benchmarks: benchmarks.md
 plugins:

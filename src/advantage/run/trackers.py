@@ -113,7 +113,7 @@ class WandbTracker(Tracker):
     name = "wandb"
 
     def start(self, config: dict[str, Any], run_id: str | None, name: str | None) -> str:
-        import wandb
+        import wandb  # the trackers extra, only when a run tracks to W&B
 
         where = {"dir": str(self.folder)} if self.folder is not None else {}
         self.run = wandb.init(
@@ -131,7 +131,7 @@ class WandbTracker(Tracker):
         self.run.log(values, step=step)
 
     def end(self, evaluation: Mapping[str, Any] | None, figure: Path | None) -> None:
-        import wandb
+        import wandb  # the trackers extra
 
         if evaluation is not None:
             self.run.summary.update({f"eval_{k}": v for k, v in scalars(evaluation).items()})
@@ -146,8 +146,8 @@ class MLflowTracker(Tracker):
     name = "mlflow"
 
     def start(self, config: dict[str, Any], run_id: str | None, name: str | None) -> str:
-        from mlflow.entities import Param
-        from mlflow.tracking import MlflowClient
+        from mlflow.entities import Param  # the trackers extra, only when a run tracks to MLflow
+        from mlflow.tracking import MlflowClient  # the trackers extra
 
         self.client = MlflowClient()
         if run_id is not None:
@@ -168,7 +168,7 @@ class MLflowTracker(Tracker):
         return self.run_id
 
     def log(self, values: dict[str, float], step: int) -> None:
-        from mlflow.entities import Metric
+        from mlflow.entities import Metric  # the trackers extra
 
         now = int(time.time() * 1000)
         finite = {k: v for k, v in values.items() if math.isfinite(v)}
