@@ -13,6 +13,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Guides:
+      - Your own env, encoder and memory: guides/your-own-env.md
       - Presets, --set and config files: guides/configuration.md
       - Checkpoints and resume: guides/checkpoints.md
       - The security model: guides/security.md
