@@ -21,6 +21,9 @@ nav:
       - Env worker processes: guides/env-workers.md
       - Experiment trackers: guides/trackers.md
       - ONNX export, tuning and comparing runs: guides/export-and-tuning.md
+  - Concepts:
+      - The algorithms: concepts/algorithms.md
+      - The vector env and the return estimators: concepts/vector-env.md
   - API reference: reference/api.md
   - Benchmarks: benchmarks.md
 plugins:
