@@ -17,6 +17,7 @@ nav:
       - Presets, --set and config files: guides/configuration.md
       - Checkpoints and resume: guides/checkpoints.md
       - The security model: guides/security.md
+      - Atari, PointNav, BabyAI and curiosity: guides/fields.md
       - DD-PPO on one machine and on two: guides/ddppo.md
       - Env worker processes: guides/env-workers.md
       - Experiment trackers: guides/trackers.md

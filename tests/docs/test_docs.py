@@ -11,7 +11,8 @@ Each page's blocks run in order in one temporary folder, as a reader would type 
   ``<!-- test: set-up -->`` holds commands that ``.ci/run`` runs itself, and must say what the
   README's set-up commands say. Any other unmarked block fails the test: mark it or make it run.
 
-``<!-- test: budget=N -->`` before a block sets its training budget (``--total-steps N``, a
+``<!-- test: slow ... -->`` anywhere on a page runs it only with ``-m slow`` (a page of several
+presets). ``<!-- test: budget=N -->`` before a block sets its training budget (``--total-steps N``, a
 Python ``learn(N)`` or ``total_steps=N``) so that the default test run stays short; the page shows
 the budget a reader would use.
 """
@@ -149,7 +150,13 @@ def run_console(code: str, folder: Path, where: str) -> None:
 PAGES = sorted(DOCS.rglob("*.md"))
 
 
-@pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(DOCS)) for p in PAGES])
+def marked(page: Path) -> pytest.param:
+    """A page whose text holds ``<!-- test: slow ... -->`` runs only with ``-m slow``."""
+    slow = re.search(r"<!-- test: slow\b", page.read_text()) is not None
+    return pytest.param(page, id=str(page.relative_to(DOCS)), marks=[pytest.mark.slow] if slow else [])
+
+
+@pytest.mark.parametrize("page", [marked(p) for p in PAGES])
 def test_every_code_block_of_the_page_runs(page, tmp_path):
     run_page(page, tmp_path)
 
