@@ -24,11 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import aggregate
+from benchmarks import aggregate, figures
 from benchmarks.suite import KEPT, ROOT, Suite, load, names
 
 README = ROOT / "README.md"
 SITE_PAGE = ROOT.parent / "docs" / "benchmarks.md"  # the documentation site's page of the same tables
+FIGURES = "figures/benchmarks"  # the page's figures, beside it in docs/
 BEGIN = "<!-- generated: {kind} {name} (python -m benchmarks report) -->"
 END = "<!-- end generated: {kind} {name} -->"
 MARKER = re.compile(r"<!-- generated: (suite|table) ([\w.-]+) \(python -m benchmarks report\) -->")
@@ -282,9 +283,10 @@ def generate(text: str) -> str:
     return text
 
 
-def site_page() -> str:
-    """The documentation site's benchmarks page: every suite's table and every other table, the
-    same text as benchmarks/README.md's generated sections."""
+def site_page() -> tuple[str, dict[str, str]]:
+    """The documentation site's benchmarks page, every suite's table (with its learning curves)
+    and every other table, the same text as benchmarks/README.md's generated sections; and its
+    figures, {path under docs/: SVG text}."""
     lines = [
         "# Benchmarks",
         "",
@@ -293,29 +295,33 @@ def site_page() -> str:
         "adds the commands that reproduce them and what was learned on the way. A figure with no",
         "data behind it fails the report; CI checks that this page and the README are up to date.",
     ]
+    drawn: dict[str, str] = {}
     for name in names():
-        lines += ["", f"## Suite: {name}", "", table(load(name))]
+        suite = load(name)
+        lines += ["", f"## Suite: {name}", "", table(suite)]
+        svg = figures.learning_curves(suite)
+        if svg is not None:
+            drawn[f"{FIGURES}/{name}.svg"] = svg
+            lines += ["", f"![{name}: each seed's mean training return against steps]({FIGURES}/{name}.svg)"]
     for name, make in TABLES.items():
         lines += ["", f"## {TITLES[name]}", "", make()]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n", drawn
 
 
 def report(check: bool = False, readme: Path = README, page: Path = SITE_PAGE) -> int:
-    """Rewrite the README's generated sections and the site's page; with ``check``, 1 where they
-    are not up to date."""
+    """Rewrite the README's generated sections and the site's page and figures; with ``check``,
+    1 where they are not up to date."""
     text = readme.read_text()
     fresh = generate(text)
-    fresh_page = site_page()
+    fresh_page, drawn = site_page()
+    files = {readme: fresh, page: fresh_page} | {page.parent / k: v for k, v in drawn.items()}
     if check:
-        stale = [
-            str(f.name)
-            for f, new in ((readme, fresh), (page, fresh_page))
-            if not f.is_file() or f.read_text() != new
-        ]
+        stale = [str(f.name) for f, new in files.items() if not f.is_file() or f.read_text() != new]
         if stale:
             print(f"{', '.join(stale)} differ from the results: run `python -m benchmarks report`")
             return 1
         return 0
-    readme.write_text(fresh)
-    page.write_text(fresh_page)
+    for f, new in files.items():
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text(new)
     return 0

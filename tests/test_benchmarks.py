@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import aggregate, report, suite  # noqa: E402
+from benchmarks import aggregate, figures, report, suite  # noqa: E402
 
 
 def test_iqm_is_the_mean_of_the_middle_half_as_scipy_trims_it():
@@ -129,6 +129,9 @@ def test_the_report_writes_each_suite_from_its_results_and_refuses_a_broken_one(
     text = readme.read_text()
     assert text.startswith("# Benchmarks\n\nprose that stays\n") and "## Suite: tiny" in text
     assert "## Suite: tiny" in page.read_text()  # the site's page: the same tables
+    svg = (tiny_suite / "figures" / "benchmarks" / "tiny.svg").read_text()  # and the learning curves
+    assert svg.startswith("<svg") and svg.count("<polyline") == 3  # q-frozen s0, q-myopic s0 and s1
+    assert svg == figures.learning_curves(suite.load("tiny"))  # the same results, the same bytes
     row = next(line for line in text.splitlines() if line.startswith("| q-frozen"))
     mean = json.loads((tiny_suite / "results/tiny/q-frozen/s0/eval.json").read_text())["mean"]
     assert f"| 1/2 | s0: {mean:.1f} |" in row and "0.74 (the optimum)" in row
