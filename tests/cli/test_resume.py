@@ -332,3 +332,35 @@ def test_a_resumed_run_reports_its_whole_training_time(tmp_path, capsys):
     assert after["train_seconds"] == pytest.approx(earlier + after["session_seconds"], abs=0.002)
     out = capsys.readouterr().out
     assert f"1,024 steps in {after['train_seconds']:.1f} s (resumed at step 512: 512 steps in " in out
+
+
+def test_a_resume_that_changes_the_budget_of_an_annealed_schedule_says_what_that_changes(tmp_path, capsys):
+    annealed = tmp_path / "annealed"  # CartPole's PPO preset anneals the learning rate and ε
+    assert (
+        main(["train", "ppo", "CartPole-v1", "--total-steps", "256", "--run-dir", str(annealed), "--quiet"])
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["train", "--resume", str(annealed), "--total-steps", "512", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "anneal_lr, anneal_clip run over the whole budget, which is now 512 steps instead of 256" in err
+    constant = tmp_path / "constant"
+    assert (
+        main(
+            [
+                "train",
+                "ppo",
+                "CartPole-v1",
+                "--no-preset",
+                "--total-steps",
+                "256",
+                "--run-dir",
+                str(constant),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["train", "--resume", str(constant), "--total-steps", "512", "--quiet"]) == 0
+    assert "whole budget" not in capsys.readouterr().err

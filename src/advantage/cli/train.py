@@ -17,7 +17,7 @@ from typing import Any
 
 from advantage import algos
 from advantage.cli.common import ENCODER_FLAG_HELP, Reported, rank_prefix, show, slug
-from advantage.core.parts import apply, keys, part_classes, to_json
+from advantage.core.parts import apply, flat, keys, part_classes, to_json
 from advantage.errors import ResumeWarning, TrainingError, UsageError
 from advantage.run.checkpoint import atomic_write_bytes
 from advantage.run.config import Config, load_yaml_file, parse_set, resolve_config
@@ -280,6 +280,14 @@ def _resume(args: argparse.Namespace, restarted: Any = None) -> int:
                 "may not match an uninterrupted one bit for bit",
                 file=sys.stderr,
             )
+        moved = _schedules(cfg)
+        if restarted is None and saved.run.total_steps != cfg.run.total_steps and moved and group.is_main:
+            print(
+                f"advantage: warning: {', '.join(moved)} run over the whole budget, which is now "
+                f"{cfg.run.total_steps:,} steps instead of {saved.run.total_steps:,}: from here on the run "
+                "differs from one that had this budget from the start",
+                file=sys.stderr,
+            )
         if restarted is not None and restarted != cfg:
             raise UsageError(
                 f"run folder {folder} holds a run of another config than this command's; "
@@ -374,6 +382,13 @@ def _make_run(folder: Path, algo: str, cfg: Config, args: argparse.Namespace):
         description=f"{algo} {cfg.task.env}",
         keep_checkpoints=cfg.run.keep_checkpoints,
     )
+
+
+def _schedules(cfg: Config) -> list[str]:
+    """The config's schedules that run over the whole budget (``total_steps``), where they are on."""
+    values = flat(type(cfg), to_json(cfg))
+    names = [n for n in ("anneal_lr", "anneal_clip", "anneal_ent") if values.get(n) is True]
+    return names + (["exploration_fraction"] if values.get("exploration_fraction") else [])
 
 
 def _train_and_report(
