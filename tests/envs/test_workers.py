@@ -20,14 +20,15 @@ from advantage.core.parts import configure
 from advantage.envs.make import env_factory, training_envs
 from advantage.envs.pointnav import POINTNAV_ID
 from advantage.envs.vec import VecEnv
-from advantage.envs.workers import WorkerVecEnv
+from advantage.envs.workers import WorkerVecEnv, segment_prefix
 from advantage.errors import TrainingError, UsageError
 
 
-def segments() -> set[str]:
-    """Python's shared-memory segments (torch's, of A3C's tests beside these, are named otherwise)."""
+def segments(pid: int | None = None) -> set[str]:
+    """The shared-memory segments of one process's env workers (this one's by default): tests in
+    other processes beside these make and free their own meanwhile."""
     shm = Path("/dev/shm")
-    return {p.name for p in shm.glob("psm_*")} if shm.is_dir() else set()
+    return {p.name for p in shm.glob(f"{segment_prefix(pid)}*")} if shm.is_dir() else set()
 
 
 def same(a, b) -> bool:
@@ -56,11 +57,11 @@ def lockstep(a, b, steps: int, seed: int = 0) -> tuple:
     "name, kwargs", [("CartPole-v1", {}), (POINTNAV_ID, {"split": "train", "size": "small"})]
 )
 def test_workers_step_the_in_process_envs_transitions_and_resume_with_any_number(name, kwargs):
-    before = segments()
     make = env_factory(name, kwargs, max_episode_steps=60)
     plain = VecEnv(make, 5, 3) if name == "CartPole-v1" else make.vector(5, 3)
     workers = WorkerVecEnv(make, 5, 3, workers=2)
     try:
+        assert segments(), "the workers' segments are named after this process: the checks below can fail"
         assert same(plain.reset(), workers.reset())
         lockstep(plain, workers, 150)
         state = workers.state()
@@ -77,7 +78,7 @@ def test_workers_step_the_in_process_envs_transitions_and_resume_with_any_number
     finally:
         workers.close()
         plain.close()
-    assert not mp.active_children() and segments() <= before
+    assert not mp.active_children() and not segments()
 
 
 def test_a_run_with_workers_learns_the_same_parameters_as_one_without():
@@ -117,9 +118,12 @@ def test_workers_end_with_the_process_that_made_them(tmp_path):
     proc.kill()
     proc.wait()
     deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and any(Path(f"/proc/{p}").exists() for p in pids):
+    while time.monotonic() < deadline and (
+        any(Path(f"/proc/{p}").exists() for p in pids) or segments(proc.pid)
+    ):
         time.sleep(0.1)
     assert not any(Path(f"/proc/{p}").exists() for p in pids)
+    assert not segments(proc.pid)  # unlinked by Python's resource tracker, which outlives the process
 
 
 def test_a_script_that_never_closes_its_workers_still_exits():
@@ -134,13 +138,12 @@ def test_a_script_that_never_closes_its_workers_still_exits():
         "envs = WorkerVecEnv(env_factory('CartPole-v1'), 4, 0, workers=2)\n"
         "envs.reset()\n"
     )
-    before = segments()
-    subprocess.run([sys.executable, "-c", script], timeout=30, check=True)
-    assert segments() <= before
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    assert proc.wait(timeout=30) == 0
+    assert not segments(proc.pid)
 
 
 def test_an_env_that_raises_in_a_worker_stops_the_run_naming_the_env():
-    before = segments()
     make = env_factory("toy_envs:FaultyEnv", {"fail_after": 30, "where": "worker"})
     envs = WorkerVecEnv(make, 4, 0, workers=2)  # envs 0-1 in this process, 2-3 in the worker
     envs.reset()
@@ -151,11 +154,10 @@ def test_an_env_that_raises_in_a_worker_stops_the_run_naming_the_env():
             envs.step(np.zeros(4, dtype=np.int64))
     assert "Traceback" in str(caught.value.__cause__)  # the worker's own traceback, chained under it
     envs.close()
-    assert not mp.active_children() and segments() <= before
+    assert not mp.active_children() and not segments()
 
 
 def test_a_killed_worker_is_seen_within_a_second():
-    before = segments()
     envs = WorkerVecEnv(env_factory("CartPole-v1"), 4, 0, workers=2)
     envs.reset()
     os.kill(envs.procs[0].pid, signal.SIGKILL)  # the worker of envs 2-3
@@ -165,7 +167,7 @@ def test_a_killed_worker_is_seen_within_a_second():
             envs.step(np.zeros(4, dtype=np.int64))
     assert time.perf_counter() - start < 2.5
     envs.close()
-    assert not mp.active_children() and segments() <= before
+    assert not mp.active_children() and not segments()
 
 
 def test_workers_that_cannot_help_are_refused_with_the_fix():
@@ -213,7 +215,6 @@ def test_ctrl_c_with_workers_checkpoints_and_resumes_bit_identically_with_anothe
 
     args = "ppo CartPole-v1 --total-steps 8192 --checkpoint-every 1024 --quiet --set=eval_episodes=0".split()
     args += ["--set=num_envs=4", "--set=num_steps=64", "--set=batch_size=128", "--set=norm_obs=true"]
-    before = segments()
     assert main(["train", *args, "--run-dir", str(tmp_path / "alone")]) == 0
     run = tmp_path / "workers"
     cmd = [sys.executable, "-m", "advantage", "train", *args, "--set=env_workers=2", "--run-dir", str(run)]
@@ -236,7 +237,7 @@ def test_ctrl_c_with_workers_checkpoints_and_resumes_bit_identically_with_anothe
     assert ma["step"] == mb["step"] and set(ta) == set(tb)
     assert all(torch.equal(ta[k], tb[k]) for k in ta)
     assert ma["env_state"] == mb["env_state"] and ma["run"]["returns"] == mb["run"]["returns"]
-    assert not mp.active_children() and segments() <= before
+    assert not mp.active_children() and not segments() and not segments(proc.pid)
 
 
 def test_an_env_failing_in_a_worker_ends_the_command_in_one_line_with_its_traceback_kept(tmp_path, capsys):
@@ -264,7 +265,6 @@ def test_an_env_failing_in_a_worker_ends_the_command_in_one_line_with_its_traceb
 def test_asynchronous_halves_take_the_in_process_envs_transitions():
     """Stepped half by half (send, recv), the envs give what one process's give for the same
     actions; the state between steps is the same JSON, and resumes synchronously."""
-    before = segments()
     make = env_factory("CartPole-v1", {}, max_episode_steps=40)
     plain = VecEnv(make, 6, 3)
     halves = WorkerVecEnv(make, 6, 3, workers=2, asynchronous=True)
@@ -313,7 +313,7 @@ def test_asynchronous_halves_take_the_in_process_envs_transitions():
     finally:
         halves.close()
         plain.close()
-    assert not mp.active_children() and segments() <= before
+    assert not mp.active_children() and not segments()
 
 
 def test_ppo_on_asynchronous_halves_is_deterministic_whatever_the_workers():

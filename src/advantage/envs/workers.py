@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import secrets
 import signal
 import time
 import traceback
@@ -52,6 +53,12 @@ POLL_S = 1.0  # how long a wait for a worker goes before checking that it is ali
 SPIN_S = 0.0005  # how long a wait polls its pipe before it sleeps (where each process has a core)
 
 
+def segment_prefix(pid: int | None = None) -> str:
+    """The names of the shared-memory segments a process's env workers use begin so: ``adv<pid>_``
+    (a segment left behind says which process made it)."""
+    return f"adv{os.getpid() if pid is None else pid}_"
+
+
 @dataclass(frozen=True)
 class Buffer:
     """One shared array: its segment's name, shape and dtype (what a worker needs to map it)."""
@@ -68,8 +75,12 @@ class Shared:
         self.segments: list[shared_memory.SharedMemory] = []
 
     def create(self, shape: tuple[int, ...], dtype: Any) -> tuple[np.ndarray, Buffer]:
+        """A new segment named after the process that made it (``/dev/shm/adv<pid>_…``)."""
         dtype = np.dtype(dtype)
-        segment = shared_memory.SharedMemory(create=True, size=max(1, int(np.prod(shape)) * dtype.itemsize))
+        size = max(1, int(np.prod(shape)) * dtype.itemsize)
+        segment = shared_memory.SharedMemory(
+            name=f"{segment_prefix()}{secrets.token_hex(6)}", create=True, size=size
+        )
         self.segments.append(segment)
         array = np.ndarray(shape, dtype=dtype, buffer=segment.buf)
         array.fill(0)
