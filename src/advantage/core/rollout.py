@@ -71,17 +71,6 @@ class Carry:
         return out, recurrence
 
 
-def _assign_rows(target: Tree, t: int | None, part: slice, source: Tree) -> None:
-    """``target[t, part] = source`` (``target[part]`` if ``t`` is None), leaf by leaf."""
-    if isinstance(target, dict):
-        for k in target:
-            _assign_rows(target[k], t, part, source[k])
-    elif t is None:
-        target[part] = source
-    else:
-        target[t, part] = source
-
-
 def _one_step(obs: Tree) -> Tree:
     """Leaves ``[N, ...]`` → a sequence of length 1, ``[1, N, ...]``."""
     return tree.tree_map(lambda x: x.unsqueeze(0), obs)
@@ -259,8 +248,8 @@ def collect(
             tree.assign(obs_buf, t, seen)
             obs_t = tree.index(rollout.obs, t)
         else:
-            _assign_rows(obs_buf, t, part, tree.tree_map(lambda x: x[part], seen))
-            obs_t = tree.tree_map(lambda x: x[t, part], rollout.obs)
+            tree.assign(obs_buf, (t, part), tree.index(seen, part))
+            obs_t = tree.index(rollout.obs, (t, part))
         obs_t = tree.to_device(obs_t, device)
         where = {} if part == everyone else {"envs_rows": part}
         if carry is None:
@@ -310,8 +299,8 @@ def collect(
         if part == everyone:
             obs, seen = next_obs, prepare(next_obs, True)
         else:
-            _assign_rows(obs, None, part, next_obs)
-            _assign_rows(seen, None, part, prepare(next_obs, True))
+            tree.assign(obs, part, next_obs)
+            tree.assign(seen, part, prepare(next_obs, True))
 
     steps = rollout.num_steps
     if halves:

@@ -113,38 +113,26 @@ def _tree_map_buffers(shared: Shared, described: Any) -> tree.Tree:
     return shared.map(described)
 
 
-def _rows(x: tree.Tree, start: int, stop: int) -> tree.Tree:
-    return tree.tree_map(lambda a: a[start:stop], x)
-
-
-def _put(target: tree.Tree, source: tree.Tree) -> None:
-    """Copy ``source``'s leaves into ``target``'s (views of the same shapes)."""
-    if isinstance(target, dict):
-        for k in target:
-            _put(target[k], source[k])
-    else:
-        target[...] = source
-
-
 class Slice:
     """One slice's rows of the shared arrays, and the writing of its vector env's results there."""
 
     def __init__(self, arrays: tuple, start: int, stop: int, metric_keys: tuple[str, ...]):
         obs, final, checked, rewards, flags, ended = arrays
-        self.obs, self.final, self.checked = (_rows(x, start, stop) for x in (obs, final, checked))
+        self.obs, self.final, self.checked = (
+            tree.index(x, slice(start, stop)) for x in (obs, final, checked)
+        )
         self.rewards, self.flags, self.ended = rewards[start:stop], flags[start:stop], ended[start:stop]
         self.metric_keys = metric_keys
 
     def put_step(self, results: tuple) -> None:
         o, r, term, trunc, final_obs, finished = results
-        _put(self.obs, o)
+        tree.assign(self.obs, slice(None), o)
         self.rewards[...] = r
         done = term | trunc
         self.flags[:, 0], self.flags[:, 1], self.flags[:, 2] = term, trunc, done
         rows = np.flatnonzero(done)
         if len(rows):
-            for into, source in _leaf_pairs(self.final, final_obs):
-                into[rows] = source[rows]
+            tree.assign(self.final, rows, tree.index(final_obs, rows))
         for row, i in enumerate(rows):
             self.ended[i, 0], self.ended[i, 1] = finished.returns[row], finished.lengths[row]
             for j, key in enumerate(self.metric_keys):
@@ -305,7 +293,7 @@ class WorkerVecEnv:
         self._settled()
         self._send(b"reset")
         if self.local is not None:
-            _put(self.mine.obs, self.local.reset())
+            tree.assign(self.mine.obs, slice(None), self.local.reset())
         self._answers()
         return tree.copy(self.obs)
 
@@ -360,17 +348,16 @@ class WorkerVecEnv:
         self, rows: slice
     ) -> tuple[tree.Tree, np.ndarray, np.ndarray, np.ndarray, tree.Tree | None, EpisodeStats]:
         """The last step's results of ``rows``, copied out of the shared arrays."""
-        obs = _rows(self.obs, rows.start or 0, rows.stop or self.num_envs)
+        obs = tree.index(self.obs, rows)
         flags, ends = self.flags[rows], self.ended[rows]
         terminated, truncated, ended = (flags[:, j].copy() for j in range(3))
         final_obs = None
         finished = EpisodeStats()
         if ended.any():
-            final = _rows(self.final, rows.start or 0, rows.stop or self.num_envs)
+            final = tree.index(self.final, rows)
             final_obs = tree.tree_map(np.zeros_like, obs)
             where = np.flatnonzero(ended)
-            for into, source in _leaf_pairs(final_obs, final):
-                into[where] = source[where]
+            tree.assign(final_obs, where, tree.index(final, where))
             for i in where:
                 finished.returns.append(float(ends[i, 0]))
                 finished.lengths.append(int(ends[i, 1]))
@@ -383,7 +370,7 @@ class WorkerVecEnv:
         self._send(b"state")
         envs: list[Any] = [None] * self.num_envs
         if self.local is not None:
-            _put(self.mine.checked, self.local.checked_obs())
+            tree.assign(self.mine.checked, slice(None), self.local.checked_obs())
             envs[: self.local.num_envs] = self.local.state()["envs"]
         for k, reply in enumerate(self._answers()):
             parts = json.loads(reply[1:])
@@ -410,8 +397,8 @@ class WorkerVecEnv:
             parts = [part(start, stop) for _, _, start, stop in self._places_of(k)]
             pipe.send_bytes(b"R" + json.dumps(parts).encode())
         if self.local is not None:
-            _put(self.mine.obs, self.local.restore(part(0, self.local.num_envs)))
-            _put(self.mine.checked, self.local.checked_obs())
+            tree.assign(self.mine.obs, slice(None), self.local.restore(part(0, self.local.num_envs)))
+            tree.assign(self.mine.checked, slice(None), self.local.checked_obs())
         for reply in self._answers():
             if reply.startswith(b"C"):
                 raise CheckpointError(reply[1:].decode())
@@ -468,13 +455,6 @@ class _WorkerTraceback(Exception):
         return "\n" + str(self.args[0]) if self.args else ""
 
 
-def _leaf_pairs(a: tree.Tree, b: tree.Tree) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The leaves of two trees of one structure, side by side."""
-    if isinstance(a, dict):
-        return [pair for key in a for pair in _leaf_pairs(a[key], b[key])]
-    return [(a, b)]
-
-
 def _serve(
     make: Any,
     seed: int,
@@ -524,7 +504,7 @@ def _serve(
                     pipe.send_bytes(b"ok" + bytes([p]))
                 elif request == b"reset":
                     for e, m in zip(envs, mine, strict=True):
-                        _put(m.obs, e.reset())
+                        tree.assign(m.obs, slice(None), e.reset())
                     pipe.send_bytes(b"ok")
                 elif request.startswith(b"A"):
                     name, shape, dtype = json.loads(request[1:])
@@ -533,12 +513,12 @@ def _serve(
                     pipe.send_bytes(b"ok")
                 elif request == b"state":
                     for e, m in zip(envs, mine, strict=True):
-                        _put(m.checked, e.checked_obs())
+                        tree.assign(m.checked, slice(None), e.checked_obs())
                     pipe.send_bytes(b"S" + json.dumps([e.state() for e in envs]).encode())
                 elif request.startswith(b"R"):
                     for e, m, saved in zip(envs, mine, json.loads(request[1:]), strict=True):
-                        _put(m.obs, e.restore(saved))
-                        _put(m.checked, e.checked_obs())
+                        tree.assign(m.obs, slice(None), e.restore(saved))
+                        tree.assign(m.checked, slice(None), e.checked_obs())
                     pipe.send_bytes(b"ok")
                 elif request == b"close":
                     return
