@@ -20,12 +20,17 @@ nav:
       - Atari, PointNav, BabyAI and curiosity: guides/fields.md
       - DD-PPO on one machine and on two: guides/ddppo.md
       - Env worker processes: guides/env-workers.md
+      - Callbacks: guides/callbacks.md
       - Experiment trackers: guides/trackers.md
       - ONNX export, tuning and comparing runs: guides/export-and-tuning.md
   - Concepts:
       - The algorithms: concepts/algorithms.md
+      - Observations and networks: concepts/networks.md
       - The vector env and the return estimators: concepts/vector-env.md
-  - API reference: reference/api.md
+      - The layout of the code: concepts/layout.md
+  - Reference:
+      - The command line: reference/command-line.md
+      - The Python API: reference/api.md
   - Benchmarks: benchmarks.md
 plugins:
   - search

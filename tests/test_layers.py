@@ -1,7 +1,8 @@
-"""The import graph of src/advantage, read from the AST, against the layers the README's Layout
-section lists: no module imports a package of a higher layer or another package of its own layer,
-no two modules import each other round a cycle, and an import inside a function is a third-party
-module that start-up time or an optional extra keeps out of the top, with a comment saying so."""
+"""The import graph of src/advantage, read from the AST, against the layers that the docs' layout
+page (docs/concepts/layout.md) lists: no module imports a package of a higher layer or another
+package of its own layer, no two modules import each other round a cycle, and an import inside a
+function is a third-party module that start-up time or an optional extra keeps out of the top,
+with a comment saying so."""
 
 from __future__ import annotations
 
@@ -14,11 +15,10 @@ SRC = ROOT / "src" / "advantage"
 
 
 def layers() -> dict[str, int]:
-    """Package (or top-level module) → its layer, from the README's "Layers, bottom to top" list."""
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Layout", 1)[1].split("\n## ", 1)[0]
-    listed = re.findall(r"^(\d+)\. ((?:`[\w.]+/?` ?)+)", section, re.M)
-    assert listed, "the README's Layout section lists the layers as '1. `errors`', '2. `core/`', ..."
+    """Package (or top-level module) → its layer, from the layout page's "Layers, bottom to top" list."""
+    text = (ROOT / "docs" / "concepts" / "layout.md").read_text()
+    listed = re.findall(r"^(\d+)\. ((?:`[\w.]+/?` ?)+)", text, re.M)
+    assert listed, "docs/concepts/layout.md lists the layers as '1. `errors`', '2. `core/`', ..."
     return {name.strip("/"): int(n) for n, names in listed for name in re.findall(r"`([\w.]+/?)`", names)}
 
 
@@ -74,7 +74,7 @@ def graph() -> dict[str, set[str]]:
 def test_the_layout_section_names_every_package():
     listed = layers()
     packages = {package(m) for m in modules()} - {""}
-    assert packages <= set(listed), f"not in the README's layers: {sorted(packages - set(listed))}"
+    assert packages <= set(listed), f"not in the layout page's layers: {sorted(packages - set(listed))}"
 
 
 def test_no_module_imports_upward_or_sideways():

@@ -9,7 +9,9 @@ Each page's blocks run in order in one temporary folder, as a reader would type 
 - a ``text`` block marked ``<!-- test: output -->`` is the output the block before it must print
   (``...`` matches anything, across lines, as doctest's ELLIPSIS does); one marked
   ``<!-- test: set-up -->`` holds commands that ``.ci/run`` runs itself, and must say what the
-  README's set-up commands say. Any other unmarked block fails the test: mark it or make it run.
+  README's set-up commands say; one marked ``<!-- test: tree -->`` is a map of the source (a folder
+  at the margin, its entries two spaces in), and every file and folder it names must exist.
+  Any other unmarked block fails the test: mark it or make it run.
 
 ``<!-- test: slow ... -->`` anywhere on a page runs it only with ``-m slow`` (a page of several
 presets). ``<!-- test: budget=N -->`` before a block sets its training budget (``--total-steps N``, a
@@ -127,8 +129,34 @@ def run_page(page: Path, folder: Path) -> None:
                 command = line.split("#")[0].strip()
                 for part in filter(None, (p.strip() for p in command.split("&&"))):
                     assert part in readme, f"{where}: '{part}' is not among the README's set-up commands"
+        elif block.directive == "tree":
+            missing = absent_from_tree(block.code, ROOT)
+            assert not missing, f"{where}: the map names what is not there: {missing}"
         else:
             pytest.fail(f"{where}: a {block.lang or 'plain'} block that does not run; mark it or make it run")
+
+
+def absent_from_tree(code: str, root: Path) -> list[str]:
+    """The paths a map of the source names that do not exist under ``root``: a folder at the
+    margin (``src/advantage/``), an entry two spaces in (a folder or a module), and the
+    ``name.py`` files and ``name/`` folders its description mentions, inside that entry's folder."""
+    missing, top, folder = [], root, root
+    for line in code.splitlines():
+        entry = re.match(r"^( {0,2})([\w.][\w./]*)(?=\s|$)", line)
+        if entry:
+            indent, name = entry.groups()
+            path = (root if not indent else top) / name
+            if not path.exists():
+                missing.append(str(path.relative_to(root)))
+            if not indent:
+                top = folder = path
+            else:
+                folder = path if name.endswith("/") else top
+        described = line[entry.end() if entry else 0 :]
+        for mentioned in re.findall(r"(?<![\w./])(\w+\.py|\w+/)(?![\w.])", described):
+            if not (folder / mentioned).exists():
+                missing.append(str((folder / mentioned).relative_to(root)))
+    return missing
 
 
 def run_console(code: str, folder: Path, where: str) -> None:
@@ -177,6 +205,8 @@ def test_the_harness_fails_a_block_that_breaks(tmp_path):
     run_page(page, tmp_path)  # the ellipsis matches
     assert budgeted("advantage train ppo X --total-steps 100000", "budget=64").endswith("--total-steps 64")
     assert budgeted("m.learn(100_000, callbacks=[])", "budget=64") == "m.learn(64, callbacks=[])"
+    tree = "src/advantage/\n  core/       returns.py (GAE), rollouts.py\n  api.py      the API\n  gone.py\n"
+    assert absent_from_tree(tree, ROOT) == ["src/advantage/core/rollouts.py", "src/advantage/gone.py"]
 
 
 @pytest.fixture(scope="module")
