@@ -117,6 +117,11 @@ def test_list_shows_algorithms_and_presets(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "ppo" in out and "CartPole-v1" in out and "Pendulum-v1" in out
+    assert main(["list", "q-learning"]) == 0
+    out = capsys.readouterr().out
+    assert "q-learning" in out and "Taxi-v4" in out and "ppo" not in out
+    assert main(["list", "ppo", "nope"]) == 2
+    assert "unknown algorithm 'nope'" in capsys.readouterr().err
 
 
 def test_set_accepts_the_usual_number_spellings():

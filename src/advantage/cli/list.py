@@ -6,18 +6,25 @@ import argparse
 from typing import Any
 
 from advantage import algos
+from advantage.errors import UsageError
 from advantage.run.config import presets
 
 
 def add(sub: Any) -> None:
     """The ``advantage list`` subcommand and its arguments."""
     ls = sub.add_parser("list", help="algorithms and their tuned presets")
+    ls.add_argument("algos", nargs="*", metavar="ALGO", help="only these algorithms (default: all)")
     ls.add_argument("--envs", action="store_true", help="also list the registered Gymnasium ids")
 
 
 def run(args: argparse.Namespace) -> int:
+    unknown = [name for name in args.algos if name not in algos.ALGOS]
+    if unknown:
+        raise UsageError(f"unknown algorithm {unknown[0]!r}: choose from {', '.join(sorted(algos.ALGOS))}")
     print("algorithms:")
     for name, (_, text) in sorted(algos.ALGOS.items()):
+        if args.algos and name not in args.algos:
+            continue
         envs = sorted(presets(name))
         print(f"  {name:<10} {text}")
         print(f"  {'':<10} tuned presets: {', '.join(envs) if envs else '(none)'}")
