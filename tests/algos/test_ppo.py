@@ -9,6 +9,7 @@ import torch
 
 from advantage import PPO
 from advantage.algos import ppo
+from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages, minibatches
 from advantage.core.parts import configure, to_json
 from advantage.envs.make import env_factory
 from advantage.errors import TrainingError, UsageError
@@ -291,3 +292,26 @@ def test_model_predict_takes_episode_start_as_the_readme_says():
     plain = PPO("CartPole-v1", preset=False, num_envs=2, num_steps=32, batch_size=32, epochs=1)
     plain.learn(64, progress=False)
     assert plain.predict(obs, episode_start=True) in (0, 1)  # no memory: nothing to reset
+
+
+def test_a_minibatch_of_the_whole_rollout_is_the_rollout_itself():
+    """rl-zoo's CartPole setting takes every epoch's one minibatch of the whole rollout: it is the
+    batch itself (no copy in a shuffled order), its loss the shuffled copy's to float rounding, its
+    advantages' moments taken once, and the generator drawn as for a shuffled deal."""
+
+    cfg = configure(ppo.PPOConfig, env="CartPole-v1", num_envs=4, num_steps=16, batch_size=64, total_steps=64)
+    learner = ppo.build(cfg)
+    filled, _ = collect_rollout(learner, learner.rollout)
+    batch = Batch.of(filled, *estimate_advantages(filled, cfg), learner.agent.device)
+    state = learner.generator.get_state()
+    (mb,) = minibatches(learner, batch, batch.per_minibatch(cfg.batch_size), cfg.norm_adv)
+    assert mb is batch and batch.adv_moments is not None
+    drawn = torch.Generator().set_state(state)
+    perm = torch.randperm(batch.units, generator=drawn)
+    assert torch.equal(learner.generator.get_state(), drawn.get_state())
+    shuffled = batch.select(perm)
+    shuffled.adv_moments = None
+    whole, copy = (ppo.loss(learner.agent.net, b, cfg, 0.2, 0.0, 0.0)["loss"] for b in (mb, shuffled))
+    assert torch.allclose(whole, copy, rtol=1e-6, atol=1e-7)
+    assert torch.allclose(mb.normalized_advantages()[perm], shuffled.normalized_advantages(), atol=1e-6)
+    learner.envs.close()

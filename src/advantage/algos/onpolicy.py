@@ -754,6 +754,15 @@ def minibatches(learner: Learner, batch: Batch, per_minibatch: int, norm_adv: bo
     chunks = [steps // length for steps in learner.collected]  # DD-PPO: each rank's units per env
     slots = distributed.deal(group, learner.generator, batch.units, per_minibatch, learner.local_envs, chunks)
     if group.world == 1:
+        if slots.count == 1:
+            # one minibatch of every unit (rl-zoo's CartPole PPO: 20 epochs of the whole rollout):
+            # its order changes only the sums' rounding, so it is the batch itself, with its
+            # advantages' moments taken once for every epoch (the permutation is still drawn, so
+            # that the generator goes on as it does under DD-PPO's deal)
+            if norm_adv and batch.adv_moments is None and batch.size > 1:
+                batch.adv_moments = (batch.advantages.mean(), batch.advantages.std())
+            yield batch
+            return
         for j in range(slots.count):
             yield batch.select(slots.own(j))
         return
