@@ -63,7 +63,16 @@ def test_anneal_ent_decays_the_entropy_bonus_as_the_learning_rate(monkeypatch):
 
 
 @pytest.mark.parametrize("objective", ["clip", "kl"])
-def test_both_objectives_improve_cartpole(objective):
+def test_both_objectives_improve_cartpole(objective, monkeypatch):
+    betas = []
+    update = ppo.update
+
+    def recorded(learner, *args):
+        stats = update(learner, *args)
+        betas.append(learner.extra["beta"])
+        return stats
+
+    monkeypatch.setattr(ppo, "update", recorded)
     cfg = configure(
         ppo.PPOConfig,
         env="CartPole-v1",
@@ -81,8 +90,8 @@ def test_both_objectives_improve_cartpole(objective):
     run.returns.clear()
     learner = ppo.train(cfg, run)
     assert np.mean(run.returns) > 60  # random play scores ~22
-    if objective == "kl":
-        assert learner.extra["beta"] != cfg.kl_beta  # β was adapted
+    if objective == "kl":  # β was adapted (doubled and halved: it may end where it began)
+        assert len(set(betas)) > 1 and learner.extra["beta"] == betas[-1]
 
 
 def test_adaptive_kl_beta_rule():

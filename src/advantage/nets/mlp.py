@@ -77,7 +77,8 @@ ACTIVATIONS = {"tanh": tanh, "relu": torch.relu_}
 # - a narrow layer (an action head, 2-8 wide) on a minibatch: x W with W [in, out] is a GEMM
 #   with 2-8 columns, which MKL computes far below its speed for the transposed problem
 #   (W^T x^T, the layout of nn.Linear's [out, in] weights); so those products are taken
-#   transposed, the same numbers in another order of the same sums.
+#   transposed, the same numbers in another order of the same sums, where no gradient flows
+#   back through them (_narrow).
 NARROW = 8  # widest layer computed transposed
 NARROW_ROWS = 16  # fewest rows it pays for (a single observation's product is fastest as it is)
 
@@ -88,8 +89,12 @@ def _one_column_towers(w: Tensor) -> bool:
 
 
 def _narrow(w: Tensor, rows: int) -> bool:
-    """Whether products with ``w`` ``[K, in, out]`` over ``rows`` rows are taken transposed."""
-    return 1 < w.shape[-1] <= NARROW and rows >= NARROW_ROWS
+    """Whether products with ``w`` ``[K, in, out]`` over ``rows`` rows are taken transposed: only
+    without autograd (acting, targets). Under autograd the transposed product's gradient reaches
+    the layers below transposed, and every elementwise backward and product on it then runs on
+    strided memory (ReLU's backward 7x slower, a DQN step on CartPole ~10%), which costs more than
+    the narrow product saves."""
+    return 1 < w.shape[-1] <= NARROW and rows >= NARROW_ROWS and not torch.is_grad_enabled()
 
 
 def _plus_times(b: Tensor, x: Tensor, w: Tensor) -> Tensor:
