@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -25,18 +25,14 @@ import torch.nn.functional as F
 from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.nets import mlp
 
+sys.path.insert(0, str(Path(__file__).parent))
+from sidebyside import cpu_model  # noqa: E402
+
 CASES = {  # name: (sizes, towers, activation, rows)
     "PPO CartPole zoo: 256 rows, [64, 64] tanh, 2 towers": ([4, 64, 64, 2], 2, "tanh", 256),
     "A2C CartPole zoo: 40 rows, [64, 64] tanh, 2 towers": ([4, 64, 64, 2], 2, "tanh", 40),
     "DQN CartPole zoo: 64 rows, [256, 256] relu": ([4, 256, 256, 2], 1, "relu", 64),
 }
-
-
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown CPU"
 
 
 def step_of(sizes: list[int], towers: int, activation: str, rows: int):
