@@ -307,7 +307,6 @@ def test_a_minibatch_of_the_whole_rollout_is_the_rollout_itself():
     """rl-zoo's CartPole setting takes every epoch's one minibatch of the whole rollout: it is the
     batch itself (no copy in a shuffled order), its loss the shuffled copy's to float rounding, its
     advantages' moments taken once, and the generator drawn as for a shuffled deal."""
-
     cfg = configure(ppo.PPOConfig, env="CartPole-v1", num_envs=4, num_steps=16, batch_size=64, total_steps=64)
     learner = ppo.build(cfg)
     filled, _ = collect_rollout(learner, learner.rollout)

@@ -6,7 +6,6 @@ import argparse
 from typing import Any
 
 from advantage import algos
-from advantage.errors import UsageError
 from advantage.run.config import presets
 
 
@@ -18,9 +17,8 @@ def add(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    unknown = [name for name in args.algos if name not in algos.ALGOS]
-    if unknown:
-        raise UsageError(f"unknown algorithm {unknown[0]!r}: choose from {', '.join(sorted(algos.ALGOS))}")
+    for name in args.algos:
+        algos.get(name)  # an unknown name: UsageError listing the known ones
     print("algorithms:")
     for name, (_, text) in sorted(algos.ALGOS.items()):
         if args.algos and name not in args.algos:
