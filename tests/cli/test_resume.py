@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from advantage.cli import main
+from advantage.envs.make import env_module
 from advantage.run.checkpoint import load_checkpoint
 
 TOY_ENVS = Path(__file__).parents[1] / "envs"
@@ -177,6 +178,8 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
     ],
     "a2c:rnd": ["CartPole-v1", "--set=intrinsic=rnd", "--set=num_envs=4", "--set=num_steps=16"],
     "a2c:icm": ["CartPole-v1", "--set=intrinsic=icm", "--set=num_envs=4", "--set=num_steps=16"],
+    # PettingZoo: agent rows, idle ones after their agent finished, the agent's index, a GRU
+    "ppo:agents": ["toy_pz.race", "--set=agent_id=true", "--set=memory=gru", *SMALL_LSTM[1:]],
     "a2c:gru": [
         "CartPole-v1",
         "--set=memory=gru",
@@ -200,7 +203,7 @@ def args_for(case):
 def resume_args(case, run_dir):
     """``train --resume RUN``, naming the env too where it is a module (a checkpoint imports nothing)."""
     env = ALGO_ARGS[case][0]
-    named = [case.partition(":")[0], env] if ":" in env else []
+    named = [case.partition(":")[0], env] if env_module(env) is not None else []
     return ["train", *named, "--resume", str(run_dir), "--quiet"]
 
 

@@ -390,3 +390,19 @@ def test_distributed_outside_torchrun_names_the_launch_command(tmp_path):
     )
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and "torchrun --standalone --nproc_per_node=2" in out.stderr
+
+
+def test_agents_that_finish_early_train_as_one_process(tmp_path):
+    """A PettingZoo env whose agents finish at different steps: 2 ranks × 2 copies as 1 process × 4,
+    the idle rows weighed out of the whole minibatch's mean and advantage moments over the ranks.
+    (Fewer than the 100 episodes of the logged mean: past it, the ranks' episodes come in rank order.)"""
+    args = ["ppo", "toy_pz.race", "--set=agent_id=true", *PPO, "--set=num_steps=32", "--total-steps", "384"]
+    proc = torchrun(args, tmp_path / "dd")
+    solo(args, tmp_path / "solo")
+    code, out = finished(proc)
+    assert code == 0, out
+    rows = [r["ep_return_mean"] for r in progress(tmp_path / "solo")]
+    assert [r["ep_return_mean"] for r in progress(tmp_path / "dd")] == rows
+    one, two = weights(tmp_path / "solo"), weights(tmp_path / "dd")
+    for name in one:
+        torch.testing.assert_close(two[name], one[name], rtol=0, atol=1e-5, msg=name)

@@ -100,7 +100,9 @@ def train(cfg: A2CConfig, run: Run | None = None, learner: Learner | None = None
             filled, episodes = collect_rollout(learner, rollout)  # COLLECT: n steps in N envs
             bonus = curiosity.intrinsic_rewards(learner, filled)  # CURIOSITY: r_int (None: no bonus)
             advantages, returns = estimate_advantages(filled, cfg, bonus)  # ADVANTAGE: n-step / GAE(λ)
-            batch = Batch.of(filled, advantages, returns, learner.agent.device, cfg.sequence_length)
+            batch = Batch.of(
+                filled, advantages, returns, learner.agent.device, cfg.sequence_length, keep_rows=True
+            )
             batch = whole_batch(learner, batch, cfg.norm_adv)  # DD-PPO: this rank's part of all ranks'
 
             # UPDATE: one gradient step (DD-PPO: every rank's share of the gradient, summed)

@@ -26,7 +26,7 @@ import math
 import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -69,6 +69,7 @@ class OffPolicyConfig:
     task: TaskPart = part(TaskPart)
     atari: AtariPart = part(AtariPart)
     net: NetPart = part(NetPart, **OFF_POLICY_NET)
+    agents: ClassVar[None] = None  # one agent: PettingZoo envs train on-policy
 
     num_envs: int = hp(1, "parallel envs; each of their steps adds one transition")
     buffer_size: int = hp(1_000_000, "replay capacity in transitions (checked against free memory)")

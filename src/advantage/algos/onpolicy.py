@@ -37,6 +37,7 @@ from advantage.core.tree import Tree
 from advantage.distributed import Solo
 from advantage.envs.atari import AtariPart
 from advantage.envs.make import TaskPart, env_maker, training_envs
+from advantage.envs.multiagent import AgentsPart
 from advantage.envs.vec import VecEnv, env_spaces
 from advantage.errors import CheckpointError, TrainingError, UsageError
 from advantage.nets import memory as memories
@@ -64,6 +65,7 @@ class ActorCriticConfig:
     atari: AtariPart = part(AtariPart)
     net: NetPart = part(NetPart)
     curiosity: CuriosityPart = part(CuriosityPart)
+    agents: AgentsPart = part(AgentsPart)
     log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
     seq_len: int = hp(
         0,
@@ -295,11 +297,20 @@ def build_learner(cfg: ActorCriticConfig, algo: str) -> Learner:
     configure_torch(threads, cfg.run.matmul_precision)
     seed_global_rngs(distributed.rank_seed(cfg.run.seed, group.rank))
     envs = training_envs(
-        cfg.task, cfg.atari, n, cfg.run.seed, group.rank * n, rollouts=bool(cfg.rollout_steps)
+        cfg.task,
+        cfg.atari,
+        n,
+        cfg.run.seed,
+        group.rank * n,
+        rollouts=bool(cfg.rollout_steps),
+        agents=cfg.agents,
     )
+    n = envs.num_envs  # rows: the envs, or (multi-agent) their agents
     try:
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space, group)
-        rollout = new_rollout(cfg, agent, n) if cfg.rollout_steps else None  # REINFORCE: episodes
+        rollout = (
+            new_rollout(cfg, agent, n, agent_rows(envs) > 1) if cfg.rollout_steps else None
+        )  # REINFORCE: episodes
         if rollout is not None and agent.net.recurrent:  # a minibatch is whole sequences (A2C: the rollout)
             length = cfg.sequence_length
             rows = max(1, (cfg.minibatch_rows or n * cfg.rollout_steps) // length) * length
@@ -440,7 +451,7 @@ def restore_learner(learner: Learner, tensors: dict[str, Tensor], meta: dict[str
 
 def load_agent(cfg: ActorCriticConfig, tensors: dict[str, Tensor], algo: str) -> Agent:
     """The trained agent of a checkpoint, for evaluation and prediction (no optimizer, no envs)."""
-    observation_space, action_space = env_spaces(env_maker(cfg.task, cfg.atari))
+    observation_space, action_space = env_spaces(env_maker(cfg.task, cfg.atari, agents=cfg.agents))
     agent = build_agent(cfg, algo, observation_space, action_space)
     agent.load_state_dict(tensors)
     agent.net.eval()
@@ -451,8 +462,16 @@ def load_agent(cfg: ActorCriticConfig, tensors: dict[str, Tensor], algo: str) ->
 # The steps of one on-policy iteration, shared by the algorithms' train() loops.
 
 
-def new_rollout(cfg: ActorCriticConfig, agent: Agent, num_envs: int | None = None) -> Rollout:
-    """The T × N storage; N is ``cfg.num_envs`` unless this is one rank's share (``num_envs``)."""
+def agent_rows(envs: Any) -> int:
+    """Rows per env of a vector env: its agents (a multi-agent env's), else 1."""
+    return getattr(envs, "agents_per_env", 1)
+
+
+def new_rollout(
+    cfg: ActorCriticConfig, agent: Agent, num_envs: int | None = None, agents: bool = False
+) -> Rollout:
+    """The T × N storage; N is ``cfg.num_envs`` unless this is one rank's share or a multi-agent
+    env's rows (``num_envs``); ``agents``: the rows are agents, whose ``acting`` flags are kept."""
     dist = agent.net.dist
     return Rollout.empty(
         cfg.rollout_steps,
@@ -464,6 +483,7 @@ def new_rollout(cfg: ActorCriticConfig, agent: Agent, num_envs: int | None = Non
         agent.net.front.memory.state_shape if agent.net.recurrent else None,
         agent.net.value_heads,
         cfg.sequence_length,  # the state is read where a sequence begins
+        agents,
     )
 
 
@@ -506,7 +526,7 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
     distributed.merge(stats, before, group)
     learner.stats_before = None
     learner.collected = group.collected(steps, learner.generator)
-    learner.step += sum(learner.collected) * rollout.num_envs
+    learner.step += sum(learner.collected) * rollout.num_envs // agent_rows(learner.envs)  # env steps
     return rollout.head(steps), episodes
 
 
@@ -571,7 +591,10 @@ def end_iteration(
     values, targets = rollout.values, returns
     if values.dim() == 3:  # with a curiosity bonus: the task's own return
         values, targets = values[..., 0], targets[..., 0]
-    stats["explained_variance"] = explained_variance(values.flatten(), targets.flatten())
+    values, targets = values.flatten(), targets.flatten()
+    if rollout.acting is not None:  # the agents' transitions, not their idle rows
+        values, targets = values[rollout.acting.flatten()], targets[rollout.acting.flatten()]
+    stats["explained_variance"] = explained_variance(values, targets)
     due = run.checkpoint_due(learner.step)
     if group.world > 1:
         stats |= record_cuts(learner)
@@ -640,19 +663,37 @@ class Batch:
     recurrence: Recurrence | None = None
     whole: int = 0  # transitions of the minibatch over all ranks (0: this batch is all of it)
     adv_moments: tuple[Tensor, Tensor] | None = None  # (mean, std) of the whole minibatch's Â
+    # [B] 1 where the row's agent acted, 0 where it was idle (multi-agent rows kept in place:
+    # sequences, or a DD-PPO rank's); None: every row is a transition
+    weights: Tensor | None = None
 
     @classmethod
     def of(
-        cls, rollout: Rollout, advantages: Tensor, returns: Tensor, device: torch.device, seq_len: int = 0
+        cls,
+        rollout: Rollout,
+        advantages: Tensor,
+        returns: Tensor,
+        device: torch.device,
+        seq_len: int = 0,
+        keep_rows: bool = False,
     ) -> Batch:
-        """The rollout laid out for the update, on the device the update runs on."""
+        """The rollout laid out for the update, on the device the update runs on.
+
+        Idle agent rows (:attr:`Rollout.acting`) are left out of a feed-forward batch; they stay, with
+        weight 0, in a recurrent one (its sequences are whole) and where ``keep_rows``: PPO and A2C,
+        whose minibatches DD-PPO deals by row, and which so train alike on one process or many (the
+        MAPPO paper's "active masks")."""
         t, n = rollout.num_steps, rollout.num_envs
+        idle = rollout.acting is not None and not bool(rollout.acting.all())
         if rollout.states is None:
+            keep = rollout.acting.flatten().nonzero().squeeze(1) if idle and not keep_rows else None
 
             def flat(x: Tensor) -> Tensor:
-                return x.reshape(t * n, *x.shape[2:]).to(device)
+                x = x.reshape(t * n, *x.shape[2:])
+                return (x if keep is None else x[keep]).to(device)
 
             obs, recurrence = tree.tree_map(flat, rollout.obs), None
+            idle = idle and keep is None
         else:
             length = seq_len or t
             chunks = t // length
@@ -680,6 +721,7 @@ class Batch:
             flat(advantages),
             flat(returns),
             recurrence,
+            weights=flat(rollout.acting.float()) if idle else None,
         )
 
     @property
@@ -705,8 +747,21 @@ class Batch:
     def mean(self, x: Tensor) -> Tensor:
         """Ê over the (whole) minibatch of per-transition terms ``x`` ``[B]`` (``[B, H]``: the sum of
         the H columns' means). Under DD-PPO it divides by the whole minibatch's transitions, so that
-        a rank's loss is its share, and the ranks' gradients sum to the whole minibatch's."""
-        return x.sum() / (self.whole or self.size)
+        a rank's loss is its share, and the ranks' gradients sum to the whole minibatch's. Idle agent
+        rows (``weights`` 0) are no transitions: they count in neither sum."""
+        if self.weights is None:
+            return x.sum() / (self.whole or self.size)
+        w = self.weights if x.dim() == 1 else self.weights.unsqueeze(-1)
+        return (x * w).sum() / (self.whole or self.weights.sum().clamp(min=1))
+
+    def moments(self) -> tuple[Tensor, Tensor]:
+        """(mean, std) of this batch's advantages, over its transitions (not its idle rows)."""
+        adv, w = self.advantages, self.weights
+        if w is None:
+            return adv.mean(), adv.std()
+        count = w.sum()
+        mean = (adv * w).sum() / count.clamp(min=1)
+        return mean, (((adv - mean).square() * w).sum() / (count - 1).clamp(min=1)).sqrt()
 
     def normalized_advantages(self) -> Tensor:
         """Â normalized to mean 0 and std 1 over the (whole) minibatch."""
@@ -714,7 +769,10 @@ class Batch:
         if self.adv_moments is not None:
             mean, std = self.adv_moments
             return (adv - mean) / (std + 1e-8)
-        return (adv - adv.mean()) / (adv.std() + 1e-8) if self.size > 1 else adv
+        if self.size < 2:
+            return adv
+        mean, std = self.moments()
+        return (adv - mean) / (std + 1e-8)
 
     def per_minibatch(self, batch_size: int) -> int:
         """Units in a minibatch of about ``batch_size`` transitions."""
@@ -733,14 +791,21 @@ class Batch:
             self.returns,
         )
         if self.recurrence is None:
-            return Batch(tree.index(self.obs, idx), *(f[idx] for f in fields))
+            weights = None if self.weights is None else self.weights[idx]
+            return Batch(tree.index(self.obs, idx), *(f[idx] for f in fields), weights=weights)
         length, s = self.recurrence.starts.shape
 
         def columns(x: Tensor) -> Tensor:
             return x.reshape(length, s, *x.shape[1:])[:, idx].reshape(length * len(idx), *x.shape[1:])
 
         recurrence = Recurrence(self.recurrence.state[idx], self.recurrence.starts[:, idx])
-        return Batch(tree.index(self.obs, (slice(None), idx)), *(columns(f) for f in fields), recurrence)
+        weights = None if self.weights is None else columns(self.weights)
+        return Batch(
+            tree.index(self.obs, (slice(None), idx)),
+            *(columns(f) for f in fields),
+            recurrence,
+            weights=weights,
+        )
 
 
 def minibatches(learner: Learner, batch: Batch, per_minibatch: int, norm_adv: bool) -> Iterator[Batch]:
@@ -760,7 +825,7 @@ def minibatches(learner: Learner, batch: Batch, per_minibatch: int, norm_adv: bo
             # advantages' moments taken once for every epoch (the permutation is still drawn, so
             # that the generator goes on as it does under DD-PPO's deal)
             if norm_adv and batch.adv_moments is None and batch.size > 1:
-                batch.adv_moments = (batch.advantages.mean(), batch.advantages.std())
+                batch.adv_moments = batch.moments()
             yield batch
             return
         for j in range(slots.count):
@@ -771,14 +836,23 @@ def minibatches(learner: Learner, batch: Batch, per_minibatch: int, norm_adv: bo
         0, of, slots.real.double()
     )
     sizes *= length
+    weights = None if batch.weights is None else batch.weights.double().reshape(length, -1)
     moments = None
-    if norm_adv:
+    if norm_adv or weights is not None:
+        # the minibatches' advantage sums and (with idle agent rows) their transitions, over the ranks
         adv = batch.advantages.double().reshape(length, -1)  # [L, units]: time-major rows
-        sums = torch.zeros(2, slots.count, dtype=torch.float64, device=device)
+        if weights is not None:
+            adv = adv * weights
+        sums = torch.zeros(3, slots.count, dtype=torch.float64, device=device)
         sums[0].index_add_(0, of[mine], adv.sum(0)[local[mine]])
-        sums[1].index_add_(0, of[mine], adv.square().sum(0)[local[mine]])
+        sums[1].index_add_(0, of[mine], adv.square().sum(0)[local[mine]])  # (w² = w)
+        if weights is not None:
+            sums[2].index_add_(0, of[mine], weights.sum(0)[local[mine]])
         group.sum_(sums)
-        mean = sums[0] / sizes
+        if weights is not None:
+            sizes = sums[2]
+    if norm_adv:
+        mean = sums[0] / sizes.clamp(min=1)
         std = ((sums[1] - sizes * mean.square()) / (sizes - 1).clamp(min=1)).clamp(min=0).sqrt()
         moments = (mean.float(), std.float())
     for j in range(slots.count):
@@ -796,14 +870,11 @@ def whole_batch(learner: Learner, batch: Batch, norm_adv: bool) -> Batch:
     group = learner.group
     if group.world == 1:
         return batch
-    adv = batch.advantages.double()
-    sums = torch.stack(
-        [
-            torch.tensor(float(batch.size), dtype=torch.float64, device=adv.device),
-            adv.sum(),
-            adv.square().sum(),
-        ]
-    )
+    adv, w = batch.advantages.double(), batch.weights
+    count = torch.tensor(float(batch.size), dtype=torch.float64, device=adv.device)
+    if w is not None:  # idle agent rows are no transitions
+        adv, count = adv * w.double(), w.double().sum()
+    sums = torch.stack([count, adv.sum(), adv.square().sum()])
     group.sum_(sums)
     batch.whole = int(sums[0])
     if norm_adv:

@@ -164,7 +164,7 @@ def update(
     """K epochs over the rollout in shuffled minibatches; returns the iteration's statistics."""
     cfg, net, optim, group = learner.cfg, learner.agent.net, learner.optim, learner.group
     dist = net.dist
-    batch = Batch.of(rollout, advantages, returns, learner.agent.device, cfg.sequence_length)
+    batch = Batch.of(rollout, advantages, returns, learner.agent.device, cfg.sequence_length, keep_rows=True)
     beta = learner.extra["beta"]
 
     policy_losses, value_losses, log_ratios = [], [], []

@@ -50,6 +50,7 @@ class QLearningConfig:
     FORMER_KEYS: ClassVar[dict[str, Any]] = preprocessing_defaults()  # every config of format 1 had them
     atari: ClassVar[None] = None  # toy-text tasks: no Atari preprocessing
     net: ClassVar[None] = None  # a table, no network
+    agents: ClassVar[None] = None  # one agent
     run: RunPart = part(RunPart)
     task: TaskPart = part(TaskPart, env="FrozenLake-v1")
     num_envs: int = hp(1, "envs stepped side by side (each transition is one update)")

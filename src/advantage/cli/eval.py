@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     path, module, cfg, tensors, meta = read_run_checkpoint(args, "eval")
     if args.env_kwargs:
         cfg = with_env_kwargs(cfg, parse_set(args.env_kwargs))
-    make = env_maker(cfg.task, cfg.atari, evaluation=True)
+    make = env_maker(cfg.task, cfg.atari, evaluation=True, agents=cfg.agents)
     deterministic = not args.stochastic
     if args.onnx is not None:
         policy, play, memory = _onnx_policy(args.onnx, make)

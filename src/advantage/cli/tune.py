@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         prune_after=args.prune_after,
     )
     cfg = trial_config(t, {}, 0)  # the env, the algorithm and --set are checked before any trial
-    env_maker(cfg.task, cfg.atari)
+    env_maker(cfg.task, cfg.atari, agents=cfg.agents)
     summary = tune(t)
     print(
         f"{summary['trials']} trials of {args.algo} on {args.env} ({args.budget:,} steps each): "

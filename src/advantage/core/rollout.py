@@ -95,6 +95,9 @@ class Rollout:
     states: Tensor | None = None
     starts: Tensor | None = None  # [T, N] bool: step t is the first of an episode (the state is 0)
     state_every: int = 1
+    # [T, N] bool: the row's agent acted at step t (multi-agent envs, whose agents may finish before
+    # their env does: an idle row's step is no transition and stays out of the loss); None: all did
+    acting: Tensor | None = None
 
     @classmethod
     def empty(
@@ -108,11 +111,13 @@ class Rollout:
         state_shape: tuple[int, ...] | None = None,
         value_heads: int = 1,
         state_every: int = 1,
+        agent_rows: bool = False,
     ) -> Rollout:
         """Zeroed storage on the CPU (see :func:`collect`), after checking that it fits in memory;
         ``state_shape``: a recurrent policy's state per env, stored at every ``state_every``-th
         step (where the training sequences begin); ``value_heads``: 2 stores the values of a
-        curiosity bonus's return too."""
+        curiosity bonus's return too; ``agent_rows``: the rows are agents of multi-agent envs, whose
+        ``acting`` flags are kept."""
         t, n = num_steps, num_envs
         obs_bytes = sum(leaf.size * leaf.storage_dtype.itemsize for leaf in layout.leaves)
         floats = param_dim + 2 + 2 * value_heads  # π's parameters, log π, r, V, V(s')
@@ -148,6 +153,7 @@ class Rollout:
             states=None if state_shape is None else z(-(-t // state_every), n, *state_shape),
             starts=None if state_shape is None else z(t, n, dtype=torch.bool),
             state_every=state_every,
+            acting=z(t, n, dtype=torch.bool) if agent_rows else None,
         )
 
     @property
@@ -244,6 +250,8 @@ def collect(
 
     def act_on(t: int, part: slice) -> np.ndarray:
         """The policy's step t in the envs ``part``: stored, and the actions for the envs."""
+        if rollout.acting is not None:  # agent rows (no halves: multi-agent envs step in this process)
+            rollout.acting[t] = torch.from_numpy(envs.acting)
         if part == everyone:
             tree.assign(obs_buf, t, seen)
             obs_t = tree.index(rollout.obs, t)
@@ -383,11 +391,15 @@ def collect_episodes(
             (actions, _, _, _), _ = carry.step(act, tree.to_device(seen_steps[-1], device), device)
         actions = actions.cpu()
         actions_steps.append(actions)
+        acting = getattr(envs, "acting", None)  # agent rows: an idle row's step is no transition
+        acting = None if acting is None else acting.copy()
         obs, rewards, terminated, truncated, final_obs, finished = envs.step(to_env(actions))
-        steps += n
+        steps += n // getattr(envs, "agents_per_env", 1)  # env steps
         if reward_scale is not None:
             rewards = reward_scale(rewards, terminated | truncated)
         for i in range(n):
+            if acting is not None and not acting[i]:
+                continue
             running[i].append((t, i, float(rewards[i])))
             if terminated[i] or truncated[i]:
                 if fresh[i] and len(kept) < episodes:

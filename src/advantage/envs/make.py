@@ -6,9 +6,11 @@ One syntax names an environment everywhere (CLI, config files, Python):
 - ``package.module:ClassName``: a ``gymnasium.Env`` subclass, constructed with the
   ``env_kwargs`` of the config;
 - ``package.module:Id-v0``: Gymnasium's form, which imports ``package.module`` (where the id
-  is registered) and makes the id.
+  is registered) and makes the id;
+- ``package.module``: a PettingZoo environment module (``mpe2.simple_spread_v3``), whose
+  ``parallel_env`` is made, its agents stepped as rows (:mod:`advantage.envs.multiagent`).
 
-The last two import a module, and importing a module runs its code. A name read from a
+The last three import a module, and importing a module runs its code. A name read from a
 checkpoint or a run folder is therefore never imported on its own: :func:`trusted_env`
 lets it through only when the user names the same module themselves (``--env`` on the
 command line, ``env=`` in Python). Registered ids need no import beyond what is already
@@ -28,15 +30,17 @@ import numpy as np
 
 from advantage.core.parts import MAX_STEPS, hp
 from advantage.core.spaces import MASK_KEY
-from advantage.envs import babyai
+from advantage.envs import babyai, multiagent
 from advantage.envs.atari import AtariGame, AtariPart, atari_game
+from advantage.envs.multiagent import AgentsPart, PettingZoo
 from advantage.envs.pointnav import POINTNAV_ID, PointNav
 from advantage.envs.vec import vector_env
 from advantage.envs.workers import WorkerVecEnv
 from advantage.errors import UsageError, one_line
 
 FORMS = (
-    "a registered Gymnasium id (`advantage list --envs`), package.module:ClassName or package.module:Id-v0"
+    "a registered Gymnasium id (`advantage list --envs`), package.module:ClassName, package.module:Id-v0 "
+    "or a PettingZoo module (package.module)"
 )
 
 
@@ -51,6 +55,8 @@ def env_module(name: str) -> str | None:
     for a registered id; UsageError for a name of neither form."""
     if not isinstance(name, str) or not name.strip():
         raise UsageError(f"an environment name must be {FORMS}, got {name!r}")
+    if multiagent.is_module_name(name):
+        return name
     if ":" not in name:
         return None
     module, _, rest = name.partition(":")
@@ -193,15 +199,28 @@ def env_factory(
     render_mode: str | None = None,
     atari: AtariPart | None = None,
     mask_from_info: bool = False,
-) -> Callable[[], gym.Env] | AtariGame | PointNav:
+    agents: AgentsPart | None = None,
+) -> Callable[[], gym.Env] | AtariGame | PointNav | PettingZoo:
     """A zero-argument function making one environment, or for an Atari game id the
     :class:`~advantage.envs.atari.AtariGame` its native vector env is built from (with the
-    preprocessing fields ``atari``); raises UsageError for a bad name. ``mask_from_info``: the
-    env's ``info["action_mask"]`` becomes an observation key (:class:`InfoActionMask`).
+    preprocessing fields ``atari``), or for a PettingZoo module its
+    :class:`~advantage.envs.multiagent.PettingZoo` maker (the agents seen as ``agents`` says; None:
+    the algorithm trains one agent, and refuses it); raises UsageError for a bad name.
+    ``mask_from_info``: the env's ``info["action_mask"]`` becomes an observation key
+    (:class:`InfoActionMask`).
 
     Makes one environment right away so that an unknown id or a bad keyword fails here,
     before any run folder exists.
     """
+    if multiagent.is_module_name(name):
+        if agents is None:
+            raise UsageError(
+                f"'{shown(name)}' is a multi-agent (PettingZoo) env, which the on-policy algorithms train "
+                "(ppo, a2c, a3c, npg, trpo, reinforce); this one trains a single agent"
+            )
+        if mask_from_info:
+            raise UsageError("a PettingZoo env's masks are observation keys: leave action_mask at auto")
+        return PettingZoo.of(name, env_kwargs or {}, max_episode_steps, agents)
     game = atari_game(name, env_kwargs or {}, max_episode_steps, atari)
     if game is not None or name == POINTNAV_ID:
         if mask_from_info:
@@ -295,7 +314,10 @@ class GymMaker:
 class TaskPart:
     """The task: which environment, made how, with what time limit and action masking."""
 
-    env: str = hp("CartPole-v1", "Gymnasium id, or package.module:ClassName of a gymnasium.Env")
+    env: str = hp(
+        "CartPole-v1",
+        "Gymnasium id, package.module:ClassName of a gymnasium.Env, or a PettingZoo module (package.module)",
+    )
     env_kwargs: dict = hp({}, "keyword arguments for the env constructor, e.g. {map_name: 8x8}")
     max_episode_steps: int | None = hp(
         None, "time limit (truncation); replaces a registered id's own, is added to an Env class"
@@ -342,33 +364,40 @@ def training_envs(
     seed: int,
     first_env: int = 0,
     rollouts: bool = False,
+    agents: AgentsPart | None = None,
 ) -> Any:
     """The vector env a run trains on: ``num_envs`` envs of the task (env ``first_env`` … of the
     run's whole set), stepped in this process or, from ``task.env_workers`` 2 on, by this process
     and ``env_workers − 1`` worker processes; ``env_async``: by ``env_workers`` worker processes,
-    in two halves, which only an on-policy rollout (``rollouts``) steps one at a time."""
+    in two halves, which only an on-policy rollout (``rollouts``) steps one at a time. A PettingZoo
+    env's agents are seen as ``agents`` says (:func:`env_factory`)."""
     if task.env_async and not rollouts:
         raise UsageError(
             "env_async overlaps the policy's step with the envs' in on-policy rollouts (PPO, A2C, "
             "NPG, TRPO); this algorithm steps all its envs at once: leave env_async false"
         )
-    make = env_maker(task, atari)
+    make = env_maker(task, atari, agents=agents)
+    if isinstance(make, PettingZoo) and (task.env_async or task.env_workers > 1):
+        raise UsageError(
+            "a PettingZoo env's copies step in this process: leave env_workers at 0 and env_async off"
+        )
     if task.env_async or task.env_workers > 1:
         return WorkerVecEnv(make, num_envs, seed, first_env, task.env_workers, task.env_async)
     return vector_env(make, num_envs, seed, first_env)
 
 
 def env_maker(
-    task: TaskPart, atari: AtariPart | None = None, evaluation: bool = False
-) -> Callable[[], gym.Env] | AtariGame | PointNav:
-    """:func:`env_factory` of a run's task and Atari preprocessing; ``evaluation`` plays an
-    Atari game whole, scored raw."""
+    task: TaskPart, atari: AtariPart | None = None, evaluation: bool = False, agents: AgentsPart | None = None
+) -> Callable[[], gym.Env] | AtariGame | PointNav | PettingZoo:
+    """:func:`env_factory` of a run's task, Atari preprocessing and view of the agents; ``evaluation``
+    plays an Atari game whole, scored raw."""
     make = env_factory(
         task.env,
         task.env_kwargs,
         task.max_episode_steps,
         atari=atari,
         mask_from_info=task.action_mask == "info",
+        agents=agents,
     )
     return make.for_evaluation() if evaluation and isinstance(make, AtariGame) else make
 

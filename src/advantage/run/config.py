@@ -18,6 +18,7 @@ import yaml
 from advantage.core.parts import MAX_STEPS, apply, hp
 from advantage.envs.atari import AtariPart
 from advantage.envs.make import TaskPart
+from advantage.envs.multiagent import AgentsPart
 from advantage.errors import UsageError
 from advantage.nets.part import NetPart
 
@@ -31,13 +32,15 @@ BOOKKEEPING = frozenset({
 
 
 class Config(Protocol):
-    """What every algorithm's config has: the run, the task, Atari's preprocessing and the network
-    (both None where the algorithm has none: tabular Q-learning)."""
+    """What every algorithm's config has: the run, the task, Atari's preprocessing, the network
+    (both None where the algorithm has none: tabular Q-learning) and the view of a multi-agent env's
+    agents (None where the algorithm trains one agent: the off-policy ones)."""
 
     run: RunPart
     task: TaskPart
     atari: AtariPart | None
     net: NetPart | None
+    agents: AgentsPart | None
     num_envs: int
 
 

@@ -35,13 +35,17 @@ def evaluate_episodes(
     """Returns of ``episodes`` episodes, run side by side, each from its own seed, and the env's
     ``episode_metrics`` of each (e.g. PointNav's success and SPL). ``policy`` takes a batch of
     observations as the vector env holds them (an agent's ``actions``), and with ``memory`` (a
-    recurrent agent) also ``episode_start``, the observations that begin an episode."""
+    recurrent agent) also ``episode_start``, the observations that begin an episode.
+
+    A multi-agent env's rows are its agents: an episode's return is the mean of its agents' returns
+    (an agent's episode ends where it finishes), as :mod:`advantage.envs.multiagent` logs it."""
     envs = vector_env(make_env, episodes, seed + EVAL_SEED_OFFSET)
     obs = envs.reset()
-    returns = np.full(episodes, np.nan)
+    rows = envs.num_envs
+    returns = np.full(rows, np.nan)
     metrics: dict[str, np.ndarray] = {}
-    running = np.zeros(episodes)
-    starts = np.ones(episodes, dtype=bool)
+    running = np.zeros(rows)
+    starts = np.ones(rows, dtype=bool)
     try:
         while np.isnan(returns).any():
             actions = policy(obs, episode_start=starts) if memory else policy(obs)
@@ -55,6 +59,8 @@ def evaluate_episodes(
                 metrics.setdefault(key, np.full(episodes, np.nan))[ended] = np.asarray(values)[first]
     finally:
         envs.close()
+    if rows != episodes:  # agent rows, A per env
+        returns = returns.reshape(episodes, rows // episodes).mean(1)
     return returns, metrics
 
 
@@ -63,7 +69,7 @@ def evaluate_agent(agent: Any, cfg: Config, episodes: int) -> tuple[np.ndarray, 
     form (an Atari game whole, scored raw), seeded from the run's seed (:func:`evaluate_episodes`)."""
     return evaluate_episodes(
         lambda obs, **starts: agent.actions(obs, deterministic=True, **starts),
-        env_maker(cfg.task, cfg.atari, evaluation=True),
+        env_maker(cfg.task, cfg.atari, evaluation=True, agents=cfg.agents),
         episodes,
         cfg.run.seed,
         getattr(agent, "recurrent", False),
@@ -134,8 +140,8 @@ def with_env_kwargs(cfg: Config, changes: dict[str, Any]) -> Any:
     fields = {k: v for k, v in changes.items() if k in preprocessing}
     kwargs = {k: v for k, v in changes.items() if k not in fields}
     changed = apply(cfg, {"env_kwargs": cfg.task.env_kwargs | kwargs} | fields, "--env-kwargs")
-    before = env_spaces(env_maker(cfg.task, cfg.atari))
-    after = env_spaces(env_maker(changed.task, changed.atari))
+    before = env_spaces(env_maker(cfg.task, cfg.atari, agents=cfg.agents))
+    after = env_spaces(env_maker(changed.task, changed.atari, agents=changed.agents))
     if before != after:
         shown = " ".join(f"{k}={v}" for k, v in changes.items())
         raise UsageError(

@@ -1,0 +1,197 @@
+"""PettingZoo envs as agent rows: idle rows, same-step reset, exact replay, the errors."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from advantage.algos import ppo
+from advantage.algos.onpolicy import Batch, collect_rollout, estimate_advantages
+from advantage.envs.make import TaskPart, env_factory, env_module, training_envs
+from advantage.envs.multiagent import AgentsPart, PettingZoo, is_module_name
+from advantage.errors import CheckpointError, UsageError
+
+RACE = "toy_pz.race"  # tests/envs/toy_pz/race.py: agents that finish at different steps
+
+
+def race(num_envs=2, seed=0, agent_id=True, max_episode_steps=None):
+    return PettingZoo.of(RACE, {}, max_episode_steps, AgentsPart(agent_id=agent_id)).vector(num_envs, seed)
+
+
+def random_actions(rng, rows):
+    return rng.integers(0, 2, size=rows)
+
+
+def test_a_pettingzoo_name_is_a_module_that_a_checkpoint_never_imports_alone():
+    assert is_module_name("mpe2.simple_spread_v3") and is_module_name("pettingzoo.sisl.pursuit_v5")
+    assert not is_module_name("CartPole-v1") and not is_module_name("toy_envs:CountEnv")
+    assert not is_module_name("ALE/Pong-v5")
+    assert env_module("mpe2.simple_spread_v3") == "mpe2.simple_spread_v3"  # the trust rule applies
+
+
+def test_rows_are_agents_and_an_agent_that_finished_is_idle_until_its_env_resets():
+    envs = race(num_envs=2)
+    assert (envs.num_envs, envs.agents_per_env, envs.num_copies) == (6, 3, 2)
+    obs = envs.reset()
+    assert obs["agent"].tolist() == [0, 1, 2, 0, 1, 2]  # agent_id: each row's index
+    assert envs.acting.all()
+    rng = np.random.default_rng(0)
+    lengths = [int(obs["obs"][row, 1]) for row in range(6)]  # steps each agent runs this episode
+    for t in range(1, max(lengths[:3]) + 1):
+        was_acting = envs.acting.copy()
+        obs, rewards, terminated, truncated, final_obs, finished = envs.step(random_actions(rng, 6))
+        for row in range(3):  # the first copy, whose episode this loop covers
+            if not was_acting[row]:  # idle: no reward, ended at every step, a blank observation
+                assert rewards[row] == 0 and terminated[row] and not envs.acting[row] or t == max(lengths[:3])
+            elif t == lengths[row]:  # its last step: terminated, with its real final observation
+                assert terminated[row] and not truncated[row]
+                assert final_obs["obs"][row].tolist() == [t, 0]
+        if t < max(lengths[:3]):
+            assert envs.acting[:3].tolist() == [t < n for n in lengths[:3]]
+            assert (obs["obs"][:3][~envs.acting[:3]] == 0).all()
+    # the copy's last agent finished: it reset within that step, every agent acting again
+    assert envs.acting[:3].all() and envs.episode_index[0] == 1
+    assert (obs["obs"][:3, 0] == 0).all()
+
+
+def test_a_finished_episode_reports_its_agents_mean_return_and_the_env_steps():
+    envs = race(num_envs=1)
+    obs = envs.reset()
+    lengths = obs["obs"][:, 1].astype(int)
+    best = np.array([0, 1, 0])  # every reward earned
+    total, finished = np.zeros(3), None
+    for _ in range(lengths.max()):
+        acting = envs.acting.copy()
+        _, rewards, *_, finished = envs.step(best)
+        total += rewards * acting
+    assert finished.lengths == [lengths.max()]
+    assert finished.returns == [pytest.approx(lengths.mean())]
+    assert total.tolist() == lengths.tolist()
+
+
+def test_max_episode_steps_truncates_every_running_agent():
+    envs = race(num_envs=1, max_episode_steps=1)
+    obs = envs.reset()
+    _, _, terminated, truncated, final_obs, finished = envs.step(np.zeros(3, dtype=np.int64))
+    lengths = obs["obs"][:, 1]
+    assert truncated.tolist() == (lengths > 1).tolist()
+    assert terminated.tolist() == (lengths == 1).tolist()
+    assert finished.lengths == [1] and envs.acting.all()
+
+
+def test_a_restored_env_replays_its_running_episodes_exactly():
+    rng = np.random.default_rng(1)
+    envs = race(num_envs=3, seed=5)
+    envs.reset()
+    for _ in range(9):
+        envs.step(random_actions(rng, 9))
+    state = json.loads(json.dumps(envs.state()))
+    again = race(num_envs=3, seed=5)
+    obs = again.restore(state)
+    assert again.exact and again.acting.tolist() == envs.acting.tolist()
+    assert np.array_equal(obs["obs"], envs.checked_obs()["obs"])
+    for _ in range(12):
+        actions = random_actions(rng, 9)
+        a, b = envs.step(actions), again.step(actions)
+        for x, y in zip(a[:4], b[:4], strict=True):
+            x, y = (x["obs"], y["obs"]) if isinstance(x, dict) else (x, y)
+            assert np.array_equal(x, y)
+        assert a[5] == b[5]
+
+
+def test_a_restore_refuses_actions_that_are_not_the_agents():
+    envs = race(num_envs=1)
+    envs.reset()
+    envs.step(np.zeros(3, dtype=np.int64))
+    state = envs.state()
+    state["envs"][0]["actions"] = [[0, 5, 1]]
+    with pytest.raises(CheckpointError, match="not actions of"):
+        race(num_envs=1).restore(state)
+    state["envs"][0]["actions"] = [[0, 1]]
+    with pytest.raises(CheckpointError):
+        race(num_envs=1).restore(state)
+
+
+def test_agents_with_different_spaces_are_refused_under_one_shared_policy():
+    pytest.importorskip("mpe2")
+    with pytest.raises(UsageError, match="different observation spaces.*one policy"):
+        env_factory("mpe2.simple_adversary_v3", agents=AgentsPart())
+
+
+def test_bad_names_and_settings_get_one_line_errors():
+    with pytest.raises(UsageError, match="cannot import PettingZoo module 'toy_pz.nope'"):
+        env_factory("toy_pz.nope", agents=AgentsPart())
+    with pytest.raises(UsageError, match="has no parallel_env"):
+        env_factory("toy_pz.__init__", agents=AgentsPart())
+    with pytest.raises(UsageError, match="rejected its arguments"):
+        env_factory(RACE, {"laps": 3}, agents=AgentsPart())
+    with pytest.raises(UsageError, match="multi-agent .* on-policy"):
+        env_factory(RACE)  # an off-policy algorithm's maker: no agents part
+    with pytest.raises(UsageError, match="env_workers"):
+        training_envs(TaskPart(env=RACE, env_workers=2), None, 2, 0, agents=AgentsPart())
+
+
+def race_learner(memory="none", **own):
+    cfg = ppo.PPOConfig(num_envs=2, num_steps=16, batch_size=32, epochs=1)
+    cfg.task.env = RACE
+    cfg.agents.agent_id = True
+    cfg.net.memory = memory
+    for k, v in own.items():
+        setattr(cfg, k, v)
+    return cfg, ppo.build(cfg)
+
+
+def test_idle_rows_are_left_out_of_the_loss():
+    """The same rollout: a batch without its idle rows, and one that keeps them with weight 0
+    (sequences, a DD-PPO rank's rows), give one loss and one gradient."""
+    cfg, learner = race_learner()
+    rollout, _ = collect_rollout(learner, learner.rollout)
+    acting = rollout.acting
+    assert acting is not None and 0 < acting.sum() < acting.numel()
+    advantages, returns = estimate_advantages(rollout, cfg)
+    device = learner.agent.device
+    dropped = Batch.of(rollout, advantages, returns, device)
+    kept = Batch.of(rollout, advantages, returns, device, keep_rows=True)
+    assert dropped.size == int(acting.sum()) and dropped.weights is None
+    assert kept.size == acting.numel() and kept.weights.sum() == acting.sum()
+    net = learner.agent.net
+    grads = []
+    for batch in (dropped, kept):
+        net.zero_grad()
+        terms = ppo.loss(net, batch, cfg, 0.2, 1.0, 0.01)
+        terms["loss"].backward()
+        grads.append((terms["loss"].detach(), [p.grad.clone() for p in net.parameters()]))
+    assert torch.allclose(grads[0][0], grads[1][0], atol=1e-6)
+    for a, b in zip(grads[0][1], grads[1][1], strict=True):
+        assert torch.allclose(a, b, atol=1e-6)
+    assert torch.allclose(torch.stack(dropped.moments()), torch.stack(kept.moments()), atol=1e-6)
+    learner.envs.close()
+
+
+def test_a_recurrent_batch_keeps_its_sequences_whole_and_weighs_out_idle_rows():
+    cfg, learner = race_learner(memory="gru")
+    rollout, _ = collect_rollout(learner, learner.rollout)
+    advantages, returns = estimate_advantages(rollout, cfg)
+    batch = Batch.of(rollout, advantages, returns, learner.agent.device, cfg.sequence_length)
+    assert batch.size == rollout.acting.numel() and batch.weights.sum() == rollout.acting.sum()
+    mb = batch.select(torch.arange(2))
+    assert mb.weights.shape == (mb.size,)
+    learner.envs.close()
+
+
+def test_ppo_learns_to_race_with_the_agents_index():
+    """Each agent's best action is its index's parity, which only the agent_id input tells it: the
+    shared policy earns every reward (each agent's steps, 3.5 on average), where without the index
+    it could earn two thirds of them."""
+    cfg = ppo.PPOConfig(num_envs=4, num_steps=32, batch_size=64, epochs=4, learning_rate=1e-3, ent_coef=0.0)
+    cfg.task.env = RACE
+    cfg.agents.agent_id = True
+    cfg.run.total_steps = 12_000
+    cfg.run.seed = 0
+    learner = ppo.train(cfg)
+    learner.envs.close()
+    t, left = np.meshgrid(np.arange(6), np.arange(1, 7))
+    for i in range(3):
+        obs = {"obs": np.stack([t.ravel(), left.ravel()], 1).astype(np.float32), "agent": np.full(t.size, i)}
+        assert (learner.agent.actions(obs) == i % 2).all(), i
