@@ -104,6 +104,12 @@ def test_a_recurrent_dict_policy_on_pointnav_trains_as_one_process(tmp_path, mem
     env = ["--set", 'env_kwargs={"size": "small", "depth_size": 8}']
     net = [f"--set=memory={memory}", "--set=memory_size=16", "--set=hidden_sizes=[16]", "--set=seq_len=16"]
     args = ["ppo", "advantage/PointNav-v0", *env, *net, *PPO, "--set=num_steps=32", "--total-steps", "256"]
+    assert_trains_as_one_process(args, tmp_path)
+
+
+def assert_trains_as_one_process(args: list[str], tmp_path: Path) -> None:
+    """Two ranks of ``args`` log the same episodes as one process and end with its parameters, to
+    float tolerance (the all-reduce and the advantage moments sum in another order)."""
     proc = torchrun(args, tmp_path / "dd")
     solo(args, tmp_path / "solo")
     code, out = finished(proc)
@@ -397,12 +403,4 @@ def test_agents_that_finish_early_train_as_one_process(tmp_path):
     the idle rows weighed out of the whole minibatch's mean and advantage moments over the ranks.
     (Fewer than the 100 episodes of the logged mean: past it, the ranks' episodes come in rank order.)"""
     args = ["ppo", "toy_pz.race", "--set=agent_id=true", *PPO, "--set=num_steps=32", "--total-steps", "384"]
-    proc = torchrun(args, tmp_path / "dd")
-    solo(args, tmp_path / "solo")
-    code, out = finished(proc)
-    assert code == 0, out
-    rows = [r["ep_return_mean"] for r in progress(tmp_path / "solo")]
-    assert [r["ep_return_mean"] for r in progress(tmp_path / "dd")] == rows
-    one, two = weights(tmp_path / "solo"), weights(tmp_path / "dd")
-    for name in one:
-        torch.testing.assert_close(two[name], one[name], rtol=0, atol=1e-5, msg=name)
+    assert_trains_as_one_process(args, tmp_path)

@@ -27,7 +27,9 @@ def add(sub: Any) -> None:
     """The ``advantage train`` subcommand and its arguments."""
     train = sub.add_parser("train", help="train an agent", add_help=False)
     train.add_argument("algo", nargs="?", help="algorithm (`advantage list`)")
-    train.add_argument("env", nargs="?", help="Gymnasium id, or package.module:ClassName of an Env")
+    train.add_argument(
+        "env", nargs="?", help="Gymnasium id, package.module:ClassName of an Env, or a PettingZoo module"
+    )
     train.add_argument("-h", "--help", action="store_true", help="show this help and the hyperparameters")
     train.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a hyperparameter"
@@ -489,7 +491,8 @@ def train_help(algo: str | None) -> str:
         "       (name ENV, and the encoder, with --resume when they are package.module:Name: a checkpoint",
         "       imports nothing itself)",
         "",
-        "ENV is a registered Gymnasium id (CartPole-v1) or package.module:ClassName of a gymnasium.Env.",
+        "ENV is a registered Gymnasium id (CartPole-v1), package.module:ClassName of a gymnasium.Env,",
+        "or a PettingZoo module (mpe2.simple_spread_v3: its agents share one policy).",
         "Hyperparameters come from the defaults, then the algorithm's tuned preset for ENV (not with",
         "--no-preset), then --config, then --set, then --seed/--total-steps/--checkpoint-every/--device.",
     ]

@@ -34,8 +34,8 @@ from advantage.core import tree
 from advantage.core.episodes import EpisodeStats
 from advantage.core.parts import hp
 from advantage.core.spaces import ObsLayout
-from advantage.envs.vec import ActionLog, checksum, episode_seed, saved_actions
-from advantage.errors import CheckpointError, TrainingError, UsageError, one_line
+from advantage.envs.vec import ActionLog, checksum, ended_early, episode_seed, replay_state, saved_histories
+from advantage.errors import TrainingError, UsageError, one_line
 
 AGENT_KEY = "agent"  # the observation key of the agent's index (agent_id)
 
@@ -306,23 +306,13 @@ class ParallelVecEnv:
 
     def state(self) -> dict[str, Any]:
         """JSON: per copy, its episode index and every agent's actions since its reset."""
-        running = [
-            {"episode": self.episode_index[i], "actions": self.log.history(i)} for i in range(self.num_copies)
-        ]
-        return {"seed": self.seed, "envs": running, "obs_checksum": checksum(self._obs)}
+        return replay_state(self.seed, self.episode_index, self.log, self._obs)
 
     def restore(self, state: dict[str, Any]) -> tree.Tree:
         """Replay every copy's running episode from its seed and saved actions (see
         :meth:`VecEnv.restore`)."""
-        if len(state["envs"]) != self.num_copies:
-            raise CheckpointError(
-                f"checkpoint has {len(state['envs'])} envs but this run has {self.num_copies}; "
-                "resume with the run's own num_envs"
-            )
+        histories = saved_histories(state, self.num_copies, self._stacked)
         self.seed = int(state["seed"])
-        histories = [
-            saved_actions(self._stacked, i, saved["actions"]) for i, saved in enumerate(state["envs"])
-        ]
         self._obs = self.layout.empty(self.num_envs)
         for i, saved in enumerate(state["envs"]):
             self.episode_index[i] = int(saved["episode"])
@@ -331,11 +321,7 @@ class ParallelVecEnv:
                 acted = [row for row in self._rows(i) if self.acting[row]]
                 raw_obs, raw_rewards, terms, truncs = self._step_copy(i, actions)
                 if not self.copies[i].agents:
-                    raise CheckpointError(
-                        f"replaying env {i} ended its episode early: the environment is not "
-                        "deterministic under its seed (or the checkpoint was edited), so this run "
-                        "cannot be resumed exactly"
-                    )
+                    raise ended_early(i)
                 for row in acted:
                     agent = self.possible[row % self.agents_per_env]
                     self.episode_return[row] += float(raw_rewards.get(agent, 0.0))

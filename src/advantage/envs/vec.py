@@ -81,6 +81,31 @@ class ActionLog:
                 self.actions[self.start[i] + k][i] = a
 
 
+def replay_state(seed: int, episode_index: list[int], log: ActionLog, obs: tree.Tree) -> dict[str, Any]:
+    """The JSON state of envs replayed from their seeds: each env's episode index and its actions
+    since that episode's reset, and a checksum of the observations they are at."""
+    running = [{"episode": e, "actions": log.history(i)} for i, e in enumerate(episode_index)]
+    return {"seed": seed, "envs": running, "obs_checksum": checksum(obs)}
+
+
+def saved_histories(state: dict[str, Any], num_envs: int, space: gym.Space) -> list[np.ndarray]:
+    """The saved actions of each of ``num_envs`` envs (:func:`saved_actions`); CheckpointError
+    where the checkpoint has another number of envs."""
+    if len(state["envs"]) != num_envs:
+        raise CheckpointError(
+            f"checkpoint has {len(state['envs'])} envs but this run has {num_envs}; "
+            "resume with the run's own num_envs"
+        )
+    return [saved_actions(space, i, saved["actions"]) for i, saved in enumerate(state["envs"])]
+
+
+def ended_early(i: int) -> CheckpointError:
+    return CheckpointError(
+        f"replaying env {i} ended its episode early: the environment is not deterministic under its "
+        "seed (or the checkpoint was edited), so this run cannot be resumed exactly"
+    )
+
+
 def saved_actions(space: gym.Space, i: int, actions: list) -> np.ndarray:
     """A checkpoint's actions for env ``i`` as an array ``[steps, *action_shape]``; CheckpointError
     unless every one is an action of ``space``."""
@@ -219,10 +244,7 @@ class VecEnv:
 
     def state(self) -> dict[str, Any]:
         """JSON-serializable state: per env, its episode index and the actions since reset."""
-        running = [
-            {"episode": self.episode_index[i], "actions": self.log.history(i)} for i in range(self.num_envs)
-        ]
-        return {"seed": self.seed, "envs": running, "obs_checksum": checksum(self._obs)}
+        return replay_state(self.seed, self.episode_index, self.log, self._obs)
 
     def restore(self, state: dict[str, Any]) -> tree.Tree:
         """Rebuild the saved episodes by reset-with-seed and replay; returns the observations.
@@ -231,14 +253,9 @@ class VecEnv:
         deterministic under its seed); sets ``self.exact`` to False if the replayed
         observations differ from the saved ones (resumed, but not bit-for-bit).
         """
-        if len(state["envs"]) != self.num_envs:
-            raise CheckpointError(
-                f"checkpoint has {len(state['envs'])} envs but this run has {self.num_envs}; "
-                "resume with the run's own num_envs"
-            )
-        self.seed = int(state["seed"])
         space = self.single_action_space
-        histories = [saved_actions(space, i, saved["actions"]) for i, saved in enumerate(state["envs"])]
+        histories = saved_histories(state, self.num_envs, space)
+        self.seed = int(state["seed"])
         self._obs = self.layout.empty(self.num_envs)
         for i, saved in enumerate(state["envs"]):
             self.episode_index[i] = int(saved["episode"])
@@ -248,11 +265,7 @@ class VecEnv:
                 self.episode_return[i] += r
                 self.episode_length[i] += 1
                 if term or trunc:
-                    raise CheckpointError(
-                        f"replaying env {i} ended its episode early: the environment is not "
-                        "deterministic under its seed (or the checkpoint was edited), so this run "
-                        "cannot be resumed exactly"
-                    )
+                    raise ended_early(i)
             self._write(self._obs, i, o)
         self.log.rebuild(histories, np.zeros((self.num_envs, *space.shape), dtype=space.dtype))
         self.exact = checksum(self._obs) == state.get("obs_checksum")
