@@ -195,3 +195,35 @@ def test_ppo_learns_to_race_with_the_agents_index():
     for i in range(3):
         obs = {"obs": np.stack([t.ravel(), left.ravel()], 1).astype(np.float32), "agent": np.full(t.size, i)}
         assert (learner.agent.actions(obs) == i % 2).all(), i
+
+
+@pytest.mark.parametrize("critic", ["joint", "state", "agent_state"])
+def test_a_centralized_critic_reads_its_input_and_the_actor_never_does(critic):
+    pytest.importorskip("mpe2")
+    cfg = ppo.PPOConfig(num_envs=2, num_steps=8, batch_size=16, epochs=1)
+    cfg.task.env = "mpe2.simple_spread_v3"
+    cfg.agents.agent_id, cfg.agents.critic = True, critic
+    learner = ppo.build(cfg)
+    envs, net = learner.envs, learner.agent.net
+    width = {"joint": 3 * 18, "state": 54, "agent_state": 54 + 18}[critic] + 3  # + the agent's index
+    assert envs.single_observation_space["critic"].shape == (width,)
+    obs = learner.agent.observe(envs.reset())
+    if critic != "agent_state":  # one input for the whole env, each agent's index apart
+        assert torch.equal(obs["critic"][0, :-3], obs["critic"][1, :-3])
+    other = dict(obs, critic=torch.randn_like(obs["critic"]))
+    with torch.no_grad():
+        (out, value), (out2, value2) = net(obs), net(other)
+    assert torch.equal(out, out2)  # the actor reads the agent's own observation and index alone
+    assert not torch.allclose(value, value2)
+    learner.envs.close()
+
+
+def test_a_centralized_critic_needs_the_envs_state_and_its_own_encoder():
+    with pytest.raises(UsageError, match="critic=state reads the env's global state"):
+        env_factory(RACE, agents=AgentsPart(critic="state"))
+    with pytest.raises(UsageError, match="critic must be one of"):
+        AgentsPart(critic="global")
+    cfg = ppo.PPOConfig(num_envs=1, num_steps=8, batch_size=8)
+    cfg.task.env, cfg.agents.critic, cfg.net.encoder = RACE, "joint", "toy_envs:TinyEncoder"
+    with pytest.raises(UsageError, match="centralized critic .* encoder of its own"):
+        ppo.build(cfg)

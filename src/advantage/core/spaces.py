@@ -44,6 +44,7 @@ from advantage.errors import CheckpointError, UsageError
 
 PAD, UNKNOWN = 0, 1  # the two token ids before the vocabulary's own
 MASK_KEY = "action_mask"  # a Dict observation's key for the valid actions (MaskablePPO's convention)
+CRITIC_KEY = "critic"  # a Dict observation's key that only the critic reads (a centralized critic's input)
 IMAGE_CHANNELS = (1, 2, 3, 4)
 _WORD = re.compile(r"[a-z0-9]+|[^\sa-z0-9]")
 
@@ -245,6 +246,17 @@ class ObsLayout:
         if self.mask is None:
             return self
         return ObsLayout(gym.spaces.Dict({k: v for k, v in self.space.spaces.items() if k != MASK_KEY}))
+
+    @property
+    def critic(self) -> Leaf | None:
+        """The leaf only the critic reads (``critic``: a centralized critic's input), if any."""
+        return next((leaf for leaf in self.leaves if leaf.key == CRITIC_KEY), None)
+
+    def actor_part(self) -> ObsLayout:
+        """The layout less the critic's own leaf: what the actor reads."""
+        if self.critic is None:
+            return self
+        return ObsLayout(gym.spaces.Dict({k: v for k, v in self.space.spaces.items() if k != CRITIC_KEY}))
 
     @property
     def single(self) -> Leaf | None:

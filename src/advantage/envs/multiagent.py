@@ -33,11 +33,12 @@ import numpy as np
 from advantage.core import tree
 from advantage.core.episodes import EpisodeStats
 from advantage.core.parts import hp
-from advantage.core.spaces import ObsLayout
+from advantage.core.spaces import CRITIC_KEY, ObsLayout
 from advantage.envs.vec import ActionLog, checksum, ended_early, episode_seed, replay_state, saved_histories
 from advantage.errors import TrainingError, UsageError, one_line
 
 AGENT_KEY = "agent"  # the observation key of the agent's index (agent_id)
+CRITICS = ("local", "state", "joint", "agent_state")
 
 
 @dataclass
@@ -49,6 +50,16 @@ class AgentsPart:
         "PettingZoo envs: each agent's index is an input of the shared policy (a one-hot 'agent' "
         "observation key), so that agents with the same observations may act apart",
     )
+    critic: str = hp(
+        "local",
+        "what the critic reads: local (the agent's observation, as the actor: IPPO) | state (the env's "
+        "global state()) | joint (every agent's observation) | agent_state (the state and the agent's "
+        "own observation); all but local are MAPPO's centralized critic, with its own encoder",
+    )
+
+    def __post_init__(self) -> None:
+        if self.critic not in CRITICS:
+            raise UsageError(f"critic must be one of {', '.join(CRITICS)}, got '{self.critic}'")
 
 
 def is_module_name(name: str) -> bool:
@@ -72,6 +83,7 @@ class PettingZoo:
     kwargs: dict[str, Any]
     max_episode_steps: int | None
     agent_id: bool
+    critic: str = "local"
 
     @classmethod
     def of(
@@ -79,10 +91,11 @@ class PettingZoo:
     ) -> PettingZoo:
         """The maker of ``module``, checked: it imports, has ``parallel_env``, makes an env with
         ``kwargs``, and its agents share one observation and one action space. Raises UsageError."""
-        maker = cls(module, dict(kwargs), max_episode_steps, part.agent_id)
+        maker = cls(module, dict(kwargs), max_episode_steps, part.agent_id, part.critic)
         env = maker.parallel()
         try:
             maker._check(env)
+            maker.row_space(env)
         finally:
             env.close()
         return maker
@@ -129,32 +142,68 @@ class PettingZoo:
                     "shared by all agents needs one; train a PettingZoo env whose agents are alike"
                 )
 
-    def agents(self) -> list[str]:
-        env = self.parallel()
-        try:
-            return list(env.possible_agents)
-        finally:
-            env.close()
-
     def spaces(self) -> tuple[gym.Space, gym.Space]:
         """(observation space, action space) of one row: one agent, as the policy sees it."""
         env = self.parallel()
         try:
-            agents = list(env.possible_agents)
-            return self.row_space(env.observation_space(agents[0]), len(agents)), env.action_space(agents[0])
+            return self.row_space(env), env.action_space(env.possible_agents[0])
         finally:
             env.close()
 
-    def row_space(self, space: gym.Space, agents: int) -> gym.Space:
-        """An agent's observation space, with its index when ``agent_id`` is on."""
-        if not self.agent_id:
+    def row_space(self, env: Any) -> gym.Space:
+        """An agent's observation space, with its index when ``agent_id`` is on and the critic's
+        own input (``critic``: a vector) unless the critic is ``local``."""
+        agents = list(env.possible_agents)
+        space = env.observation_space(agents[0])
+        if not self.agent_id and self.critic == "local":
             return space
         inner = dict(space.spaces) if isinstance(space, gym.spaces.Dict) else {"obs": space}
-        if AGENT_KEY in inner:
-            raise UsageError(
-                f"the agents of '{self.module}' observe an '{AGENT_KEY}' key already; leave agent_id off"
-            )
-        return gym.spaces.Dict(inner | {AGENT_KEY: gym.spaces.Discrete(agents)})
+        for key, on in ((AGENT_KEY, self.agent_id), (CRITIC_KEY, self.critic != "local")):
+            if on and key in inner:
+                raise UsageError(
+                    f"the agents of '{self.module}' observe a '{key}' key already, which advantage adds "
+                    f"itself; leave {'agent_id off' if key == AGENT_KEY else 'critic at local'}"
+                )
+        if self.agent_id:
+            inner[AGENT_KEY] = gym.spaces.Discrete(len(agents))
+        if self.critic != "local":
+            try:
+                if self.critic != "joint":
+                    env.reset(seed=0)  # state() may need a reset first
+                width = self.critic_input(env, None).shape[1]
+            except (NotImplementedError, AttributeError):
+                raise UsageError(
+                    f"critic={self.critic} reads the env's global state(), and '{self.module}' has none; "
+                    "use critic=joint (every agent's observation) or local"
+                ) from None
+            inner[CRITIC_KEY] = gym.spaces.Box(-np.inf, np.inf, (width,), np.float32)
+        return gym.spaces.Dict(inner)
+
+    def critic_input(self, env: Any, obs: dict[str, Any] | None) -> np.ndarray:
+        """The centralized critic's input for each agent of ``env`` ``[A, width]``, from the agents'
+        observations ``obs`` (an agent without one, finished, reads zeros; None: zeros throughout,
+        for the width): the env's global state, every agent's observation, or the state and the
+        agent's own (MAPPO's EP, CL and AS inputs, Yu et al. 2022 §4), then with ``agent_id`` the
+        agent's index, one-hot."""
+        agents = list(env.possible_agents)
+        space = env.observation_space(agents[0])
+        seen = obs or {}
+        own = np.stack([
+            gym.spaces.flatten(space, seen[a]).astype(np.float32) if a in seen
+            else np.zeros(gym.spaces.flatdim(space), np.float32)
+            for a in agents
+        ])  # fmt: skip
+        parts = []
+        if self.critic in ("state", "agent_state"):
+            state = np.asarray(env.state(), dtype=np.float32).ravel()
+            parts.append(np.broadcast_to(state if obs is not None else 0 * state, (len(agents), state.size)))
+        if self.critic == "joint":
+            parts.append(np.broadcast_to(own.ravel(), (len(agents), own.size)))
+        if self.critic == "agent_state":
+            parts.append(own)
+        if self.agent_id:
+            parts.append(np.eye(len(agents), dtype=np.float32))
+        return np.concatenate(parts, 1)
 
     def vector(self, num_envs: int, seed: int, first_env: int = 0) -> ParallelVecEnv:
         return ParallelVecEnv(self, num_envs, seed, first_env)
@@ -176,9 +225,7 @@ class ParallelVecEnv:
         self.seed, self.first_env = seed, first_env
         first = self.possible[0]
         self.single_action_space = self.copies[0].action_space(first)
-        self.single_observation_space = maker.row_space(
-            self.copies[0].observation_space(first), self.agents_per_env
-        )
+        self.single_observation_space = maker.row_space(self.copies[0])
         self.layout = ObsLayout(self.single_observation_space)
         self.metric_keys: tuple[str, ...] = ()
         self.episode_index = [0] * num_envs
@@ -189,15 +236,26 @@ class ParallelVecEnv:
         self._obs: tree.Tree | None = None
         self.exact = True
         self._stacked = _stacked_space(self.single_action_space, self.agents_per_env)
+        self._dict_obs = isinstance(self.copies[0].observation_space(first), gym.spaces.Dict)
 
     def _rows(self, i: int) -> range:
         a = self.agents_per_env
         return range(i * a, (i + 1) * a)
 
-    def _write(self, target: tree.Tree, row: int, raw: Any) -> None:
-        if self.maker.agent_id:
-            j = row % self.agents_per_env
-            raw = (dict(raw) if isinstance(raw, dict) else {"obs": raw}) | {"agent": j}
+    def _critic(self, i: int, obs: dict[str, Any]) -> np.ndarray | None:
+        """Copy ``i``'s centralized critic input per agent, at its agents' observations ``obs``."""
+        return None if self.maker.critic == "local" else self.maker.critic_input(self.copies[i], obs)
+
+    def _write(self, target: tree.Tree, row: int, raw: Any, critic: np.ndarray | None) -> None:
+        """Row ``row``'s observation: its agent's ``raw`` one, with its index and its row of the
+        copy's ``critic`` input where the policy reads them."""
+        j = row % self.agents_per_env
+        if self.maker.agent_id or critic is not None:
+            raw = dict(raw) if self._dict_obs else {"obs": raw}
+            if self.maker.agent_id:
+                raw[AGENT_KEY] = j
+            if critic is not None:
+                raw[CRITIC_KEY] = critic[j]
         try:
             self.layout.write(target, row, raw)
         except (ValueError, TypeError, KeyError, IndexError, UsageError) as exc:
@@ -220,11 +278,12 @@ class ParallelVecEnv:
         self.log.restart(i)
         self.episode_length[i] = 0
         live = set(env.agents)
+        critic = self._critic(i, obs)
         for j, row in enumerate(self._rows(i)):
             self.episode_return[row] = 0.0
             self.acting[row] = self.possible[j] in live
             if self.acting[row]:
-                self._write(target, row, obs[self.possible[j]])
+                self._write(target, row, obs[self.possible[j]], critic)
             else:
                 self._blank(target, row)
 
@@ -273,6 +332,7 @@ class ParallelVecEnv:
                 terms.get(self.possible[row % a], False) or truncs.get(self.possible[row % a], False)
                 for row in acted
             )
+            critic = self._critic(i, raw_obs)
             for row in self._rows(i):
                 if not self.acting[row]:
                     terminated[row] = True  # idle: no transition, nothing to bootstrap from
@@ -287,11 +347,11 @@ class ParallelVecEnv:
                     if final_obs is None:
                         final_obs = tree.tree_map(np.zeros_like, obs)
                     if agent in raw_obs:
-                        self._write(final_obs, row, raw_obs[agent])
+                        self._write(final_obs, row, raw_obs[agent], critic)
                     self.acting[row] = False
                     self._blank(obs, row)
                 else:
-                    self._write(obs, row, raw_obs[agent])
+                    self._write(obs, row, raw_obs[agent], critic)
             if ended_copy:
                 rows = self._rows(i)
                 finished.returns.append(float(self.episode_return[rows.start : rows.stop].mean()))
@@ -322,6 +382,7 @@ class ParallelVecEnv:
                 raw_obs, raw_rewards, terms, truncs = self._step_copy(i, actions)
                 if not self.copies[i].agents:
                     raise ended_early(i)
+                critic = self._critic(i, raw_obs)
                 for row in acted:
                     agent = self.possible[row % self.agents_per_env]
                     self.episode_return[row] += float(raw_rewards.get(agent, 0.0))
@@ -329,7 +390,7 @@ class ParallelVecEnv:
                         self.acting[row] = False
                         self._blank(self._obs, row)
                     else:
-                        self._write(self._obs, row, raw_obs[agent])
+                        self._write(self._obs, row, raw_obs[agent], critic)
         blank = np.zeros((self.num_copies, *self._stacked.shape), dtype=self._stacked.dtype)
         self.log.rebuild(histories, blank)
         self.exact = checksum(self._obs) == state.get("obs_checksum")

@@ -37,7 +37,7 @@ from advantage.core.rows import Rows
 from advantage.core.spaces import MASK_KEY, ObsLayout
 from advantage.errors import TrainingError, UsageError
 from advantage.nets.distributions import Distribution, mask_logits, valid_mask
-from advantage.nets.encoders import build_encoder, has_parameters
+from advantage.nets.encoders import ObsEncoder, build_encoder, has_parameters
 from advantage.nets.memory import build_memory
 from advantage.nets.mlp import MLP
 from advantage.nets.part import NetPart
@@ -52,14 +52,22 @@ class Front(nn.Module):
         super().__init__()
         self.encoders = nn.ModuleList(encoders)
         self.memory = memory
+        self.width = out_dim  # the encoders' features, the narrower ones padded with zeros to it
         self.out_dim = memory.out_dim if memory is not None else out_dim
+
+    def _encoded(self, k: int, obs: Any) -> Tensor:
+        """Encoder ``k``'s features, padded to the common width: a centralized critic's encoder reads
+        other inputs than the actor's, and the stacked towers take one width (the pad's columns
+        meet weights that never see anything else, which is a narrower first layer)."""
+        x = self.encoders[k](obs)
+        return x if x.shape[-1] == self.width else nn.functional.pad(x, (0, self.width - x.shape[-1]))
 
     def encode(self, obs: Any) -> Tensor:
         if not self.encoders:
             return obs
         if len(self.encoders) == 1:
             return self.encoders[0](obs)
-        return torch.stack([encoder(obs) for encoder in self.encoders])
+        return torch.stack([self._encoded(k, obs) for k in range(len(self.encoders))])
 
     def forward(self, obs: Any, recurrence: Recurrence | None = None) -> Tensor:
         """Features ``[B, F]`` (or ``[K, B, F]``); with memory, ``obs`` leaves are ``[L, M, ...]``
@@ -78,7 +86,7 @@ class Front(nn.Module):
             return features[k] if features.dim() == 3 else features
         if not self.encoders:
             return obs
-        return self.encoders[k if len(self.encoders) > 1 else 0](obs)
+        return self._encoded(k if len(self.encoders) > 1 else 0, obs)
 
 
 def masks_actions(layout: ObsLayout, action_mask: str, action_space: gym.Space, algo: str) -> bool:
@@ -110,8 +118,12 @@ def build_front(
     """The front for ``layout``: no encoder for one flat vector (unless ``net.encoder`` names a
     module or ``user`` is given), else one encoder, or one per tower when ``net.share_encoder`` is
     off and there is something to learn; then ``net.memory`` (one per encoder), if not "none".
-    ``masked``: the action mask is the heads', not an input of the encoders."""
+    ``masked``: the action mask is the heads', not an input of the encoders. A ``critic`` leaf
+    (:data:`~advantage.core.spaces.CRITIC_KEY`, a centralized critic's input) is read by the
+    critic tower's encoder alone, the actor's reads the rest."""
     layout = layout.unmasked() if masked else layout
+    if layout.critic is not None and towers == 2:
+        return _centralized_front(layout, net, user)
     leaf = layout.single
     plain = leaf is not None and leaf.kind == "vector" and len(leaf.shape) == 1
     fused = net.fusion != "concat"  # build_encoder refuses it on a vector
@@ -132,6 +144,20 @@ def build_front(
     if not encoders and towers > 1 and not net.share_encoder:
         towers_memory = towers  # a flat vector and a memory for each of actor and critic
     memory = None if net.memory == "none" else build_memory(net, width, towers_memory)
+    return Front(encoders, width, memory)
+
+
+def _centralized_front(layout: ObsLayout, net: NetPart, user: type[nn.Module] | None) -> Front:
+    """Encoders that read apart, whatever ``share_encoder`` says: the actor what an agent observes,
+    the critic its ``critic`` leaf alone (MAPPO's centralized value function, Yu et al. 2022 §3)."""
+    if user is not None or net.encoder not in ("auto", "mlp") or net.fusion != "concat":
+        raise UsageError(
+            "a centralized critic reads what the actor does not, through an encoder of its own: leave "
+            "encoder at auto and fusion at concat (or set critic=local)"
+        )
+    encoders = [build_encoder(layout.actor_part(), net), ObsEncoder(layout, net, [layout.critic])]
+    width = max(e.out_dim for e in encoders)
+    memory = None if net.memory == "none" else build_memory(net, width, len(encoders))
     return Front(encoders, width, memory)
 
 
