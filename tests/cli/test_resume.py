@@ -180,6 +180,19 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
     "a2c:icm": ["CartPole-v1", "--set=intrinsic=icm", "--set=num_envs=4", "--set=num_steps=16"],
     # PettingZoo: agent rows, idle ones after their agent finished, the agent's index, a GRU
     "ppo:agents": ["toy_pz.race", "--set=agent_id=true", "--set=memory=gru", *SMALL_LSTM[1:]],
+    # MAPPO: a centralized critic on the state and the agent's own observation, value normalization
+    "ppo:mappo": [
+        "mpe2.simple_spread_v3",
+        "--total-steps=4000",
+        "--checkpoint-every=1000",
+        "--set=agent_id=true",
+        "--set=critic=agent_state",
+        "--set=norm_value=true",
+        "--set=num_envs=2",
+        "--set=num_steps=50",
+        "--set=batch_size=100",
+        "--set=epochs=2",
+    ],
     "a2c:gru": [
         "CartPole-v1",
         "--set=memory=gru",

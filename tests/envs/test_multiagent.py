@@ -227,3 +227,26 @@ def test_a_centralized_critic_needs_the_envs_state_and_its_own_encoder():
     cfg.task.env, cfg.agents.critic, cfg.net.encoder = RACE, "joint", "toy_envs:TinyEncoder"
     with pytest.raises(UsageError, match="centralized critic .* encoder of its own"):
         ppo.build(cfg)
+
+
+def test_value_normalization_whitens_what_the_critic_learns_and_nothing_else():
+    """norm_value: the rollout holds V = σ v̂ + μ of the critic's output v̂, the statistics are the
+    returns' (of the agents' transitions), and the value loss regresses v̂ on whitened returns."""
+    cfg, learner = race_learner(norm_value=True)
+    norm = learner.agent.value_norm
+    rollout, _ = collect_rollout(learner, learner.rollout)
+    with torch.no_grad():
+        obs0 = {k: v[0] for k, v in rollout.obs.items()}
+        raw = learner.agent.net.value(obs0)
+    torch.testing.assert_close(rollout.values[0], norm.denormalize(raw))  # the prior: μ 0, σ 1
+    advantages, returns = estimate_advantages(rollout, cfg)
+    learner.extra["beta"] = cfg.kl_beta
+    ppo.update(learner, rollout, advantages, returns, 0.2, 0.0)
+    acting = returns[rollout.acting]
+    assert norm.stats.mean == pytest.approx(float(acting.double().mean()), rel=1e-3)
+    assert norm.stats.var == pytest.approx(float(acting.double().var(unbiased=False)), rel=1e-3)
+    x = torch.linspace(-3, 3, 7)
+    torch.testing.assert_close(norm.denormalize(norm.normalize(x)), x)
+    learner.envs.close()
+    with pytest.raises(UsageError, match="norm_value .* curiosity"):
+        ppo.PPOConfig(norm_value=True, curiosity=ppo.PPOConfig().curiosity.__class__(intrinsic="rnd"))

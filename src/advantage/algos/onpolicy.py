@@ -25,7 +25,7 @@ from advantage.algos import curiosity
 from advantage.algos.curiosity import CuriosityPart
 from advantage.core import tree
 from advantage.core.episodes import EpisodeStats
-from advantage.core.normalize import ObsNormalizer, RewardScaler
+from advantage.core.normalize import ObsNormalizer, RewardScaler, ValueNorm
 from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.core.parts import hp, part, to_json
 from advantage.core.recurrence import Recurrence
@@ -118,6 +118,11 @@ class ActorCriticConfig:
         return 1
 
     @property
+    def value_normalized(self) -> bool:
+        """Whether the critic learns whitened values (PPO's ``norm_value``: :class:`ValueNorm`)."""
+        return False
+
+    @property
     def critic_apart(self) -> bool:
         """Whether the critic's regression steps apart from the policy's (REINFORCE's value
         baseline), on an optimizer of its own parameters so that it does not move π."""
@@ -148,6 +153,7 @@ class Agent:
     action_space: gym.Space
     device: torch.device
     carry: Carry | None = None  # a recurrent agent's memory between calls of ``actions``
+    value_norm: ValueNorm | None = None  # the critic's outputs are whitened values (norm_value)
 
     def prepare(self, obs: Tree, update: bool = False) -> Tree:
         """The vector env's observations → what the rollout stores and the network reads (NumPy):
@@ -217,6 +223,8 @@ class Agent:
         tensors |= self.layout.state_dict("observations")
         if self.obs_norm is not None:
             tensors |= self.obs_norm.state_dict("obs_norm")
+        if self.value_norm is not None:
+            tensors |= self.value_norm.state_dict("value_norm")
         return tensors
 
     def load_state_dict(self, tensors: dict[str, Tensor]) -> None:
@@ -224,6 +232,8 @@ class Agent:
         load_weights(self.net, tensors, "agent")
         if self.obs_norm is not None:
             self.obs_norm.load_state_dict(tensors, "obs_norm")
+        if self.value_norm is not None:
+            self.value_norm.load_state_dict(tensors, "value_norm")
 
 
 def build_agent(
@@ -249,7 +259,8 @@ def build_agent(
         device = torch.device("cuda", group.local_rank)
     net.to(device)
     obs_norm = ObsNormalizer(layout) if cfg.norm_obs else None
-    return Agent(net, obs_norm, layout, action_space, device)
+    value_norm = ValueNorm() if cfg.value_normalized else None
+    return Agent(net, obs_norm, layout, action_space, device, value_norm=value_norm)
 
 
 @dataclass
@@ -509,17 +520,23 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
     every = cfg.sequence_length if agent.recurrent else 1  # sequences stay whole
     least = math.ceil(cfg.min_rollout * t)
     keep_going = group.preemption(learner.iteration, t, cfg.sync_frac, least, every)
-    with torch.inference_mode():
-        policy = Policy(
-            lambda obs, recurrence=None, envs_rows=None: agent.net.act(
-                obs, learner.generator, recurrence=recurrence, rows=Rows.within(rows, envs_rows, envs)
-            ),
-            agent.to_env,
-            agent.net.value,
-            agent.prepare,
-            agent.device,
-            learner.carry,
+    unwhiten = agent.value_norm.denormalize if agent.value_norm is not None else None
+
+    def act(obs: Tree, recurrence: Recurrence | None = None, envs_rows: slice | None = None) -> tuple:
+        out = agent.net.act(
+            obs, learner.generator, recurrence=recurrence, rows=Rows.within(rows, envs_rows, envs)
         )
+        return out if unwhiten is None else (out[0], out[1], unwhiten(out[2]), out[3])
+
+    def value(obs: Tree, *recurrence: Recurrence) -> Tensor:
+        return (
+            agent.net.value(obs, *recurrence)
+            if unwhiten is None
+            else unwhiten(agent.net.value(obs, *recurrence))
+        )
+
+    with torch.inference_mode():  # the rollout holds V itself, never the whitened value a critic learns
+        policy = Policy(act, agent.to_env, value, agent.prepare, agent.device, learner.carry)
         learner.obs, episodes, steps = collect(
             learner.envs, policy, rollout, learner.obs, learner.reward_scale, keep_going
         )

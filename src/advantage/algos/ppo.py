@@ -31,6 +31,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from advantage import distributed
 from advantage.algos import curiosity, onpolicy
 from advantage.algos.onpolicy import (
     ActorCriticConfig,
@@ -82,6 +83,11 @@ class PPOConfig(ActorCriticConfig):
         None, "clip V around its old value by this much (None: no value clipping)"
     )
     norm_adv: bool = hp(True, "normalize advantages per minibatch to mean 0, std 1")
+    norm_value: bool = hp(
+        False,
+        "the critic learns values whitened by the returns' running mean and std (MAPPO's value "
+        "normalization; saved in checkpoints)",
+    )
     ent_coef: float = hp(0.0, "weight of the entropy bonus; >0 keeps exploring longer")
     anneal_ent: bool = hp(False, "decay the entropy bonus linearly over the run, like the learning rate")
     vf_coef: float = hp(0.5, "weight of the value loss (mean squared error) in the total loss")
@@ -106,6 +112,10 @@ class PPOConfig(ActorCriticConfig):
     def update_epochs(self) -> int:
         return self.epochs
 
+    @property
+    def value_normalized(self) -> bool:
+        return self.norm_value
+
     def __post_init__(self) -> None:
         super().__post_init__()
         require_positive(self, "num_envs", "num_steps", "batch_size", "epochs", "max_grad_norm")
@@ -117,6 +127,11 @@ class PPOConfig(ActorCriticConfig):
             raise UsageError("learning_rate, clip_range and kl_target must be positive")
         if self.target_kl is not None and self.target_kl <= 0:
             raise UsageError(f"target_kl must be positive (or None: no early stop), got {self.target_kl}")
+        if self.norm_value and self.curiosity.intrinsic != "none":
+            raise UsageError(
+                "norm_value whitens the one return a critic values; with a curiosity bonus the critic "
+                "values two: leave norm_value off"
+            )
         if self.batch_size > self.num_envs * self.num_steps:
             raise UsageError(
                 f"batch_size ({self.batch_size}) is larger than a rollout of num_envs × num_steps = "
@@ -165,6 +180,8 @@ def update(
     cfg, net, optim, group = learner.cfg, learner.agent.net, learner.optim, learner.group
     dist = net.dist
     batch = Batch.of(rollout, advantages, returns, learner.agent.device, cfg.sequence_length, keep_rows=True)
+    if learner.agent.value_norm is not None:  # the critic regresses whitened targets
+        whiten_targets(learner, batch)
     beta = learner.extra["beta"]
 
     policy_losses, value_losses, log_ratios = [], [], []
@@ -208,6 +225,19 @@ def update(
         elif kl < cfg.kl_target / 1.5:
             learner.extra["beta"] = beta / 2
     return stats
+
+
+def whiten_targets(learner: Learner, batch: Batch) -> None:
+    """Fold this rollout's returns (its transitions', every rank's) into the value normalization's
+    statistics, then whiten the batch's targets and old values by them: L^VF and its clipping are
+    taken on the scale the critic learns (MAPPO's value normalization)."""
+    norm, group = learner.agent.value_norm, learner.group
+    before = distributed.snapshot([norm.stats], group)
+    returns = batch.returns if batch.weights is None else batch.returns[batch.weights > 0]
+    norm.update(returns)
+    distributed.merge([norm.stats], before, group)
+    batch.returns = norm.normalize(batch.returns)
+    batch.values_old = norm.normalize(batch.values_old)
 
 
 def loss(

@@ -72,6 +72,37 @@ class RunningMeanStd:
         self.count = float(tensors[f"{prefix}.count"][0])
 
 
+class ValueNorm:
+    """The critic's targets whitened by the running mean and std of the returns: the critic learns
+    v̂ = (V − μ) / σ, and V = σ v̂ + μ is what the advantages use (value normalization, the first
+    implementation detail of MAPPO, Yu et al. 2022 §5.1; there an exponential average, here the
+    running statistics of every return seen, as for observations)."""
+
+    def __init__(self, eps: float = 1e-8):
+        self.stats = RunningMeanStd((), what="return")
+        self.eps = eps
+
+    def update(self, returns: torch.Tensor) -> None:
+        self.stats.update(returns.detach().double().cpu().numpy().ravel())
+
+    def _moments(self, x: torch.Tensor) -> tuple[float, float]:
+        return float(self.stats.mean), float(np.sqrt(self.stats.var + self.eps))
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        mean, std = self._moments(x)
+        return (x - mean) / std
+
+    def denormalize(self, x: torch.Tensor) -> torch.Tensor:
+        mean, std = self._moments(x)
+        return x * std + mean
+
+    def state_dict(self, prefix: str) -> dict[str, torch.Tensor]:
+        return self.stats.state_dict(prefix)
+
+    def load_state_dict(self, tensors: dict[str, torch.Tensor], prefix: str) -> None:
+        self.stats.load_state_dict(tensors, prefix)
+
+
 class ObsNormalizer:
     """o ↦ clip((o − μ) / sqrt(σ² + ε), ±clip) on every float-vector leaf of the observations,
     with μ, σ² running over all observations seen; images and integer leaves pass unchanged."""
