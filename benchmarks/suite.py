@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from advantage.envs.make import env_module
 from benchmarks.sidebyside import cpu_model
 
 ROOT = Path(__file__).resolve().parent
@@ -147,8 +148,9 @@ def command(suite: Suite, run: Run, seed: int, folder: Path) -> list[str]:
         ]  # fmt: skip
     base = [sys.executable, "-m", "advantage", "train"]
     steps = ["--total-steps", str(run.steps)] if run.steps else []
-    if (folder / "config.json").is_file():
-        return [*base, "--resume", str(folder), *steps, "--quiet"]
+    if (folder / "config.json").is_file():  # an env module is named again: a checkpoint imports nothing
+        named = [run.algo, run.env] if env_module(run.env) is not None else []
+        return [*base, *named, "--resume", str(folder), *steps, "--quiet"]
     sets = [f"--set={k}={json.dumps(v)}" for k, v in run.overrides.items()]
     sets.append(f"--set=eval_episodes={suite.eval_episodes}")
     return [
