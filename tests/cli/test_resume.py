@@ -193,6 +193,20 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=batch_size=100",
         "--set=epochs=2",
     ],
+    # self-play: the pool of snapshots (dropped past pool_size), their Elo ratings, the opponents
+    # of the running games, drawn by the learner's losses to them
+    "ppo:selfplay": [
+        "pettingzoo.classic.connect_four_v3",
+        "--total-steps=6144",
+        "--checkpoint-every=1024",
+        "--set=opponents=prioritized",
+        "--set=pool_size=3",
+        "--set=snapshot_every=2",
+        "--set=num_envs=4",
+        "--set=num_steps=64",
+        "--set=batch_size=128",
+        "--set=epochs=2",
+    ],
     "a2c:gru": [
         "CartPole-v1",
         "--set=memory=gru",

@@ -122,7 +122,7 @@ def test_agents_with_different_spaces_are_refused_under_one_shared_policy():
 def test_bad_names_and_settings_get_one_line_errors():
     with pytest.raises(UsageError, match="cannot import PettingZoo module 'toy_pz.nope'"):
         env_factory("toy_pz.nope", agents=AgentsPart())
-    with pytest.raises(UsageError, match="has no parallel_env"):
+    with pytest.raises(UsageError, match="has neither parallel_env"):
         env_factory("toy_pz.__init__", agents=AgentsPart())
     with pytest.raises(UsageError, match="rejected its arguments"):
         env_factory(RACE, {"laps": 3}, agents=AgentsPart())

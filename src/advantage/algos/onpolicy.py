@@ -23,6 +23,7 @@ from torch import Tensor
 from advantage import distributed
 from advantage.algos import curiosity
 from advantage.algos.curiosity import CuriosityPart
+from advantage.algos.selfplay import OpponentPool
 from advantage.core import tree
 from advantage.core.episodes import EpisodeStats
 from advantage.core.normalize import ObsNormalizer, RewardScaler, ValueNorm
@@ -38,6 +39,7 @@ from advantage.distributed import Solo
 from advantage.envs.atari import AtariPart
 from advantage.envs.make import TaskPart, env_maker, training_envs
 from advantage.envs.multiagent import AgentsPart
+from advantage.envs.selfplay import FIXED, TurnVecEnv, fixed_opponent
 from advantage.envs.vec import VecEnv, env_spaces
 from advantage.errors import CheckpointError, TrainingError, UsageError
 from advantage.nets import memory as memories
@@ -48,7 +50,7 @@ from advantage.nets.policy import ActorCritic, build_front, masks_actions
 from advantage.run.checkpoint import load_weights, restore_rng, rng_state, seed_global_rngs
 from advantage.run.config import RunPart
 from advantage.run.run import Run
-from advantage.run.schema import TORCH_RNG, count, items, mapping, optional, real, training_meta
+from advantage.run.schema import TORCH_RNG, count, items, mapping, optional, real, record, training_meta
 
 
 @dataclass
@@ -284,6 +286,7 @@ class Learner:
     stats_before: Any = None  # DD-PPO: the running statistics as every rank had them (see merge)
     curiosity: curiosity.Curiosity | None = None  # the intrinsic reward's networks and statistics
     critic_optim: FlatOptimizer | None = None  # REINFORCE's learned baseline: the critic's own Adam
+    opponents: OpponentPool | None = None  # self-play: the learner's snapshots its envs play against
 
     @property
     def local_envs(self) -> int:
@@ -340,6 +343,7 @@ def build_learner(cfg: ActorCriticConfig, algo: str) -> Learner:
     generator = torch.Generator(device=agent.device).manual_seed(cfg.run.seed)
     reward_scale = RewardScaler(n, cfg.gamma) if cfg.norm_reward else None
     before = distributed.snapshot(running_stats(agent, reward_scale), group)
+    pool = opponents_for(envs, cfg, agent, group)
     obs = envs.reset()
     if agent.obs_norm is not None:
         agent.obs_norm.update(obs)
@@ -357,12 +361,30 @@ def build_learner(cfg: ActorCriticConfig, algo: str) -> Learner:
         carry = Carry(agent.net.initial_state(n), np.ones(n, dtype=bool))
     learner = Learner(
         cfg, agent, optim, envs, obs, reward_scale, generator, rollout, carry, group=group, curiosity=bonus,
-        critic_optim=critic_optim,
+        critic_optim=critic_optim, opponents=pool,
     )  # fmt: skip
     learner.step = warm_up_steps * cfg.num_envs  # the random policy's steps are the run's too
     # the first rollout merges the ranks' resets with it (no collective here), unless a warm-up did
     learner.stats_before = None if warm_up_steps else before
     return learner
+
+
+def opponents_for(envs: Any, cfg: ActorCriticConfig, agent: Agent, group: Solo) -> OpponentPool | None:
+    """Who a turn-based game's envs play: a fixed player, or (returned) a pool of the learner's
+    snapshots, the first of them its initial parameters (:mod:`advantage.algos.selfplay`)."""
+    if not isinstance(envs, TurnVecEnv):
+        return None
+    if group.world > 1:
+        raise UsageError(
+            "self-play trains in one process: its pool and ratings are one learner's; drop --distributed"
+        )
+    if cfg.agents.opponents in FIXED:
+        envs.opponent = fixed_opponent(cfg.agents.opponents, envs.game.module)
+        return None
+    pool = OpponentPool(cfg.agents, agent.net, agent.prepare, agent.device, cfg.run.seed)
+    pool.snapshot(agent.net, 0, [])
+    envs.opponent = pool
+    return pool
 
 
 def running_stats(agent: Agent, reward_scale: RewardScaler | None) -> list:
@@ -401,6 +423,9 @@ def learner_checkpoint(learner: Learner, algo: str) -> tuple[dict[str, Tensor], 
         "env_state": distributed.whole_env_state(group.gather_json(learner.envs.state())),
         "rng": rng_meta,
     }
+    if learner.opponents is not None:
+        tensors |= learner.opponents.state_dict(learner.envs.opponents)
+        meta["selfplay"] = learner.opponents.meta()
     if learner.curiosity is not None and learner.curiosity.episodic is not None:
         meta["episodic"] = [
             env for part in group.gather_json(learner.curiosity.episodic.state()) for env in part
@@ -417,6 +442,9 @@ META = training_meta(
     rng=TORCH_RNG,
     rng_ranks=optional(items(TORCH_RNG)),
     episodic=optional(items(items(items(count, 2)))),  # per env: [observation hash, visits] this episode
+    selfplay=optional(
+        record(pool=items(count), ratings=mapping(real), scores=mapping(items(real, 2)), rating=real)
+    ),
 )
 
 
@@ -457,6 +485,11 @@ def restore_learner(learner: Learner, tensors: dict[str, Tensor], meta: dict[str
     learner.step = int(meta["step"])
     learner.iteration = int(meta["iteration"])
     learner.extra = dict(meta["extra"])
+    if learner.opponents is not None:
+        if "selfplay" not in meta:
+            raise CheckpointError("checkpoint lacks the self-play pool its config's opponents need")
+        playing = [int(env.get("opponent", 0)) for env in env_state["envs"]]
+        learner.opponents.load(tensors, meta["selfplay"], playing)
     learner.obs = learner.envs.restore(env_state)
 
 
@@ -612,6 +645,11 @@ def end_iteration(
     if rollout.acting is not None:  # the agents' transitions, not their idle rows
         values, targets = values[rollout.acting.flatten()], targets[rollout.acting.flatten()]
     stats["explained_variance"] = explained_variance(values, targets)
+    pool = learner.opponents
+    if pool is not None:  # self-play: the learner as it is now joins the opponents
+        if pool.due(learner.iteration):
+            pool.snapshot(learner.agent.net, learner.iteration, learner.envs.opponents)
+        stats |= pool.stats()
     due = run.checkpoint_due(learner.step)
     if group.world > 1:
         stats |= record_cuts(learner)

@@ -40,6 +40,11 @@ def add(sub: Any) -> None:
         "Atari game its preprocessing fields, e.g. repeat_action_probability=0 (no sticky actions)",
     )
     ev.add_argument(
+        "--opponent",
+        choices=("random", "minimax"),
+        help="a turn-based game's opponent (default: the run's eval_opponent); minimax plays connect four",
+    )
+    ev.add_argument(
         "--onnx",
         type=Path,
         metavar="FILE",
@@ -48,7 +53,9 @@ def add(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from advantage.core.parts import apply
     from advantage.envs.make import env_factory, env_maker
+    from advantage.envs.selfplay import TurnGame
     from advantage.run.evaluate import evaluate_episodes, record_video, with_env_kwargs
 
     if args.episodes <= 0:
@@ -63,7 +70,12 @@ def run(args: argparse.Namespace) -> int:
     path, module, cfg, tensors, meta = read_run_checkpoint(args, "eval")
     if args.env_kwargs:
         cfg = with_env_kwargs(cfg, parse_set(args.env_kwargs))
+    if args.opponent is not None:
+        cfg = apply(cfg, {"eval_opponent": args.opponent}, "--opponent")
     make = env_maker(cfg.task, cfg.atari, evaluation=True, agents=cfg.agents)
+    against = f" against {cfg.agents.eval_opponent}" if isinstance(make, TurnGame) else ""
+    if args.opponent is not None and not against:
+        raise UsageError("--opponent picks a turn-based game's opponent; this run's env is not one")
     deterministic = not args.stochastic
     if args.onnx is not None:
         policy, play, memory = _onnx_policy(args.onnx, make)
@@ -77,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{meta['algo']} on {cfg.task.env} at step {meta['step']:,} ({path.name}{source}): "
         f"return {returns.mean():.2f} ± {returns.std():.2f}{shown} over {args.episodes} {kind} episodes"
+        f"{against}"
     )
     if args.video is not None:
         if callable(make):  # a Gymnasium env renders itself; an Atari game has a screen of its own

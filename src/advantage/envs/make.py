@@ -34,6 +34,7 @@ from advantage.envs import babyai, multiagent
 from advantage.envs.atari import AtariGame, AtariPart, atari_game
 from advantage.envs.multiagent import AgentsPart, PettingZoo
 from advantage.envs.pointnav import POINTNAV_ID, PointNav
+from advantage.envs.selfplay import TurnGame
 from advantage.envs.vec import vector_env
 from advantage.envs.workers import WorkerVecEnv
 from advantage.errors import UsageError, one_line
@@ -200,7 +201,7 @@ def env_factory(
     atari: AtariPart | None = None,
     mask_from_info: bool = False,
     agents: AgentsPart | None = None,
-) -> Callable[[], gym.Env] | AtariGame | PointNav | PettingZoo:
+) -> Callable[[], gym.Env] | AtariGame | PointNav | PettingZoo | TurnGame:
     """A zero-argument function making one environment, or for an Atari game id the
     :class:`~advantage.envs.atari.AtariGame` its native vector env is built from (with the
     preprocessing fields ``atari``), or for a PettingZoo module its
@@ -220,7 +221,7 @@ def env_factory(
             )
         if mask_from_info:
             raise UsageError("a PettingZoo env's masks are observation keys: leave action_mask at auto")
-        return PettingZoo.of(name, env_kwargs or {}, max_episode_steps, agents)
+        return multiagent.pettingzoo_maker(name, env_kwargs or {}, max_episode_steps, agents)
     game = atari_game(name, env_kwargs or {}, max_episode_steps, atari)
     if game is not None or name == POINTNAV_ID:
         if mask_from_info:
@@ -377,7 +378,7 @@ def training_envs(
             "NPG, TRPO); this algorithm steps all its envs at once: leave env_async false"
         )
     make = env_maker(task, atari, agents=agents)
-    if isinstance(make, PettingZoo) and (task.env_async or task.env_workers > 1):
+    if isinstance(make, PettingZoo | TurnGame) and (task.env_async or task.env_workers > 1):
         raise UsageError(
             "a PettingZoo env's copies step in this process: leave env_workers at 0 and env_async off"
         )
@@ -388,7 +389,7 @@ def training_envs(
 
 def env_maker(
     task: TaskPart, atari: AtariPart | None = None, evaluation: bool = False, agents: AgentsPart | None = None
-) -> Callable[[], gym.Env] | AtariGame | PointNav | PettingZoo:
+) -> Callable[[], gym.Env] | AtariGame | PointNav | PettingZoo | TurnGame:
     """:func:`env_factory` of a run's task, Atari preprocessing and view of the agents; ``evaluation``
     plays an Atari game whole, scored raw."""
     make = env_factory(

@@ -23,7 +23,6 @@ team's return per agent, the figure the MAPPO paper reports), its length the cop
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,11 +33,13 @@ from advantage.core import tree
 from advantage.core.episodes import EpisodeStats
 from advantage.core.parts import hp
 from advantage.core.spaces import CRITIC_KEY, ObsLayout
+from advantage.envs.selfplay import FIXED, TurnGame, import_pettingzoo, make_pettingzoo
 from advantage.envs.vec import ActionLog, checksum, ended_early, episode_seed, replay_state, saved_histories
 from advantage.errors import TrainingError, UsageError, one_line
 
 AGENT_KEY = "agent"  # the observation key of the agent's index (agent_id)
 CRITICS = ("local", "state", "joint", "agent_state")
+POOL_RULES = ("latest", "uniform", "prioritized")  # self-play's draws from the learner's snapshots
 
 
 @dataclass
@@ -57,9 +58,27 @@ class AgentsPart:
         "own observation); all but local are MAPPO's centralized critic, with its own encoder",
     )
 
+    opponents: str = hp(
+        "latest",
+        "turn-based games (self-play): the opponent of each episode, drawn from the pool of the "
+        "learner's snapshots: latest | uniform | prioritized (by the learner's losses to it) | or a "
+        "fixed player: random | minimax (connect four)",
+    )
+    pool_size: int = hp(10, "self-play: the learner's snapshots kept as opponents")
+    snapshot_every: int = hp(10, "self-play: iterations between the learner's snapshots")
+    eval_opponent: str = hp("random", "turn-based games: whom evaluation plays, random | minimax")
+
     def __post_init__(self) -> None:
         if self.critic not in CRITICS:
             raise UsageError(f"critic must be one of {', '.join(CRITICS)}, got '{self.critic}'")
+        if self.opponents not in (*POOL_RULES, *FIXED):
+            raise UsageError(
+                f"opponents must be one of {', '.join((*POOL_RULES, *FIXED))}, got '{self.opponents}'"
+            )
+        if self.eval_opponent not in FIXED:
+            raise UsageError(f"eval_opponent must be one of {', '.join(FIXED)}, got '{self.eval_opponent}'")
+        if self.pool_size < 1 or self.snapshot_every < 1:
+            raise UsageError("pool_size and snapshot_every must be at least 1")
 
 
 def is_module_name(name: str) -> bool:
@@ -72,6 +91,29 @@ def _raise_env(exc: Exception, name: str, call: str) -> TrainingError:
     return TrainingError(
         f"the PettingZoo env '{name}' raised {type(exc).__name__} in {call}: {one_line(exc, 200)}"
     )
+
+
+def pettingzoo_maker(
+    module: str, kwargs: dict[str, Any], max_episode_steps: int | None, part: AgentsPart
+) -> PettingZoo | TurnGame:
+    """The maker of a PettingZoo module's envs, checked: its ``parallel_env`` (:class:`PettingZoo`:
+    every agent a row), else its ``env`` of two players taking turns (:class:`TurnGame`: played
+    from one seat, against an opponent). Raises UsageError."""
+    mod = import_pettingzoo(module)
+    if callable(getattr(mod, "parallel_env", None)):
+        return PettingZoo.of(module, kwargs, max_episode_steps, part)
+    if not callable(getattr(mod, "env", None)):
+        raise UsageError(
+            f"module '{module}' has neither parallel_env() nor env(); name a PettingZoo environment module "
+            "such as mpe2.simple_spread_v3 or pettingzoo.classic.connect_four_v3"
+        )
+    if max_episode_steps is not None:
+        raise UsageError(
+            f"'{module}' is a turn-based game, which ends by its rules: leave max_episode_steps unset"
+        )
+    game = TurnGame(module, dict(kwargs), part.eval_opponent)
+    game.check()
+    return game
 
 
 @dataclass(frozen=True)
@@ -102,30 +144,7 @@ class PettingZoo:
 
     def parallel(self) -> Any:
         """One PettingZoo ``ParallelEnv`` of the module."""
-        try:
-            mod = importlib.import_module(self.module)
-        except ImportError as exc:
-            raise UsageError(
-                f"cannot import PettingZoo module '{self.module}' ({exc}); check the spelling and "
-                "install it: pip install 'advantage[multiagent]'"
-            ) from None
-        make = getattr(mod, "parallel_env", None)
-        if not callable(make):
-            raise UsageError(
-                f"module '{self.module}' has no parallel_env(); name a PettingZoo environment module "
-                "such as mpe2.simple_spread_v3 or pettingzoo.sisl.pursuit_v5"
-            )
-        try:
-            return make(**self.kwargs)
-        except TypeError as exc:
-            raise UsageError(
-                f"PettingZoo env '{self.module}' rejected its arguments ({one_line(exc)}); fix env_kwargs"
-            ) from None
-        except Exception as exc:
-            raise UsageError(
-                f"making PettingZoo env '{self.module}' failed ({type(exc).__name__}: {one_line(exc)}); "
-                "fix the env or its env_kwargs"
-            ) from None
+        return make_pettingzoo(self.module, "parallel_env", self.kwargs)
 
     def _check(self, env: Any) -> None:
         agents = list(env.possible_agents)

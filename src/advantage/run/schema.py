@@ -158,7 +158,13 @@ ENV_STATE = record(
     seed=count,
     # shapes: VecEnv.restore; an Atari env's seeding and finished games: AtariVecEnv.restore
     envs=items(
-        record(episode=count, actions=items(anything), segment=optional(count), ended=optional(count))
+        record(
+            episode=count,
+            actions=items(anything),
+            segment=optional(count),
+            ended=optional(count),
+            opponent=optional(count),  # a turn-based game's (TurnVecEnv.restore)
+        )
     ),
     obs_checksum=text,
     rank_checksums=optional(items(text)),  # a DD-PPO run's, one per rank (distributed.whole_env_state)

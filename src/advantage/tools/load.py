@@ -29,6 +29,7 @@ from typing import Any
 import torch
 
 from advantage import algos
+from advantage.algos.selfplay import SNAPSHOT
 from advantage.core.parts import from_json
 from advantage.envs.make import trusted_env
 from advantage.errors import CheckpointError, TrainingError, UsageError, one_line
@@ -130,9 +131,17 @@ def _check_network_size(net: NetPart, tensors: dict[str, torch.Tensor], path: Pa
 
 def expected_tensors(module: Any, learner: Any, meta: dict[str, Any]) -> dict[str, tuple[torch.dtype, tuple]]:
     """Name → (dtype, shape) of every tensor a checkpoint of ``learner`` (freshly built) has,
-    with the replay buffer's rows as many as ``meta`` says (none if it has no replay)."""
+    with the replay buffer's rows as many as ``meta`` says (none if it has no replay), and the
+    self-play snapshots it names."""
     fresh, _ = module.checkpoint(learner)
-    expected = {k: (v.dtype, tuple(v.shape)) for k, v in fresh.items() if not k.startswith("replay.")}
+    expected = {
+        k: (v.dtype, tuple(v.shape)) for k, v in fresh.items() if not k.startswith(("replay.", SNAPSHOT))
+    }
+    if meta.get("selfplay") is not None:  # self-play's snapshots: the pool's and the running games'
+        first = fresh[f"{SNAPSHOT}0"]
+        playing = {env.get("opponent", 0) for env in meta["env_state"]["envs"]}
+        for sid in set(meta["selfplay"]["pool"]) | playing:
+            expected[f"{SNAPSHOT}{sid}"] = (first.dtype, tuple(first.shape))
     if meta.get("replay") is not None:
         rows = meta["replay"]["size"]
         for name, array in learner.replay.arrays.items():

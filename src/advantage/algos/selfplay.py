@@ -1,0 +1,171 @@
+"""Self-play: the learner's past snapshots as the opponents of a two-player game, rated by Elo.
+
+The notes' examples of RL at scale play against copies of the agent (TD-Gammon's backgammon;
+OpenAI Five, which trained PPO on games against its latest self 80% of the time and its past
+selves the rest). Here a pool keeps the learner's parameters every ``snapshot_every``
+iterations (at most ``pool_size`` of them, the oldest dropped), and each new episode of a
+:class:`~advantage.envs.selfplay.TurnVecEnv` draws its opponent from it:
+
+- ``latest``: the newest snapshot;
+- ``uniform``: any snapshot, alike;
+- ``prioritized``: snapshots the learner loses to more often, more often: weight (1 − p)² with
+  p the learner's mean score against the snapshot (AlphaStar's prioritized fictitious self-play,
+  Vinyals et al. 2019, its "hard" weighting), an untried snapshot at p = 0.5.
+
+Every game's result updates the Elo ratings (Elo 1978; K = 16) of the learner and of the snapshot
+it played, which each begins at its learner's rating when it is taken. The pool, the ratings and
+the scores are in the checkpoint; moves and draws come from keys (:func:`~advantage.envs.selfplay.key_rng`),
+so a resumed run plays the games it would have played.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
+from advantage.core import tree
+from advantage.envs.multiagent import AgentsPart
+from advantage.envs.selfplay import key_rng, masked_choice
+from advantage.errors import CheckpointError
+from advantage.nets.policy import ActorCritic
+
+ELO_K = 16.0
+SNAPSHOT = "selfplay.snapshot."  # a checkpoint's tensor of one snapshot: SNAPSHOT + its id
+ELO_START = 1000.0
+
+
+def elo_expected(rating: float, other: float) -> float:
+    """The expected score of a player rated ``rating`` against one rated ``other``."""
+    return 1.0 / (1.0 + 10.0 ** ((other - rating) / 400.0))
+
+
+class OpponentPool:
+    """The learner's snapshots, the rule that draws an episode's opponent, and the Elo ratings."""
+
+    def __init__(self, part: AgentsPart, net: ActorCritic, prepare: Any, device: torch.device, seed: int):
+        self.rule, self.size, self.every = part.opponents, part.pool_size, part.snapshot_every
+        self.seed = seed
+        self.frozen = copy.deepcopy(net).eval()  # plays the snapshot whose parameters it holds
+        for p in self.frozen.parameters():
+            p.requires_grad_(False)
+        self.prepare, self.device = prepare, device
+        self.params: dict[int, Tensor] = {}  # snapshot id → parameters, in the pool or still playing
+        self.pool: list[int] = []  # the ids drawn from, oldest first
+        self.ratings: dict[int, float] = {}
+        self.scores: dict[int, list[float]] = {}  # the learner's [total score, games] against each
+        self.rating = ELO_START  # the learner's
+        self.loaded: int | None = None  # the snapshot in ``frozen``
+        self.playing: list[int] = []  # each env's opponent now (the env's state; kept alive)
+
+    def snapshot(self, net: ActorCritic, iteration: int, playing: Sequence[int]) -> None:
+        """Keep the learner's parameters as snapshot ``iteration``, rated as the learner is now;
+        ``playing``: the envs' opponents now, kept while their games go on."""
+        self.playing = list(playing)
+        self.params[iteration] = parameters_to_vector(net.parameters()).detach().clone()
+        self.pool.append(iteration)
+        self.ratings[iteration] = self.rating
+        self.scores[iteration] = [0.0, 0.0]
+        del self.pool[: max(0, len(self.pool) - self.size)]
+        self._forget()
+
+    def _forget(self) -> None:
+        keep = set(self.pool) | set(self.playing)
+        for sid in [s for s in self.params if s not in keep]:
+            del self.params[sid]
+
+    def due(self, iteration: int) -> bool:
+        return iteration % self.every == 0
+
+    def choose(self, env: int, episode: int) -> int:
+        rng = key_rng((self.seed, env, episode, 1 << 30))  # apart from every move's key
+        if self.rule == "latest":
+            return self.pool[-1]
+        if self.rule == "uniform":
+            return int(self.pool[rng.integers(len(self.pool))])
+        p = np.array([self._mean_score(s) for s in self.pool])
+        weights = (1.0 - p) ** 2 + 1e-6
+        return int(self.pool[rng.choice(len(self.pool), p=weights / weights.sum())])
+
+    def _mean_score(self, sid: int) -> float:
+        total, games = self.scores.get(sid, (0.0, 0.0))
+        return total / games if games else 0.5
+
+    @torch.inference_mode()
+    def act(self, obs: tree.Tree, opponents: Sequence[int], keys: Sequence[tuple[int, ...]]) -> np.ndarray:
+        """Each snapshot's moves, sampled from its policy (invalid moves masked) by the move's key."""
+        moves = np.zeros(len(opponents), dtype=np.int64)
+        opponents = np.asarray(opponents)
+        for sid in np.unique(opponents):
+            rows = np.flatnonzero(opponents == sid)
+            if self.loaded != sid:
+                vector_to_parameters(self.params[int(sid)], self.frozen.parameters())
+                self.loaded = int(sid)
+            x = tree.to_tensor(self.prepare(tree.index(obs, rows)), self.device)
+            out, _ = self.frozen(x)
+            probs = torch.softmax(self.frozen.dist.params(out).double(), -1).cpu().numpy()
+            masks = tree.index(obs, rows)["action_mask"]
+            for k, row in enumerate(rows):
+                moves[row] = masked_choice(masks[k], key_rng(keys[row]), probs[k])
+        return moves
+
+    def record(self, opponent: int, score: float) -> None:
+        """A game's result (the learner's score: 1, 0.5, 0) into both ratings and the scores."""
+        if opponent not in self.ratings:  # a snapshot dropped from the ratings (never: they stay)
+            return
+        expected = elo_expected(self.rating, self.ratings[opponent])
+        self.rating += ELO_K * (score - expected)
+        self.ratings[opponent] -= ELO_K * (score - expected)
+        self.scores[opponent][0] += score
+        self.scores[opponent][1] += 1
+
+    def stats(self) -> dict[str, float]:
+        """What progress.csv logs: the learner's Elo, the pool's best and newest, its size."""
+        pooled = [self.ratings[s] for s in self.pool]
+        return {
+            "elo": self.rating,
+            "elo_pool_best": max(pooled),
+            "elo_pool_latest": self.ratings[self.pool[-1]],
+            "pool_size": float(len(self.pool)),
+        }
+
+    def state_dict(self, playing: Sequence[int]) -> dict[str, Tensor]:
+        """The snapshots of the pool and of the envs' running games (``playing``), by id."""
+        return {f"{SNAPSHOT}{sid}": self.params[sid].cpu() for sid in sorted(set(self.pool) | set(playing))}
+
+    def meta(self) -> dict[str, Any]:
+        return {
+            "pool": list(self.pool),
+            "ratings": {str(k): v for k, v in self.ratings.items()},
+            "scores": {str(k): v for k, v in self.scores.items()},
+            "rating": self.rating,
+        }
+
+    def load(self, tensors: dict[str, Tensor], meta: dict[str, Any], playing: list[int]) -> None:
+        """The saved pool; ``playing``: the envs' opponents, whose parameters the file must hold."""
+        try:
+            self.pool = [int(s) for s in meta["pool"]]
+            self.ratings = {int(k): float(v) for k, v in meta["ratings"].items()}
+            self.scores = {int(k): [float(v[0]), float(v[1])] for k, v in meta["scores"].items()}
+            self.rating = float(meta["rating"])
+        except (KeyError, TypeError, ValueError, IndexError):
+            raise CheckpointError("checkpoint's self-play pool is malformed; the file was edited") from None
+        width = sum(p.numel() for p in self.frozen.parameters())
+        self.params = {}
+        for sid in set(self.pool) | set(playing):
+            saved = tensors.get(f"{SNAPSHOT}{sid}")
+            if saved is None or saved.dtype != torch.float32 or tuple(saved.shape) != (width,):
+                raise CheckpointError(
+                    f"checkpoint lacks snapshot {sid} of the self-play pool (or holds it in another shape); "
+                    "the file was edited or belongs to another network"
+                )
+            self.params[sid] = saved.to(self.device).clone()
+        if not self.pool:
+            raise CheckpointError("checkpoint's self-play pool is empty; the file was edited")
+        self.playing = list(playing)
+        self.loaded = None
