@@ -41,18 +41,20 @@ def learning_curves(suite: Suite) -> str | None:
     """The suite's figure as SVG text, or None where no run has results yet."""
     panels = []
     for run in suite.runs:
-        seeds = {s: suite.results(run, s) / "progress.csv" for s in suite.seeds}
-        curves = {s: curve(p) for s, p in seeds.items() if p.is_file()}
+        seeds = {s: suite.results(run, s) / run.curve_file for s in suite.seeds}
+        curves = {s: curve(p, run.curve_column) for s, p in seeds.items() if p.is_file()}
         curves = {s: c for s, c in curves.items() if c}
         if curves:
-            panels.append((run.name, curves))
+            shown = run.name if run.curve_column == "ep_return_mean" else f"{run.name}: {run.curve_column}"
+            panels.append((shown, curves))
     if not panels:
         return None
     rows = -(-len(panels) // COLUMNS)
     out = [
         f'<svg xmlns="http://www.w3.org/2000/svg" width="{COLUMNS * WIDTH}" height="{rows * HEIGHT}" '
         f'viewBox="0 0 {COLUMNS * WIDTH} {rows * HEIGHT}" font-family="sans-serif" font-size="10">',
-        f"<title>{suite.name}: mean training return of each seed against steps</title>",
+        f"<title>{suite.name}: each seed's curve against steps (the mean training return, unless the "
+        "panel names another column)</title>",
         f'<rect width="{COLUMNS * WIDTH}" height="{rows * HEIGHT}" fill="white"/>',
     ]
     for k, (name, curves) in enumerate(panels):

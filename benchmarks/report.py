@@ -204,7 +204,8 @@ def table(suite: Suite) -> str:
         f"{suite.description}",
         "",
         f"`python -m benchmarks run {suite.name}`; each seed's score is the mean return of "
-        f"{suite.eval_episodes} deterministic evaluation episodes after training. IQM: the "
+        f"{suite.eval_episodes} deterministic evaluation episodes after training (or, where the run "
+        "names one in brackets, that metric's mean over them). IQM: the "
         "interquartile mean over seeds with its 95% stratified-bootstrap interval (rliable's "
         "estimators, `benchmarks/aggregate.py`); train s: the median seed's training time, on the "
         "machine below, often beside other runs.",
@@ -223,14 +224,16 @@ def table(suite: Suite) -> str:
                 f"| {published} | — |"
             )
             continue
-        per_seed = np.array([done[s]["eval"]["mean"] for s in sorted(done)])
+        per_seed = np.array([done[s]["eval"][run.score] for s in sorted(done)])
         steps = sorted({done[s]["eval"]["steps"] for s in done})
         low, high = aggregate.stratified_bootstrap_ci(per_seed)
-        cells = ", ".join(f"s{s}: {done[s]['eval']['mean']:.1f}" for s in sorted(done))
+        digits = 1 if run.score == "mean" else 2
+        cells = ", ".join(f"s{s}: {done[s]['eval'][run.score]:.{digits}f}" for s in sorted(done))
+        shown = run.name if run.score == "mean" else f"{run.name} ({run.score})"
         lines.append(
-            f"| {run.name} | {run.algo} | {run.env} | {'/'.join(f'{s:,}' for s in steps)} "
-            f"| {len(done)}/{len(suite.seeds)} | {cells} | {float(np.median(per_seed)):.1f} "
-            f"| {aggregate.iqm(per_seed):.1f} [{low:.1f}, {high:.1f}] | {published} "
+            f"| {shown} | {run.algo} | {run.env} | {'/'.join(f'{s:,}' for s in steps)} "
+            f"| {len(done)}/{len(suite.seeds)} | {cells} | {float(np.median(per_seed)):.{digits}f} "
+            f"| {aggregate.iqm(per_seed):.{digits}f} [{low:.{digits}f}, {high:.{digits}f}] | {published} "
             f"| {float(np.median([done[s]['eval']['train_seconds'] for s in done])):.0f} |"
         )
         machines |= {(m["machine"]["cpu"], m["machine"]["commit"]) for m in done.values()}
@@ -242,8 +245,8 @@ def table(suite: Suite) -> str:
             "|---|---|---:|---:|---:|---|",
         ]
         for run in pairs:
-            ours = np.array([[v["eval"]["mean"]] for v in scores[run.name].values()])
-            theirs = np.array([[v["eval"]["mean"]] for v in scores[run.against].values()])
+            ours = np.array([[v["eval"][run.score]] for v in scores[run.name].values()])
+            theirs = np.array([[v["eval"][run.score]] for v in scores[run.against].values()])
             better = aggregate.probability_of_improvement(ours, theirs)
             a, b = float(np.median(ours)), float(np.median(theirs))
             verdict = "yes" if a >= b else "**no**"

@@ -60,7 +60,20 @@ RESULTS = ROOT / "results"
 RUNS = ROOT / "runs"
 PROGRESS_ROWS = 1000  # a kept progress.csv's rows at most: a curve's shape, not every iteration
 KEPT = ("progress.csv", "config.json", "eval.json")  # eval.json last: its presence marks a result whole
-RUN_FIELDS = {"algo", "env", "steps", "set", "preset", "reference", "note", "lib", "against"}
+RUN_FIELDS = {
+    "algo",
+    "env",
+    "steps",
+    "set",
+    "preset",
+    "reference",
+    "note",
+    "lib",
+    "against",
+    "score",
+    "curve",
+}
+OPTIONAL_KEPT = ("evaluations.csv",)  # kept where a run writes it (eval_every)
 LIBS = ("advantage", "sb3")
 
 
@@ -78,6 +91,16 @@ class Run:
     note: str = ""
     lib: str = "advantage"
     against: str = ""
+    score: str = "mean"  # the key of eval.json that is each seed's score: the mean return, or a metric (win)
+    curve: str = "progress.csv:ep_return_mean"  # the figure's curve: FILE:COLUMN of a kept file
+
+    @property
+    def curve_file(self) -> str:
+        return self.curve.partition(":")[0]
+
+    @property
+    def curve_column(self) -> str:
+        return self.curve.partition(":")[2]
 
 
 @dataclass(frozen=True)
@@ -123,8 +146,15 @@ def load(name: str) -> Suite:
                 str(spec.get("note", "")),
                 spec.get("lib", "advantage"),
                 spec.get("against", ""),
+                str(spec.get("score", "mean")),
+                str(spec.get("curve", "progress.csv:ep_return_mean")),
             )
         )
+        if runs[-1].curve_file not in ("progress.csv", *OPTIONAL_KEPT) or not runs[-1].curve_column:
+            raise SystemExit(
+                f"{where}: run '{run_name}': curve is FILE:COLUMN of progress.csv or "
+                f"{', '.join(OPTIONAL_KEPT)}"
+            )
         if runs[-1].lib not in LIBS or (runs[-1].lib == "sb3" and not runs[-1].steps):
             raise SystemExit(
                 f"{where}: run '{run_name}': lib is one of {LIBS}, and an sb3 run names its steps"
@@ -225,10 +255,10 @@ def run_suite(
         kept = suite.results(run, seed)
         kept.mkdir(parents=True, exist_ok=True)
         (kept / "machine.json").write_text(json.dumps(machine(), indent=2) + "\n")
-        for file in KEPT:
+        for file in (*OPTIONAL_KEPT, *KEPT):  # eval.json last
             if file == "progress.csv":
                 thin_csv(folder / file, kept / file)
-            else:
+            elif file in KEPT or (folder / file).is_file():
                 shutil.copyfile(folder / file, kept / file)
         print(f"{run.name} s{seed}: kept in {kept}", flush=True)
         trained += 1

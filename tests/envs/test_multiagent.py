@@ -250,3 +250,11 @@ def test_value_normalization_whitens_what_the_critic_learns_and_nothing_else():
     learner.envs.close()
     with pytest.raises(UsageError, match="norm_value .* curiosity"):
         ppo.PPOConfig(norm_value=True, curiosity=ppo.PPOConfig().curiosity.__class__(intrinsic="rnd"))
+
+
+def test_batch_size_counts_every_agents_transitions(tmp_path):
+    cfg = ppo.PPOConfig(num_envs=2, num_steps=4, batch_size=24, task=TaskPart(env=RACE))  # 2 × 3 × 4
+    ppo.build(cfg).envs.close()
+    cfg = ppo.PPOConfig(num_envs=2, num_steps=4, batch_size=25, task=TaskPart(env=RACE))
+    with pytest.raises(UsageError, match=r"rollout of 24 transitions \(num_envs × 3 agents × num_steps\)"):
+        ppo.build(cfg)

@@ -321,6 +321,12 @@ def build_learner(cfg: ActorCriticConfig, algo: str) -> Learner:
     )
     n = envs.num_envs  # rows: the envs, or (multi-agent) their agents
     try:
+        rows = n * group.world * cfg.rollout_steps
+        if cfg.minibatch_rows > rows:
+            raise UsageError(
+                f"batch_size ({cfg.minibatch_rows}) is larger than a rollout of {rows} transitions "
+                f"(num_envs × {agent_rows(envs)} agents × num_steps); lower it or collect more per iteration"
+            )
         agent = build_agent(cfg, algo, envs.single_observation_space, envs.single_action_space, group)
         rollout = (
             new_rollout(cfg, agent, n, agent_rows(envs) > 1) if cfg.rollout_steps else None

@@ -51,6 +51,7 @@ from advantage.core import losses
 from advantage.core.optim import gradient_step
 from advantage.core.parts import hp, require_positive
 from advantage.core.rollout import Rollout
+from advantage.envs.multiagent import is_module_name
 from advantage.errors import UsageError
 from advantage.nets.policy import ActorCritic
 from advantage.run.run import Run
@@ -132,7 +133,8 @@ class PPOConfig(ActorCriticConfig):
                 "norm_value whitens the one return a critic values; with a curiosity bonus the critic "
                 "values two: leave norm_value off"
             )
-        if self.batch_size > self.num_envs * self.num_steps:
+        if self.batch_size > self.num_envs * self.num_steps and not is_module_name(self.task.env):
+            # (a PettingZoo env's rollout holds a row per agent: checked when its envs are made)
             raise UsageError(
                 f"batch_size ({self.batch_size}) is larger than a rollout of num_envs × num_steps = "
                 f"{self.num_envs * self.num_steps} transitions; lower it or collect more per iteration"

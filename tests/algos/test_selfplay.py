@@ -1,0 +1,83 @@
+"""The self-play pool: Elo's known answers, the draw rules, the snapshots kept, and learning."""
+
+import numpy as np
+import pytest
+import torch
+
+from advantage.algos import ppo
+from advantage.algos.selfplay import ELO_START, elo_expected
+from advantage.envs.multiagent import AgentsPart
+from advantage.run.evaluate import evaluate_agent
+
+pytest.importorskip("pettingzoo.classic")
+C4 = "pettingzoo.classic.connect_four_v3"
+
+
+def test_elo_known_answers():
+    assert elo_expected(1000, 1000) == 0.5
+    assert elo_expected(1400, 1000) == pytest.approx(10 / 11)
+    assert elo_expected(1000, 1400) + elo_expected(1400, 1000) == pytest.approx(1)
+
+
+def selfplay_learner(**part):
+    cfg = ppo.PPOConfig(num_envs=4, num_steps=32, batch_size=64, epochs=2)
+    cfg.task.env = C4
+    for k, v in part.items():
+        setattr(cfg.agents, k, v)
+    return cfg, ppo.build(cfg)
+
+
+def test_a_win_moves_both_ratings_by_half_of_k_between_equals():
+    _, learner = selfplay_learner()
+    pool = learner.opponents
+    assert pool.pool == [0] and pool.rating == pool.ratings[0] == ELO_START
+    pool.record(0, 1.0)
+    assert pool.rating == ELO_START + 8 and pool.ratings[0] == ELO_START - 8
+    pool.record(0, 0.5)  # a draw against a weaker player costs the stronger one
+    assert pool.rating < ELO_START + 8
+    learner.envs.close()
+
+
+def test_the_draw_rules():
+    _, learner = selfplay_learner(opponents="prioritized", pool_size=3)
+    pool, net = learner.opponents, learner.agent.net
+    for it in (1, 2):
+        pool.snapshot(net, it, [])
+    assert pool.pool == [0, 1, 2]
+    pool.scores[0] = [10.0, 10.0]  # the learner beats snapshot 0 every time
+    pool.scores[1] = [0.0, 10.0]  # and loses to snapshot 1 every time
+    drawn = [pool.choose(0, episode) for episode in range(400)]
+    counts = np.bincount(drawn, minlength=3)
+    assert counts[0] < 5 and counts[1] > 3 * counts[2] > 0  # weights 0, 1 and 1/4
+    assert drawn == [pool.choose(0, episode) for episode in range(400)]  # from keys alone
+    pool.rule = "latest"
+    assert pool.choose(5, 9) == 2
+    learner.envs.close()
+
+
+def test_a_dropped_snapshot_is_kept_while_a_game_against_it_goes_on():
+    _, learner = selfplay_learner(pool_size=2)
+    pool, net = learner.opponents, learner.agent.net
+    first = pool.params[0].clone()
+    with torch.no_grad():
+        net.body.weights[0].add_(1.0)
+    pool.snapshot(net, 1, [0])
+    pool.snapshot(net, 2, [0])
+    assert pool.pool == [1, 2] and torch.equal(pool.params[0], first)
+    assert not torch.equal(pool.params[1], first)
+    assert set(pool.state_dict([0])) == {"selfplay.snapshot.0", "selfplay.snapshot.1", "selfplay.snapshot.2"}
+    pool.snapshot(net, 3, [2])
+    assert set(pool.params) == {2, 3}
+    learner.envs.close()
+
+
+def test_self_play_learns_connect_four_against_its_past_selves_and_beats_the_random_player():
+    cfg = ppo.PPOConfig(num_envs=8, num_steps=64, batch_size=256, ent_coef=0.01)
+    cfg.task.env = C4
+    cfg.agents = AgentsPart(opponents="latest", snapshot_every=5)
+    cfg.run.total_steps = 30_000
+    learner = ppo.train(cfg)
+    learner.envs.close()
+    assert learner.opponents.rating > ELO_START  # it beat its own past more often than not
+    returns, metrics = evaluate_agent(learner.agent, cfg, 50)
+    assert metrics["win"].mean() >= 0.9, metrics["win"].mean()
