@@ -19,7 +19,7 @@ nav:
       - The security model: guides/security.md
       - Atari, PointNav, BabyAI and curiosity: guides/fields.md
       - DD-PPO on one machine and on two: guides/ddppo.md
-      - Many agents (PettingZoo): guides/multi-agent.md
+      - Many agents and self-play: guides/multi-agent.md
       - Env worker processes: guides/env-workers.md
       - Callbacks: guides/callbacks.md
       - Experiment trackers: guides/trackers.md
