@@ -65,7 +65,7 @@ def test_a_restored_game_replays_both_players_moves_exactly():
         assert np.array_equal(a[0]["observation"], b[0]["observation"]) and np.array_equal(a[1], b[1])
         assert a[5].returns == b[5].returns
     state["envs"][0]["actions"] = [9]
-    with pytest.raises(CheckpointError, match="not moves of"):
+    with pytest.raises(CheckpointError, match="not actions of"):
         game().vector(3, seed=7).restore(state)
 
 

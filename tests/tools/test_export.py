@@ -236,3 +236,20 @@ def test_the_actor_of_sac_and_td3_on_pixels_takes_its_encoder_along(tmp_path, al
     obs = observations(agent.layout, 8, 0)
     assert worst < TOLERANCE
     np.testing.assert_allclose(onnx(obs), agent.actions(obs), atol=TOLERANCE)
+
+
+def test_a_centralized_critic_is_no_input_of_the_exported_policy(tmp_path):
+    """MAPPO's actor acts on the agent's own observation: its export takes no ``critic`` input (the
+    export with the value does), and acts as the agent does."""
+    pytest.importorskip("mpe2")
+    cfg = configure(
+        ppo.PPOConfig, env="mpe2.simple_spread_v3", num_envs=2, num_steps=8, batch_size=16,
+        agent_id=True, critic="agent_state", norm_obs=True,
+    )  # fmt: skip
+    learner = ppo.build(cfg)
+    obs = learner.envs.reset()
+    worst, agent, policy = exported(tmp_path, "ppo", learner, value=False)
+    assert worst < TOLERANCE and "obs.critic" not in policy.inputs
+    np.testing.assert_array_equal(policy(obs), agent.actions(obs))
+    worst, _, with_value = exported(tmp_path, "ppo", ppo.build(cfg), value=True)
+    assert worst < TOLERANCE and "obs.critic" in with_value.inputs

@@ -28,8 +28,8 @@ import numpy as np
 from advantage.core import tree
 from advantage.core.episodes import EpisodeStats
 from advantage.core.spaces import MASK_KEY, ObsLayout
-from advantage.envs.vec import checksum, ended_early, episode_seed
-from advantage.errors import CheckpointError, TrainingError, UsageError, one_line
+from advantage.envs.vec import checksum, ended_early, episode_seed, saved_histories
+from advantage.errors import TrainingError, UsageError, one_line
 
 FIXED = ("random", "minimax")  # the opponents every game of this module has (minimax: connect four)
 RESULTS = ("win", "draw", "loss")  # the episode metrics: the learner's result, one flag each
@@ -383,25 +383,14 @@ class TurnVecEnv:
 
     def restore(self, state: dict[str, Any]) -> tree.Tree:
         """Replay every copy's running game from its seed and saved moves."""
-        if len(state["envs"]) != self.num_envs:
-            raise CheckpointError(
-                f"checkpoint has {len(state['envs'])} envs but this run has {self.num_envs}; "
-                "resume with the run's own num_envs"
-            )
+        histories = saved_histories(state, self.num_envs, self.single_action_space)  # both players' moves
         self.seed = int(state["seed"])
-        n = int(self.single_action_space.n)
         self._obs = self.layout.empty(self.num_envs)
         for i, saved in enumerate(state["envs"]):
-            moves = saved.get("actions")
-            if not isinstance(moves, list) or not all(isinstance(m, int) and 0 <= m < n for m in moves):
-                raise CheckpointError(
-                    f"checkpoint's saved moves of env {i} are not moves of {self.single_action_space}; "
-                    "the file was edited or belongs to another game"
-                )
             self.episode_index[i] = int(saved["episode"])
             self.opponents[i] = int(saved["opponent"])
             self._start(i, choose=False)
-            for move in moves:
+            for move in histories[i]:
                 learner = self.copies[i].agent_selection == self.seat(i)
                 self._play(i, move)
                 self.episode_length[i] += learner

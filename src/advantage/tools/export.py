@@ -53,7 +53,7 @@ from advantage.algos.onpolicy import Agent
 from advantage.algos.q_learning import TabularAgent
 from advantage.core import tree
 from advantage.core.recurrence import Recurrence
-from advantage.core.spaces import ObsLayout
+from advantage.core.spaces import CRITIC_KEY, ObsLayout
 from advantage.errors import UsageError
 
 OPSET = 18
@@ -95,11 +95,14 @@ class _Observations(nn.Module):
 class _ActorCritic(nn.Module):
     """PPO, A2C, A3C, TRPO, NPG and REINFORCE agents (:class:`advantage.algos.onpolicy.Agent`)."""
 
-    def __init__(self, agent: Any, value: bool):
+    def __init__(self, agent: Any, value: bool, layout: ObsLayout):
+        """``layout``: the observations it takes, the agent's, or without a centralized critic's own
+        input where the value is not exported (the policy acts without it)."""
         super().__init__()
-        self.observations = _Observations(agent.layout, agent.obs_norm)
+        self.observations = _Observations(layout, agent.obs_norm)
         self.net = agent.net
         self.value = value
+        self.actor_only = layout is not agent.layout
         space = agent.action_space
         self.bounded = isinstance(space, gym.spaces.Box)
         if self.bounded:
@@ -117,6 +120,8 @@ class _ActorCritic(nn.Module):
             recurrence = Recurrence(inputs[n], torch.zeros(1, b, dtype=torch.bool, device=inputs[n].device))
             x = net.front(tree.tree_map(lambda v: v.unsqueeze(0), obs), recurrence)
             state_out = recurrence.final
+        elif self.actor_only:
+            x = net.front.one(0, obs)
         else:
             x = net.front(obs)
         dist = net.dist
@@ -228,10 +233,15 @@ def _exportable(algo: str, agent: Any, value: bool) -> Exported:
     names = [input_name(leaf.key) for leaf in agent.layout.leaves]
     if isinstance(agent, Agent):
         state = tuple(agent.net.front.memory.state_shape) if agent.recurrent else None
-        module = _ActorCritic(agent, value)
+        # a centralized critic's input (MAPPO) is no input of the policy alone (not of a memory's,
+        # whose state holds the critic's too)
+        actor_only = not value and agent.layout.critic is not None and state is None
+        layout = agent.layout.actor_part() if actor_only else agent.layout
+        names = [input_name(leaf.key) for leaf in layout.leaves]
+        module = _ActorCritic(agent, value, layout)
         if state is not None:
             names, outputs = names + ["state"], outputs + ["state_out"]
-        return Exported(module, agent.layout, names, outputs, state)
+        return Exported(module, layout, names, outputs, state)
     if isinstance(agent, QAgent):
         return Exported(_QNetwork(agent, value), agent.layout, names, outputs, None)
     if isinstance(agent, ContinuousAgent):
@@ -357,6 +367,8 @@ class OnnxPolicy:
         self.meta = meta
         self.layout = layout
         self.inputs = json.loads(meta["advantage.inputs"])
+        if layout.critic is not None and input_name(CRITIC_KEY) not in self.inputs:
+            layout = self.layout = layout.actor_part()  # a policy exported without its critic's input
         state = json.loads(meta["advantage.state_shape"])
         self.state_shape = tuple(state) if state is not None else None
         expected = [input_name(leaf.key) for leaf in layout.leaves]
