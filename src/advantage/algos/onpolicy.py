@@ -25,7 +25,7 @@ from advantage.algos import curiosity
 from advantage.algos.curiosity import CuriosityPart
 from advantage.algos.selfplay import OpponentPool
 from advantage.core import tree
-from advantage.core.episodes import EpisodeStats
+from advantage.core.episodes import EpisodeStats, agent_rows
 from advantage.core.normalize import ObsNormalizer, RewardScaler, ValueNorm
 from advantage.core.optim import FlatOptimizer, gradient_step
 from advantage.core.parts import hp, part, to_json
@@ -512,11 +512,6 @@ def load_agent(cfg: ActorCriticConfig, tensors: dict[str, Tensor], algo: str) ->
 # The steps of one on-policy iteration, shared by the algorithms' train() loops.
 
 
-def agent_rows(envs: Any) -> int:
-    """Rows per env of a vector env: its agents (a multi-agent env's), else 1."""
-    return getattr(envs, "agents_per_env", 1)
-
-
 def new_rollout(
     cfg: ActorCriticConfig, agent: Agent, num_envs: int | None = None, agents: bool = False
 ) -> Rollout:
@@ -746,15 +741,15 @@ class Batch:
         MAPPO paper's "active masks")."""
         t, n = rollout.num_steps, rollout.num_envs
         idle = rollout.acting is not None and not bool(rollout.acting.all())
+        drop = idle and not keep_rows and rollout.states is None  # else weighed out
         if rollout.states is None:
-            keep = rollout.acting.flatten().nonzero().squeeze(1) if idle and not keep_rows else None
+            keep = rollout.acting.flatten().nonzero().squeeze(1) if drop else None
 
             def flat(x: Tensor) -> Tensor:
                 x = x.reshape(t * n, *x.shape[2:])
                 return (x if keep is None else x[keep]).to(device)
 
             obs, recurrence = tree.tree_map(flat, rollout.obs), None
-            idle = idle and keep is None
         else:
             length = seq_len or t
             chunks = t // length
@@ -782,7 +777,7 @@ class Batch:
             flat(advantages),
             flat(returns),
             recurrence,
-            weights=flat(rollout.acting.float()) if idle else None,
+            weights=flat(rollout.acting.float()) if idle and not drop else None,
         )
 
     @property

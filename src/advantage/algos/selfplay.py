@@ -115,9 +115,8 @@ class OpponentPool:
         return moves
 
     def record(self, opponent: int, score: float) -> None:
-        """A game's result (the learner's score: 1, 0.5, 0) into both ratings and the scores."""
-        if opponent not in self.ratings:  # a snapshot dropped from the ratings (never: they stay)
-            return
+        """A game's result (the learner's score: 1, 0.5, 0) into both ratings and the scores (every
+        snapshot keeps its rating after it leaves the pool)."""
         expected = elo_expected(self.rating, self.ratings[opponent])
         self.rating += ELO_K * (score - expected)
         self.ratings[opponent] -= ELO_K * (score - expected)

@@ -33,6 +33,11 @@ class EpisodeStats:
             self.metrics.setdefault(key, []).extend(values)
 
 
+def agent_rows(envs: object) -> int:
+    """Rows per env of a vector env: a multi-agent env's agents (``agents_per_env``), else 1."""
+    return getattr(envs, "agents_per_env", 1)
+
+
 class SteppedEnvs(Protocol):
     """N envs stepped together, each reset within the step its episode ends in."""
 

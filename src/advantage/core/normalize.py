@@ -85,15 +85,15 @@ class ValueNorm:
     def update(self, returns: torch.Tensor) -> None:
         self.stats.update(returns.detach().double().cpu().numpy().ravel())
 
-    def _moments(self, x: torch.Tensor) -> tuple[float, float]:
+    def _moments(self) -> tuple[float, float]:
         return float(self.stats.mean), float(np.sqrt(self.stats.var + self.eps))
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        mean, std = self._moments(x)
+        mean, std = self._moments()
         return (x - mean) / std
 
     def denormalize(self, x: torch.Tensor) -> torch.Tensor:
-        mean, std = self._moments(x)
+        mean, std = self._moments()
         return x * std + mean
 
     def state_dict(self, prefix: str) -> dict[str, torch.Tensor]:

@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from advantage.core import tree
-from advantage.core.episodes import EpisodeStats, SteppedEnvs
+from advantage.core.episodes import EpisodeStats, SteppedEnvs, agent_rows
 from advantage.core.normalize import RewardScaler
 from advantage.core.ram import require_memory
 from advantage.core.recurrence import Recurrence
@@ -394,7 +394,7 @@ def collect_episodes(
         acting = getattr(envs, "acting", None)  # agent rows: an idle row's step is no transition
         acting = None if acting is None else acting.copy()
         obs, rewards, terminated, truncated, final_obs, finished = envs.step(to_env(actions))
-        steps += n // getattr(envs, "agents_per_env", 1)  # env steps
+        steps += n // agent_rows(envs)  # env steps
         if reward_scale is not None:
             rewards = reward_scale(rewards, terminated | truncated)
         for i in range(n):
