@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from mpe2._mpe_utils.simple_env import make_env
 from mpe2.simple_spread.simple_spread import Scenario, raw_env
-from pettingzoo.utils.env import ParallelEnv
+from pettingzoo.utils.conversions import parallel_wrapper_fn
 
 
 class PaperScenario(Scenario):
@@ -60,58 +60,8 @@ class paper_env(raw_env):
         super().__init__(N=N, max_cycles=max_cycles, render_mode=render_mode)
         self.scenario = PaperScenario()
         self.local_ratio = None  # each agent's reward is the scenario's, the team's
-        self.metadata["name"] = "mappo_spread"
-
-
-class ParallelSpread(ParallelEnv):
-    """:class:`paper_env` stepped as a parallel env directly: every agent's action, then one world
-    step, the observations read once. PettingZoo's conversion of an AEC env does the same with an
-    observation per agent it discards and wrappers on every attribute, which cost this cheap task
-    a third of its time; the transitions are the same (``tests/test_benchmarks.py``)."""
-
-    metadata = {"name": "mappo_spread", "render_modes": ["rgb_array"], "is_parallelizable": True}
-
-    def __init__(self, N: int = 3, max_cycles: int = 25, render_mode: str | None = None) -> None:
-        self.game = paper_env(N=N, max_cycles=max_cycles, render_mode=render_mode)
-        self.possible_agents = list(self.game.possible_agents)
-        self.agents: list[str] = []
-        self.render_mode = render_mode
-
-    def observation_space(self, agent: str) -> Any:
-        return self.game.observation_space(agent)
-
-    def action_space(self, agent: str) -> Any:
-        return self.game.action_space(agent)
-
-    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        self.game.reset(seed=seed, options=options)
-        self.agents = list(self.possible_agents)
-        return {a: self.game.observe(a) for a in self.agents}, {a: {} for a in self.agents}
-
-    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        game = self.game
-        for a in self.agents:  # the AEC env steps the world once its last agent has acted
-            game.step(actions[a])
-        obs = {a: game.observe(a) for a in self.agents}
-        rewards = {a: game.rewards[a] for a in self.agents}
-        terminated = {a: game.terminations[a] for a in self.agents}
-        truncated = {a: game.truncations[a] for a in self.agents}
-        if any(terminated.values()) or any(truncated.values()):
-            self.agents = []
-        return obs, rewards, terminated, truncated, {a: {} for a in obs}
-
-    def render(self) -> Any:
-        return self.game.render()
-
-    def state(self) -> np.ndarray:
-        return self.game.state()
-
-    def close(self) -> None:
-        self.game.close()
+        self.metadata = {**self.metadata, "name": "mappo_spread"}  # mpe2's class dict stays its own
 
 
 env = make_env(paper_env)
-
-
-def parallel_env(N: int = 3, max_cycles: int = 25, render_mode: str | None = None) -> ParallelSpread:
-    return ParallelSpread(N=N, max_cycles=max_cycles, render_mode=render_mode)
+parallel_env = parallel_wrapper_fn(env)  # advantage steps it directly (envs.multiagent.DirectParallel)

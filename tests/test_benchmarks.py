@@ -234,33 +234,31 @@ def test_a_kept_progress_csv_is_thinned_evenly_keeping_its_last_row(tmp_path):
 
 
 def test_the_mappo_papers_spread_is_mpe2s_physics_with_the_papers_reward():
-    """``benchmarks.mappo_spread``: stepped directly, the same transitions as PettingZoo's
-    conversion of its AEC env; on mpe2's own landmarks, the team reward is 6 · mean(mpe2's
-    rewards) - 3 (mpe2: half distances, half collisions with others; the paper: 3 × the distances,
-    every collision, and each agent's own)."""
+    """``benchmarks.mappo_spread``, as advantage steps it: on mpe2's own landmarks, the team reward
+    is 6 · mean(mpe2's rewards) - 3 (mpe2: half distances, half collisions with others; the
+    paper: 3 × the distances, every collision, and each agent's own)."""
     pytest.importorskip("mpe2")
     from mpe2 import simple_spread_v3
-    from pettingzoo.utils.conversions import parallel_wrapper_fn
 
+    from advantage.envs.multiagent import direct
     from benchmarks import mappo_spread
 
-    converted = parallel_wrapper_fn(mappo_spread.env)()
-    direct, theirs = mappo_spread.parallel_env(), simple_spread_v3.parallel_env()
+    mine, theirs = direct(mappo_spread.parallel_env()), simple_spread_v3.parallel_env()
+    assert theirs.metadata["name"] == "simple_spread_v3"
     rng = np.random.default_rng(0)
     for episode in range(4):
-        first = [converted.reset(seed=episode)[0], direct.reset(seed=episode)[0]]
+        first, _ = mine.reset(seed=episode)
         theirs.reset(seed=episode)
-        for mine, other in zip(direct.game.world.landmarks, theirs.unwrapped.world.landmarks, strict=True):
-            assert np.all(np.abs(mine.state.p_pos) <= 0.8)  # the paper's draw
-            other.state.p_pos = mine.state.p_pos.copy()
-        assert all(np.array_equal(first[0][a], first[1][a]) for a in first[0])
+        for landmark, other in zip(mine.raw.world.landmarks, theirs.unwrapped.world.landmarks, strict=True):
+            assert np.all(np.abs(landmark.state.p_pos) <= 0.8)  # the paper's draw
+            other.state.p_pos = landmark.state.p_pos.copy()
         steps = 0
-        while direct.agents:
-            actions = {a: int(rng.integers(5)) for a in direct.agents}
-            a, b, c = converted.step(actions), direct.step(actions), theirs.step(actions)
-            assert all(np.array_equal(a[0][k], b[0][k]) for k in a[0]) and a[1:4] == b[1:4]
+        while mine.agents:
+            actions = {a: int(rng.integers(5)) for a in mine.agents}
+            b, c = mine.step(actions), theirs.step(actions)
+            assert all(np.array_equal(b[0][k], c[0][k]) for k in b[0]) and b[2:4] == c[2:4]
             team = set(b[1].values())
             assert len(team) == 1
             assert team.pop() == pytest.approx(6 * np.mean(list(c[1].values())) - 3, abs=1e-9)
             steps += 1
-        assert steps == 25 and converted.agents == [] and theirs.agents == []
+        assert steps == 25 and theirs.agents == []

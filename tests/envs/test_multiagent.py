@@ -349,3 +349,73 @@ def test_batch_size_counts_every_agents_transitions(tmp_path):
     cfg = ppo.PPOConfig(num_envs=2, num_steps=4, batch_size=25, task=TaskPart(env=RACE))
     with pytest.raises(UsageError, match=r"rollout of 24 transitions \(num_envs × 3 agents × num_steps\)"):
         ppo.build(cfg)
+
+
+@pytest.mark.parametrize(
+    "module, kwargs",
+    [
+        ("mpe2.simple_spread_v3", {}),
+        ("mpe2.simple_speaker_listener_v4", {}),  # Discrete actions of different sizes
+        ("mpe2.simple_adversary_v3", {}),
+        ("pettingzoo.sisl.multiwalker_v9", {"terminate_on_fall": False, "max_cycles": 120}),  # Box, falls
+    ],
+)
+def test_an_aec_env_is_stepped_directly_with_the_transitions_of_pettingzoos_conversion(module, kwargs):
+    """:class:`DirectParallel` gives what ``aec_to_parallel_wrapper`` gives, step for step, walkers
+    that fall and leave included; an action out of its space still goes through the wrappers
+    (multiwalker's clip, with its warning), the others straight to the raw env."""
+    import importlib
+    import warnings
+
+    from advantage.envs.multiagent import DirectParallel, direct
+
+    pytest.importorskip(module.split(".")[0])
+    try:
+        make = importlib.import_module(module).parallel_env
+    except (ImportError, gym.error.DependencyNotInstalled) as exc:
+        pytest.skip(f"{module}: {exc}")
+    theirs, mine = make(**kwargs), direct(make(**kwargs))
+    assert isinstance(mine, DirectParallel)
+    rng = np.random.default_rng(0)
+    left = 0
+    for episode in range(3):
+        a, b = theirs.reset(seed=episode), mine.reset(seed=episode)
+        assert a[0].keys() == b[0].keys() and all(np.array_equal(a[0][k], b[0][k]) for k in a[0])
+        while theirs.agents:
+            actions = {}
+            for agent in theirs.agents:
+                space = theirs.action_space(agent)
+                if isinstance(space, gym.spaces.Box):
+                    actions[agent] = rng.uniform(-1.5, 1.5, space.shape).astype(space.dtype)
+                else:
+                    actions[agent] = int(rng.integers(space.n))
+            with warnings.catch_warnings(record=True) as theirs_warned:
+                warnings.simplefilter("always")
+                a = theirs.step(actions)
+            with warnings.catch_warnings(record=True) as mine_warned:
+                warnings.simplefilter("always")
+                b = mine.step(actions)
+            assert len(theirs_warned) == len(mine_warned)
+            assert a[0].keys() == b[0].keys() and all(np.array_equal(a[0][k], b[0][k]) for k in a[0])
+            assert dict(a[1]) == dict(b[1]) and a[2:4] == b[2:4]
+            assert theirs.agents == mine.agents
+            left += len(theirs.agents) < len(actions)
+    if "multiwalker" in module:
+        assert left > 0  # walkers fell and left mid-episode
+
+
+def test_an_aec_env_with_a_wrapper_that_may_change_things_keeps_pettingzoos_conversion():
+    pytest.importorskip("mpe2")
+    from mpe2 import simple_spread_v3
+    from pettingzoo.utils.conversions import aec_to_parallel_wrapper
+    from pettingzoo.utils.wrappers import BaseWrapper
+
+    from advantage.envs.multiagent import direct
+
+    class Shaped(BaseWrapper):  # a user's wrapper: it could change any reading
+        pass
+
+    converted = aec_to_parallel_wrapper(Shaped(simple_spread_v3.env()))
+    assert direct(converted) is converted
+    native = PettingZoo.of(RACE, {}, None, AgentsPart()).parallel()  # a ParallelEnv of its own
+    assert direct(native) is native

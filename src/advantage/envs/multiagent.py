@@ -1,14 +1,16 @@
 """PettingZoo environments as vector envs whose rows are agents.
 
 A PettingZoo module (``mpe2.simple_spread_v3``, ``pettingzoo.sisl.pursuit_v5``) is named by its
-import path; its ``parallel_env`` is made. N copies of a game of A agents are stepped as N·A rows,
-row ``i·A + j`` being agent j (in ``possible_agents`` order) of copy i, so every on-policy
-collector, loss and checkpoint of the library sees what it sees for N·A single-agent envs: one
-policy shared by all agents (IPPO with parameter sharing, de Witt et al. 2020), optionally told
-which agent it plays (``agent_id``: the agent's index as a one-hot input). Or a policy per agent
-type or per agent (``policies``): each row's observation then says whose it is (``group``), and
-types that observe different spaces read each its own key of ``groups``, zeros in the others'
-(:func:`advantage.nets.policy._grouped_front` gives each policy its own encoders and towers).
+import path; its ``parallel_env`` is made (and where that is PettingZoo's conversion of an AEC env,
+stepped as the conversion steps it, without its overhead: :class:`DirectParallel`). N copies of a
+game of A agents are stepped as N·A rows, row ``i·A + j`` being agent j (in ``possible_agents``
+order) of copy i, so every on-policy collector, loss and checkpoint of the library sees what it
+sees for N·A single-agent envs: one policy shared by all agents (IPPO with parameter sharing,
+de Witt et al. 2020), optionally told which agent it plays (``agent_id``: the agent's index as a
+one-hot input). Or a policy per agent type or per agent (``policies``): each row's observation
+then says whose it is (``group``), and types that observe different spaces read each its own key
+of ``groups``, zeros in the others' (:func:`advantage.nets.policy._grouped_front` gives each
+policy its own encoders and towers).
 
 Episode ends are handled as :class:`~advantage.envs.vec.VecEnv` handles them: a copy whose agents
 have all finished is reset within the step, from its own seed, and the real final observations
@@ -27,6 +29,7 @@ several policies, each one's agents' mean return too (``return_adversary``).
 
 from __future__ import annotations
 
+from collections import defaultdict
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,6 +48,8 @@ AGENT_KEY = "agent"  # the observation key of the agent's index (agent_id)
 CRITICS = ("local", "state", "joint", "agent_state")
 POLICIES = ("shared", "type", "agent")
 POOL_RULES = ("latest", "uniform", "prioritized")  # self-play's draws from the learner's snapshots
+# PettingZoo's AEC wrappers that pass an action in its space, and every read, to the env unchanged
+PASSIVE_WRAPPERS = ("OrderEnforcingWrapper", "AssertOutOfBoundsWrapper", "ClipOutOfBoundsWrapper")
 
 
 @dataclass
@@ -171,6 +176,91 @@ def pettingzoo_maker(
     game = TurnGame(module, dict(kwargs), part.eval_opponents[0])
     game.check()
     return game
+
+
+class DirectParallel:
+    """An AEC env that PettingZoo's ``parallel_wrapper_fn`` made parallel (MPE's, SISL's), stepped
+    as that conversion (``aec_to_parallel_wrapper``) steps it, on the raw env.
+
+    The conversion asks the AEC env for each agent's observation through ``last()`` before its
+    move and discards it, and every attribute it reads passes the env's wrappers: on MPE's Spread,
+    half of each step. Here each agent moves, the rewards are summed after every move, and the
+    observations are read once at the end, as the conversion does; an action in its agent's space
+    goes to the raw env, which the wrappers made (:data:`PASSIVE_WRAPPERS`) pass unchanged, and
+    any other goes through them, to be refused or clipped as before. ``observe()`` is taken to
+    change nothing, as the AEC API has it. Tested transition for transition against the
+    conversion (``tests/envs/test_multiagent.py``)."""
+
+    def __init__(self, wrapped: Any, raw: Any) -> None:
+        self.wrapped, self.raw = wrapped, raw
+        self.possible_agents = list(raw.possible_agents)
+        self.metadata = wrapped.metadata
+        self.render_mode = getattr(wrapped, "render_mode", None)
+        self.agents: list[str] = []
+        self._spaces = {a: raw.action_space(a) for a in self.possible_agents}
+
+    def observation_space(self, agent: str) -> gym.Space:
+        return self.raw.observation_space(agent)
+
+    def action_space(self, agent: str) -> gym.Space:
+        return self._spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        self.wrapped.reset(seed=seed, options=options)  # through the wrappers: they count resets
+        raw = self.raw
+        self.agents = raw.agents[:]
+        obs = {a: raw.observe(a) for a in raw.agents if not (raw.terminations[a] or raw.truncations[a])}
+        return obs, dict(**raw.infos)
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        raw = self.raw
+        rewards: dict[str, float] = defaultdict(int)
+        for agent in raw.agents:
+            if agent != raw.agent_selection:
+                raise AssertionError(
+                    f"expected agent {agent}, got agent {raw.agent_selection}: PettingZoo's parallel "
+                    "conversion expects the agents to act in a cycle and to finish only at its end"
+                )
+            action = actions[agent]
+            if self._spaces[agent].contains(action):
+                raw.step(action)
+            else:
+                self.wrapped.step(action)
+            for other in raw.agents:
+                rewards[other] += raw.rewards[other]
+        terminations, truncations = dict(**raw.terminations), dict(**raw.truncations)
+        infos = dict(**raw.infos)
+        obs = {a: raw.observe(a) for a in raw.agents}
+        while raw.agents and (raw.terminations[raw.agent_selection] or raw.truncations[raw.agent_selection]):
+            self.wrapped.step(None)
+        self.agents = raw.agents
+        return obs, rewards, terminations, truncations, infos
+
+    def render(self) -> Any:
+        return self.wrapped.render()
+
+    def state(self) -> np.ndarray:
+        return self.wrapped.state()
+
+    def close(self) -> None:
+        self.wrapped.close()
+
+
+def direct(env: Any) -> Any:
+    """``env`` stepped as :class:`DirectParallel` where it is PettingZoo's conversion of an AEC
+    env whose wrappers are all :data:`PASSIVE_WRAPPERS`; else ``env`` itself."""
+    from pettingzoo.utils import wrappers
+    from pettingzoo.utils.conversions import aec_to_parallel_wrapper
+
+    if type(env) is not aec_to_parallel_wrapper:
+        return env
+    passive = tuple(getattr(wrappers, name) for name in PASSIVE_WRAPPERS)
+    inner = env.aec_env
+    while isinstance(inner, wrappers.BaseWrapper):
+        if type(inner) not in passive:
+            return env
+        inner = inner.env
+    return DirectParallel(env.aec_env, inner)
 
 
 def agent_type(agent: str) -> str:
@@ -398,7 +488,7 @@ class ParallelVecEnv:
         if num_envs < 1:
             raise ValueError("num_envs must be at least 1")
         self.maker = maker
-        self.copies = [maker.parallel() for _ in range(num_envs)]
+        self.copies = [direct(maker.parallel()) for _ in range(num_envs)]
         self.possible = list(self.copies[0].possible_agents)
         self.agents_per_env = len(self.possible)
         self.num_copies = num_envs
