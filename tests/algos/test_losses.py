@@ -53,7 +53,7 @@ def optimizers(learner) -> list[FlatOptimizer]:
 # (algorithm, the module whose `loss` trains it, config)
 ZERO_CASES = [
     ("ppo", [ppo], {"env": "CartPole-v1", **PPO_ON, "epochs": 2}),
-    ("ppo", [ppo], {"env": "Pendulum-v1", **PPO_ON, "epochs": 2, "ent_coef": 0.01}),
+    ("ppo", [ppo], {"env": "Pendulum-v1", **PPO_ON, "epochs": 2, "ent_coef": 0.01, "layer_norm": True}),
     ("ppo", [ppo], {"env": "CartPole-v1", **PPO_ON, "objective": "kl", "memory": "gru", "memory_size": 8}),
     ("ppo", [ppo, curiosity], {"env": "CartPole-v1", **PPO_ON, "intrinsic": "rnd", "rnd_init_steps": 4}),
     ("a2c", [a2c, curiosity], {"env": "CartPole-v1", **SMALL_ON, "intrinsic": "icm"}),
@@ -65,10 +65,14 @@ ZERO_CASES = [
     ),
     ("npg", [npg], {"env": "CartPole-v1", **SMALL_ON, "critic_batch_size": 16}),
     ("trpo", [npg], {"env": "Pendulum-v1", **SMALL_ON, "critic_batch_size": 16}),  # TRPO's loss is NPG's
-    ("dqn", [dqn], {"env": "CartPole-v1", **SMALL_OFF, "learning_starts": 50, "train_freq": 4}),
+    (
+        "dqn",
+        [dqn],
+        {"env": "CartPole-v1", **SMALL_OFF, "learning_starts": 50, "train_freq": 4, "layer_norm": True},
+    ),
     ("sac", [sac], {"env": "Pendulum-v1", **SMALL_OFF, "learning_starts": 50}),
     ("sac", [sac], {"env": "MountainCarContinuous-v0", **SMALL_OFF, "learning_starts": 50, "use_sde": True}),
-    ("td3", [td3], {"env": "Pendulum-v1", **SMALL_OFF, "learning_starts": 50}),
+    ("td3", [td3], {"env": "Pendulum-v1", **SMALL_OFF, "learning_starts": 50, "layer_norm": True}),
     ("ddpg", [td3], {"env": "Pendulum-v1", **SMALL_OFF, "learning_starts": 50}),  # DDPG's loss is TD3's
 ]
 

@@ -111,3 +111,39 @@ def test_the_tanh_activation_is_twice_differentiable(copies):
     x = (torch.randn(10, dtype=torch.float64) * 2).requires_grad_(True)
     assert torch.autograd.gradcheck(f, (x,))
     assert torch.autograd.gradgradcheck(f, (x,))
+
+
+@pytest.mark.parametrize("towers", [1, 2])
+def test_layer_norm_is_torchs_layer_norm_on_the_input_and_after_each_hidden_layer(towers):
+    """With ``layer_norm`` each tower is LayerNorm → (Linear → ReLU → LayerNorm)* → Linear with its
+    own γ and β, in every path: stacked (with and without autograd), one tower, the export's public
+    ops, a copy of some towers; and its γ and β get their gradients."""
+    torch.manual_seed(0)
+    net = MLP([5, 16, 8, 3], towers=towers, activation="relu", layer_norm=True)
+    assert [tuple(g.shape) for g in net.norm_weights] == [(towers, 1, 5), (towers, 1, 16), (towers, 1, 8)]
+    assert all(bool((g == 1).all()) for g in net.norm_weights)  # LayerNorm's own start
+    with torch.no_grad():
+        for g, b in zip(net.norm_weights, net.norm_biases, strict=True):
+            g.uniform_(0.5, 1.5)
+            b.uniform_(-0.5, 0.5)
+    x = torch.randn(20, 5)
+    out = net(x)
+    grads = torch.autograd.grad(out.square().sum(), [*net.norm_weights, *net.norm_biases])
+    assert all(bool(g.abs().sum() > 0) for g in grads)
+    with torch.no_grad():
+        acting = net(x)
+    for k in range(towers):
+        h = x
+        for n in range(3):
+            norm = torch.nn.LayerNorm(h.shape[-1])
+            with torch.no_grad():
+                norm.weight.copy_(net.norm_weights[n][k, 0])
+                norm.bias.copy_(net.norm_biases[n][k, 0])
+            h = norm(h)
+            h = h @ net.weights[n][k] + net.biases[n][k, 0]
+            h = torch.relu(h) if n < 2 else h
+        for got in (out[k], acting[k], net.tower(k, x), net.plain(k, x), net.only([k])(x)[0]):
+            torch.testing.assert_close(got, h, rtol=1e-5, atol=1e-5)
+    net.init_orthogonal(1.0, [0.01] * towers)
+    assert all(bool((g == 1).all()) for g in net.norm_weights)
+    assert all(bool((b == 0).all()) for b in net.norm_biases)

@@ -37,11 +37,23 @@ def observations(layout: ObsLayout, n: int, seed: int):
     return obs
 
 
-def test_an_mlp_with_relu_and_normalization_folded_in(tmp_path):
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_an_mlp_with_relu_and_normalization_folded_in(tmp_path, layer_norm):
     # relu: the fast path's fused add+relu (torch._add_relu_, which no exporter takes) must not be exported
     learner = ppo.build(
-        configure(ppo.PPOConfig, env="CartPole-v1", num_envs=4, norm_obs=True, activation="relu")
+        configure(
+            ppo.PPOConfig,
+            env="CartPole-v1",
+            num_envs=4,
+            norm_obs=True,
+            activation="relu",
+            layer_norm=layer_norm,
+        )
     )
+    with torch.no_grad():  # LayerNorms' γ and β away from their start, as training leaves them
+        for g, b in zip(learner.agent.net.body.norm_weights, learner.agent.net.body.norm_biases, strict=True):
+            g.uniform_(0.5, 1.5)
+            b.uniform_(-0.5, 0.5)
     rng = np.random.default_rng(0)
     learner.agent.obs_norm.update(rng.normal(3.0, 2.0, (500, 4)))  # statistics far from (0, 1)
     worst, agent, onnx = exported(tmp_path, "ppo", learner)

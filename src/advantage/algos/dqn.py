@@ -155,7 +155,9 @@ def q_network(cfg: DQNConfig, layout: ObsLayout, num_actions: int, masked: bool 
     """Q(s, ·; w): the encoder ``cfg`` names, then the MLP, initialized from torch's global RNG;
     ``masked``: by the observations' action mask."""
     front = build_front(layout, cfg.net, towers=1, masked=masked)
-    net = QNetwork(front, num_actions, tuple(cfg.net.hidden_sizes), cfg.net.activation, masked)
+    net = QNetwork(
+        front, num_actions, tuple(cfg.net.hidden_sizes), cfg.net.activation, masked, cfg.net.layer_norm
+    )
     if cfg.net.ortho_init:
         net.body.init_orthogonal(np.sqrt(2), (1.0,))
     return net

@@ -268,7 +268,9 @@ def build_continuous_agent(
     act_dim = int(np.prod(action_space.shape))
     sde = stochastic and cfg.gsde_log_std is not None
     outputs = (2 if stochastic and not sde else 1) * act_dim  # SAC: μ and log σ, unless gSDE's σ
-    actor = MLP([width, *cfg.net.hidden_sizes, outputs], activation=cfg.net.activation)
+    actor = MLP(
+        [width, *cfg.net.hidden_sizes, outputs], activation=cfg.net.activation, layer_norm=cfg.net.layer_norm
+    )
     device = resolve_device(cfg.run.device, actor if encoder is None else nn.ModuleList([encoder, actor]))
     actor.to(device)
     if encoder is not None:
@@ -311,8 +313,8 @@ def build_actor_critic(cfg: OffPolicyConfig, algo: str, stochastic: bool, n_crit
         envs.close()
         raise
     sizes = [agent.actor.weights[0].shape[1] + int(np.prod(act_space.shape)), *cfg.net.hidden_sizes, 1]
-    critic = MLP(sizes, towers=n_critics, activation=cfg.net.activation).to(agent.device)
-    critic_target = MLP(sizes, towers=n_critics, activation=cfg.net.activation)
+    critic = MLP(sizes, n_critics, cfg.net.activation, cfg.net.layer_norm).to(agent.device)
+    critic_target = MLP(sizes, n_critics, cfg.net.activation, cfg.net.layer_norm)
     critic_target.to(agent.device).requires_grad_(False)
     actor_optim = FlatOptimizer(agent.actor, cfg.learning_rate)
     # the critics' loss trains the shared encoder: its parameters follow the critics' in their buffer

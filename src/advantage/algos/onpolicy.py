@@ -262,6 +262,7 @@ def build_agent(
         heads,
         masked,
         layout.groups,
+        cfg.net.layer_norm,
     )
     device = resolve_device(cfg.run.device, net)
     if group is not None and device.type == "cuda" and group.world > 1:

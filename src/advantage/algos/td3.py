@@ -116,9 +116,8 @@ def build(cfg: TD3Config, algo: str = ALGO) -> TD3Learner:
     parts = build_actor_critic(cfg, algo, stochastic=False, n_critics=cfg.n_critics)
     agent = parts.agent
     obs_dim, act_dim = agent.actor.weights[0].shape[1], agent.actor.weights[-1].shape[2]
-    actor_target = MLP([obs_dim, *cfg.net.hidden_sizes, act_dim], activation=cfg.net.activation).to(
-        agent.device
-    )
+    sizes = [obs_dim, *cfg.net.hidden_sizes, act_dim]
+    actor_target = MLP(sizes, activation=cfg.net.activation, layer_norm=cfg.net.layer_norm).to(agent.device)
     actor_target_params = flat_parameters(actor_target.requires_grad_(False))
     actor_target_params.copy_(parts.actor_optim.params)
     return TD3Learner(

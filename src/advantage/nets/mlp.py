@@ -11,8 +11,14 @@ name                   shape              meaning
 x                      [B, D] or [K,B,D]  one input for all towers, or one per tower
 weights[l]             [K, in_l, out_l]
 biases[l]              [K, 1, out_l]
+norm_weights[n]        [K, 1, width_n]    with layer_norm: LayerNorm's γ on the input (n = 0)
+norm_biases[n]         [K, 1, width_n]    and after each hidden layer; β
 forward(x) → out       [K, B, out]        linear output layer
 =====================  =================  =========================================
+
+``layer_norm`` normalizes each tower's input and each hidden layer's output (after its
+activation) over its features, with a learned gain and bias per tower (Ba et al. 2016): the MLP
+of the MAPPO paper's code (Yu et al. 2022, its ``MLPBase``).
 
 Every call is differentiable: an algorithm writes its loss on the outputs and autograd
 takes the gradient (:func:`advantage.core.optim.gradient_step`). ``frozen=True`` computes
@@ -27,6 +33,7 @@ import math
 from collections.abc import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from advantage.core.ram import require_parameters
@@ -108,12 +115,17 @@ def _plus_times(b: Tensor, x: Tensor, w: Tensor) -> Tensor:
 
 
 class MLP(nn.Module):
-    def __init__(self, sizes: Sequence[int], towers: int = 1, activation: str = "relu"):
-        """``sizes`` = [input, *hidden, output] widths, shared by the ``towers`` networks."""
+    def __init__(
+        self, sizes: Sequence[int], towers: int = 1, activation: str = "relu", layer_norm: bool = False
+    ):
+        """``sizes`` = [input, *hidden, output] widths, shared by the ``towers`` networks;
+        ``layer_norm``: a LayerNorm on the input and after each hidden layer."""
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+        normed = list(sizes[:-1]) if layer_norm else []  # the widths a LayerNorm normalizes
         numbers = towers * sum((n_in + 1) * n_out for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True))
+        numbers += towers * 2 * sum(normed)
         require_parameters(
             numbers, f"a network of {numbers:,} parameters (sizes {list(sizes)})", "lower hidden_sizes"
         )
@@ -125,12 +137,15 @@ class MLP(nn.Module):
             for n_in, n_out in zip(sizes[:-1], sizes[1:], strict=True)
         )
         self.biases = nn.ParameterList(nn.Parameter(torch.zeros(towers, 1, n_out)) for n_out in sizes[1:])
-        self.init_uniform()
+        self.norm_weights = nn.ParameterList(nn.Parameter(torch.ones(towers, 1, n)) for n in normed)
+        self.norm_biases = nn.ParameterList(nn.Parameter(torch.zeros(towers, 1, n)) for n in normed)
         self._cache_layers()
+        self.init_uniform()
 
     def _cache_layers(self) -> None:
         # Indexing a ParameterList costs microseconds per access; forward runs ~10^5 times.
         self._layers = tuple(zip(self.weights, self.biases, strict=True))
+        self._norms = tuple(zip(self.norm_weights, self.norm_biases, strict=True))
 
     def _apply(self, fn, recurse=True):  # .to(device) may swap parameter objects
         out = super()._apply(fn, recurse)
@@ -155,6 +170,12 @@ class MLP(nn.Module):
             bound = 1 / math.sqrt(w.shape[1])
             nn.init.uniform_(w, -bound, bound)
             nn.init.uniform_(b, -bound, bound)
+        self._init_norms()
+
+    def _init_norms(self) -> None:
+        for g, b in self._norms:
+            g.fill_(1.0)
+            b.zero_()
 
     @torch.no_grad()
     def init_orthogonal(self, hidden_gain: float, output_gains: Sequence[float]) -> None:
@@ -166,6 +187,7 @@ class MLP(nn.Module):
                 gain = hidden_gain if layer < last else output_gains[k]
                 nn.init.orthogonal_(w[k].T, gain)  # [out, in]: the nn.Linear layout it is defined on
             b.zero_()
+        self._init_norms()
 
     def _expand(self, x: Tensor) -> Tensor:
         if x.dim() == 3:
@@ -186,6 +208,17 @@ class MLP(nn.Module):
             return self._layers
         return tuple((w.detach(), b.detach()) for w, b in self._layers)
 
+    def _normed(self, frozen: bool) -> tuple[tuple[Tensor, Tensor], ...]:
+        """The LayerNorms' (γ, β) ``[K, 1, width]``, input first; () without layer_norm."""
+        if not frozen:
+            return self._norms
+        return tuple((g.detach(), b.detach()) for g, b in self._norms)
+
+    @staticmethod
+    def _norm(h: Tensor, gain: Tensor, bias: Tensor) -> Tensor:
+        """LayerNorm of ``h`` over its features with the towers' (or a tower's) γ and β."""
+        return torch.addcmul(bias, F.layer_norm(h, h.shape[-1:]), gain)
+
     def forward(self, x: Tensor, frozen: bool = False) -> Tensor:
         return self.features(x, frozen)[0]
 
@@ -194,11 +227,16 @@ class MLP(nn.Module):
         linear in those features."""
         h = self._expand(x)
         *hidden, (w_out, b_out) = self._weights(frozen)
+        norms = self._normed(frozen)
+        if norms:
+            h = self._norm(h, *norms[0])
         # without autograd the bias goes in after the product (_add_activate_); with it, baddbmm
         # is one autograd node where bmm and add_ are two (3% of a CartPole PPO step)
         grad = torch.is_grad_enabled()
-        for w, b in hidden:
+        for n, (w, b) in enumerate(hidden, 1):
             h = self.activation(torch.baddbmm(b, h, w)) if grad else self._add_activate_(torch.bmm(h, w), b)
+            if norms:
+                h = self._norm(h, *norms[n])
         return _plus_times(b_out, h, w_out), h
 
     def tower(self, k: int, x: Tensor, frozen: bool = False) -> Tensor:
@@ -207,8 +245,13 @@ class MLP(nn.Module):
             return self.forward(x, frozen)[0]
         h = x.reshape(x.shape[0], -1)
         *hidden, (w_out, b_out) = self._weights(frozen)
-        for w, b in hidden:
+        norms = self._normed(frozen)
+        if norms:
+            h = self._norm(h, norms[0][0][k, 0], norms[0][1][k, 0])
+        for n, (w, b) in enumerate(hidden, 1):
             h = self._add_activate_(torch.mm(h, w[k]), b[k, 0])
+            if norms:
+                h = self._norm(h, norms[n][0][k, 0], norms[n][1][k, 0])
         return torch.addmm(b_out[k, 0], h, w_out[k])
 
     def plain(self, k: int, x: Tensor) -> Tensor:
@@ -218,6 +261,11 @@ class MLP(nn.Module):
         act = torch.relu if self._relu else torch.tanh
         h = x.reshape(x.shape[0], -1)
         *hidden, (w_out, b_out) = self._layers
-        for w, b in hidden:
+        norms = [(g[k, 0], b[k, 0]) for g, b in self._norms]
+        if norms:
+            h = F.layer_norm(h, h.shape[-1:], *norms[0])
+        for n, (w, b) in enumerate(hidden, 1):
             h = act(h @ w[k] + b[k, 0])
+            if norms:
+                h = F.layer_norm(h, h.shape[-1:], *norms[n])
         return h @ w_out[k] + b_out[k, 0]

@@ -25,6 +25,11 @@ class NetPart:
 
     hidden_sizes: tuple[int, ...] = hp((64, 64), "hidden layer widths of each MLP (actor, critic, Q-network)")
     activation: str = hp("tanh", "tanh | relu")
+    layer_norm: bool = hp(
+        False,
+        "a LayerNorm on each MLP's input and after each hidden layer, with a learned gain and bias "
+        "(the MAPPO paper's networks)",
+    )
     ortho_init: bool = hp(
         True,
         "orthogonal init, gains √2 hidden, 0.01 policy head, 1 value head (SAC, TD3, DDPG: the "

@@ -230,6 +230,7 @@ class ActorCritic(nn.Module):
         value_heads: int = 1,
         masked: bool = False,
         groups: int = 1,
+        layer_norm: bool = False,
     ):
         """``front``: the encoders, or the width of a plain observation vector. ``masked``: the
         observations' ``action_mask`` masks the policy's logits (:func:`mask_logits`). ``groups``:
@@ -245,7 +246,8 @@ class ActorCritic(nn.Module):
         self.groups = groups
         self.width = max(dist.out_dim, value_heads)
         towers = 2 * groups
-        self.body = MLP([front.out_dim, *hidden_sizes, self.width], towers=towers, activation=activation)
+        sizes = [front.out_dim, *hidden_sizes, self.width]
+        self.body = MLP(sizes, towers=towers, activation=activation, layer_norm=layer_norm)
         if ortho_init:
             # Gains √2 (hidden), 0.01 (policy head), 1 (value head): the small policy gain
             # starts the policy near uniform / zero-mean (Andrychowicz et al. 2020, "What
@@ -360,6 +362,7 @@ class QNetwork(nn.Module):
         hidden_sizes: tuple[int, ...],
         activation: str,
         masked: bool = False,
+        layer_norm: bool = False,
     ):
         """``front``: the encoders, or the width of a plain observation vector. ``masked``: invalid
         actions (the observations' ``action_mask``) get Q = :data:`MASKED_LOGIT`, so that no argmax,
@@ -368,7 +371,8 @@ class QNetwork(nn.Module):
         front = Front([], front) if isinstance(front, int) else front
         self.front = front
         self.plain = not front.encoders and front.memory is None  # the observation is the MLP's input
-        self.body = MLP([front.out_dim, *hidden_sizes, num_actions], activation=activation)
+        sizes = [front.out_dim, *hidden_sizes, num_actions]
+        self.body = MLP(sizes, activation=activation, layer_norm=layer_norm)
         self.masked = masked
 
     def mask(self, q: Tensor, obs: Any) -> Tensor:
