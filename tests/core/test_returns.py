@@ -198,6 +198,27 @@ def test_gae_float32_and_inputs_untouched():
         assert torch.equal(x, c)
 
 
+def test_gae_in_numpy_is_the_torch_recursion_to_the_bit():
+    """The recursion runs in NumPy; it gives what the same ops in torch give, bit for bit, on
+    strided views (a curiosity run's value heads) as on whole tensors."""
+    data = random_rollout(9, T=33, N=6, p_term=0.1, p_trunc=0.1)
+    rewards, values, next_values, terminated, truncated = [
+        x.float() if x.is_floating_point() else x for x in data
+    ]
+    heads = torch.stack([values, -values], -1)  # [T, N, 2]: values[..., 0] is a strided view
+    for v in (values, heads[..., 0]):
+        not_terminal = 1.0 - terminated.to(rewards.dtype)
+        not_done = 1.0 - (terminated | truncated).to(rewards.dtype)
+        deltas = rewards + 0.99 * not_terminal * next_values - v
+        decay = 0.99 * 0.95 * not_done
+        want, running = torch.empty_like(rewards), torch.zeros_like(rewards[0])
+        for t in range(rewards.shape[0] - 1, -1, -1):
+            running = deltas[t] + decay[t] * running
+            want[t] = running
+        adv, ret = gae(rewards, v, next_values, terminated, truncated, gamma=0.99, lam=0.95)
+        assert torch.equal(adv, want) and torch.equal(ret, want + v)
+
+
 # ---------------------------------------------------------------------------------------
 # discounted_returns
 # ---------------------------------------------------------------------------------------

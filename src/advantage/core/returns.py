@@ -14,6 +14,7 @@ observation of the same episode, or the final observation where the episode ende
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -35,17 +36,29 @@ def gae(
     The recursion stops at every episode end (terminated or truncated), so no advantage
     leaks across a reset. Returns ``(advantages, returns)`` with ``returns = Â + V``,
     the TD(λ) targets for the value function. All inputs ``[T, N]``.
+
+    The recursion runs in NumPy on the CPU, whatever the tensors' device: each of its 2T steps is
+    one small elementwise op, which NumPy runs in ~1 µs and torch in ~5 (a tenth of an A2C
+    iteration on CartPole), and a GPU in a kernel launch each. The ops are torch's, in its order,
+    so the numbers are the same to the bit.
     """
-    not_terminal = 1.0 - terminated.to(rewards.dtype)
-    not_done = 1.0 - (terminated | truncated).to(rewards.dtype)
-    deltas = rewards + gamma * not_terminal * next_values - values
+    r, v, nv = (_array(x) for x in (rewards, values, next_values))
+    term, trunc = _array(terminated), _array(truncated)
+    not_terminal = 1.0 - term.astype(r.dtype)
+    not_done = 1.0 - (term | trunc).astype(r.dtype)
+    deltas = r + gamma * not_terminal * nv - v
     decay = gamma * lam * not_done
-    advantages = torch.empty_like(rewards)
-    running = torch.zeros_like(rewards[0])
-    for t in range(rewards.shape[0] - 1, -1, -1):
+    advantages = np.empty_like(r)
+    running = np.zeros_like(r[0])
+    for t in range(r.shape[0] - 1, -1, -1):
         running = deltas[t] + decay[t] * running
         advantages[t] = running
-    return advantages, advantages + values
+    out = torch.from_numpy(advantages).to(rewards.device)
+    return out, out + values
+
+
+def _array(x: Tensor) -> np.ndarray:
+    return x.detach().cpu().numpy()
 
 
 def discounted_returns(

@@ -64,6 +64,7 @@ class Run:
         self.returns: deque[float] = deque(maxlen=WINDOW)
         self.lengths: deque[int] = deque(maxlen=WINDOW)
         self.metrics: dict[str, deque[float]] = {}  # the env's episode_metrics, e.g. success
+        self._summary: dict[str, float | None] | None = None  # of the window, until episodes finish
         self.episodes = 0
         self.best_return = -math.inf
         self.elapsed_before = 0.0  # wall time of earlier sessions of a resumed run
@@ -115,6 +116,7 @@ class Run:
         self.lengths.extend(saved["lengths"])
         for key, values in saved.get("metrics", {}).items():
             self.metrics[key] = deque(values, maxlen=WINDOW)
+        self._summary = None
         self.episodes = saved["episodes"]
         self.best_return = saved["best_return"] if saved["best_return"] is not None else -math.inf
         self.elapsed_before = saved.get("elapsed_s", 0.0)
@@ -175,6 +177,8 @@ class Run:
         self.lengths.extend(finished.lengths)
         for key, values in finished.metrics.items():
             self.metrics.setdefault(key, deque(maxlen=WINDOW)).extend(values)
+        if finished.returns or finished.lengths or finished.metrics:
+            self._summary = None
         self.episodes += len(finished.returns)
         self.last_logged_step = step
         elapsed = self.elapsed
@@ -241,6 +245,13 @@ class Run:
         self._csv_file.flush()
 
     def episode_summary(self) -> dict[str, float | None]:
+        """The window's episode statistics, computed again only once more episodes have finished
+        (an A2C iteration on CartPole, 40 steps, otherwise spends a twentieth of its time here)."""
+        if self._summary is None:
+            self._summary = self._summarize()
+        return dict(self._summary)
+
+    def _summarize(self) -> dict[str, float | None]:
         if not self.returns:
             return dict.fromkeys(EPISODE_COLUMNS)
         r = np.asarray(self.returns)
