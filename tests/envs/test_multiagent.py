@@ -81,19 +81,29 @@ def test_max_episode_steps_truncates_every_running_agent():
     assert finished.lengths == [1] and envs.acting.all()
 
 
-def test_a_restored_env_replays_its_running_episodes_exactly():
+@pytest.mark.parametrize(
+    "module", [RACE, "mpe2.simple_spread_v3"]
+)  # a ParallelEnv; an AEC env stepped directly
+def test_a_restored_env_replays_its_running_episodes_exactly(module):
+    if module != RACE:
+        pytest.importorskip("mpe2")
     rng = np.random.default_rng(1)
-    envs = race(num_envs=3, seed=5)
+
+    def make():
+        return PettingZoo.of(module, {}, None, AgentsPart(agent_id=True)).vector(3, 5)
+
+    envs = make()
     envs.reset()
+    n = int(envs.single_action_space.n)
     for _ in range(9):
-        envs.step(random_actions(rng, 9))
+        envs.step(rng.integers(0, n, size=9))
     state = json.loads(json.dumps(envs.state()))
-    again = race(num_envs=3, seed=5)
+    again = make()
     obs = again.restore(state)
     assert again.exact and again.acting.tolist() == envs.acting.tolist()
     assert np.array_equal(obs["obs"], envs.checked_obs()["obs"])
-    for _ in range(12):
-        actions = random_actions(rng, 9)
+    for _ in range(30):
+        actions = rng.integers(0, n, size=9)
         a, b = envs.step(actions), again.step(actions)
         for x, y in zip(a[:4], b[:4], strict=True):
             x, y = (x["obs"], y["obs"]) if isinstance(x, dict) else (x, y)
