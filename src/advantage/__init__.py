@@ -8,12 +8,24 @@
 Underneath, each algorithm is a plain function: ``advantage.algos.ppo.train(config)``.
 """
 
-import gymnasium
+import gc
 
-from advantage.api import A2C, A3C, DDPG, DQN, NPG, PPO, REINFORCE, SAC, TD3, TRPO, QLearning
-from advantage.core.spaces import Words
-from advantage.errors import TrainingError, UsageError
-from advantage.run.callbacks import CheckpointEvery, EvalCallback, Progress, StopOnReward
+# Importing torch, gymnasium and this package makes ~10^6 long-lived objects and almost no
+# garbage, yet the cyclic collector traverses them all several times on the way: ~0.5 s of a
+# ~2 s import (measured on `import advantage`). It is paused for the imports and restored after.
+_collecting = gc.isenabled()
+gc.disable()
+try:
+    import gymnasium
+
+    from advantage.api import A2C, A3C, DDPG, DQN, NPG, PPO, REINFORCE, SAC, TD3, TRPO, QLearning
+    from advantage.core.spaces import Words
+    from advantage.errors import TrainingError, UsageError
+    from advantage.run.callbacks import CheckpointEvery, EvalCallback, Progress, StopOnReward
+finally:
+    if _collecting:
+        gc.enable()
+    del _collecting
 
 gymnasium.register("advantage/PointNav-v0", entry_point="advantage.envs.pointnav:PointNavEnv")
 

@@ -2,6 +2,6 @@
 
 import sys
 
-from advantage.cli import main
+from advantage.cli import console
 
-sys.exit(main())
+sys.exit(console())

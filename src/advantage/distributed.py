@@ -232,6 +232,7 @@ class Deal:
     mine: torch.Tensor  # [P] bool: the slot is a unit of this rank
     real: torch.Tensor  # [P] bool: the slot is a unit of some rank
     per_minibatch: int
+    solo: bool = False  # one process: every slot is its own unit (no mask to apply)
 
     @property
     def count(self) -> int:
@@ -243,6 +244,8 @@ class Deal:
     def own(self, j: int) -> torch.Tensor:
         """This rank's units of minibatch j (indices into its batch)."""
         part = self.part(j)
+        if self.solo:  # a boolean mask costs a nonzero() and a sync: ~50 µs a minibatch
+            return self.local[part]
         return self.local[part][self.mine[part]]
 
     def slot_minibatch(self) -> torch.Tensor:
@@ -263,7 +266,7 @@ def deal(
     if group.world == 1:
         perm = torch.randperm(units, generator=generator, device=device)
         every = torch.ones(units, dtype=torch.bool, device=device)
-        return Deal(perm, every, every, per_minibatch)
+        return Deal(perm, every, every, per_minibatch, solo=True)
     n, w = envs, group.world
     per_rank = torch.tensor(chunks, device=device)
     perm = torch.randperm(int(per_rank.max()) * n * w, generator=generator, device=device)

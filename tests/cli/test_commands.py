@@ -162,3 +162,22 @@ def test_no_preset_trains_on_the_plain_defaults(tmp_path, capsys):
     capsys.readouterr()
     assert main(["train", "--resume", str(plain), "--no-preset", "--total-steps", "1024"]) == 2
     assert "drop --no-preset" in capsys.readouterr().err
+
+
+def test_the_import_pauses_the_collector_and_the_command_freezes_what_it_made():
+    """`import advantage` runs with the cyclic GC paused and leaves it as it found it; the
+    console command sets the import-time objects aside from it (``gc.freeze``)."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import gc, sys; gc.disable() if sys.argv[1] == 'off' else None; "
+        "before = [g['collections'] for g in gc.get_stats()[1:]]; import advantage; "
+        "assert [g['collections'] for g in gc.get_stats()[1:]] == before, 'collected during the import'; "
+        "assert gc.isenabled() == (sys.argv[1] == 'on'), gc.isenabled(); "
+        "import advantage.cli as cli; cli.main = lambda: gc.get_freeze_count(); "
+        "frozen = cli.console(); assert frozen > 100_000, frozen; print('ok')"
+    )
+    for state in ("on", "off"):
+        out = subprocess.run([sys.executable, "-c", probe, state], capture_output=True, text=True)
+        assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

@@ -9,6 +9,7 @@ and is caught before a run folder is created, so no half-made run is left behind
 
 from __future__ import annotations
 
+import gc
 import os
 import sys
 
@@ -37,6 +38,16 @@ def parser() -> Parser:
     for command in COMMANDS.values():
         command.add(sub)
     return top
+
+
+def console() -> int:
+    """The ``advantage`` command as a process runs it (the console script, ``python -m advantage``)."""
+    # What the imports made (torch's ~10^6 objects) lives as long as the process: set it aside
+    # from the cyclic collector, whose full collections would traverse it again and again (one
+    # costs ~0.35 s; a CartPole run of ~6 s CPU took one). Garbage freed by reference counts is
+    # freed as before. Only here: a process that imports advantage as a library keeps its GC.
+    gc.freeze()
+    return main()
 
 
 def main(argv: list[str] | None = None) -> int:
