@@ -49,20 +49,28 @@ def job(lib: str, bench: str, seed: int, old: str | None) -> dict:
 
 
 def table(results: list[dict]) -> str:
+    """Medians over the seeds, their ratios, and new / old seed by seed (the spread a ratio of
+    medians hides)."""
+
+    def walls(lib: str, bench: str) -> dict[int, float]:
+        return {r["seed"]: r["wall_s"] for r in results if r["lib"] == lib and r["bench"] == bench}
+
     def median(lib: str, bench: str) -> float | None:
-        walls = [r["wall_s"] for r in results if r["lib"] == lib and r["bench"] == bench]
-        return statistics.median(walls) if walls else None
+        runs = walls(lib, bench)
+        return statistics.median(runs.values()) if runs else None
 
     lines = [
-        "| benchmark | new (s) | old (s) | SB3 (s) | new / old | new / SB3 | old / SB3 |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| benchmark | new (s) | old (s) | SB3 (s) | new / old | new / SB3 | old / SB3 | new / old by seed |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for bench in dict.fromkeys(r["bench"] for r in results):
         new, old = median("new", bench), median("old", bench)
         sb3 = median("sb3", "cartpole-zoo" if bench == "cartpole-cli" else bench)
         cells = [f"{x:.2f}" if x is not None else "—" for x in (new, old, sb3)]
         ratio = [f"{a / b:.2f}×" if a and b else "—" for a, b in ((new, old), (new, sb3), (old, sb3))]
-        lines.append(f"| {bench} | {' | '.join(cells)} | {' | '.join(ratio)} |")
+        news, olds = walls("new", bench), walls("old", bench)
+        by_seed = ", ".join(f"{news[s] / olds[s]:.2f}" for s in sorted(news) if s in olds) or "—"
+        lines.append(f"| {bench} | {' | '.join(cells)} | {' | '.join(ratio)} | {by_seed} |")
     return "\n".join(lines)
 
 

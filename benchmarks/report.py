@@ -21,11 +21,12 @@ from __future__ import annotations
 import csv
 import json
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks import aggregate, figures
+from benchmarks import ab_vs_sb3, aggregate, figures
 from benchmarks.suite import KEPT, ROOT, TRAIN, Suite, load, names
 
 README = ROOT / "README.md"
@@ -158,20 +159,78 @@ def workers_learning() -> str:
     return "\n".join(lines)
 
 
+def ab_table(file: str) -> Callable[[], str]:
+    """The table of one committed ``ab_vs_sb3.py --out`` run: new, old and SB3, job by job."""
+
+    def make() -> str:
+        data = _json(RESULTS / "loss" / file)
+        m = data["machine"]
+        return (
+            f"{m['cpu']}, {m['cores']} cores, torch {m['torch']}, "
+            f"stable-baselines3 {m['stable-baselines3']}, "
+            f"medians over seeds {', '.join(map(str, sorted({j['seed'] for j in data['jobs']})))} "
+            f"(`results/loss/{file}`):\n\n" + ab_vs_sb3.table(data["jobs"])
+        )
+
+    return make
+
+
+MEMORY_RUNS = (
+    "memory-defaults-cartpole.jsonl",
+    "memory-defaults-masked-cartpole.jsonl",
+    "memory-defaults-gru-seeds.jsonl",
+)
+
+
+def memory_defaults() -> str:
+    """PPO at plain defaults with memory (``memory_defaults.py``): each kept file's runs, the mean
+    return of the last 20 training episodes by seed; runs with other settings named in the row."""
+    lines = [
+        "| file | env, steps | settings | MLP | LSTM | GRU |",
+        "|---|---|---|---|---|---|",
+    ]
+    for file in MEMORY_RUNS:
+        path = RESULTS / "loss" / file
+        if not path.is_file():
+            raise SystemExit(f"{path} is missing: a generated table has no data")
+        runs = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        groups: dict[tuple, dict[str, dict[int, float]]] = {}
+        for r in runs:
+            settings = " ".join(f"{k}={v}" for k, v in sorted(r["extra"].items())) or "defaults"
+            key = (r["env"], r["steps"], settings)
+            groups.setdefault(key, {}).setdefault(r["memory"], {})[r["seed"]] = r["recent20"]
+        for (env, steps, settings), by_memory in groups.items():
+            seeds = [sorted(by_memory.get(m, {}).items()) for m in ("none", "lstm", "gru")]
+            cells = [" / ".join(f"s{seed} {value:.1f}" for seed, value in runs) or "—" for runs in seeds]
+            lines.append(f"| `{file}` | {env}, {steps // 1000}k | {settings} | {' | '.join(cells)} |")
+    return "\n".join(lines)
+
+
+AB_RUNS = {  # the table's name: its ab_vs_sb3.py --out file in results/loss/
+    "loss-ab-first": "ab_vs_sb3.json",
+    "loss-ab-nodes": "ab_vs_sb3_nodes.json",
+    "loss-ab-whole-batch-vs-before": "ab_vs_sb3_whole_batch_vs_before.json",
+    "loss-ab-whole-batch": "ab_vs_sb3_whole_batch.json",
+    "loss-ab-layouts": "ab_vs_sb3_layouts.json",
+    "loss-ab-gc": "ab_vs_sb3_gc.json",
+}
+
 TITLES = {  # the site page's heading of each table
     "ddppo-scaling": "DD-PPO: one process against two torchrun ranks",
     "ddppo-collectives": "DD-PPO: the collectives of an iteration",
     "ddppo-model": "DD-PPO: a model of 8 to 128 GPUs",
     "workers-stepping": "Env worker processes: stepping",
     "workers-learning": "Env worker processes: PPO on BabyAI",
-}
+    "memory-defaults": "PPO at plain defaults with memory",
+} | {name: f"The loss change's speed: {file}" for name, file in AB_RUNS.items()}
 TABLES = {
     "ddppo-scaling": ddppo_scaling,
     "ddppo-collectives": ddppo_collectives,
     "ddppo-model": ddppo_model,
     "workers-stepping": workers_stepping,
     "workers-learning": workers_learning,
-}
+    "memory-defaults": memory_defaults,
+} | {name: ab_table(file) for name, file in AB_RUNS.items()}
 
 
 def last_training_return(progress: Path) -> float:
