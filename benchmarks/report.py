@@ -201,7 +201,7 @@ def memory_defaults() -> str:
             groups.setdefault(key, {}).setdefault(r["memory"], {})[r["seed"]] = r["recent20"]
         for (env, steps, settings), by_memory in groups.items():
             seeds = [sorted(by_memory.get(m, {}).items()) for m in ("none", "lstm", "gru")]
-            cells = [" / ".join(f"s{seed} {value:.1f}" for seed, value in runs) or "—" for runs in seeds]
+            cells = [" / ".join(f"s{seed} {value:.1f}" for seed, value in pairs) or "—" for pairs in seeds]
             lines.append(f"| `{file}` | {env}, {steps // 1000}k | {settings} | {' | '.join(cells)} |")
     return "\n".join(lines)
 
