@@ -249,8 +249,8 @@ class DirectParallel:
 def direct(env: Any) -> Any:
     """``env`` stepped as :class:`DirectParallel` where it is PettingZoo's conversion of an AEC
     env whose wrappers are all :data:`PASSIVE_WRAPPERS`; else ``env`` itself."""
-    from pettingzoo.utils import wrappers
-    from pettingzoo.utils.conversions import aec_to_parallel_wrapper
+    from pettingzoo.utils import wrappers  # the [multiagent] extra, imported only for its envs
+    from pettingzoo.utils.conversions import aec_to_parallel_wrapper  # the [multiagent] extra
 
     if type(env) is not aec_to_parallel_wrapper:
         return env
