@@ -22,6 +22,7 @@ import csv
 import json
 import re
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -101,9 +102,9 @@ def ddppo_model() -> str:
     return "\n".join(lines)
 
 
-def workers_stepping() -> str:
+def workers_stepping(file: str = "stepping.json") -> str:
     """Steps/s of N envs in one process, in env workers, and in Gymnasium's and SB3's vector envs."""
-    data = _json(RESULTS / "workers" / "stepping.json")
+    data = _json(RESULTS / "workers" / file)
     medians = data["median_steps_per_s"]
     ways = list(next(iter(medians.values())))
     ours = [w for w in ways if w.startswith(("env_workers=", "env_async,"))]
@@ -112,7 +113,7 @@ def workers_stepping() -> str:
     lines = [
         f"{data['cpu']}, {data['cores']} cores, {data['envs']} envs, {data['steps']:,} vector steps of "
         f"random actions after a warm-up ({warm}), median of {data['repeats']} "
-        f"(`results/workers/stepping.json`); load average {data['load_average_1min']:.1f} at the end.",
+        f"(`results/workers/{file}`); load average {data['load_average_1min']:.1f} at the end.",
         "",
         "| env | "
         + " | ".join(ways)
@@ -220,6 +221,7 @@ TITLES = {  # the site page's heading of each table
     "ddppo-collectives": "DD-PPO: the collectives of an iteration",
     "ddppo-model": "DD-PPO: a model of 8 to 128 GPUs",
     "workers-stepping": "Env worker processes: stepping",
+    "workers-stepping-32": "Env worker processes: stepping BipedalWalker's preset count of envs",
     "workers-learning": "Env worker processes: PPO on BabyAI",
     "memory-defaults": "PPO at plain defaults with memory",
 } | {name: f"The loss change's speed: {file}" for name, file in AB_RUNS.items()}
@@ -228,6 +230,7 @@ TABLES = {
     "ddppo-collectives": ddppo_collectives,
     "ddppo-model": ddppo_model,
     "workers-stepping": workers_stepping,
+    "workers-stepping-32": partial(workers_stepping, "stepping_bipedalwalker_32.json"),
     "workers-learning": workers_learning,
     "memory-defaults": memory_defaults,
 } | {name: ab_table(file) for name, file in AB_RUNS.items()}
