@@ -21,7 +21,6 @@ from __future__ import annotations
 import csv
 import json
 import re
-from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
@@ -160,20 +159,16 @@ def workers_learning() -> str:
     return "\n".join(lines)
 
 
-def ab_table(file: str) -> Callable[[], str]:
+def ab_table(file: str) -> str:
     """The table of one committed ``ab_vs_sb3.py --out`` run: new, old and SB3, job by job."""
-
-    def make() -> str:
-        data = _json(RESULTS / "loss" / file)
-        m = data["machine"]
-        return (
-            f"{m['cpu']}, {m['cores']} cores, torch {m['torch']}, "
-            f"stable-baselines3 {m['stable-baselines3']}, "
-            f"medians over seeds {', '.join(map(str, sorted({j['seed'] for j in data['jobs']})))} "
-            f"(`results/loss/{file}`):\n\n" + ab_vs_sb3.table(data["jobs"])
-        )
-
-    return make
+    data = _json(RESULTS / "loss" / file)
+    m = data["machine"]
+    return (
+        f"{m['cpu']}, {m['cores']} cores, torch {m['torch']}, "
+        f"stable-baselines3 {m['stable-baselines3']}, "
+        f"medians over seeds {', '.join(map(str, sorted({j['seed'] for j in data['jobs']})))} "
+        f"(`results/loss/{file}`):\n\n" + ab_vs_sb3.table(data["jobs"])
+    )
 
 
 MEMORY_RUNS = (
@@ -233,7 +228,7 @@ TABLES = {
     "workers-stepping-32": partial(workers_stepping, "stepping_bipedalwalker_32.json"),
     "workers-learning": workers_learning,
     "memory-defaults": memory_defaults,
-} | {name: ab_table(file) for name, file in AB_RUNS.items()}
+} | {name: partial(ab_table, file) for name, file in AB_RUNS.items()}
 
 
 def last_training_return(progress: Path) -> float:
