@@ -33,7 +33,10 @@ import sys
 import time
 from typing import Any
 
-import sidebyside  # this folder's: what the side-by-side benchmarks share
+if __package__:  # imported as benchmarks.atari_vs_sb3, by the report that renders its committed tables
+    from benchmarks import sidebyside
+else:  # run as python benchmarks/atari_vs_sb3.py, this folder on sys.path
+    import sidebyside  # this folder's: what the side-by-side benchmarks share
 
 ENV = "PongNoFrameskip-v4"
 LIBS = ("advantage", "sb3")

@@ -36,7 +36,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import sidebyside  # this folder's: what the side-by-side benchmarks share
+if __package__:  # imported as benchmarks.pixels_sac_vs_sb3, by the report that renders its committed tables
+    from benchmarks import sidebyside
+else:  # run as python benchmarks/pixels_sac_vs_sb3.py, this folder on sys.path
+    import sidebyside  # this folder's: what the side-by-side benchmarks share
 
 sidebyside.use_toy_envs()
 

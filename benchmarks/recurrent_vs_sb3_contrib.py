@@ -62,7 +62,12 @@ from __future__ import annotations
 
 from typing import Any
 
-import sidebyside  # this folder's: what the side-by-side benchmarks share
+if (
+    __package__
+):  # imported as benchmarks.recurrent_vs_sb3_contrib, by the report that renders its committed tables
+    from benchmarks import sidebyside
+else:  # run as python benchmarks/recurrent_vs_sb3_contrib.py, this folder on sys.path
+    import sidebyside  # this folder's: what the side-by-side benchmarks share
 
 sidebyside.use_toy_envs()  # toy_envs.MaskedCartPole, for both libraries (and advantage's env name)
 

@@ -26,7 +26,16 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import ab_vs_sb3, aggregate, figures
+from benchmarks import (
+    ab_vs_sb3,
+    aggregate,
+    atari_vs_sb3,
+    figures,
+    pixels_sac_vs_sb3,
+    pixels_vs_sb3,
+    recurrent_vs_sb3_contrib,
+    vs_sb3,
+)
 from benchmarks.suite import KEPT, ROOT, TRAIN, Suite, load, names
 
 README = ROOT / "README.md"
@@ -175,6 +184,7 @@ MEMORY_RUNS = (
     "memory-defaults-cartpole.jsonl",
     "memory-defaults-masked-cartpole.jsonl",
     "memory-defaults-gru-seeds.jsonl",
+    "memory-defaults-seq32.jsonl",
 )
 
 
@@ -202,6 +212,133 @@ def memory_defaults() -> str:
     return "\n".join(lines)
 
 
+def _vs_sb3(key: str) -> dict:
+    """A benchmark's latest entry in ``results/vs_sb3.json``, or (``BENCH@TIME``) one it replaced."""
+    data = _json(RESULTS / "vs_sb3.json")
+    entries = data["benchmarks"] | data.get("replaced", {})
+    if key not in entries:
+        bench = key.split("@")[0]
+        raise SystemExit(
+            f"results/vs_sb3.json has no {key}: run `python benchmarks/vs_sb3.py --only {bench}`"
+        )
+    return entries[key]
+
+
+def _measured(entry: dict) -> str:
+    m = entry["machine"]
+    return f"{m['cpu_model']} ({m['cpu_count']} CPUs), {entry['time'][:10]}"
+
+
+def vs_sb3_table(key: str) -> str:
+    """One benchmark of ``vs_sb3.py`` from ``results/vs_sb3.json``: per-seed rows, medians, ratio."""
+    entry = _vs_sb3(key)
+    m = entry["machine"]
+    libs = tuple(k for k in entry["summary"] if not k.startswith("ratio_"))
+    return (
+        f"Measured {entry['time'][:10]} on {m['cpu_model']} ({m['cpu_count']} CPUs), torch {m['torch']}, "
+        f"stable-baselines3 {m['stable_baselines3']}, {entry.get('torch_threads', 1)} torch thread(s) and "
+        f"matmul precision {entry.get('matmul_precision', 'highest')} in both (`results/vs_sb3.json`, "
+        f"`{key}`):\n\n" + vs_sb3.markdown_table(None, entry["rows"], entry["summary"], libs)
+    )
+
+
+VS_SB3_GATES = {  # benchmark: (its line in the headline table, the ratio it is judged by, target)
+    "cartpole-zoo": ("PPO, CartPole-v1, rl-zoo hyperparameters, 100k steps", "wall", 0.4),
+    "cartpole-cli": (
+        "PPO, `advantage train ppo CartPole-v1` (tuned preset, 50k steps, whole process) against SB3 "
+        "rl-zoo's 100k", "wall", 0.25,
+    ),
+    "hopper": ("PPO, Hopper-v5, SB3 PPO defaults, 20k steps", "steps", 2.0),
+    "a2c-cartpole": ("A2C, CartPole-v1, rl-zoo settings, 500k steps", "wall", 0.5),
+    "trpo-cartpole": ("TRPO, CartPole-v1, rl-zoo settings, 100k steps (sb3-contrib)", "wall", 0.5),
+    "dqn-cartpole": ("DQN, CartPole-v1, rl-zoo settings, 50k steps", "wall", 0.5),
+    "sac-pendulum": ("SAC, Pendulum-v1, lr 1e-3, 20k steps", "wall", 0.5),
+    "td3-pendulum": ("TD3, Pendulum-v1, lr 1e-3, 20k steps", "wall", 0.5),
+}  # fmt: skip
+
+
+def vs_sb3_headline() -> str:
+    """Each gated benchmark's medians against SB3's and whether the ratio meets its target."""
+    lines = [
+        "| benchmark | advantage (median) | SB3 (median) | ratio | target | measured |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for key, (label, by, target) in VS_SB3_GATES.items():
+        entry = _vs_sb3(key)
+        ours, sb3 = (entry["summary"][lib] for lib in entry["summary"] if not lib.startswith("ratio_"))
+        if by == "wall":
+            cells = [f"{m['median_wall_s']:.2f} s, eval {m['median_eval_return']:.1f}" for m in (ours, sb3)]
+            ratio, met, bound = entry["summary"]["ratio_median_wall_s"], None, f"≤ {target:g}×"
+            met = ratio <= target
+        else:
+            cells = [
+                f"{m['median_steps_per_s']:,.0f} steps/s, eval {m['median_eval_return']:.1f}"
+                for m in (ours, sb3)
+            ]
+            ratio, bound = entry["summary"]["ratio_median_steps_per_s"], f"≥ {target:g}×"
+            met = ratio >= target
+        shown = f"**{ratio:.3g}×**" if met else f"{ratio:.3g}× (missed)"
+        lines.append(f"| {label} | {cells[0]} | {cells[1]} | {shown} | {bound} | {_measured(entry)} |")
+    return "\n".join(lines)
+
+
+def vs_sb3_pair(first: str, second: str) -> str:
+    """Two off-policy benchmarks of one env side by side (SAC and TD3 on Pendulum): wall time and
+    evaluation by seed, and the ratio of the median wall times."""
+    a, b = _vs_sb3(first), _vs_sb3(second)
+    name = [key.split("-")[0].upper() for key in (first, second)]
+    lines = [
+        f"Measured on {' and '.join(dict.fromkeys(map(_measured, (a, b))))} (`results/vs_sb3.json`, "
+        f"`{first}` and `{second}`):",
+        "",
+        f"| library | seed | {name[0]} wall time (s) | {name[0]} eval return | {name[1]} wall time (s) "
+        f"| {name[1]} eval return |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    rows_a, rows_b = ({(r["lib"], r["seed"]): r for r in e["rows"]} for e in (a, b))
+    for lib, seed in sorted(rows_a, key=lambda k: (k[0] != "advantage", k[1])):
+        cells = []
+        for rows in (rows_a, rows_b):
+            r = rows.get((lib, seed))
+            ev = r and r["ok"] and vs_sb3._eval_stats(r)
+            cells += (
+                [f"{r['wall_s']:.1f}", f"{ev[0]:.1f} ± {ev[1]:.1f}".replace("-", "−")] if ev else ["—", "—"]
+            )
+        lines.append(f"| {vs_sb3.LABELS[lib]} | {seed} | {' | '.join(cells)} |")
+    ratios = [f"**{e['summary']['ratio_median_wall_s']:.2f}×**" for e in (a, b)]
+    lines.append(f"| **advantage / SB3** | median ratio | {ratios[0]} | | {ratios[1]} | |")
+    return "\n".join(lines)
+
+
+VS_SB3_TABLES = {  # the table's name: its entry in results/vs_sb3.json
+    f"vs-sb3.{key}": key
+    for key in ("cartpole-zoo", "cartpole-cli", "hopper", "a2c-cartpole", "trpo-cartpole", "dqn-cartpole")
+} | {"vs-sb3.dqn-cartpole.2026-12-14": "dqn-cartpole@2026-12-14T00:22:01+0000"}
+VS_SB3_PAIRS = {  # the table's name: its two benchmarks in results/vs_sb3.json
+    "vs-sb3.pendulum": ("sac-pendulum", "td3-pendulum"),
+    "vs-sb3.pendulum.medium": ("sac-pendulum@medium", "td3-pendulum@medium"),
+    "vs-sb3.pendulum.2threads": ("sac-pendulum@2threads", "td3-pendulum@2threads"),
+}
+
+
+def side_by_side(make, file: str) -> str:
+    """A ``sidebyside`` script's table (``make(summary, runs)``) from its committed ``--json``."""
+    data = _json(RESULTS / file)
+    when = f", measured {data['time'][:10]}" if "time" in data else ""
+    return make(data, data["runs"]) + f"\n\n(`results/{file}`{when})"
+
+
+SIDE_BY_SIDE = {  # the table's name: the script's table function, its --json file in results/
+    "loss-atari-ppo": (partial(atari_vs_sb3.table, algo="ppo"), "loss/atari_speed_ppo.json"),
+    "loss-atari-dqn": (partial(atari_vs_sb3.table, algo="dqn"), "loss/atari_speed_dqn.json"),
+    "loss-recurrent": (recurrent_vs_sb3_contrib.table, "loss/recurrent_speed.json"),
+    "pixels-sac": (pixels_sac_vs_sb3.table, "pixels_sac_vs_sb3.json"),
+    "seam-pixels": (pixels_vs_sb3.table, "pixels_vs_sb3.json"),
+    "seam-recurrent": (recurrent_vs_sb3_contrib.table, "recurrent_vs_sb3_contrib.json"),
+    "atari-speed-ppo": (partial(atari_vs_sb3.table, algo="ppo"), "atari/speed_ppo.json"),
+    "atari-speed-dqn": (partial(atari_vs_sb3.table, algo="dqn"), "atari/speed_dqn.json"),
+}
+
 AB_RUNS = {  # the table's name: its ab_vs_sb3.py --out file in results/loss/
     "loss-ab-first": "ab_vs_sb3.json",
     "loss-ab-nodes": "ab_vs_sb3_nodes.json",
@@ -211,24 +348,42 @@ AB_RUNS = {  # the table's name: its ab_vs_sb3.py --out file in results/loss/
     "loss-ab-gc": "ab_vs_sb3_gc.json",
 }
 
-TITLES = {  # the site page's heading of each table
-    "ddppo-scaling": "DD-PPO: one process against two torchrun ranks",
-    "ddppo-collectives": "DD-PPO: the collectives of an iteration",
-    "ddppo-model": "DD-PPO: a model of 8 to 128 GPUs",
-    "workers-stepping": "Env worker processes: stepping",
-    "workers-stepping-32": "Env worker processes: stepping BipedalWalker's preset count of envs",
-    "workers-learning": "Env worker processes: PPO on BabyAI",
-    "memory-defaults": "PPO at plain defaults with memory",
-} | {name: f"The loss change's speed: {file}" for name, file in AB_RUNS.items()}
-TABLES = {
-    "ddppo-scaling": ddppo_scaling,
-    "ddppo-collectives": ddppo_collectives,
-    "ddppo-model": ddppo_model,
-    "workers-stepping": workers_stepping,
-    "workers-stepping-32": partial(workers_stepping, "stepping_bipedalwalker_32.json"),
-    "workers-learning": workers_learning,
-    "memory-defaults": memory_defaults,
-} | {name: partial(ab_table, file) for name, file in AB_RUNS.items()}
+TITLES = (
+    {  # the site page's heading of each table
+        "ddppo-scaling": "DD-PPO: one process against two torchrun ranks",
+        "ddppo-collectives": "DD-PPO: the collectives of an iteration",
+        "ddppo-model": "DD-PPO: a model of 8 to 128 GPUs",
+        "workers-stepping": "Env worker processes: stepping",
+        "workers-stepping-32": "Env worker processes: stepping BipedalWalker's preset count of envs",
+        "workers-learning": "Env worker processes: PPO on BabyAI",
+        "memory-defaults": "PPO at plain defaults with memory",
+        "vs-sb3": "Against Stable-Baselines3: the gated benchmarks",
+    }
+    | {name: f"The loss change's speed: {file}" for name, file in AB_RUNS.items()}
+    | {
+        name: f"Against Stable-Baselines3: {vs_sb3.TITLES[key.split('@')[0]]}"
+        + (f", {key.split('@')[1][:10]}" if "@" in key else "")
+        for name, key in VS_SB3_TABLES.items()
+    }
+    | {name: f"Against Stable-Baselines3: {' and '.join(pair)}" for name, pair in VS_SB3_PAIRS.items()}
+    | {name: f"Side by side: results/{file}" for name, (_, file) in SIDE_BY_SIDE.items()}
+)
+TABLES = (
+    {
+        "ddppo-scaling": ddppo_scaling,
+        "ddppo-collectives": ddppo_collectives,
+        "ddppo-model": ddppo_model,
+        "workers-stepping": workers_stepping,
+        "workers-stepping-32": partial(workers_stepping, "stepping_bipedalwalker_32.json"),
+        "workers-learning": workers_learning,
+        "memory-defaults": memory_defaults,
+        "vs-sb3": vs_sb3_headline,
+    }
+    | {name: partial(ab_table, file) for name, file in AB_RUNS.items()}
+    | {name: partial(vs_sb3_table, key) for name, key in VS_SB3_TABLES.items()}
+    | {name: partial(vs_sb3_pair, *pair) for name, pair in VS_SB3_PAIRS.items()}
+    | {name: partial(side_by_side, make, file) for name, (make, file) in SIDE_BY_SIDE.items()}
+)
 
 
 def last_training_return(progress: Path) -> float:

@@ -344,6 +344,7 @@ def summary(
         steps = {"steps_requested": args.steps, "steps": rounded_steps}
     return {
         "benchmark": benchmark,
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "env": env,
         "cpu": cpu_model(),
         "machine": {"platform": platform.platform(), **versions(packages)},

@@ -87,7 +87,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import sidebyside  # this folder's: what the side-by-side benchmarks share
+if __package__:  # imported as benchmarks.vs_sb3, by the report that renders its committed tables
+    from benchmarks import sidebyside
+else:  # run as python benchmarks/vs_sb3.py, this folder on sys.path
+    import sidebyside  # this folder's: what the side-by-side benchmarks share
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "vs_sb3.json"
@@ -883,13 +886,15 @@ LABELS = {"advantage": "advantage", "sb3": "SB3", "advantage-cli": "advantage CL
 
 
 def markdown_table(
-    title: str, rows: list[dict[str, Any]], summary: dict[str, Any], libs: tuple[str, str]
+    title: str | None, rows: list[dict[str, Any]], summary: dict[str, Any], libs: tuple[str, str]
 ) -> str:
-    """Per-seed rows, then the medians of each library and the ratio of the first to the second."""
-    updates = any(r.get("updates") for r in rows)  # off-policy: gradient steps per second too
+    """Per-seed rows, then the medians of each library and the ratio of the first to the second,
+    under a ``###`` heading of ``title`` (None: the table alone, as the report writes it)."""
+    # off-policy: gradient steps per second too (SB3's PPO rows count its updates, ours do not)
+    updates = all(r.get("updates") for r in rows if r["ok"] and r["lib"] == libs[0])
     head = "| library | seed | wall time (s) | steps/s |" + (" updates/s |" if updates else "")
     rule = "|---|---|---:|---:|" + ("---:|" if updates else "") + "---:|"
-    lines = [f"### {title}", "", head + " eval return |", rule]
+    lines = ([f"### {title}", ""] if title else []) + [head + " eval return |", rule]
     for r in sorted(rows, key=lambda r: (libs.index(r["lib"]), r["seed"])):
         if not r["ok"]:
             blank = " — |" if updates else ""
@@ -996,15 +1001,24 @@ def run_benchmark(
 
 
 def save(path: Path, entries: dict[str, Any]) -> None:
-    """Merge ``entries`` (benchmark -> result) into the JSON file at ``path``."""
+    """Merge ``entries`` (benchmark -> result) into the JSON file at ``path``. An entry they
+    replace moves to the file's ``replaced`` section as ``BENCH@TIME``, so that a figure quoted
+    from an earlier run keeps its data."""
     path.parent.mkdir(parents=True, exist_ok=True)
     data: dict[str, Any] = {}
     if path.is_file():
         try:
             data = json.loads(path.read_text())
-        except ValueError:
-            data = {}
-    data.setdefault("benchmarks", {}).update(entries)
+        except ValueError as exc:
+            raise SystemExit(
+                f"{path} is not JSON ({exc}); this run's results were not written: fix or move that "
+                "file, or pass --out for another"
+            ) from exc
+    current = data.setdefault("benchmarks", {})
+    replaced = data.setdefault("replaced", {})
+    for key in entries.keys() & current.keys():
+        replaced[f"{key}@{current[key]['time']}"] = current[key]
+    current.update(entries)
     path.write_text(json.dumps(data, indent=2) + "\n")
 
 

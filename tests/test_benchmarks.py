@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import aggregate, figures, report, suite  # noqa: E402
+from benchmarks import aggregate, figures, report, suite, vs_sb3  # noqa: E402
 
 
 def test_iqm_is_the_mean_of_the_middle_half_as_scipy_trims_it():
@@ -219,6 +219,38 @@ def test_a_generated_table_without_its_data_is_an_error(tmp_path, monkeypatch):
     page = tmp_path / "benchmarks.md"
     with pytest.raises(SystemExit, match="table nope, which is not one of ddppo-scaling"):
         report.report(readme=readme, page=page)
+
+
+def _vs_sb3_entry(time: str, wall: float, sb3_wall: float) -> dict:
+    rows = [
+        {"lib": lib, "seed": 0, "ok": True, "wall_s": w, "steps": 1000, "returns": [500.0, 500.0]}
+        for lib, w in (("advantage", wall), ("sb3", sb3_wall))
+    ]
+    summary = vs_sb3.summarize(rows, vs_sb3.LIBS)
+    machine = {"cpu_model": "Test CPU", "cpu_count": 2, "torch": "2.13.0", "stable_baselines3": "2.9.2"}
+    return {"time": time, "machine": machine, "rows": rows, "summary": summary}
+
+
+def test_a_vs_sb3_run_keeps_the_entry_it_replaces_and_the_report_judges_each_gate(tmp_path, monkeypatch):
+    path = tmp_path / "vs_sb3.json"
+    vs_sb3.save(path, {"cartpole-zoo": _vs_sb3_entry("2026-12-13T10:00:00+0000", 8.0, 24.0)})
+    vs_sb3.save(path, {"cartpole-zoo": _vs_sb3_entry("2026-12-25T10:00:00+0000", 13.0, 30.0)})
+    data = json.loads(path.read_text())
+    assert data["benchmarks"]["cartpole-zoo"]["time"].startswith("2026-12-25")
+    assert data["replaced"]["cartpole-zoo@2026-12-13T10:00:00+0000"]["rows"][0]["wall_s"] == 8.0
+
+    monkeypatch.setattr(report, "RESULTS", tmp_path)
+    monkeypatch.setattr(report, "VS_SB3_GATES", {"cartpole-zoo": ("PPO, CartPole", "wall", 0.4)})
+    assert "0.433× (missed) | ≤ 0.4× | Test CPU (2 CPUs), 2026-12-25 |" in report.vs_sb3_headline()
+    old = report.vs_sb3_table("cartpole-zoo@2026-12-13T10:00:00+0000")
+    assert "Measured 2026-12-13 on Test CPU" in old and "| **advantage / SB3** | ratio | 0.33× |" in old
+    with pytest.raises(SystemExit, match=r"no hopper: run `python benchmarks/vs_sb3.py --only hopper`"):
+        report.vs_sb3_table("hopper")
+
+    path.write_text("{not json")
+    with pytest.raises(SystemExit, match="is not JSON .* results were not written"):
+        vs_sb3.save(path, {"cartpole-zoo": _vs_sb3_entry("2026-12-26T10:00:00+0000", 1.0, 2.0)})
+    assert path.read_text() == "{not json"
 
 
 def test_a_kept_progress_csv_is_thinned_evenly_keeping_its_last_row(tmp_path):
