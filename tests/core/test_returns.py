@@ -376,3 +376,12 @@ def test_explained_variance_constant_target_is_nan():
     result = explained_variance(torch.randn(50), target)
     assert isinstance(result, float)
     assert math.isnan(result)
+
+
+def test_explained_variance_known_answers():
+    target = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    assert explained_variance(target, target) == 1.0
+    assert explained_variance(torch.full((4,), 2.5), target) == 0.0  # the mean: no better
+    # residual [1, -1, 1, -1]: Var 4/3 against Var[target] 5/3
+    assert explained_variance(target - torch.tensor([1.0, -1.0, 1.0, -1.0]), target) == pytest.approx(0.2)
+    assert math.isnan(explained_variance(target, torch.ones(4)))
