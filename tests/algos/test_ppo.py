@@ -275,7 +275,7 @@ def test_batch_size_means_transitions_whatever_the_network(monkeypatch, memory):
     ppo.train(cfg)
     assert sizes == [16] * (2 * 128 // 16)
     if memory != "none":
-        assert cfg.sequence_length == 8  # the longest divisor of 64 of at most 16 / 2
+        assert cfg.sequence_length == 4  # the longest divisor of 64 of at most 16 / 4
 
 
 def test_a_sequence_longer_than_the_minibatch_is_refused():

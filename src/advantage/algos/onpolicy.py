@@ -72,7 +72,7 @@ class ActorCriticConfig:
     seq_len: int = hp(
         0,
         "with memory: train on sequences of this many steps (0: the longest that divides num_steps "
-        "and is at most batch_size / 2, so that a minibatch of batch_size transitions holds two or more)",
+        "and is at most batch_size / 4, so that a minibatch of batch_size transitions holds several)",
     )
     norm_obs: bool = hp(
         False, "normalize float-vector observations by running mean/std (saved in checkpoints)"
@@ -133,18 +133,17 @@ class ActorCriticConfig:
     @property
     def sequence_length(self) -> int:
         """Steps per training sequence of a recurrent policy: ``seq_len``, or (0) the longest divisor
-        of ``num_steps`` of at most batch_size / 2 steps, so that a minibatch of ``batch_size``
-        transitions holds at least two sequences (A2C, whose minibatch is the rollout: all of it).
-        Two rather than four: at PPO's defaults (64 rows) that is 32 steps, and on the
-        velocity-masked CartPole 16-step sequences left one GRU seed in five unlearned where 32
-        learned (benchmarks/README.md, the loss section)."""
+        of ``num_steps`` of at most batch_size / 4 steps, so that a minibatch of ``batch_size``
+        transitions holds at least four sequences (A2C, whose minibatch is the rollout: all of it).
+        Two of 32 steps were measured at PPO's defaults and learned no better over seeds
+        (benchmarks/README.md, "Memory at plain defaults")."""
         steps = self.rollout_steps
         if self.seq_len or not steps:
             return self.seq_len or steps
         batch = self.minibatch_rows
         if not batch:
             return steps
-        longest = max(1, batch // 2)
+        longest = max(1, batch // 4)
         return max(d for d in range(1, min(steps, longest) + 1) if steps % d == 0)
 
 
