@@ -27,7 +27,10 @@ from importlib.metadata import version
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHMARKS = ("cartpole-zoo", "a2c-cartpole", "dqn-cartpole", "sac-pendulum", "td3-pendulum", "cartpole-cli")
+BENCHMARKS = (
+    "cartpole-zoo", "a2c-cartpole", "trpo-cartpole", "dqn-cartpole", "sac-pendulum", "td3-pendulum",
+    "cartpole-cli",
+)  # fmt: skip
 
 
 def cpu_model() -> str:

@@ -35,7 +35,9 @@ def main(argv: list[str]) -> None:
     cfg = apply(cfg, {"torch_threads": "1", "eval_episodes": "0"} | own, "memory_defaults.py")
     run = Run.silent()
     start = time.perf_counter()
-    ppo.train(cfg, run)
+    learner = ppo.train(cfg, run)
+    if learner.step < cfg.run.total_steps:  # stopped (SIGTERM, Ctrl-C): not a result at this budget
+        raise SystemExit(f"stopped at step {learner.step} of {cfg.run.total_steps}: no result printed")
     print(
         json.dumps(
             {

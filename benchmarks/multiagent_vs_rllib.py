@@ -26,10 +26,13 @@ import statistics
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sidebyside import cpu_model  # noqa: E402  (this folder's: what the side-by-side benchmarks share)
+if __package__:  # imported as benchmarks.multiagent_vs_rllib, by the report that renders its table
+    from benchmarks.sidebyside import cpu_model
+else:  # run as python benchmarks/multiagent_vs_rllib.py, this folder on sys.path
+    from sidebyside import cpu_model  # this folder's: what the side-by-side benchmarks share
 
 ENV_STEPS = 2400  # per iteration
 MINIBATCH, EPOCHS, LR = 800, 10, 7e-4
@@ -117,30 +120,48 @@ def main() -> None:
         rows["rllib (0 env runners)"].append(speed(args.rllib_python, RLLIB, args.iterations, seed, 0))
         rows["rllib (1 env runner)"].append(speed(args.rllib_python, RLLIB, args.iterations, seed, 1))
         print(f"repeat {seed}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in rows.items()), flush=True)
-    ours = statistics.median(rows["advantage"])
-    print(f"\nCPU: {cpu_model()}, {os.cpu_count()} cores; env steps/s, median of {args.repeats}\n")
-    print("| library | env steps/s | runs | advantage ÷ it |\n|---|---:|---|---:|")
-    for name, values in rows.items():
-        median = statistics.median(values)
-        print(f"| {name} | {median:,.0f} | {', '.join(f'{v:,.0f}' for v in values)} | {ours / median:.2f}× |")
     versions = subprocess.run(
         [args.rllib_python, "-c", "import ray, torch; print(ray.__version__, torch.__version__)"],
         capture_output=True, text=True,
     ).stdout.split()  # fmt: skip
+    data = {
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
+        "rllib": versions[0] if versions else None,
+        "iterations": args.iterations,
+        "env_steps_per_iteration": ENV_STEPS,
+        "env_steps_per_s": rows,
+    }
+    print("\n" + table(data))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(
-        json.dumps(
-            {
-                "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
-                "rllib": versions[0] if versions else None,
-                "iterations": args.iterations,
-                "env_steps_per_iteration": ENV_STEPS,
-                "env_steps_per_s": rows,
-            },
-            indent=2,
-        )
-        + "\n"
-    )
+    args.out.write_text(json.dumps(data, indent=2) + "\n")
+
+
+LABELS = {
+    "advantage": "advantage",
+    "rllib (0 env runners)": "RLlib, sampling in the driver (0 env runners)",
+    "rllib (1 env runner)": "RLlib, one remote env runner",
+}
+
+
+def table(data: dict) -> str:
+    """Each library's env steps/s (median of the runs, and every run) and advantage's over it."""
+    rows = data["env_steps_per_s"]
+    ours = statistics.median(rows["advantage"])
+    m = data["machine"]
+    when = f", {data['time'][:10]}" if "time" in data else ""
+    lines = [
+        f"{m['cpu']}, {m['cores']} cores{when}; RLlib {data['rllib']}, {data['iterations']} iterations of "
+        f"{data['env_steps_per_iteration']:,} env steps (`results/multiagent/vs_rllib.json`):",
+        "",
+        f"| library | env steps/s (median of {len(rows['advantage'])}) | runs | advantage ÷ it |",
+        "|---|---:|---|---:|",
+    ]
+    for name, values in rows.items():
+        median = statistics.median(values)
+        runs = ", ".join(f"{v:,.0f}" for v in values)
+        lines.append(f"| {LABELS.get(name, name)} | {median:,.0f} | {runs} | {ours / median:.2f}× |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -188,12 +188,25 @@ def main() -> None:
     variance = gradient_variance(args.batches, episodes=8, warmup_steps=20_000)
     (OUT / "gradient_variance.json").write_text(json.dumps(variance, indent=2) + "\n")
 
-    print("\n| estimator | tr Cov[ĝ] relative to trajectory return | final return, mean ± std over seeds |")
-    print("|---|---:|---:|")
+    print("\n" + table(OUT))
+
+
+def table(folder: Path) -> str:
+    """The estimators' table from the files :func:`main` wrote in ``folder``: each one's gradient
+    variance relative to the trajectory return's, and its final return over seeds (the curves'
+    last point, mean ± population std)."""
+    variance = json.loads((folder / "gradient_variance.json").read_text())
+    with (folder / "learning_curves.csv").open(newline="") as f:
+        last = list(csv.DictReader(f))[-1]
+    lines = [
+        "| estimator | tr Cov[ĝ] relative to trajectory return | final return, mean ± std over seeds |",
+        "|---|---:|---:|",
+    ]
     for name in VARIANTS:
-        final = curves[name][:, -1]
-        spread = statistics.pstdev(final.tolist())
-        print(f"| {name} | {variance[name]:.3f} | {final.mean():.1f} ± {spread:.1f} |")
+        final = [float(v) for k, v in last.items() if k.startswith(f"{name} (seed ")]
+        mean, spread = statistics.mean(final), statistics.pstdev(final)
+        lines.append(f"| {name} | {variance[name]:.3f} | {mean:.1f} ± {spread:.1f} |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

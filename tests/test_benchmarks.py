@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import aggregate, figures, report, suite, vs_sb3  # noqa: E402
+from benchmarks import aggregate, figures, report, suite, tables, vs_sb3  # noqa: E402
 
 
 def test_iqm_is_the_mean_of_the_middle_half_as_scipy_trims_it():
@@ -208,9 +208,9 @@ def test_a_run_scored_by_its_training_return_reads_the_last_logged_one(tiny_suit
 
 
 def test_a_generated_table_without_its_data_is_an_error(tmp_path, monkeypatch):
-    monkeypatch.setattr(report, "RESULTS", tmp_path)
+    monkeypatch.setattr(tables, "RESULTS", tmp_path)
     with pytest.raises(SystemExit, match="scaling.json is missing"):
-        report.TABLES["ddppo-scaling"]()
+        tables.TABLES["ddppo-scaling"]()
     text = (
         "<!-- generated: table nope (python -m benchmarks report) -->\n<!-- end generated: table nope -->\n"
     )
@@ -239,13 +239,13 @@ def test_a_vs_sb3_run_keeps_the_entry_it_replaces_and_the_report_judges_each_gat
     assert data["benchmarks"]["cartpole-zoo"]["time"].startswith("2026-12-25")
     assert data["replaced"]["cartpole-zoo@2026-12-13T10:00:00+0000"]["rows"][0]["wall_s"] == 8.0
 
-    monkeypatch.setattr(report, "RESULTS", tmp_path)
-    monkeypatch.setattr(report, "VS_SB3_GATES", {"cartpole-zoo": ("PPO, CartPole", "wall", 0.4)})
-    assert "0.433× (missed) | ≤ 0.4× | Test CPU (2 CPUs), 2026-12-25 |" in report.vs_sb3_headline()
-    old = report.vs_sb3_table("cartpole-zoo@2026-12-13T10:00:00+0000")
+    monkeypatch.setattr(tables, "RESULTS", tmp_path)
+    monkeypatch.setattr(tables, "VS_SB3_GATES", {"cartpole-zoo": ("PPO, CartPole", "wall", 0.4)})
+    assert "0.433× (missed) | ≤ 0.4× | Test CPU (2 CPUs), 2026-12-25 |" in tables.vs_sb3_headline()
+    old = tables.vs_sb3_table("cartpole-zoo@2026-12-13T10:00:00+0000")
     assert "Measured 2026-12-13 on Test CPU" in old and "| **advantage / SB3** | ratio | 0.33× |" in old
     with pytest.raises(SystemExit, match=r"no hopper: run `python benchmarks/vs_sb3.py --only hopper`"):
-        report.vs_sb3_table("hopper")
+        tables.vs_sb3_table("hopper")
 
     path.write_text("{not json")
     with pytest.raises(SystemExit, match="is not JSON .* results were not written"):

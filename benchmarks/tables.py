@@ -1,0 +1,544 @@
+"""The tables of benchmarks/README.md that are not suites': each written from a committed result
+file of the script that measured it (a speed table from its JSON, a learning curve from its
+progress CSV, a model's table from its own code), by name (:data:`TABLES`), with the heading the
+documentation site gives it (:data:`TITLES`). ``python -m benchmarks report`` (``report.py``)
+writes each between its markers; a table whose data is missing is an error, never a stale number.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks import (
+    ab_vs_sb3,
+    atari_vs_sb3,
+    multiagent_vs_rllib,
+    pixels_sac_vs_sb3,
+    pixels_vs_sb3,
+    qlearning_presets,
+    recurrent_vs_sb3_contrib,
+    reinforce_variance,
+    value_iteration_speed,
+    vs_sb3,
+)
+from benchmarks.suite import ROOT
+
+RESULTS = ROOT / "results"
+
+
+def _json(path: Path) -> dict:
+    if not path.is_file():
+        raise SystemExit(f"{path} is missing: a generated table has no data")
+    return json.loads(path.read_text())
+
+
+def ddppo_scaling() -> str:
+    """1 process against 2 torchrun ranks, and the straggler cases (``ddppo_scaling.py``)."""
+    data = _json(RESULTS / "ddppo" / "scaling.json")
+    lines = [
+        f"{data['cpu']}, {data['cores']} cores; the straggler sleeps {data['delay_s'] * 1e3:g} ms more "
+        "per env step. Medians of the runs in `results/ddppo/scaling.json`.",
+        "",
+        "| case | steps/s | efficiency | rollouts collected | runs (steps/s) |",
+        "|---|---:|---:|---:|---|",
+    ]
+    for case in data["cases"]:
+        single = case["case"].endswith("1 process")
+        efficiency = "—" if single else f"{case['efficiency']:.0%}"
+        runs = ", ".join(f"{sps:,.0f}" for sps, _ in case["runs"])
+        share = f"{case['collected']:.0%}"
+        lines.append(f"| {case['case']} | {case['steps_per_s']:,.0f} | {efficiency} | {share} | {runs} |")
+    return "\n".join(lines)
+
+
+def ddppo_collectives() -> str:
+    """gloo's all-reduce and all-gather between 2 ranks of this machine (``--collectives``)."""
+    data = _json(RESULTS / "ddppo" / "collectives.json")
+    lines = [
+        f"{data['cpu']}, {data['ranks']} ranks, load average {data['load_average_1min']:.1f} while measured "
+        "(`results/ddppo/collectives.json`).",
+        "",
+        "| floats | `all_reduce` µs | `all_gather` µs |",
+        "|---:|---:|---:|",
+    ]
+    lines += [
+        f"| {r['floats']:,} | {r['all_reduce_us']:,.0f} | {r['all_gather_us']:,.0f} |" for r in data["rows"]
+    ]
+    return "\n".join(lines)
+
+
+def ddppo_model() -> str:
+    """The scaling model's table at its defaults, for rollout spreads of 10% and 30%."""
+    from benchmarks import ddppo_model as model
+
+    def at(spread: float) -> object:
+        return model.parser().parse_args(["--spread", str(spread)])
+
+    lines = [
+        "| GPUs | all-reduce per iteration | speedup, no cut-off (σ/μ 10% / 30%) "
+        "| with cut-off 0.6 (10% / 30%) |",
+        "|---:|---:|---:|---:|",
+    ]
+    for world in (8, 16, 32, 64, 128):
+        plain = [model.speedup(world, at(s), cutoff=False) for s in (0.1, 0.3)]
+        cut = [model.speedup(world, at(s), cutoff=True) for s in (0.1, 0.3)]
+        lines.append(
+            f"| {world} | {plain[0][1] * 1e3:.0f} ms | {plain[0][0]:.1f}× / {plain[1][0]:.1f}× "
+            f"| {cut[0][0]:.1f}× / {cut[1][0]:.1f}× |"
+        )
+    return "\n".join(lines)
+
+
+def workers_stepping(file: str = "stepping.json") -> str:
+    """Steps/s of N envs in one process, in env workers, and in Gymnasium's and SB3's vector envs."""
+    data = _json(RESULTS / "workers" / file)
+    medians = data["median_steps_per_s"]
+    ways = list(next(iter(medians.values())))
+    ours = [w for w in ways if w.startswith(("env_workers=", "env_async,"))]
+    peers = [w for w in ways if w not in ours and w != "in-process"]
+    warm = ", ".join(f"{env} {steps:,}" for env, steps in data["warm_up"].items())
+    lines = [
+        f"{data['cpu']}, {data['cores']} cores, {data['envs']} envs, {data['steps']:,} vector steps of "
+        f"random actions after a warm-up ({warm}), median of {data['repeats']} "
+        f"(`results/workers/{file}`); load average {data['load_average_1min']:.1f} at the end.",
+        "",
+        "| env | "
+        + " | ".join(ways)
+        + " | "
+        + " | ".join(f"{w} / in-process" for w in ours)
+        + "".join(f" | {w} / best peer" for w in ours)
+        + " |",
+        "|---|" + "---:|" * (len(ways) + 2 * len(ours)),
+    ]
+    for env, row in medians.items():
+        cells = [f"{row[w]:,.0f}" for w in ways]
+        cells += [f"{row[w] / row['in-process']:.2f}×" for w in ours]
+        best = max((row[p] for p in peers), default=None)
+        cells += [f"{row[w] / best:.2f}×" if best else "—" for w in ours]
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def workers_learning() -> str:
+    """PPO on a BabyAI level in one process, with env workers, and on asynchronous halves."""
+    data = _json(RESULTS / "workers" / "babyai_learning.json")
+    runs = data["runs"]
+    base = runs["in-process"]["wall_s"]
+    lines = [
+        f"{data['cpu']}, {data['cores']} cores; `advantage train ppo {data['level']} --seed {data['seed']} "
+        f"--total-steps {data['steps']}` (the preset), each way a fresh process, one after another "
+        "(`results/workers/babyai_learning.json`). The synchronous runs logged "
+        + (
+            "**the same rows and ended with the same parameters, bit for bit**"
+            if data["synchronous_runs_identical"]
+            else "**different rows**"
+        )
+        + ".",
+        "",
+        "| way | wall s | env steps/s (whole process) | wall / in-process | success, last 100 training "
+        "episodes |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name, r in runs.items():
+        lines.append(
+            f"| {name} | {r['wall_s']:.1f} | {r['steps_per_s']:,.0f} | {r['wall_s'] / base:.2f}× | "
+            f"{r['success_last_100']:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def ab_table(file: str) -> str:
+    """The table of one committed ``ab_vs_sb3.py --out`` run (``results/file``): new, old and SB3,
+    job by job."""
+    data = _json(RESULTS / file)
+    m = data["machine"]
+    versions = "".join(f", {name} {m[name]}" for name in ("torch", "stable-baselines3") if name in m)
+    seeds = ", ".join(map(str, sorted({j["seed"] for j in data["jobs"]})))
+    return (
+        f"{m['cpu']}, {m['cores']} cores{versions}, medians over seeds {seeds} (`results/{file}`):\n\n"
+        + ab_vs_sb3.table(data["jobs"])
+    )
+
+
+MEMORY_RUNS = (
+    "memory-defaults-cartpole.jsonl",
+    "memory-defaults-masked-cartpole.jsonl",
+    "memory-defaults-gru-seeds.jsonl",
+    "memory-defaults-seq32.jsonl",
+)
+
+
+def memory_defaults() -> str:
+    """PPO at plain defaults with memory (``memory_defaults.py``): each kept file's runs, the mean
+    return of the last 20 training episodes by seed; runs with other settings named in the row,
+    and the sequence length the defaults chose at the run's commit."""
+    lines = [
+        "| file | env, steps | settings | MLP | LSTM | GRU |",
+        "|---|---|---|---|---|---|",
+    ]
+    for file in MEMORY_RUNS:
+        path = RESULTS / "loss" / file
+        if not path.is_file():
+            raise SystemExit(f"{path} is missing: a generated table has no data")
+        runs = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        groups: dict[tuple, dict[str, dict[int, float]]] = {}
+        for r in runs:
+            chosen = f"{r['seq']}-step sequences"  # what seq_len gave (0: chosen from batch_size)
+            settings = " ".join(f"{k}={v}" for k, v in sorted(r["extra"].items())) or f"defaults, {chosen}"
+            key = (r["env"], r["steps"], settings)
+            groups.setdefault(key, {}).setdefault(r["memory"], {})[r["seed"]] = r["recent20"]
+        for (env, steps, settings), by_memory in groups.items():
+            seeds = [sorted(by_memory.get(m, {}).items()) for m in ("none", "lstm", "gru")]
+            cells = [" / ".join(f"s{seed} {value:.1f}" for seed, value in pairs) or "—" for pairs in seeds]
+            lines.append(f"| `{file}` | {env}, {steps // 1000}k | {settings} | {' | '.join(cells)} |")
+    return "\n".join(lines)
+
+
+def _vs_sb3(key: str) -> dict:
+    """A benchmark's latest entry in ``results/vs_sb3.json``, or (``BENCH@TIME``) one it replaced."""
+    data = _json(RESULTS / "vs_sb3.json")
+    entries = data["benchmarks"] | data.get("replaced", {})
+    if key not in entries:
+        bench = key.split("@")[0]
+        raise SystemExit(
+            f"results/vs_sb3.json has no {key}: run `python benchmarks/vs_sb3.py --only {bench}`"
+        )
+    return entries[key]
+
+
+def _measured(entry: dict) -> str:
+    m = entry["machine"]
+    return f"{m['cpu_model']} ({m['cpu_count']} CPUs), {entry['time'][:10]}"
+
+
+def vs_sb3_table(key: str) -> str:
+    """One benchmark of ``vs_sb3.py`` from ``results/vs_sb3.json``: per-seed rows, medians, ratio."""
+    entry = _vs_sb3(key)
+    m = entry["machine"]
+    libs = tuple(k for k in entry["summary"] if not k.startswith("ratio_"))
+    return (
+        f"Measured {entry['time'][:10]} on {m['cpu_model']} ({m['cpu_count']} CPUs), torch {m['torch']}, "
+        f"stable-baselines3 {m['stable_baselines3']}, {entry.get('torch_threads', 1)} torch thread(s) and "
+        f"matmul precision {entry.get('matmul_precision', 'highest')} in both (`results/vs_sb3.json`, "
+        f"`{key}`):\n\n" + vs_sb3.markdown_table(None, entry["rows"], entry["summary"], libs)
+    )
+
+
+VS_SB3_GATES = {  # benchmark: (its line in the headline table, the ratio it is judged by, target)
+    "cartpole-zoo": ("PPO, CartPole-v1, rl-zoo hyperparameters, 100k steps", "wall", 0.4),
+    "cartpole-cli": (
+        "PPO, `advantage train ppo CartPole-v1` (tuned preset, 50k steps, whole process) against SB3 "
+        "rl-zoo's 100k", "wall", 0.25,
+    ),
+    "hopper": ("PPO, Hopper-v5, SB3 PPO defaults, 20k steps", "steps", 2.0),
+    "a2c-cartpole": ("A2C, CartPole-v1, rl-zoo settings, 500k steps", "wall", 0.5),
+    "trpo-cartpole": ("TRPO, CartPole-v1, rl-zoo settings, 100k steps (sb3-contrib)", "wall", 0.5),
+    "dqn-cartpole": ("DQN, CartPole-v1, rl-zoo settings, 50k steps", "wall", 0.5),
+    "sac-pendulum": ("SAC, Pendulum-v1, lr 1e-3, 20k steps", "wall", 0.5),
+    "td3-pendulum": ("TD3, Pendulum-v1, lr 1e-3, 20k steps", "wall", 0.5),
+}  # fmt: skip
+
+
+def vs_sb3_headline() -> str:
+    """Each gated benchmark's medians against SB3's and whether the ratio meets its target."""
+    lines = [
+        "| benchmark | advantage (median) | SB3 (median) | ratio | target | measured |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for key, (label, by, target) in VS_SB3_GATES.items():
+        entry = _vs_sb3(key)
+        ours, sb3 = (entry["summary"][lib] for lib in entry["summary"] if not lib.startswith("ratio_"))
+        if by == "wall":
+            cells = [f"{m['median_wall_s']:.2f} s, eval {m['median_eval_return']:.1f}" for m in (ours, sb3)]
+            ratio, met, bound = entry["summary"]["ratio_median_wall_s"], None, f"≤ {target:g}×"
+            met = ratio <= target
+        else:
+            cells = [
+                f"{m['median_steps_per_s']:,.0f} steps/s, eval {m['median_eval_return']:.1f}"
+                for m in (ours, sb3)
+            ]
+            ratio, bound = entry["summary"]["ratio_median_steps_per_s"], f"≥ {target:g}×"
+            met = ratio >= target
+        shown = f"**{ratio:.3g}×**" if met else f"{ratio:.3g}× (missed)"
+        lines.append(f"| {label} | {cells[0]} | {cells[1]} | {shown} | {bound} | {_measured(entry)} |")
+    return "\n".join(lines)
+
+
+def vs_sb3_pair(first: str, second: str) -> str:
+    """Two off-policy benchmarks of one env side by side (SAC and TD3 on Pendulum): wall time and
+    evaluation by seed, and the ratio of the median wall times."""
+    a, b = _vs_sb3(first), _vs_sb3(second)
+    name = [key.split("-")[0].upper() for key in (first, second)]
+    lines = [
+        f"Measured on {' and '.join(dict.fromkeys(map(_measured, (a, b))))} (`results/vs_sb3.json`, "
+        f"`{first}` and `{second}`):",
+        "",
+        f"| library | seed | {name[0]} wall time (s) | {name[0]} eval return | {name[1]} wall time (s) "
+        f"| {name[1]} eval return |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    rows_a, rows_b = ({(r["lib"], r["seed"]): r for r in e["rows"]} for e in (a, b))
+    for lib, seed in sorted(rows_a, key=lambda k: (k[0] != "advantage", k[1])):
+        cells = []
+        for rows in (rows_a, rows_b):
+            r = rows.get((lib, seed))
+            ev = r and r["ok"] and vs_sb3._eval_stats(r)
+            cells += (
+                [f"{r['wall_s']:.1f}", f"{ev[0]:.1f} ± {ev[1]:.1f}".replace("-", "−")] if ev else ["—", "—"]
+            )
+        lines.append(f"| {vs_sb3.LABELS[lib]} | {seed} | {' | '.join(cells)} |")
+    ratios = [f"**{e['summary']['ratio_median_wall_s']:.2f}×**" for e in (a, b)]
+    lines.append(f"| **advantage / SB3** | median ratio | {ratios[0]} | | {ratios[1]} | |")
+    return "\n".join(lines)
+
+
+VS_SB3_TABLES = {  # the table's name: its entry in results/vs_sb3.json
+    f"vs-sb3.{key}": key
+    for key in ("cartpole-zoo", "cartpole-cli", "hopper", "a2c-cartpole", "trpo-cartpole", "dqn-cartpole")
+} | {
+    "vs-sb3.dqn-cartpole.2026-12-14": "dqn-cartpole@2026-12-14T00:22:01+0000",
+    "vs-sb3.cartpole-zoo.2026-12-17": "cartpole-zoo@2026-12-17T02:44:16+0000",
+    "vs-sb3.dqn-cartpole.2026-12-17": "dqn-cartpole@2026-12-17T02:49:16+0000",
+}
+VS_SB3_PAIRS = {  # the table's name: its two benchmarks in results/vs_sb3.json
+    "vs-sb3.pendulum": ("sac-pendulum", "td3-pendulum"),
+    "vs-sb3.pendulum.medium": ("sac-pendulum@medium", "td3-pendulum@medium"),
+    "vs-sb3.pendulum.2threads": ("sac-pendulum@2threads", "td3-pendulum@2threads"),
+}
+
+
+def _json_table(make, file: str) -> str:
+    """A script's table of the JSON it keeps as ``results/file`` (``make(data)``)."""
+    return make(_json(RESULTS / file))
+
+
+def _from_files(make, folder: str) -> str:
+    """A script's table of the files it keeps in ``results/folder`` (``make(path)``)."""
+    path = RESULTS / folder
+    if not path.is_dir():
+        raise SystemExit(f"{path} is missing: a generated table has no data")
+    return make(path)
+
+
+def curve_points(curves: dict[str, str], points: tuple[int, ...], column: str = "ep_return_mean") -> str:
+    """Each learning curve's ``column`` (the mean return of the recent training episodes) at the
+    given steps, one row per curve (``{label: its progress CSV under results/}``): the last row at
+    or before each step, its step named where it is not the one asked for, blank where the curve
+    stops more than 5% before it."""
+
+    def thousands(step: int) -> str:
+        return f"{step / 1e6:g}M" if step >= 1_000_000 else f"{step // 1000}k"
+
+    lines = [
+        "| env steps | " + " | ".join(thousands(p) for p in points) + " |",
+        "|---|" + "---:|" * len(points),
+    ]
+    for label, file in curves.items():
+        path = RESULTS / file
+        if not path.is_file():
+            raise SystemExit(f"{path} is missing: a generated table has no data")
+        with path.open() as f:
+            rows = [(int(float(r["step"])), r[column]) for r in csv.DictReader(f) if r.get(column)]
+        cells = []
+        for point in points:
+            before = [(step, value) for step, value in rows if step <= point]
+            if not before or before[-1][0] < 0.95 * point:
+                cells.append("")
+                continue
+            step, value = before[-1]
+            cells.append(f"{float(value):,.0f}" + ("" if step == point else f" ({thousands(step)})"))
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _eval(file: str) -> dict:
+    data = _json(RESULTS / file)
+    return data | {"shown": f"{data['mean']:,.0f} ± {data['std']:,.0f}"}
+
+
+def mujoco_presets_100k() -> str:
+    """SAC, TD3 and DDPG presets at 100k steps, seed 0, beside SB3's SAC and TD3 at the same
+    settings (``mujoco_presets.py``, its JSON per run in ``results/hopper|walker2d/``)."""
+    lines = [
+        "| env, algorithm | advantage eval | SB3 eval | advantage training return | SB3 training return |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for env in ("hopper", "walker2d"):
+        for algo in ("sac", "td3", "ddpg"):
+            ours = _eval(f"{env}/{algo}-s0-100k.json")
+            theirs = _eval(f"{env}/sb3-{algo}-s0-100k.json") if algo != "ddpg" else None
+            sb3_eval, sb3_train = (
+                (theirs["shown"], f"{theirs['final_recent_return']:,.0f}") if theirs else ("", "")
+            )
+            lines.append(
+                f"| {env.capitalize()}, {algo.upper()} | {ours['shown']} | {sb3_eval} | "
+                f"{ours['final_recent_return']:,.0f} | {sb3_train} |"
+            )
+    return "\n".join(lines)
+
+
+def hopper_300k() -> str:
+    """SAC and TD3 on Hopper at 300k steps: the final evaluation and the training return on the
+    way, beside rl-zoo's 1M-step figures (its ``benchmark.md``, one run each)."""
+    published = {"sac": "2,326 ± 1,130", "td3": "3,606 ± 4"}
+    points = (50_000, 100_000, 200_000, 300_000)
+    lines = [
+        "| preset | eval (10 det. episodes) | training return at 50k / 100k / 200k / 300k "
+        "| rl-zoo, 1M steps |",
+        "|---|---:|---:|---:|",
+    ]
+    for algo, reference in published.items():
+        ours = _eval(f"hopper/{algo}-s0-300k.json")
+        with (RESULTS / f"hopper/{algo}-s0-300k.csv").open() as f:
+            rows = [
+                (int(r["step"]), float(r["ep_return_mean"])) for r in csv.DictReader(f) if r["ep_return_mean"]
+            ]
+        at = [[v for step, v in rows if step <= point][-1] for point in points]
+        lines.append(
+            f"| {algo.upper()} | **{ours['shown']}** | {' / '.join(f'{v:,.0f}' for v in at)} | {reference} |"
+        )
+    return "\n".join(lines)
+
+
+def box_presets() -> str:
+    """PPO's Box-action presets after the loss change (``advantage train ppo ENV --seed S``):
+    each seed's final evaluation (``results/loss/ppo-ENV-sS-eval.json``)."""
+    lines = ["| preset | seed 0 | seed 1 | seed 2 |", "|---|---:|---:|---:|"]
+    for env, budget in (("Pendulum-v1", "200k"), ("MountainCarContinuous-v0", "20k")):
+        cells = [_eval(f"loss/ppo-{env}-s{s}-eval.json") for s in range(3)]
+        shown = " | ".join(f"{c['mean']:.1f} ± {c['std']:.1f}".replace("-", "−") for c in cells)
+        lines.append(f"| PPO {env}, {budget} | {shown} |")
+    return "\n".join(lines)
+
+
+HOPPER_PUBLISHED = {"ppo": "CleanRL PPO Hopper-v4 2382 ± 272", "trpo": "sb3-contrib TRPO Hopper 3372 ± 215"}
+
+
+def hopper_1m() -> str:
+    """PPO and TRPO presets on Hopper-v5 at 1M steps, five seeds (``mujoco_presets.py``,
+    ``results/hopper/ALGO-sS.json``), beside the runs of the code before the loss change
+    (``results/hopper/before-loss/``, seeds 0–2) and the published figures; the spread over
+    seeds is the population standard deviation."""
+    runs = [
+        "| run | eval return (10 det. episodes) | recent training return | wall time (s) "
+        "| before the change |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    summary = [
+        "| algorithm | advantage, final evaluation | before the change (seeds 0–2) | published (1M steps) |",
+        "|---|---:|---:|---:|",
+    ]
+    for algo, published in HOPPER_PUBLISHED.items():
+        after = {s: _eval(f"hopper/{algo}-s{s}.json") for s in range(5)}
+        before = {
+            s: _eval(f"hopper/before-loss/{algo}-s{s}.json")
+            for s in range(5)
+            if (RESULTS / f"hopper/before-loss/{algo}-s{s}.json").is_file()
+        }
+        for s, r in after.items():
+            then = f"{before[s]['mean']:.0f} ± {before[s]['std']:.0f}" if s in before else ""
+            runs.append(
+                f"| {algo}-s{s} | {r['mean']:.0f} ± {r['std']:.0f} | {r['final_recent_return']:.0f} "
+                f"| {r['wall_s']:.0f} | {then} |"
+            )
+        means = [r["mean"] for r in after.values()]
+        old = [r["mean"] for r in before.values()]
+        summary.append(
+            f"| {algo.upper()} | seeds 0–2: mean {np.mean(means[:3]):.0f}; seeds 0–4: mean "
+            f"{np.mean(means):.0f} ± {np.std(means):.0f} (median {np.median(means):.0f}) "
+            f"| {np.mean(old):.0f} ± {np.std(old):.0f} | {published} |"
+        )
+    return "\n".join([*runs, "", *summary])
+
+
+def side_by_side(make, file: str) -> str:
+    """A ``sidebyside`` script's table (``make(summary, runs)``) from its committed ``--json``."""
+    data = _json(RESULTS / file)
+    when = f", measured {data['time'][:10]}" if "time" in data else ""
+    return make(data, data["runs"]) + f"\n\n(`results/{file}`{when})"
+
+
+SIDE_BY_SIDE = {  # the table's name: the script's table function, its --json file in results/
+    "loss-atari-ppo": (partial(atari_vs_sb3.table, algo="ppo"), "loss/atari_speed_ppo.json"),
+    "loss-atari-dqn": (partial(atari_vs_sb3.table, algo="dqn"), "loss/atari_speed_dqn.json"),
+    "loss-recurrent": (recurrent_vs_sb3_contrib.table, "loss/recurrent_speed.json"),
+    "pixels-sac": (pixels_sac_vs_sb3.table, "pixels_sac_vs_sb3.json"),
+    "seam-pixels": (pixels_vs_sb3.table, "pixels_vs_sb3.json"),
+    "seam-recurrent": (recurrent_vs_sb3_contrib.table, "recurrent_vs_sb3_contrib.json"),
+    "atari-speed-ppo": (partial(atari_vs_sb3.table, algo="ppo"), "atari/speed_ppo.json"),
+    "atari-speed-dqn": (partial(atari_vs_sb3.table, algo="dqn"), "atari/speed_dqn.json"),
+}
+
+AB_RUNS = {  # the table's name: its ab_vs_sb3.py --out file in results/
+    "loss-ab-first": "loss/ab_vs_sb3.json",
+    "loss-ab-nodes": "loss/ab_vs_sb3_nodes.json",
+    "loss-ab-whole-batch-vs-before": "loss/ab_vs_sb3_whole_batch_vs_before.json",
+    "loss-ab-whole-batch": "loss/ab_vs_sb3_whole_batch.json",
+    "loss-ab-layouts": "loss/ab_vs_sb3_layouts.json",
+    "loss-ab-gc": "loss/ab_vs_sb3_gc.json",
+    "parts-ab": "structure/ab_parts.json",
+}
+
+TITLES = (
+    {  # the site page's heading of each table
+        "ddppo-scaling": "DD-PPO: one process against two torchrun ranks",
+        "ddppo-collectives": "DD-PPO: the collectives of an iteration",
+        "ddppo-model": "DD-PPO: a model of 8 to 128 GPUs",
+        "workers-stepping": "Env worker processes: stepping",
+        "workers-stepping-32": "Env worker processes: stepping BipedalWalker's preset count of envs",
+        "workers-learning": "Env worker processes: PPO on BabyAI",
+        "memory-defaults": "PPO at plain defaults with memory",
+        "vs-sb3": "Against Stable-Baselines3: the gated benchmarks",
+        "reinforce-variance": "REINFORCE: variance reduction of reward-to-go and baselines",
+        "halfcheetah-sac-curves": "SAC on HalfCheetah-v5: the mean return of the last 100 training episodes",
+        "value-iteration": "Exact dynamic programming: a value-iteration sweep",
+        "mujoco-offpolicy-100k": "SAC, TD3 and DDPG on Hopper-v5 and Walker2d-v5 at 100k steps, next to SB3",
+        "hopper-offpolicy-300k": "SAC and TD3 on Hopper-v5 at 300k steps",
+        "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
+        "loss-box-presets": "PPO's Box-action presets after the loss change",
+        "qlearning-presets": "Tabular Q-learning against the exact optimum",
+        "multiagent-vs-rllib": "Multi-agent PPO against RLlib (PettingZoo, one shared policy)",
+    }
+    | {name: f"A/B against an earlier commit and SB3: results/{file}" for name, file in AB_RUNS.items()}
+    | {
+        name: f"Against Stable-Baselines3: {vs_sb3.TITLES[key.split('@')[0]]}"
+        + (f", {key.split('@')[1][:10]}" if "@" in key else "")
+        for name, key in VS_SB3_TABLES.items()
+    }
+    | {name: f"Against Stable-Baselines3: {' and '.join(pair)}" for name, pair in VS_SB3_PAIRS.items()}
+    | {name: f"Side by side: results/{file}" for name, (_, file) in SIDE_BY_SIDE.items()}
+)
+TABLES = (
+    {
+        "ddppo-scaling": ddppo_scaling,
+        "ddppo-collectives": ddppo_collectives,
+        "ddppo-model": ddppo_model,
+        "workers-stepping": workers_stepping,
+        "workers-stepping-32": partial(workers_stepping, "stepping_bipedalwalker_32.json"),
+        "workers-learning": workers_learning,
+        "memory-defaults": memory_defaults,
+        "vs-sb3": vs_sb3_headline,
+        "reinforce-variance": partial(_from_files, reinforce_variance.table, "reinforce"),
+        "halfcheetah-sac-curves": partial(
+            curve_points,
+            {"advantage": "halfcheetah/advantage-s0.csv", "SB3": "halfcheetah/sb3-s0.csv"},
+            (50_000, 100_000, 150_000, 200_000, 300_000, 400_000, 500_000, 600_000, 800_000, 1_000_000),
+        ),
+        "value-iteration": partial(_json_table, value_iteration_speed.table, "dp/value_iteration.json"),
+        "mujoco-offpolicy-100k": mujoco_presets_100k,
+        "hopper-offpolicy-300k": hopper_300k,
+        "hopper-1m": hopper_1m,
+        "loss-box-presets": box_presets,
+        "qlearning-presets": partial(_json_table, qlearning_presets.table, "tabular/qlearning_presets.json"),
+        "multiagent-vs-rllib": partial(_json_table, multiagent_vs_rllib.table, "multiagent/vs_rllib.json"),
+    }
+    | {name: partial(ab_table, file) for name, file in AB_RUNS.items()}
+    | {name: partial(vs_sb3_table, key) for name, key in VS_SB3_TABLES.items()}
+    | {name: partial(vs_sb3_pair, *pair) for name, pair in VS_SB3_PAIRS.items()}
+    | {name: partial(side_by_side, make, file) for name, (make, file) in SIDE_BY_SIDE.items()}
+)
