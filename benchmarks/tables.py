@@ -481,6 +481,8 @@ AB_RUNS = {  # the table's name: its ab_vs_sb3.py --out file in results/
     "loss-ab-whole-batch": "loss/ab_vs_sb3_whole_batch.json",
     "loss-ab-layouts": "loss/ab_vs_sb3_layouts.json",
     "loss-ab-gc": "loss/ab_vs_sb3_gc.json",
+    "loss-ab-ev": "loss/ab_vs_sb3_ev.json",
+    "loss-ab-trpo": "loss/ab_vs_sb3_trpo.json",
     "parts-ab": "structure/ab_parts.json",
 }
 
