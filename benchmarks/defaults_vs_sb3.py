@@ -20,7 +20,10 @@ import sys
 import time
 from typing import Any
 
-import sidebyside
+if __package__:  # imported as benchmarks.defaults_vs_sb3, by the report that renders its table
+    from benchmarks import sidebyside
+else:  # run as python benchmarks/defaults_vs_sb3.py, this folder on sys.path
+    import sidebyside  # this folder's: what the side-by-side benchmarks share
 
 LABELS = {"advantage": "advantage", "sb3": "Stable-Baselines3"}
 EVAL_EPISODES = 20
@@ -92,26 +95,10 @@ def main() -> None:
     script = [__file__, "--algo", algo, "--env", env]
     runs = sidebyside.run_repeats(script, LABELS, args.steps, args.repeats, args.threads)
     median = {lib: statistics.median(r["eval_return"] for r in rs) for lib, rs in runs.items()}
-    rows = []
-    for lib, rs in runs.items():
-        per_seed = " / ".join(f"{r['eval_return']:.1f}" for r in rs)
-        seconds = statistics.median(r["train_s"] for r in rs)
-        rows.append(f"| {LABELS[lib]} | {per_seed} | **{median[lib]:.1f}** | {seconds:.0f} s |")
-    table = "\n".join(
-        [
-            f"{algo.upper()} on {env}, each library's defaults, {args.steps:,} steps, "
-            f"seeds 0-{args.repeats - 1}, {args.threads} torch thread(s)",
-            f"CPU: {sidebyside.cpu_model()}",
-            "",
-            "| library | eval return per seed | median | median training time |",
-            "|---|---:|---:|---:|",
-            *rows,
-            "",
-            f"Eval: {EVAL_EPISODES} deterministic episodes per run, the same episode seeds in both.",
-        ]
-    )
     summary = {
         "benchmark": f"defaults-{algo}-{env}",
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "algo": algo,
         "env": env,
         "cpu": sidebyside.cpu_model(),
         "machine": sidebyside.versions(["torch", "stable-baselines3", "gymnasium"]),
@@ -121,7 +108,32 @@ def main() -> None:
         "median_eval_return": median,
         "runs": runs,
     }
-    sidebyside.report(table, summary, args.json)
+    sidebyside.report(table(summary, runs), summary, args.json)
+
+
+def table(summary: dict[str, Any], runs: sidebyside.Runs) -> str:
+    """Each library's evaluation return per seed, its median and the median training time."""
+    algo = summary.get("algo") or summary["benchmark"].split("-")[1]  # runs kept before "algo" was
+    rows = []
+    for lib, rs in runs.items():
+        per_seed = " / ".join(f"{r['eval_return']:.1f}" for r in rs)
+        seconds = statistics.median(r["train_s"] for r in rs)
+        rows.append(
+            f"| {LABELS[lib]} | {per_seed} | **{summary['median_eval_return'][lib]:.1f}** | {seconds:.0f} s |"
+        )
+    return "\n".join(
+        [
+            f"{algo.upper()} on {summary['env']}, each library's defaults, {summary['steps']:,} steps, "
+            f"seeds 0-{summary['repeats'] - 1}, {summary['threads']} torch thread(s)",
+            f"CPU: {summary['cpu']}",
+            "",
+            "| library | eval return per seed | median | median training time |",
+            "|---|---:|---:|---:|",
+            *rows,
+            "",
+            f"Eval: {EVAL_EPISODES} deterministic episodes per run, the same episode seeds in both.",
+        ]
+    )
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import numpy as np
 from benchmarks import (
     ab_vs_sb3,
     atari_vs_sb3,
+    defaults_vs_sb3,
     multiagent_vs_rllib,
     pixels_sac_vs_sb3,
     pixels_vs_sb3,
@@ -472,6 +473,8 @@ SIDE_BY_SIDE = {  # the table's name: the script's table function, its --json fi
     "seam-recurrent": (recurrent_vs_sb3_contrib.table, "recurrent_vs_sb3_contrib.json"),
     "atari-speed-ppo": (partial(atari_vs_sb3.table, algo="ppo"), "atari/speed_ppo.json"),
     "atari-speed-dqn": (partial(atari_vs_sb3.table, algo="dqn"), "atari/speed_dqn.json"),
+    "defaults-ppo-acrobot": (defaults_vs_sb3.table, "defaults/ppo-acrobot.json"),
+    "defaults-a2c-acrobot": (defaults_vs_sb3.table, "defaults/a2c-acrobot.json"),
 }
 
 AB_RUNS = {  # the table's name: its ab_vs_sb3.py --out file in results/

@@ -37,3 +37,7 @@ runs:
   a2c-cartpole: {algo: a2c, env: CartPole-v1, steps: 100000, preset: false, against: sb3-a2c-cartpole}
   sb3-dqn-cartpole: {lib: sb3, algo: dqn, env: CartPole-v1, steps: 100000}
   dqn-cartpole: {algo: dqn, env: CartPole-v1, steps: 100000, preset: false, against: sb3-dqn-cartpole}
+  sb3-a2c-acrobot: {lib: sb3, algo: a2c, env: Acrobot-v1, steps: 100000}
+  a2c-acrobot: {algo: a2c, env: Acrobot-v1, steps: 100000, preset: false, against: sb3-a2c-acrobot}
+  a2c-acrobot-1env:
+    {algo: a2c, env: Acrobot-v1, steps: 100000, preset: false, set: {num_envs: 1}, against: sb3-a2c-acrobot}
