@@ -457,6 +457,44 @@ def hopper_1m() -> str:
     return "\n".join([*runs, "", *summary])
 
 
+FUSIONS = {"ga": "gated attention (the preset)", "concat": "concat", "film": "FiLM"}
+
+
+def babyai_fusion() -> str:
+    """Gated attention, concat and FiLM on GoToLocal, 3 seeds at 1M steps (``curves.py``'s rows,
+    marks and the runs' evaluations in ``results/babyai/gotolocal_fusion*``): the training success
+    at 250k and 500k steps and at the run's end (mean ± sd over seeds), the steps to 0.8, and the
+    final policy's success on 200 new episodes."""
+    marks = _json(RESULTS / "babyai" / "gotolocal_fusion.json")
+    evals = _json(RESULTS / "babyai" / "gotolocal_fusion-eval.json")
+    lines = [
+        "| fusion | success, last 100 training episodes, at 250k / 500k / 1M steps (mean ± sd of 3 seeds) "
+        "| steps to 0.8 (seeds 0 / 1 / 2) | final policy, 200 new episodes, sampled |",
+        "|---|---|---|---|",
+    ]
+    for key, label in FUSIONS.items():
+        runs = [f"gotolocal-{key}-s{seed}" for seed in range(3)]
+        at: list[list[float]] = [[], [], []]
+        for run in runs:
+            with (RESULTS / "babyai" / f"gotolocal_fusion-{run}.csv").open() as f:
+                rows = [
+                    (int(r["step"]), float(r["ep_success_mean"]))
+                    for r in csv.DictReader(f)
+                    if r["ep_success_mean"]
+                ]
+            for column, point in enumerate((250_000, 500_000)):
+                at[column].append([v for step, v in rows if step <= point][-1])
+            at[2].append(rows[-1][1])
+        success = " / ".join(f"{np.mean(v):.2f} ± {np.std(v, ddof=1):.2f}" for v in at)
+        to = " / ".join(f"{marks[run]['frames_to_0.8'] / 1000:.0f}k" for run in runs)
+        final = [evals[run]["success"] for run in runs]
+        each = ", ".join(f"{v:.3f}" for v in final)
+        lines.append(
+            f"| {label} | {success} | {to} | {np.mean(final):.3f} ± {np.std(final, ddof=1):.3f} ({each}) |"
+        )
+    return "\n".join(lines)
+
+
 def side_by_side(make, file: str) -> str:
     """A ``sidebyside`` script's table (``make(summary, runs)``) from its committed ``--json``."""
     data = _json(RESULTS / file)
@@ -506,6 +544,7 @@ TITLES = (
         "hopper-offpolicy-300k": "SAC and TD3 on Hopper-v5 at 300k steps",
         "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
         "loss-box-presets": "PPO's Box-action presets after the loss change",
+        "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
         "qlearning-presets": "Tabular Q-learning against the exact optimum",
         "multiagent-vs-rllib": "Multi-agent PPO against RLlib (PettingZoo, one shared policy)",
     }
@@ -539,6 +578,7 @@ TABLES = (
         "hopper-offpolicy-300k": hopper_300k,
         "hopper-1m": hopper_1m,
         "loss-box-presets": box_presets,
+        "babyai-fusion": babyai_fusion,
         "qlearning-presets": partial(_json_table, qlearning_presets.table, "tabular/qlearning_presets.json"),
         "multiagent-vs-rllib": partial(_json_table, multiagent_vs_rllib.table, "multiagent/vs_rllib.json"),
     }
