@@ -457,6 +457,54 @@ def hopper_1m() -> str:
     return "\n".join([*runs, "", *summary])
 
 
+def _k(steps: int | None) -> str:
+    return "—" if steps is None else f"{steps / 1000:.0f}k"
+
+
+def curiosity_chain() -> str:
+    """The trap chain (``curiosity_small.py chain``): per bonus, how many seeds end at the goal
+    and when their return first passed 0.5."""
+    data = _json(RESULTS / "curiosity" / "chain.json")
+    lines = [
+        f"| bonus | seeds at the goal (return > 0.9) at {data['steps'] / 1000:.0f}k steps "
+        "| steps to a return of 0.5 |",
+        "|---|---:|---|",
+    ]
+    for bonus, r in data["results"].items():
+        final = r["final_return"]
+        at_goal = sum(v > 0.9 for v in final)
+        passed = sorted(s for s in r["step_past_0.5"] if s is not None)
+        when = (
+            "—" if not passed else _k(passed[0]) if len(passed) == 1 else f"{_k(passed[0])}–{_k(passed[-1])}"
+        )
+        trapped = f" (all {final[0]:.2f})" if not at_goal and max(final) - min(final) < 0.01 else ""
+        lines.append(f"| {bonus} | {at_goal} / {len(final)}{trapped} | {when} |")
+    return "\n".join(lines)
+
+
+BONUSES = ("none", "rnd", "icm", "rnd+episodic")
+
+
+def curiosity_levels(files: tuple[str, ...]) -> str:
+    """MiniGrid levels with and without a bonus (``curves.py``'s marks of each figure, in
+    ``results/curiosity/``): each run's success at its end (the mean of the last 100 training
+    episodes) and its best, and the steps to a success of 0.5 and 0.9."""
+    lines = [
+        "| level | bonus | seed | steps | success at the end (best) | steps to success 0.5 / 0.9 |",
+        "|---|---|---:|---:|---:|---|",
+    ]
+    for file in files:
+        runs = _json(RESULTS / "curiosity" / file)
+        for name, r in sorted(
+            runs.items(), key=lambda kv: (BONUSES.index(kv[0].rsplit("-", 2)[1]), kv[1]["seed"])
+        ):
+            level, bonus = name.rsplit("-", 2)[:2]
+            success = f"{r['last_score']:.2f} ({r['best_score']:.2f})"
+            to = f"{_k(r.get('frames_to_0.5'))} / {_k(r.get('frames_to_0.9'))}"
+            lines.append(f"| {level} | {bonus} | {r['seed']} | {r['frames']:,} | {success} | {to} |")
+    return "\n".join(lines)
+
+
 FUSIONS = {"ga": "gated attention (the preset)", "concat": "concat", "film": "FiLM"}
 
 
@@ -545,6 +593,9 @@ TITLES = (
         "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
+        "curiosity-chain": "Curiosity: the trap chain",
+        "curiosity-doorkey": "Curiosity: MiniGrid DoorKey-8x8",
+        "curiosity-multiroom-keycorridor": "Curiosity: MiniGrid MultiRoom-N4-S5 and KeyCorridorS3R3",
         "qlearning-presets": "Tabular Q-learning against the exact optimum",
         "multiagent-vs-rllib": "Multi-agent PPO against RLlib (PettingZoo, one shared policy)",
     }
@@ -579,6 +630,9 @@ TABLES = (
         "hopper-1m": hopper_1m,
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
+        "curiosity-chain": curiosity_chain,
+        "curiosity-doorkey": partial(curiosity_levels, ("doorkey8.json",)),
+        "curiosity-multiroom-keycorridor": partial(curiosity_levels, ("multiroom4.json", "keycorridor.json")),
         "qlearning-presets": partial(_json_table, qlearning_presets.table, "tabular/qlearning_presets.json"),
         "multiagent-vs-rllib": partial(_json_table, multiagent_vs_rllib.table, "multiagent/vs_rllib.json"),
     }
