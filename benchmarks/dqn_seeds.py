@@ -1,18 +1,18 @@
-"""DQN on LunarLander-v3 over many seeds: advantage's update, the same update in autograd, and SB3.
+"""DQN on LunarLander-v3 over many seeds: advantage's runs and SB3's, seed by seed.
 
-    python benchmarks/dqn_seeds.py run --update hand --seeds 0 1 2 3 4 5 6 7 8 9
-    python benchmarks/dqn_seeds.py run --update autograd --seeds 0 1 2 3 4 5 6 7 8 9
+    python benchmarks/dqn_seeds.py run --update advantage --seeds 0 1 2 3 4 5 6 7 8 9
     python benchmarks/dqn_seeds.py run --update sb3 --seeds 0 1 2 3 4 5 6 7 8 9
     python benchmarks/dqn_seeds.py table
 
 ``vs_sb3.py``'s ``dqn-lunarlander`` setting (rl-baselines3-zoo's: 100k steps, 4 updates every 4
 steps, hard target copy every 250) and its protocol (20 deterministic evaluation episodes seeded
-from the run's seed), one seed at a time. ``hand`` is advantage as shipped: the Q-network's
-hand-written backward and the fused Adam step on one flat buffer (``dqn.gradient_step``).
-``autograd`` swaps only that step for ``torch.autograd`` through plain ``mm`` ops and
-``torch.optim.Adam``: the same update to float rounding (``tests/algos/test_dqn.py`` pins it over
-a phase), so the two columns measure how far rounding alone moves a run's outcome. ``sb3`` is
-Stable-Baselines3's DQN. Rows go to ``results/dqn_lunarlander/<update>.json``, merged by seed.
+from the run's seed), one seed at a time. ``advantage`` is the library as shipped (its loss
+differentiated by autograd, ``dqn.loss``), ``sb3`` Stable-Baselines3's DQN. Rows go to
+``results/dqn_lunarlander/<update>.json``, merged by seed. Two files there are from before the
+loss change (issue 44), kept as measured: ``hand``, the closed-form update the library then
+shipped (a hand-written backward and the fused Adam step), and ``autograd``, the same update in
+``torch.autograd`` and ``torch.optim.Adam`` (equal to float rounding), run to see how far rounding
+alone moves a run's outcome. ``table`` (and ``python -m benchmarks report``) shows every file kept.
 """
 
 from __future__ import annotations
@@ -20,41 +20,23 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 from pathlib import Path
 
-import torch
-import torch.nn.functional as F
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from vs_sb3 import TorchSettings, machine_info, run_advantage, run_sb3, setting_for  # noqa: E402
-
 RESULTS = Path(__file__).resolve().parent / "results" / "dqn_lunarlander"
-UPDATES = ("hand", "autograd", "sb3")
-
-
-def autograd_gradient_step(learner, batch, y):
-    """``dqn.gradient_step`` in autograd: Huber loss on Q(s, a), ``clip_grad_norm_``, torch's Adam."""
-    net, cfg = learner.agent.net, learner.cfg
-    if not hasattr(learner, "torch_adam"):
-        learner.torch_adam = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=cfg.optim_eps)
-    with torch.enable_grad():
-        q = net.body.plain(0, batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
-        loss = F.smooth_l1_loss(q, y)
-        learner.torch_adam.zero_grad()
-        loss.backward()
-    torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-    learner.torch_adam.step()
-    return loss.detach(), q.detach().mean()
+UPDATES = ("advantage", "sb3")  # what ``run`` measures
+KEPT = ("hand", "autograd", "advantage", "sb3")  # the table's columns, where a file holds them
 
 
 def run(update: str, seeds: list[int]) -> None:
+    import torch  # the measurement's own imports: the table reads only the kept files
+
+    if __package__:
+        from benchmarks.vs_sb3 import TorchSettings, machine_info, run_advantage, run_sb3, setting_for
+    else:  # run as python benchmarks/dqn_seeds.py, this folder on sys.path
+        from vs_sb3 import TorchSettings, machine_info, run_advantage, run_sb3, setting_for
+
     setting, torch_settings = setting_for("dqn-lunarlander", quick=False), TorchSettings()
     torch.set_num_threads(torch_settings.threads)  # as vs_sb3.py's workers (SB3 sets none itself)
-    if update == "autograd":
-        from advantage.algos import dqn
-
-        dqn.gradient_step = autograd_gradient_step
     path, train = RESULTS / f"{update}.json", run_sb3 if update == "sb3" else run_advantage
     for seed in seeds:
         row = train(setting, seed, torch_settings)
@@ -67,24 +49,29 @@ def run(update: str, seeds: list[int]) -> None:
         print(f"{update} seed {seed}: {mean:.1f} ({row['wall_s']:.0f} s)", flush=True)
 
 
-def table() -> None:
+def table(folder: Path = RESULTS) -> str:
+    """Each kept file's mean evaluation return by seed, their median and mean, and how many
+    seeds collapsed (a mean below 0)."""
     means: dict[str, dict[int, float]] = {}
-    for update in UPDATES:
-        path = RESULTS / f"{update}.json"
+    for update in KEPT:
+        path = folder / f"{update}.json"
         if path.exists():
             rows = json.loads(path.read_text())["rows"].values()
             means[update] = {r["seed"]: statistics.fmean(r["returns"]) for r in rows}
     if not means:
-        raise SystemExit(f"no results in {RESULTS}; run `dqn_seeds.py run --update hand --seeds 0` first")
+        raise SystemExit(f"no results in {folder}; run `dqn_seeds.py run --update advantage --seeds 0` first")
     seeds = sorted({s for m in means.values() for s in m})
-    print("| seed | " + " | ".join(means) + " |\n|---:|" + "---:|" * len(means))
+    lines = ["| seed | " + " | ".join(means) + " |", "|---:|" + "---:|" * len(means)]
     for seed in seeds:
         cells = [f"{m[seed]:.1f}" if seed in m else "" for m in means.values()]
-        print(f"| {seed} | " + " | ".join(cells) + " |")
+        lines.append(f"| {seed} | " + " | ".join(cells) + " |")
     for name, agg in (("median", statistics.median), ("mean", statistics.fmean)):
-        print(f"| **{name}** | " + " | ".join(f"**{agg(m.values()):.1f}**" for m in means.values()) + " |")
+        lines.append(
+            f"| **{name}** | " + " | ".join(f"**{agg(m.values()):.1f}**" for m in means.values()) + " |"
+        )
     collapsed = [f"{sum(v < 0 for v in m.values())}/{len(m)}" for m in means.values()]
-    print("| below 0 | " + " | ".join(collapsed) + " |")
+    lines.append("| below 0 | " + " | ".join(collapsed) + " |")
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -98,7 +85,7 @@ def main() -> None:
     if args.command == "run":
         run(args.update, args.seeds)
     else:
-        table()
+        print(table())
 
 
 if __name__ == "__main__":
