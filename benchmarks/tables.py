@@ -506,6 +506,41 @@ def curiosity_levels(files: tuple[str, ...]) -> str:
     return "\n".join(lines)
 
 
+def pointnav_curves(runs: dict[str, str], points: tuple[int, ...], baselines: str | None = None) -> str:
+    """Success / SPL on the 200 validation episodes of each checkpoint (``pointnav_learning.py
+    curve``: each run's ``results/pointnav/RUN/val_curve.json``), at the checkpoints nearest the
+    given steps (within 30%, its step named where it is more than 2% away, each checkpoint in one
+    column at most; blank where the run has none), and the random and oracle baselines'
+    (``baselines``, their JSON) in the first column."""
+
+    def label(step: int) -> str:
+        return f"{step / 1e6:g}M"
+
+    lines = ["| run | " + " | ".join(map(label, points)) + " |", "|---|" + "---:|" * len(points)]
+    for name, folder in runs.items():
+        curve = _json(RESULTS / "pointnav" / folder / "val_curve.json")["points"]
+        cells, used = [], set()
+        for point in points:
+            near = min(curve, key=lambda c: abs(c["step"] - point))
+            off = abs(near["step"] - point) / point
+            if off > 0.3 or near["step"] in used:  # none near, or it stands in another column
+                cells.append("")
+                continue
+            used.add(near["step"])
+            at = f"({label(round(near['step'], -5))}) " if off > 0.02 else ""
+            cells.append(f"{at}{near['success']:.3f} / {near['spl']:.3f}")
+        lines.append(f"| {name} (`{folder}`) | " + " | ".join(cells) + " |")
+    if baselines:
+        data = _json(RESULTS / "pointnav" / baselines)
+        for key, name in (
+            ("random", "random agent (uniform over the 4 actions)"),
+            ("oracle", "shortest-path oracle"),
+        ):
+            first = f"{data[key]['success']:.3f} / {data[key]['spl']:.3f}"
+            lines.append(f"| {name} | {first} |" + " |" * (len(points) - 1))
+    return "\n".join(lines)
+
+
 FUSIONS = {"ga": "gated attention (the preset)", "concat": "concat", "film": "FiLM"}
 
 
@@ -594,6 +629,9 @@ TITLES = (
         "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
+        "pointnav-5m": "PointNav: the preset at its 5M-step budget",
+        "pointnav-3m": "PointNav: the runs at the earlier 3M-step budget, and the ablations",
+        "pointnav-before-fix": "PointNav: the runs before the clear-sight geodesic fix",
         "dqn-lunarlander-seeds": "DQN on LunarLander over 20 seeds, and SB3's",
         "curiosity-chain": "Curiosity: the trap chain",
         "curiosity-doorkey": "Curiosity: MiniGrid DoorKey-8x8",
@@ -632,6 +670,40 @@ TABLES = (
         "hopper-1m": hopper_1m,
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
+        "pointnav-5m": partial(
+            pointnav_curves,
+            {"seed 0": "small-preset-5m-s0", "seed 1": "small-preset-5m-s1"},
+            (250_000, 500_000, 1_000_000, 1_500_000, 2_000_000, 2_500_000, 3_000_000, 4_000_000, 5_000_000),
+        ),
+        "pointnav-3m": partial(
+            pointnav_curves,
+            {
+                "**the preset**: LSTM 128, goal embedding 32, entropy 0.02 → 0": "small-lstm-annent-embed",
+                "the preset, seed 1": "small-preset-s1",
+                "the preset, `memory=transformer` (causal, last 32 steps, 1 block of 4 heads, width 128)": (
+                    "small-transformer"
+                ),
+                "the same, raw goal vector": "small-lstm-annent",
+                "raw goal, entropy 0.02 throughout": "small-lstm-v2",
+                "the same without memory: MLP [128, 128], entropy 0.01": "small-mlp-v2",
+                "LSTM, **sparse** reward (success only)": "small-lstm-sparse-v2",
+            },
+            (250_000, 500_000, 1_000_000, 1_500_000, 2_000_000, 2_500_000, 3_000_000),
+            "baselines_small.json",
+        ),
+        "pointnav-before-fix": partial(
+            pointnav_curves,
+            {
+                "LSTM 128, shaped reward, sliding": "small-lstm",
+                "the same, learning rate and clip decayed": "small-lstm-anneal",
+                "MLP [128, 128], entropy 0.01": "small-mlp",
+                "LSTM, shaped, `sliding=false`": "small-lstm-nosliding",
+                "MLP, shaped, `sliding=false`": "small-mlp-nosliding",
+                "LSTM, **sparse** reward, `sliding=false`": "small-lstm-sparse-nosliding",
+                "**tiny plans** (4×4 m, one room): LSTM, shaped, `sliding=false`": "tiny-lstm-nosliding",
+            },
+            (250_000, 500_000, 1_000_000, 1_500_000, 2_000_000, 3_000_000),
+        ),
         "dqn-lunarlander-seeds": partial(_from_files, dqn_seeds.table, "dqn_lunarlander"),
         "curiosity-chain": curiosity_chain,
         "curiosity-doorkey": partial(curiosity_levels, ("doorkey8.json",)),
