@@ -19,6 +19,7 @@ from benchmarks import (
     atari_vs_sb3,
     defaults_vs_sb3,
     dqn_seeds,
+    export_parity,
     multiagent_vs_rllib,
     pixels_sac_vs_sb3,
     pixels_vs_sb3,
@@ -629,6 +630,7 @@ TITLES = (
         "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
+        "export-parity": "ONNX export: onnxruntime against PyTorch",
         "pointnav-5m": "PointNav: the preset at its 5M-step budget",
         "pointnav-3m": "PointNav: the runs at the earlier 3M-step budget, and the ablations",
         "pointnav-before-fix": "PointNav: the runs before the clear-sight geodesic fix",
@@ -670,6 +672,7 @@ TABLES = (
         "hopper-1m": hopper_1m,
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
+        "export-parity": partial(_json_table, export_parity.table, "export/parity.json"),
         "pointnav-5m": partial(
             pointnav_curves,
             {"seed 0": "small-preset-5m-s0", "seed 1": "small-preset-5m-s1"},
