@@ -542,6 +542,35 @@ def pointnav_curves(runs: dict[str, str], points: tuple[int, ...], baselines: st
     return "\n".join(lines)
 
 
+LONG_BOX2D = (  # (algorithm, env, budget, seed, its eval file in results/, rl-zoo's figure)
+    ("TD3", "MountainCarContinuous-v0", "300k", 0, "box2d/td3-mountaincarcontinuous-eval.json", "93.5 ± 0.1"),
+    ("PPO, before issue 44", "BipedalWalker-v3", "5M", 0, "box2d/ppo-bipedalwalker-eval.json", "287.9 ± 2.4"),
+    ("PPO", "BipedalWalker-v3", "5M", 0, "loss/ppo-BipedalWalker-v3-s0-eval.json", "287.9 ± 2.4"),
+    ("PPO", "BipedalWalker-v3", "5M", 1, "loss/ppo-BipedalWalker-v3-s1-eval.json", "287.9 ± 2.4"),
+    ("SAC", "BipedalWalker-v3", "500k", 0, "box2d/sac-bipedalwalker-eval.json", "297.7 ± 33.1"),
+    ("SAC", "BipedalWalker-v3", "500k", 1, "box2d/sac-bipedalwalker-s1-eval.json", "297.7 ± 33.1"),
+    ("TD3", "BipedalWalker-v3", "1M", 0, "box2d/td3-bipedalwalker-eval.json", "306.0 ± 56.9"),
+)  # fmt: skip
+
+
+def long_box2d() -> str:
+    """The long single-seed preset runs outside the suites: each run's own 10 deterministic
+    evaluation episodes, and where it kept them, ``advantage eval``'s 50 new ones."""
+    lines = [
+        "| algorithm | env | budget | seed | eval, 10 episodes | 50 new episodes | rl-zoo |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for algo, env, budget, seed, file, zoo in LONG_BOX2D:
+        data = _json(RESULTS / file)
+        run = data.get("train_eval", data)  # an eval.json, or one with the later evaluations beside it
+        later = data.get("advantage_eval_latest", "")
+        fresh = later.split("return ")[1].split(" over")[0] if "return " in later else ""
+        lines.append(
+            f"| {algo} | {env} | {budget} | {seed} | {run['mean']:.1f} ± {run['std']:.1f} | {fresh} | {zoo} |"
+        )
+    return "\n".join(lines)
+
+
 FUSIONS = {"ga": "gated attention (the preset)", "concat": "concat", "film": "FiLM"}
 
 
@@ -630,6 +659,7 @@ TITLES = (
         "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
+        "box2d-long": "The long Box2D and MountainCarContinuous preset runs, next to rl-zoo's",
         "export-parity": "ONNX export: onnxruntime against PyTorch",
         "pointnav-5m": "PointNav: the preset at its 5M-step budget",
         "pointnav-3m": "PointNav: the runs at the earlier 3M-step budget, and the ablations",
@@ -672,6 +702,7 @@ TABLES = (
         "hopper-1m": hopper_1m,
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
+        "box2d-long": long_box2d,
         "export-parity": partial(_json_table, export_parity.table, "export/parity.json"),
         "pointnav-5m": partial(
             pointnav_curves,
