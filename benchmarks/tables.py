@@ -571,6 +571,26 @@ def long_box2d() -> str:
     return "\n".join(lines)
 
 
+def dqn_cartpole_seeds() -> str:
+    """DQN on CartPole over seeds 0-7 in both libraries: seeds 0-2 from the Intel run of
+    2026-12-14 (``results/vs_sb3.json``, replaced since), 3-7 from ``dqn_cartpole_seeds_3_7.json``
+    (the same code, run side by side): each seed's evaluation return, how many reach 500, the
+    median and the mean."""
+    rows = _vs_sb3("dqn-cartpole@2026-12-14T00:22:01+0000")["rows"]
+    rows = rows + _json(RESULTS / "dqn_cartpole_seeds_3_7.json")["rows"]
+    lines = ["| seeds 0-7 | eval returns | at 500 | median | mean |", "|---|---|---:|---:|---:|"]
+    for lib in ("advantage", "sb3"):
+        means = [
+            float(np.mean(r["returns"])) for r in sorted(rows, key=lambda r: r["seed"]) if r["lib"] == lib
+        ]
+        each, reached = ", ".join(f"{m:.0f}" for m in means), sum(m >= 500 for m in means)
+        middle, mean = np.median(means), np.mean(means)
+        lines.append(
+            f"| {vs_sb3.LABELS[lib]} | {each} | {reached} / {len(means)} | {middle:.0f} | {mean:.0f} |"
+        )
+    return "\n".join(lines)
+
+
 FUSIONS = {"ga": "gated attention (the preset)", "concat": "concat", "film": "FiLM"}
 
 
@@ -659,6 +679,7 @@ TITLES = (
         "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
+        "dqn-cartpole-seeds": "DQN on CartPole over seeds 0-7, and SB3's",
         "box2d-long": "The long Box2D and MountainCarContinuous preset runs, next to rl-zoo's",
         "export-parity": "ONNX export: onnxruntime against PyTorch",
         "pointnav-5m": "PointNav: the preset at its 5M-step budget",
@@ -702,6 +723,7 @@ TABLES = (
         "hopper-1m": hopper_1m,
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
+        "dqn-cartpole-seeds": dqn_cartpole_seeds,
         "box2d-long": long_box2d,
         "export-parity": partial(_json_table, export_parity.table, "export/parity.json"),
         "pointnav-5m": partial(
