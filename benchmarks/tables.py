@@ -484,6 +484,32 @@ def curiosity_chain() -> str:
     return "\n".join(lines)
 
 
+MOUNTAINCAR = {  # curiosity_small.py's task: the PPO preset variant it runs
+    "mountaincar": "the preset (observations and rewards normalized)",
+    "mountaincar-obsnorm": "observations normalized, raw rewards",
+    "mountaincar-raw": "raw observations and rewards",
+}
+
+
+def curiosity_mountaincar() -> str:
+    """MountainCar-v0 with and without a bonus (``curiosity_small.py``): the step of each seed's
+    first episode at the top, and its return at the end (the mean of the last 100 episodes)."""
+    lines = [
+        "| PPO preset variant | bonus | first success, steps (by seed) | final return (last 100 episodes) |",
+        "|---|---|---|---|",
+    ]
+    for task, variant in MOUNTAINCAR.items():
+        data = _json(RESULTS / "curiosity" / f"{task}.json")
+        for i, (bonus, r) in enumerate(data["results"].items()):
+            steps = r["first_success_step"]
+            found = " / ".join("—" if s is None else f"{s / 1000:.1f}k" for s in steps)
+            if all(s is None for s in steps):
+                found = f"none in {data['steps'] / 1000:.0f}k"
+            final = " / ".join(f"{v:.0f}".replace("-", "−") for v in r["final_return"])
+            lines.append(f"| {variant if i == 0 else ''} | {bonus} | {found} | {final} |")
+    return "\n".join(lines)
+
+
 BONUSES = ("none", "rnd", "icm", "rnd+episodic")
 
 
@@ -679,6 +705,7 @@ TITLES = (
         "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
+        "curiosity-mountaincar": "Curiosity: MountainCar-v0, with and without the preset's normalization",
         "dqn-cartpole-seeds": "DQN on CartPole over seeds 0-7, and SB3's",
         "box2d-long": "The long Box2D and MountainCarContinuous preset runs, next to rl-zoo's",
         "export-parity": "ONNX export: onnxruntime against PyTorch",
@@ -723,6 +750,7 @@ TABLES = (
         "hopper-1m": hopper_1m,
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
+        "curiosity-mountaincar": curiosity_mountaincar,
         "dqn-cartpole-seeds": dqn_cartpole_seeds,
         "box2d-long": long_box2d,
         "export-parity": partial(_json_table, export_parity.table, "export/parity.json"),
