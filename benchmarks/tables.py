@@ -716,6 +716,7 @@ TITLES = (
         "curiosity-chain": "Curiosity: the trap chain",
         "curiosity-doorkey": "Curiosity: MiniGrid DoorKey-8x8",
         "curiosity-multiroom-keycorridor": "Curiosity: MiniGrid MultiRoom-N4-S5 and KeyCorridorS3R3",
+        "curiosity-multiroom6": "Curiosity: MiniGrid MultiRoom-N6",
         "qlearning-presets": "Tabular Q-learning against the exact optimum",
         "multiagent-vs-rllib": "Multi-agent PPO against RLlib (PettingZoo, one shared policy)",
     }
@@ -792,6 +793,7 @@ TABLES = (
         "curiosity-chain": curiosity_chain,
         "curiosity-doorkey": partial(curiosity_levels, ("doorkey8.json",)),
         "curiosity-multiroom-keycorridor": partial(curiosity_levels, ("multiroom4.json", "keycorridor.json")),
+        "curiosity-multiroom6": partial(curiosity_levels, ("multiroom6.json",)),
         "qlearning-presets": partial(_json_table, qlearning_presets.table, "tabular/qlearning_presets.json"),
         "multiagent-vs-rllib": partial(_json_table, multiagent_vs_rllib.table, "multiagent/vs_rllib.json"),
     }
