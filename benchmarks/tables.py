@@ -617,6 +617,47 @@ def dqn_cartpole_seeds() -> str:
     return "\n".join(lines)
 
 
+def babyai_pickuploc() -> str:
+    """PickupLoc with PPO (``results/babyai/pickuploc_ppo*``): the training success at the run's
+    end and its best, and the final policy on 200 new episodes, sampled and greedy, and by mission."""
+    marks = _json(RESULTS / "babyai" / "pickuploc_ppo.json")
+    evals = _json(RESULTS / "babyai" / "pickuploc_ppo-eval.json")
+    names = {
+        "babyai-pickuploc-ga": "the `BabyAI-*` preset (Adam 1e-3)",
+        "babyai-pickuploc-lr3e-4": "Adam 3e-4",
+    }
+    lines = [
+        "| run | steps | success: last 100 training episodes (best) | final policy, 200 new episodes: "
+        'sampled / greedy | sampled, by mission: "pick up a ⟨type⟩" / "pick up the ⟨colour⟩ ⟨type⟩" '
+        "(150 each) |",
+        "|---|---:|---:|---|---|",
+    ]
+    for run, label in names.items():
+        m, e = marks[run], evals["runs"][run]
+        by = e["sampled_150_episodes_by_mission"]
+        lines.append(
+            f"| {label} | {m['frames'] / 1e6:.2f}M | {m['last_score']:.2f} ({m['best_score']:.2f}) "
+            f"| {e['sampled']['success']:.3f} / {e['greedy']['success']:.3f} "
+            f"| {by['pick up a <type>']:.3f} / {by['pick up the <colour> <type>']:.3f} |"
+        )
+    random = evals["uniformly_random_actions_300_episodes"]["success"]
+    return "\n".join([*lines, "", f"Uniformly random actions: {random:.3f} of 300 episodes."])
+
+
+def babyai_zeroshot() -> str:
+    """GoToLocal trained without "red ball" missions (``gotolocal_zeroshot-eval.json``): 200 new
+    episodes of the training missions and of the held-out ones, actions sampled."""
+    e = _json(RESULTS / "babyai" / "gotolocal_zeroshot-eval.json")
+    seen, held = e["training_missions"]["success"], e["held_out_red_ball"]["success"]
+    return "\n".join(
+        [
+            '| steps | training missions | held-out "red ball" missions | gap |',
+            "|---:|---:|---:|---:|",
+            f"| {e['step'] / 1e6:.2f}M | {seen:.3f} | {held:.3f} | {seen - held:.3f} |",
+        ]
+    )
+
+
 FUSIONS = {"ga": "gated attention (the preset)", "concat": "concat", "film": "FiLM"}
 
 
@@ -705,6 +746,8 @@ TITLES = (
         "hopper-1m": "Hopper-v5, 1M steps: PPO and TRPO presets against the published figures",
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
+        "babyai-pickuploc": "BabyAI PickupLoc with PPO",
+        "babyai-zeroshot": "BabyAI GoToLocal zero-shot: held-out missions",
         "curiosity-mountaincar": "Curiosity: MountainCar-v0, with and without the preset's normalization",
         "dqn-cartpole-seeds": "DQN on CartPole over seeds 0-7, and SB3's",
         "box2d-long": "The long Box2D and MountainCarContinuous preset runs, next to rl-zoo's",
@@ -751,6 +794,8 @@ TABLES = (
         "hopper-1m": hopper_1m,
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
+        "babyai-pickuploc": babyai_pickuploc,
+        "babyai-zeroshot": babyai_zeroshot,
         "curiosity-mountaincar": curiosity_mountaincar,
         "dqn-cartpole-seeds": dqn_cartpole_seeds,
         "box2d-long": long_box2d,
