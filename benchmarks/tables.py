@@ -617,6 +617,25 @@ def dqn_cartpole_seeds() -> str:
     return "\n".join(lines)
 
 
+def babyai_marks(stem: str, runs: dict[str, str], marks: tuple[float, ...]) -> str:
+    """BabyAI runs' training success (``curves.py``'s marks in ``results/babyai/STEM.json``): at
+    the run's end and its best, and the steps (and episodes, from the kept rows) to each mark."""
+    kept = _json(RESULTS / "babyai" / f"{stem}.json")
+    shown = " / ".join(f"{m:g}" for m in marks)
+    lines = [
+        f"| run | steps | success: last 100 training episodes (best) | steps (episodes) to {shown} |",
+        "|---|---:|---:|---|",
+    ]
+    for run, label in runs.items():
+        m = kept[run]
+        with (RESULTS / "babyai" / f"{stem}-{run}.csv").open() as f:
+            episodes = {int(r["step"]): int(r["episodes"]) for r in csv.DictReader(f)}
+        reached = [m[f"frames_to_{k:g}"] for k in marks]
+        to = " / ".join("—" if at is None else f"{_k(at)} ({episodes[at]:,})" for at in reached)
+        lines.append(f"| {label} | {m['frames']:,} | {m['last_score']:.2f} ({m['best_score']:.2f}) | {to} |")
+    return "\n".join(lines)
+
+
 def babyai_pickuploc() -> str:
     """PickupLoc with PPO (``results/babyai/pickuploc_ppo*``): the training success at the run's
     end and its best, and the final policy on 200 new episodes, sampled and greedy, and by mission."""
@@ -747,6 +766,8 @@ TITLES = (
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
         "babyai-pickuploc": "BabyAI PickupLoc with PPO",
+        "babyai-gotoredball": "BabyAI GoToRedBall with PPO",
+        "babyai-gotolocal": "BabyAI GoToLocal with PPO",
         "babyai-zeroshot": "BabyAI GoToLocal zero-shot: held-out missions",
         "curiosity-mountaincar": "Curiosity: MountainCar-v0, with and without the preset's normalization",
         "dqn-cartpole-seeds": "DQN on CartPole over seeds 0-7, and SB3's",
@@ -795,6 +816,25 @@ TABLES = (
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
         "babyai-pickuploc": babyai_pickuploc,
+        "babyai-gotoredball": partial(
+            babyai_marks,
+            "gotoredball_ppo",
+            {
+                "babyai-gotoredballgrey-ga": "GoToRedBallGrey-v0",
+                "babyai-gotoredball-ga": "GoToRedBall-v0 (stopped)",
+            },
+            (0.95, 0.99),
+        ),
+        "babyai-gotolocal": partial(
+            babyai_marks,
+            "gotolocal_ppo",
+            {
+                "babyai-gotolocal-ga": "gated attention, Adam 1e-3 (the `BabyAI-*` preset)",
+                "babyai-gotolocal-concat": "concat, Adam 1e-3",
+                "gotolocal-ga-lr3e-4": "**gated attention, Adam 3e-4** (now the GoToLocal preset)",
+            },
+            (0.5, 0.9, 0.95),
+        ),
         "babyai-zeroshot": babyai_zeroshot,
         "curiosity-mountaincar": curiosity_mountaincar,
         "dqn-cartpole-seeds": dqn_cartpole_seeds,
