@@ -636,6 +636,40 @@ def babyai_marks(stem: str, runs: dict[str, str], marks: tuple[float, ...]) -> s
     return "\n".join(lines)
 
 
+ATARI_RUNS = (  # (label, curves.py's marks file in results/atari/, its run, the run's eval.json or None)
+    ("PPO, ALE/Pong-v5, seed 1, the preset's 10M-step budget", "pong_ppo_10m_s1", "pong-ppo-10m-s1",
+     "pong_ppo_10m_s1-eval"),
+    ("PPO, ALE/Pong-v5, seed 0, the preset's 10M-step budget (stopped: its checkpoints were lost)",
+     "pong_ppo_10m", "pong-ppo-10m-s0", None),
+    ("PPO, ALE/Pong-v5, seed 0, 2.5M-step budget", "pong_ppo", "pong-ppo-s0", "pong_ppo-eval"),
+)  # fmt: skip
+
+
+def atari_curves(runs: tuple[tuple[str, str, str, str | None], ...], marks: tuple[int, ...]) -> str:
+    """Long Atari runs (sticky actions 0.25, ``-v5``): the mean score of the last 100 training
+    games at the run's end and its best, the frames to each mark (``curves.py``'s JSON), and the
+    final policy's greedy games where the run kept its ``eval.json``."""
+    shown = " / ".join(f"{m:g}" for m in marks)
+    lines = [
+        f"| run | frames | score (mean of the last 100 games; best) | frames to {shown} "
+        "| final policy, greedy |",
+        "|---|---:|---:|---|---|",
+    ]
+    for label, file, run, evaluation in runs:
+        m = _json(RESULTS / "atari" / f"{file}.json")[run]
+        to = " / ".join(
+            "not reached" if m[f"frames_to_{k:g}"] is None else f"{m[f'frames_to_{k:g}'] / 1e6:.2f}M"
+            for k in marks
+        )
+        final = ""
+        if evaluation:
+            e = _json(RESULTS / "atari" / f"{evaluation}.json")
+            final = f"{e['mean']:.1f} ± {e['std']:.1f} ({len(e['returns'])} games)"
+        score = f"{m['last_score']:+.1f} ({m['best_score']:+.1f})"
+        lines.append(f"| {label} | {m['frames'] / 1e6:.1f}M | {score} | {to} | {final} |")
+    return "\n".join(lines)
+
+
 def babyai_pickuploc() -> str:
     """PickupLoc with PPO (``results/babyai/pickuploc_ppo*``): the training success at the run's
     end and its best, and the final policy on 200 new episodes, sampled and greedy, and by mission."""
@@ -766,6 +800,8 @@ TITLES = (
         "loss-box-presets": "PPO's Box-action presets after the loss change",
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
         "babyai-pickuploc": "BabyAI PickupLoc with PPO",
+        "atari-pong": "Atari: PPO's long Pong runs",
+        "atari-breakout": "Atari: PPO on Breakout",
         "babyai-gotoredball": "BabyAI GoToRedBall with PPO",
         "babyai-gotolocal": "BabyAI GoToLocal with PPO",
         "babyai-zeroshot": "BabyAI GoToLocal zero-shot: held-out missions",
@@ -816,6 +852,19 @@ TABLES = (
         "loss-box-presets": box_presets,
         "babyai-fusion": babyai_fusion,
         "babyai-pickuploc": babyai_pickuploc,
+        "atari-pong": partial(atari_curves, ATARI_RUNS, (-15, 0, 18, 20)),
+        "atari-breakout": partial(
+            atari_curves,
+            (
+                (
+                    "PPO, ALE/Breakout-v5, seed 0, 750k-step budget (3M frames)",
+                    "breakout_ppo",
+                    "breakout-ppo-s0",
+                    "breakout_ppo-eval",
+                ),
+            ),
+            (10, 50, 100),
+        ),  # fmt: skip
         "babyai-gotoredball": partial(
             babyai_marks,
             "gotoredball_ppo",
