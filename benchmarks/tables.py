@@ -670,6 +670,42 @@ def atari_curves(runs: tuple[tuple[str, str, str, str | None], ...], marks: tupl
     return "\n".join(lines)
 
 
+ATARI_2M = {  # game: (the longer PPO run's rows in results/atari/, rl-zoo A2C / PPO at 40M frames,
+    # the TRPO paper's single path / vine, random play)
+    "Pong": ("pong_ppo-pong-ppo-s0.csv", "17.3 / 21.0", "20.9 / 20.9", "−20.4"),
+    "Breakout": ("breakout_ppo-breakout-ppo-s0.csv", "279.8 / 398.0", "10.8 / 34.2", "1.2"),
+    "SpaceInvaders": (None, "627.2 / 960.3", "568.4 / 450.2", "179"),
+}
+
+
+def _return_at(file: str, step: int) -> float:
+    with (RESULTS / "atari" / file).open() as f:
+        rows = [
+            (int(r["step"]), float(r["ep_return_mean"])) for r in csv.DictReader(f) if r["ep_return_mean"]
+        ]
+    return [v for s, v in rows if s <= step][-1]
+
+
+def atari_2m() -> str:
+    """PPO against A2C at 2M frames (500k agent steps), seed 0: the mean of the last 100 training
+    games of each run with that budget (``results/atari/table_ALGO-GAME.csv``), PPO's longer runs at
+    the same frame, and the published figures beside them."""
+    lines = [
+        "| game | A2C, 2M frames | PPO, 2M frames | PPO's longer run at 2M frames "
+        "| rl-zoo A2C / PPO, 40M frames | TRPO paper (single path / vine) | random |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for game, (longer, zoo, trpo, random) in ATARI_2M.items():
+        a2c, ppo = (_return_at(f"table_{algo}-{game}.csv", 10**9) for algo in ("a2c", "ppo"))
+        there = _signed(_return_at(longer, 500_000)) if longer else "—"
+        lines.append(f"| {game} | {_signed(a2c)} | {_signed(ppo)} | {there} | {zoo} | {trpo} | {random} |")
+    return "\n".join(lines)
+
+
+def _signed(value: float) -> str:
+    return f"{value:.1f}".replace("-", "−")
+
+
 def babyai_pickuploc() -> str:
     """PickupLoc with PPO (``results/babyai/pickuploc_ppo*``): the training success at the run's
     end and its best, and the final policy on 200 new episodes, sampled and greedy, and by mission."""
@@ -801,6 +837,7 @@ TITLES = (
         "babyai-fusion": "BabyAI GoToLocal: gated attention, concat and FiLM over 3 seeds",
         "babyai-pickuploc": "BabyAI PickupLoc with PPO",
         "atari-pong": "Atari: PPO's long Pong runs",
+        "atari-2m": "Atari: PPO against A2C at 2M frames",
         "atari-breakout": "Atari: PPO on Breakout",
         "babyai-gotoredball": "BabyAI GoToRedBall with PPO",
         "babyai-gotolocal": "BabyAI GoToLocal with PPO",
@@ -853,6 +890,7 @@ TABLES = (
         "babyai-fusion": babyai_fusion,
         "babyai-pickuploc": babyai_pickuploc,
         "atari-pong": partial(atari_curves, ATARI_RUNS, (-15, 0, 18, 20)),
+        "atari-2m": atari_2m,
         "atari-breakout": partial(
             atari_curves,
             (
