@@ -706,6 +706,19 @@ def _signed(value: float) -> str:
     return f"{value:.1f}".replace("-", "−")
 
 
+def halfcheetah_presets() -> str:
+    """TD3 and DDPG's HalfCheetah presets, stopped by hand (``results/halfcheetah/presets/``): the
+    steps each reached and the mean return of its last 100 training episodes there."""
+    lines = ["| preset | steps | last-100 training mean |", "|---|---:|---:|"]
+    for algo in ("td3", "ddpg"):
+        with (RESULTS / "halfcheetah" / "presets" / f"{algo}-s0.csv").open() as f:
+            last = [r for r in csv.DictReader(f) if r["ep_return_mean"]][-1]
+        lines.append(
+            f"| {algo.upper()} | {int(last['step']) / 1000:.0f}k | {float(last['ep_return_mean']):,.0f} |"
+        )
+    return "\n".join(lines)
+
+
 def babyai_pickuploc() -> str:
     """PickupLoc with PPO (``results/babyai/pickuploc_ppo*``): the training success at the run's
     end and its best, and the final policy on 200 new episodes, sampled and greedy, and by mission."""
@@ -838,6 +851,7 @@ TITLES = (
         "babyai-pickuploc": "BabyAI PickupLoc with PPO",
         "atari-pong": "Atari: PPO's long Pong runs",
         "atari-2m": "Atari: PPO against A2C at 2M frames",
+        "halfcheetah-presets": "TD3 and DDPG presets on HalfCheetah-v5",
         "atari-breakout": "Atari: PPO on Breakout",
         "babyai-gotoredball": "BabyAI GoToRedBall with PPO",
         "babyai-gotolocal": "BabyAI GoToLocal with PPO",
@@ -891,6 +905,7 @@ TABLES = (
         "babyai-pickuploc": babyai_pickuploc,
         "atari-pong": partial(atari_curves, ATARI_RUNS, (-15, 0, 18, 20)),
         "atari-2m": atari_2m,
+        "halfcheetah-presets": halfcheetah_presets,
         "atari-breakout": partial(
             atari_curves,
             (
