@@ -1,11 +1,13 @@
-"""PointNav's stepping speed: env steps/s of the vector env with 1 and 16 envs, random actions.
+"""PointNav's speed: env steps/s of the vector env with 1 and 16 envs (random actions), and of PPO
+training with the preset against Nature CNNs.
 
-    python benchmarks/pointnav_speed.py [--steps 4000] [--size medium]
-    python benchmarks/pointnav_speed.py --train [--train-steps 8192] [--repeats 3]
+    python benchmarks/pointnav_speed.py --json benchmarks/results/pointnav/speed.json
+    python benchmarks/pointnav_speed.py --steps 4000 --size medium --train-steps 8192 --repeats 3
 
-``--train``: steps/s of PPO training with the PPO preset (small plans, depth 16×16 read by the
-MLP tower, LSTM) against the same preset with a Nature CNN over 36×36 and 64×64 depth (the
-encoder of Habitat's SimpleCNN), each a fresh process, one after another, median of ``--repeats``.
+Training: steps/s of PPO with the PPO preset (small plans, depth 16×16 read by the MLP tower,
+LSTM) against the same preset with a Nature CNN over 36×36 and 64×64 depth (the encoder of
+Habitat's SimpleCNN), each a fresh process, one after another, median of ``--repeats``
+(``--no-train``: the env alone). ``python -m benchmarks report`` writes the table of the JSON.
 
 Actions are drawn uniformly from MOVE_FORWARD, TURN_LEFT and TURN_RIGHT, with STOP at rate
 ``--stop`` per step (a random agent that stopped 1 step in 4 would spend most of its time in
@@ -15,21 +17,24 @@ resets); each figure is the median of 3 runs, after a warm-up that builds the pl
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
-import sys
 import time
 from pathlib import Path
+from typing import Any
 
-import numpy as np
-
-sys.path.insert(0, str(Path(__file__).parent))
-from sidebyside import cpu_model  # noqa: E402
-
-from advantage.envs.make import env_factory  # noqa: E402
-from advantage.envs.vec import vector_env  # noqa: E402
+if __package__:  # imported as benchmarks.pointnav_speed, by the report that renders its table
+    from benchmarks.sidebyside import cpu_model
+else:  # run as python benchmarks/pointnav_speed.py, this folder on sys.path
+    from sidebyside import cpu_model  # this folder's: what the side-by-side benchmarks share
 
 
 def steps_per_s(num_envs: int, steps: int, size: str, stop: float, seed: int) -> float:
+    import numpy as np  # the measurement's own imports: the report reads only the JSON
+
+    from advantage.envs.make import env_factory
+    from advantage.envs.vec import vector_env
+
     envs = vector_env(env_factory("advantage/PointNav-v0", {"size": size, "num_plans": 20}), num_envs, seed)
     rng = np.random.default_rng(seed)
     envs.reset()
@@ -49,10 +54,12 @@ def steps_per_s(num_envs: int, steps: int, size: str, stop: float, seed: int) ->
 
 
 TRAIN_VARIANTS = {
-    "preset: depth 16x16, MLP tower, LSTM": [],
-    "nature_cnn, depth 36x36, LSTM": ["encoder=auto", 'env_kwargs={"size": "small", "depth_size": 36}'],
-    "nature_cnn, depth 64x64, LSTM": ["encoder=auto", 'env_kwargs={"size": "small", "depth_size": 64}'],
-}
+    "the preset (depth 16×16, MLP tower, LSTM)": [],
+    "a Nature CNN over 36×36 depth": ["encoder=auto", 'env_kwargs={"size": "small", "depth_size": 36}'],
+    "a Nature CNN over 64×64 depth (Habitat's SimpleCNN input)": [
+        "encoder=auto", 'env_kwargs={"size": "small", "depth_size": 64}',
+    ],
+}  # fmt: skip
 
 
 def train_steps_per_s(overrides: list[str], steps: int) -> float:
@@ -72,27 +79,65 @@ def train_steps_per_s(overrides: list[str], steps: int) -> float:
     return float(rows[-1]["step"]) / float(rows[-1]["time_s"])
 
 
+def table(data: dict[str, Any]) -> str:
+    """The env's and the trainings' steps/s: the median of the runs, and every run."""
+
+    def row(name: str, runs: list[float], base: float | None = None) -> str:
+        shown = " / ".join(f"{r:,.0f}" for r in runs)
+        against = f": {statistics.median(runs) / base:.2f}×" if base else ""
+        return f"| {name} | {statistics.median(runs):,.0f} ({shown}){against} |"
+
+    env = data["env"]
+    lines = [
+        "| measurement (alone on the machine) | steps/s (median of 3) |",
+        "|---|---:|",
+        row(
+            f"the env, 1 env, {env['size']} plans, random moves (STOP {env['stop']:.0%} of steps)",
+            env["runs"]["1"],
+        ),
+        row("the vector env, 16 envs, the same", env["runs"]["16"]),
+    ]
+    train = data.get("train")
+    if train:
+        names = list(train["runs"])
+        base = statistics.median(train["runs"][names[0]])
+        lines.append(
+            row(f"PPO training, {train['steps']:,} steps from start-up: {names[0]}", train["runs"][names[0]])
+        )
+        lines += [row(f"the same with {name}", train["runs"][name], base) for name in names[1:]]
+    return "\n".join([*lines, "", f"{data['cpu']}, {data['time'][:10]} (`results/pointnav/speed.json`)."])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=4000)
     parser.add_argument("--size", default="medium")
     parser.add_argument("--stop", type=float, default=0.02)
-    parser.add_argument("--train", action="store_true", help="PPO training speed, preset vs CNNs")
+    parser.add_argument("--no-train", action="store_true", help="the env alone, no training runs")
     parser.add_argument("--train-steps", type=int, default=8192)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
-    if args.train:
-        print(f"CPU: {cpu_model()}; PPO on PointNav, {args.train_steps:,} steps, the PPO preset")
-        for name, overrides in TRAIN_VARIANTS.items():
-            runs = [train_steps_per_s(overrides, args.train_steps) for _ in range(args.repeats)]
-            shown = ", ".join(f"{r:,.0f}" for r in runs)
-            print(f"{name:<40} {statistics.median(runs):7,.0f} steps/s  (runs: {shown})")
-        return
-    print(f"CPU: {cpu_model()}; PointNav {args.size}, STOP rate {args.stop}")
-    for n in (1, 16):
-        runs = [steps_per_s(n, args.steps, args.size, args.stop, seed) for seed in range(3)]
-        shown = ", ".join(f"{r:,.0f}" for r in runs)
-        print(f"{n:>3} envs: {statistics.median(runs):8,.0f} steps/s  (runs: {shown})")
+    runs = {
+        str(n): [steps_per_s(n, args.steps, args.size, args.stop, seed) for seed in range(3)] for n in (1, 16)
+    }
+    data: dict[str, Any] = {
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "cpu": cpu_model(),
+        "env": {"size": args.size, "stop": args.stop, "steps": args.steps, "runs": runs},
+    }
+    if not args.no_train:
+        data["train"] = {
+            "steps": args.train_steps,
+            "runs": {
+                name: [train_steps_per_s(overrides, args.train_steps) for _ in range(args.repeats)]
+                for name, overrides in TRAIN_VARIANTS.items()
+            },
+        }
+    print(table(data))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(data, indent=2) + "\n")
 
 
 if __name__ == "__main__":

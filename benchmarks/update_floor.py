@@ -4,7 +4,7 @@ SAC or TD3 on the ``vs_sb3.py`` Pendulum settings, a replay buffer of 3,000 rand
 transitions, timed four ways in one process:
 
 - **loop step**: what ``train_loop`` does per env step (act, env step, store, one update);
-- **update**: the algorithm's ``gradient_step`` alone;
+- **update**: the algorithm's ``update`` (its losses, their gradient steps, the targets) alone;
 - **products**: every matrix product of that update (``mm``, ``bmm``, ``addmm``, ``baddbmm``,
   recorded once, with their shapes and memory layouts) replayed and nothing else;
 - **products with Adam and Polyak**: the same plus the optimizer's fused Adam and the target
@@ -17,19 +17,25 @@ updates are recorded and replayed together (TD3's actor step comes every other u
 four run in alternating blocks, so the drift of a shared machine reaches them alike; medians
 over the blocks. Run from the repository root::
 
-    python benchmarks/update_floor.py                      # SAC and TD3, 1 and 2 threads, ~3 minutes
+    python benchmarks/update_floor.py --json benchmarks/results/update_floor.json  # SAC, TD3; 1, 2 threads
     python benchmarks/update_floor.py --algos td3 --threads 2
+
+``python -m benchmarks report`` writes the table of the ``--json`` file into benchmarks/README.md:
+each part's share of the loop step.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import torch
+from sidebyside import cpu_model  # this folder's: what the side-by-side benchmarks share
 from torch.utils._python_dispatch import TorchDispatchMode
 from vs_sb3 import advantage_config, setting_for  # this folder's: the settings of the Pendulum benchmarks
 
@@ -95,7 +101,7 @@ def learner_for(algo: str, threads: int) -> Any:
 
 def measure(algo: str, threads: int, blocks: int, block_updates: int) -> dict[str, float]:
     learner = learner_for(algo, threads)
-    step = algos.get(algo).gradient_step
+    step = algos.get(algo).update
 
     def update() -> None:
         step(learner)
@@ -150,22 +156,44 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--threads", nargs="+", type=int, default=[1, 2])
     parser.add_argument("--blocks", type=int, default=10, help="alternating blocks (median over them)")
     parser.add_argument("--block-updates", type=int, default=200, help="updates per block")
+    parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args(argv)
     if any(n < 1 for n in args.threads) or args.blocks < 1 or args.block_updates < 2:
         parser.error("--threads must be 1 or more, --blocks 1 or more, --block-updates 2 or more")
-    print(
-        "| algorithm | threads | loop step (ms) | update (ms) | products (ms) | Adam and Polyak (ms) "
-        "| rest (ms) | products | MFLOP | GFLOP/s |"
-    )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    rows = []
     for algo in args.algos:
         for threads in args.threads:
-            r = measure(algo, threads, args.blocks, args.block_updates)
-            times = " | ".join(f"{r[k]:.2f}" for k in ("loop", "update", "products", "optimizer", "rest"))
-            print(
-                f"| {algo} | {threads} | {times} | {r['count']:g} | {r['mflop']:.0f} | {r['gflops']:.0f} |",
-                flush=True,
+            rows.append(
+                {"algo": algo, "threads": threads} | measure(algo, threads, args.blocks, args.block_updates)
             )
+            print(rows[-1], flush=True)
+    data = {
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "cpu": cpu_model(),
+        "torch": torch.__version__,
+        "rows": rows,
+    }
+    print(table(data))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def table(data: dict[str, Any]) -> str:
+    """Each algorithm and thread count: the loop step, and the shares of the products, of Adam and
+    Polyak, and of everything else (acting, the env, the update's other ops)."""
+    lines = [
+        "| | loop step (ms) | products | Adam and Polyak | everything else | products: MFLOP, GFLOP/s |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in data["rows"]:
+        loop = r["loop"]
+        rest = loop - r["products"] - r["optimizer"]
+        shares = " | ".join(f"{v / loop:.0%}" for v in (r["products"], max(r["optimizer"], 0.0), rest))
+        threads = "1 thread" if r["threads"] == 1 else f"{r['threads']} threads"
+        products = f"{r['mflop']:.0f}; {r['gflops']:.0f}"
+        lines.append(f"| {r['algo'].upper()}, {threads} | {loop:.2f} | {shares} | {products} |")
+    return "\n".join([*lines, "", f"{data['cpu']}, torch {data['torch']}, {data['time'][:10]}."])
 
 
 if __name__ == "__main__":
