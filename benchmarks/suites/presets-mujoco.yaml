@@ -25,3 +25,11 @@ runs:
   td3-halfcheetah: {algo: td3, env: HalfCheetah-v5}
   td3-hopper: {algo: td3, env: Hopper-v5}
   td3-walker2d: {algo: td3, env: Walker2d-v5}
+  ppo-humanoid:
+    algo: ppo
+    env: Humanoid-v5
+    reference: {score: "529–664 over seeds 5, 1, 3", source: "CleanRL PPO, Humanoid-v4, its model cards"}
+  sac-humanoid:
+    algo: sac
+    env: Humanoid-v5
+    reference: {score: "5742 ± 32 (seed 5)", source: "CleanRL SAC, Humanoid-v4, its model card"}

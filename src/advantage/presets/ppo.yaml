@@ -64,6 +64,9 @@ Walker2d-v5: *ppo-mujoco
 Swimmer-v5: *ppo-mujoco
 InvertedPendulum-v5: *ppo-mujoco
 InvertedDoublePendulum-v5: *ppo-mujoco
+# Humanoid with the same settings, as CleanRL runs ppo_continuous_action on it; published, 1M
+# steps: CleanRL Humanoid-v4 529 ± 69 / 573 ± 142 / 664 ± 141 (seeds 5 / 1 / 3, their model cards).
+Humanoid-v5: *ppo-mujoco
 
 # Atari from pixels (every ALE game: ALE/*-v5 with sticky actions, *NoFrameskip-v4 without),
 # with the standard preprocessing of advantage.envs.atari (the atari part's fields, AtariPart).

@@ -13,6 +13,11 @@ Hopper-v5:
 Walker2d-v5:
   total_steps: 1000000
   learning_starts: 10000
+# rl-zoo trains Humanoid-v3 for 2M steps; the 1M budget is the others' and the published figure's
+# (CleanRL sac_continuous_action, Humanoid-v4, 1M steps: 5742 ± 32, seed 5's model card).
+Humanoid-v5:
+  total_steps: 1000000
+  learning_starts: 10000
 
 # Box2D (pip install -e ".[box2d]"): rl-baselines3-zoo's tuned settings. Figures: benchmarks/README.md.
 BipedalWalker-v3:
