@@ -29,11 +29,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from sidebyside import cpu_model  # noqa: E402
 
-from advantage.envs.make import env_factory, env_maker, with_env_kwargs  # noqa: E402
+from advantage.envs.make import env_factory, env_maker  # noqa: E402
 from advantage.envs.pointnav import PointNavEnv  # noqa: E402
 from advantage.envs.vec import episode_seed  # noqa: E402
 from advantage.run.config import parse_set  # noqa: E402
-from advantage.run.evaluate import EVAL_SEED_OFFSET, evaluate_episodes  # noqa: E402
+from advantage.run.evaluate import EVAL_SEED_OFFSET, evaluate_episodes, with_env_kwargs  # noqa: E402
 from advantage.tools.load import read_checkpoint, with_checks  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results" / "pointnav"

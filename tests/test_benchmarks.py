@@ -5,7 +5,9 @@ give (CI fails where a figure drifted from its data)."""
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -251,6 +253,46 @@ def test_a_vs_sb3_run_keeps_the_entry_it_replaces_and_the_report_judges_each_gat
     with pytest.raises(SystemExit, match="is not JSON .* results were not written"):
         vs_sb3.save(path, {"cartpole-zoo": _vs_sb3_entry("2026-12-26T10:00:00+0000", 1.0, 2.0)})
     assert path.read_text() == "{not json"
+
+
+OPTIONAL = {  # a benchmark's peer or field, in an extra the test install may not have
+    "stable_baselines3", "sb3_contrib", "ray", "ale_py", "minigrid", "mujoco", "pettingzoo", "mpe2",
+    "onnx", "onnxruntime", "optuna", "Box2D", "cv2", "rliable",
+}  # fmt: skip
+
+
+def test_every_benchmark_script_imports_as_it_runs():
+    """Each ``benchmarks/*.py`` imports as ``python benchmarks/X.py`` loads it (its folder and the
+    repository's root on sys.path), in one fresh process: a library change that moves a name a
+    script imports fails here, not the day the script next runs (pointnav_learning.py imported
+    ``with_env_kwargs`` from where it had been). A missing optional extra is not a failure."""
+    probe = textwrap.dedent(
+        """
+        import importlib, json, sys
+        sys.path[:0] = sys.argv[1:3]
+        failed = {}
+        for name in sys.argv[3:]:
+            try:
+                importlib.import_module(name)
+            except ModuleNotFoundError as exc:
+                failed[name] = ["missing", exc.name or ""]
+            except Exception as exc:
+                failed[name] = ["error", f"{type(exc).__name__}: {exc}"]
+        print(json.dumps(failed))
+        """
+    )
+    folder = ROOT / "benchmarks"
+    names = sorted(p.stem for p in folder.glob("*.py") if p.stem not in ("__init__", "__main__"))
+    assert len(names) > 30
+    done = subprocess.run(
+        [sys.executable, "-c", probe, str(folder), str(ROOT), *names],
+        capture_output=True, text=True, timeout=600, check=True,
+    )  # fmt: skip
+    failed = json.loads(done.stdout.strip().splitlines()[-1])
+    broken = {
+        n: why for n, (kind, why) in failed.items() if kind == "error" or why.split(".")[0] not in OPTIONAL
+    }
+    assert not broken, broken
 
 
 def test_a_kept_progress_csv_is_thinned_evenly_keeping_its_last_row(tmp_path):
