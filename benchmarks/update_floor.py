@@ -35,13 +35,18 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from sidebyside import cpu_model  # this folder's: what the side-by-side benchmarks share
 from torch.utils._python_dispatch import TorchDispatchMode
-from vs_sb3 import advantage_config, setting_for  # this folder's: the settings of the Pendulum benchmarks
 
 from advantage import algos
 from advantage.algos.offpolicy import act_and_store, random_actions
 from advantage.core.parts import configure
+
+if __package__:  # imported as benchmarks.update_floor, by the report that renders its table
+    from benchmarks.sidebyside import cpu_model
+    from benchmarks.vs_sb3 import advantage_config, setting_for
+else:  # run as python benchmarks/update_floor.py, this folder on sys.path
+    from sidebyside import cpu_model  # this folder's: what the side-by-side benchmarks share
+    from vs_sb3 import advantage_config, setting_for  # this folder's: the Pendulum benchmarks' settings
 
 PRODUCTS = {
     torch.ops.aten.mm.default, torch.ops.aten.mm.out, torch.ops.aten.bmm.default, torch.ops.aten.bmm.out,
