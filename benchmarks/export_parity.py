@@ -15,7 +15,6 @@ benchmarks report`` writes the table of the JSON into benchmarks/README.md;
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -86,10 +85,7 @@ def main() -> None:
         "load_average_1min": os.getloadavg()[0],
         "cases": cases,
     }
-    print(table(data))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(data, indent=2) + "\n")
+    sidebyside.report(table(data), data, args.json)
 
 
 if __name__ == "__main__":

@@ -30,9 +30,9 @@ import time
 from pathlib import Path
 
 if __package__:  # imported as benchmarks.multiagent_vs_rllib, by the report that renders its table
-    from benchmarks.sidebyside import cpu_model
+    from benchmarks import sidebyside
 else:  # run as python benchmarks/multiagent_vs_rllib.py, this folder on sys.path
-    from sidebyside import cpu_model  # this folder's: what the side-by-side benchmarks share
+    import sidebyside  # this folder's: what the side-by-side benchmarks share
 
 ENV_STEPS = 2400  # per iteration
 MINIBATCH, EPOCHS, LR = 800, 10, 7e-4
@@ -126,15 +126,17 @@ def main() -> None:
     ).stdout.split()  # fmt: skip
     data = {
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version()},
+        "machine": {
+            "cpu": sidebyside.cpu_model(),
+            "cores": os.cpu_count(),
+            "python": platform.python_version(),
+        },
         "rllib": versions[0] if versions else None,
         "iterations": args.iterations,
         "env_steps_per_iteration": ENV_STEPS,
         "env_steps_per_s": rows,
     }
-    print("\n" + table(data))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(data, indent=2) + "\n")
+    sidebyside.report("\n" + table(data), data, args.out)
 
 
 LABELS = {

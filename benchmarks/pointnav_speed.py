@@ -17,16 +17,15 @@ resets); each figure is the median of 3 runs, after a warm-up that builds the pl
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
 from typing import Any
 
 if __package__:  # imported as benchmarks.pointnav_speed, by the report that renders its table
-    from benchmarks.sidebyside import cpu_model
+    from benchmarks import sidebyside
 else:  # run as python benchmarks/pointnav_speed.py, this folder on sys.path
-    from sidebyside import cpu_model  # this folder's: what the side-by-side benchmarks share
+    import sidebyside  # this folder's: what the side-by-side benchmarks share
 
 
 def steps_per_s(num_envs: int, steps: int, size: str, stop: float, seed: int) -> float:
@@ -123,7 +122,7 @@ def main() -> None:
     }
     data: dict[str, Any] = {
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "cpu": cpu_model(),
+        "cpu": sidebyside.cpu_model(),
         "env": {"size": args.size, "stop": args.stop, "steps": args.steps, "runs": runs},
     }
     if not args.no_train:
@@ -134,10 +133,7 @@ def main() -> None:
                 for name, overrides in TRAIN_VARIANTS.items()
             },
         }
-    print(table(data))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(data, indent=2) + "\n")
+    sidebyside.report(table(data), data, args.json)
 
 
 if __name__ == "__main__":

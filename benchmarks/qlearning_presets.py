@@ -15,7 +15,6 @@ the same margin.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import statistics
 import time
@@ -86,10 +85,7 @@ def main() -> None:
         "cpu": sidebyside.cpu_model(),
         "envs": [measure(env_id) for env_id in ENVS],
     }
-    print(table(data))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(data) + "\n")
+    sidebyside.report(table(data), data, args.json)
 
 
 if __name__ == "__main__":

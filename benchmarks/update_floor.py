@@ -27,7 +27,6 @@ each part's share of the loop step.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from collections.abc import Callable
@@ -42,10 +41,10 @@ from advantage.algos.offpolicy import act_and_store, random_actions
 from advantage.core.parts import configure
 
 if __package__:  # imported as benchmarks.update_floor, by the report that renders its table
-    from benchmarks.sidebyside import cpu_model
+    from benchmarks import sidebyside
     from benchmarks.vs_sb3 import advantage_config, setting_for
 else:  # run as python benchmarks/update_floor.py, this folder on sys.path
-    from sidebyside import cpu_model  # this folder's: what the side-by-side benchmarks share
+    import sidebyside  # this folder's: what the side-by-side benchmarks share
     from vs_sb3 import advantage_config, setting_for  # this folder's: the Pendulum benchmarks' settings
 
 PRODUCTS = {
@@ -174,14 +173,11 @@ def main(argv: list[str] | None = None) -> None:
             print(rows[-1], flush=True)
     data = {
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "cpu": cpu_model(),
+        "cpu": sidebyside.cpu_model(),
         "torch": torch.__version__,
         "rows": rows,
     }
-    print(table(data))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(data, indent=2) + "\n")
+    sidebyside.report(table(data), data, args.json)
 
 
 def table(data: dict[str, Any]) -> str:

@@ -15,7 +15,6 @@ report`` writes into benchmarks/README.md.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
@@ -95,10 +94,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write the timings here")
     args = parser.parse_args()
     data = measure()
-    print(table(data))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(data, indent=2) + "\n")
+    sidebyside.report(table(data), data, args.json)
 
 
 if __name__ == "__main__":
