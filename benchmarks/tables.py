@@ -204,6 +204,20 @@ def memory_defaults() -> str:
     return "\n".join(lines)
 
 
+def _curve(file: str, column: str = "ep_return_mean") -> list[tuple[int, float]]:
+    """A kept progress CSV (``results/file``) as (step, ``column``) for the rows that log it."""
+    path = RESULTS / file
+    if not path.is_file():
+        raise SystemExit(f"{path} is missing: a generated table has no data")
+    with path.open() as f:
+        return [(int(float(r["step"])), float(r[column])) for r in csv.DictReader(f) if r.get(column)]
+
+
+def _at(curve: list[tuple[int, float]], step: int) -> float:
+    """The curve's last value at or before ``step``."""
+    return [v for s, v in curve if s <= step][-1]
+
+
 def _vs_sb3(key: str) -> dict:
     """A benchmark's latest entry in ``results/vs_sb3.json``, or (``BENCH@TIME``) one it replaced."""
     data = _json(RESULTS / "vs_sb3.json")
@@ -260,7 +274,7 @@ def vs_sb3_headline() -> str:
         ours, sb3 = (entry["summary"][lib] for lib in entry["summary"] if not lib.startswith("ratio_"))
         if by == "wall":
             cells = [f"{m['median_wall_s']:.2f} s, eval {m['median_eval_return']:.1f}" for m in (ours, sb3)]
-            ratio, met, bound = entry["summary"]["ratio_median_wall_s"], None, f"≤ {target:g}×"
+            ratio, bound = entry["summary"]["ratio_median_wall_s"], f"≤ {target:g}×"
             met = ratio <= target
         else:
             cells = [
@@ -344,11 +358,7 @@ def curve_points(curves: dict[str, str], points: tuple[int, ...], column: str = 
         "|---|" + "---:|" * len(points),
     ]
     for label, file in curves.items():
-        path = RESULTS / file
-        if not path.is_file():
-            raise SystemExit(f"{path} is missing: a generated table has no data")
-        with path.open() as f:
-            rows = [(int(float(r["step"])), r[column]) for r in csv.DictReader(f) if r.get(column)]
+        rows = _curve(file, column)
         cells = []
         for point in points:
             before = [(step, value) for step, value in rows if step <= point]
@@ -356,7 +366,7 @@ def curve_points(curves: dict[str, str], points: tuple[int, ...], column: str = 
                 cells.append("")
                 continue
             step, value = before[-1]
-            cells.append(f"{float(value):,.0f}" + ("" if step == point else f" ({thousands(step)})"))
+            cells.append(f"{value:,.0f}" + ("" if step == point else f" ({thousands(step)})"))
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -399,11 +409,8 @@ def hopper_300k() -> str:
     ]
     for algo, reference in published.items():
         ours = _eval(f"hopper/{algo}-s0-300k.json")
-        with (RESULTS / f"hopper/{algo}-s0-300k.csv").open() as f:
-            rows = [
-                (int(r["step"]), float(r["ep_return_mean"])) for r in csv.DictReader(f) if r["ep_return_mean"]
-            ]
-        at = [[v for step, v in rows if step <= point][-1] for point in points]
+        curve = _curve(f"hopper/{algo}-s0-300k.csv")
+        at = [_at(curve, point) for point in points]
         lines.append(
             f"| {algo.upper()} | **{ours['shown']}** | {' / '.join(f'{v:,.0f}' for v in at)} | {reference} |"
         )
@@ -680,14 +687,6 @@ ATARI_2M = {  # game: (the longer PPO run's rows in results/atari/, rl-zoo A2C /
 }
 
 
-def _return_at(file: str, step: int) -> float:
-    with (RESULTS / "atari" / file).open() as f:
-        rows = [
-            (int(r["step"]), float(r["ep_return_mean"])) for r in csv.DictReader(f) if r["ep_return_mean"]
-        ]
-    return [v for s, v in rows if s <= step][-1]
-
-
 def atari_2m() -> str:
     """PPO against A2C at 2M frames (500k agent steps), seed 0: the mean of the last 100 training
     games of each run with that budget (``results/atari/table_ALGO-GAME.csv``), PPO's longer runs at
@@ -698,8 +697,8 @@ def atari_2m() -> str:
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for game, (longer, zoo, trpo, random) in ATARI_2M.items():
-        a2c, ppo = (_return_at(f"table_{algo}-{game}.csv", 10**9) for algo in ("a2c", "ppo"))
-        there = _signed(_return_at(longer, 500_000)) if longer else "—"
+        a2c, ppo = (_curve(f"atari/table_{algo}-{game}.csv")[-1][1] for algo in ("a2c", "ppo"))
+        there = _signed(_at(_curve(f"atari/{longer}"), 500_000)) if longer else "—"
         lines.append(f"| {game} | {_signed(a2c)} | {_signed(ppo)} | {there} | {zoo} | {trpo} | {random} |")
     return "\n".join(lines)
 
@@ -713,11 +712,8 @@ def halfcheetah_presets() -> str:
     steps each reached and the mean return of its last 100 training episodes there."""
     lines = ["| preset | steps | last-100 training mean |", "|---|---:|---:|"]
     for algo in ("td3", "ddpg"):
-        with (RESULTS / "halfcheetah" / "presets" / f"{algo}-s0.csv").open() as f:
-            last = [r for r in csv.DictReader(f) if r["ep_return_mean"]][-1]
-        lines.append(
-            f"| {algo.upper()} | {int(last['step']) / 1000:.0f}k | {float(last['ep_return_mean']):,.0f} |"
-        )
+        step, value = _curve(f"halfcheetah/presets/{algo}-s0.csv")[-1]
+        lines.append(f"| {algo.upper()} | {step / 1000:.0f}k | {value:,.0f} |")
     return "\n".join(lines)
 
 
@@ -781,15 +777,10 @@ def babyai_fusion() -> str:
         runs = [f"gotolocal-{key}-s{seed}" for seed in range(3)]
         at: list[list[float]] = [[], [], []]
         for run in runs:
-            with (RESULTS / "babyai" / f"gotolocal_fusion-{run}.csv").open() as f:
-                rows = [
-                    (int(r["step"]), float(r["ep_success_mean"]))
-                    for r in csv.DictReader(f)
-                    if r["ep_success_mean"]
-                ]
+            curve = _curve(f"babyai/gotolocal_fusion-{run}.csv", "ep_success_mean")
             for column, point in enumerate((250_000, 500_000)):
-                at[column].append([v for step, v in rows if step <= point][-1])
-            at[2].append(rows[-1][1])
+                at[column].append(_at(curve, point))
+            at[2].append(curve[-1][1])
         success = " / ".join(f"{np.mean(v):.2f} ± {np.std(v, ddof=1):.2f}" for v in at)
         to = " / ".join(f"{marks[run]['frames_to_0.8'] / 1000:.0f}k" for run in runs)
         final = [evals[run]["success"] for run in runs]
