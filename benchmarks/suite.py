@@ -284,6 +284,53 @@ def run_suite(
     return trained
 
 
+def _held(folder: Path) -> bool:
+    """Whether a run still trains in ``folder``: ``advantage train`` holds its ``.lock``."""
+    if not (folder / ".lock").is_file():
+        return False
+    with open(folder / ".lock", "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(handle, fcntl.LOCK_UN)
+    return False
+
+
+def _reached(folder: Path) -> str:
+    """How far the run in ``folder`` got: its last logged step of its total (``1.2M of 20M``)."""
+    total = json.loads((folder / "config.json").read_text())["config"]["run"]["total_steps"]
+    rows = (folder / "progress.csv").read_text().splitlines() if (folder / "progress.csv").is_file() else []
+    step = int(float(rows[-1].split(",")[0])) if len(rows) > 1 else 0
+    return f"{_steps(step)} of {_steps(total)}"
+
+
+def _steps(n: int) -> str:
+    return f"{n / 1e6:.2f}M" if n >= 1_000_000 else f"{n / 1e3:.0f}k" if n >= 10_000 else f"{n:,}"
+
+
+def status(name: str, runs_dir: Path = RUNS) -> list[str]:
+    """Where suite ``name`` stands, a line each: how many (run, seed) are kept of the manifest's,
+    then each one not kept that is training here, stopped here, carried, or still to run."""
+    suite = load(name)
+    pairs = [(run, seed) for run in suite.runs for seed in suite.seeds]
+    kept = sum((suite.results(run, seed) / "eval.json").is_file() for run, seed in pairs)
+    lines = [f"{name}: {kept} of {len(pairs)} kept"]
+    for run, seed in pairs:
+        if (suite.results(run, seed) / "eval.json").is_file():
+            continue
+        folder = runs_dir / name / f"{run.name}-s{seed}"
+        carried = CARRY / name / folder.name
+        if (folder / "config.json").is_file():
+            where = "training" if _held(folder) else "stopped"
+            lines.append(f"  {run.name} s{seed}: {where}, {_reached(folder)} ({folder})")
+        elif (carried / "config.json").is_file():
+            lines.append(f"  {run.name} s{seed}: carried, {_reached(carried)}")
+        else:
+            lines.append(f"  {run.name} s{seed}: to run")
+    return lines
+
+
 def carry(name: str, runs_dir: Path = RUNS) -> list[Path]:
     """Copy each unfinished run folder of suite ``name`` (begun, no kept results) into
     :data:`CARRY`, replacing what was there; returns the carried folders. Refuses a folder whose
@@ -296,12 +343,8 @@ def carry(name: str, runs_dir: Path = RUNS) -> list[Path]:
             folder = runs_dir / name / f"{run.name}-s{seed}"
             if not (folder / "config.json").is_file() or (suite.results(run, seed) / "eval.json").is_file():
                 continue
-            with open(folder / ".lock", "a+") as handle:
-                try:
-                    fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    busy = f"{folder} is still training: stop it (SIGTERM checkpoints it), then carry"
-                    raise SystemExit(busy) from None
+            if _held(folder):
+                raise SystemExit(f"{folder} is still training: stop it (SIGTERM checkpoints it), then carry")
             target = CARRY / name / folder.name
             shutil.rmtree(target, ignore_errors=True)
             target.mkdir(parents=True)

@@ -138,10 +138,14 @@ def test_a_stopped_run_travels_in_the_repository_and_resumes_elsewhere(tiny_suit
         fcntl.flock(held, fcntl.LOCK_EX)
         with pytest.raises(SystemExit, match="still training: stop it"):
             suite.carry("tiny", runs)
+        assert f"  q-myopic s0: training, 500 of 500 ({folder})" in suite.status("tiny", runs)
+    assert suite.status("tiny", runs)[:2] == ["tiny: 0 of 8 kept", "  q-frozen s0: to run"]
+    assert f"  q-myopic s0: stopped, 500 of 500 ({folder})" in suite.status("tiny", runs)
     carried = suite.carry("tiny", runs)
     assert carried == [tiny_suite / "carry" / "tiny" / "q-myopic-s0"]
     assert sorted(p.name for p in carried[0].iterdir()) == ["checkpoints", "config.json", "progress.csv"]
     shutil.rmtree(runs)  # another clone: no run folders, the carried one committed
+    assert "  q-myopic s0: carried, 500 of 500" in suite.status("tiny", runs)
     assert suite.run_suite("tiny", [0], ["q-myopic"], runs) == 1
     assert "q-myopic s0: resumed from" in capsys.readouterr().out
     kept = json.loads((tiny_suite / "results" / "tiny" / "q-myopic" / "s0" / "eval.json").read_text())
