@@ -81,8 +81,8 @@ def table(suite: Suite) -> str:
         "",
         f"`python -m benchmarks run {suite.name}`; each seed's score is the mean return of "
         f"{suite.eval_episodes} deterministic evaluation episodes after training (or, where the run "
-        "names one in brackets, that metric's mean over them; train: the mean return of the training "
-        "episodes of the last iteration, as progress.csv logs it). IQM: the "
+        "names one in brackets, that metric's mean over them; train: the mean return of the last 100 "
+        "training episodes at the end, as progress.csv logs it). IQM: the "
         "interquartile mean over seeds with its 95% stratified-bootstrap interval (rliable's "
         "estimators, `benchmarks/aggregate.py`); train s: the median seed's training time, on the "
         "machine below, often beside other runs.",
