@@ -2,7 +2,9 @@
 
 ``python -m benchmarks.sb3_run ALGO ENV --seed S --steps N --eval-episodes E --run-dir DIR
 [--set KEY=VALUE]...`` trains SB3's ``ALGO("MlpPolicy", ENV)`` with its own defaults (and the
-``--set`` keyword arguments), one torch thread, and writes into DIR:
+``--set`` keyword arguments; ``normalize=true``, as rl-baselines3-zoo's hyperparameter files say
+it, wraps the env in a ``VecNormalize`` of observations and rewards, whose frozen statistics the
+evaluation reads), one torch thread, and writes into DIR:
 
 - ``progress.csv``: one row per finished training episode (step, episodes, return);
 - ``config.json``: the algorithm and SB3's keyword arguments;
@@ -20,6 +22,7 @@ import csv
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -55,14 +58,27 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append((self.num_timesteps, len(rows) + 1, float(info["episode"]["r"])))
             return True
 
+    normalize = bool(kwargs.pop("normalize", False))
+    env: Any = args.env
+    if normalize:
+        from stable_baselines3.common.env_util import make_vec_env
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        env = VecNormalize(make_vec_env(args.env, n_envs=1, seed=args.seed))
     model = getattr(stable_baselines3, args.algo.upper())(
-        "MlpPolicy", args.env, seed=args.seed, device="cpu", **kwargs
+        "MlpPolicy", env, seed=args.seed, device="cpu", **kwargs
     )
     start = time.perf_counter()
     model.learn(args.steps, callback=Episodes())
     seconds = time.perf_counter() - start
+    if normalize:
+        env.training = False  # the statistics as training left them
+
+    def policy(obs: Any) -> Any:
+        return model.predict(env.normalize_obs(obs) if normalize else obs, deterministic=True)[0]
+
     returns = evaluate(
-        lambda obs: model.predict(obs, deterministic=True)[0],
+        policy,
         env_factory(args.env),
         args.eval_episodes,
         args.seed,
@@ -73,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         writer.writerow(["step", "episodes", "return"])
         writer.writerows(rows)
     config = {"algo": f"sb3-{args.algo}", "config": {"env": args.env, "seed": args.seed, **kwargs}}
+    config["config"] |= {"normalize": True} if normalize else {}
     (args.run_dir / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
     summary = {
         "steps": int(model.num_timesteps),

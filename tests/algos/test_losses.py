@@ -3,7 +3,8 @@
 1. Each algorithm module's ``loss`` is the objective training differentiates: replaced by one that
    returns it times 0, ``learn()`` leaves every trained parameter as it was.
 2. One gradient step serves them all: on one minibatch, for every action distribution (Categorical,
-   MultiCategorical, masked, DiagGaussian, squashed Gaussian, gSDE; SAC and TD3 on pixels too, their
+   MultiCategorical, masked, DiagGaussian, squashed Gaussian, gSDE (SAC's and PPO's, A2C's, TRPO's);
+   SAC and TD3 on pixels too, their
    encoder trained by the critics' loss alone), two gradient computations give
    the same gradients bit for bit, and they are autograd's on the written loss, each optimizer's
    gradient from its own loss alone.
@@ -175,7 +176,10 @@ CONTRACT_CASES = {
     "ppo-masked-multi": ("ppo", {**MULTI_MASKED, **PPO_ON}),
     "ppo-gaussian": ("ppo", {"env": "Pendulum-v1", **PPO_ON}),
     "ppo-gaussian-lstm": ("ppo", {"env": "Pendulum-v1", **PPO_ON, "batch_size": 16, "memory": "lstm"}),
+    "ppo-gsde": ("ppo", {"env": "Pendulum-v1", **PPO_ON, "use_sde": True, "sde_sample_freq": 4}),
     "a2c-gaussian": ("a2c", {"env": "Pendulum-v1", **SMALL_ON}),
+    "a2c-gsde": ("a2c", {"env": "Pendulum-v1", **SMALL_ON, "use_sde": True}),
+    "trpo-gsde": ("trpo", {"env": "Pendulum-v1", **SMALL_ON, "use_sde": True}),
     "a2c-masked": ("a2c", {**MASKED, **SMALL_ON}),
     "npg-gaussian": ("npg", {"env": "Pendulum-v1", **SMALL_ON}),
     "dqn-categorical": ("dqn", {"env": "CartPole-v1", **SMALL_OFF}),

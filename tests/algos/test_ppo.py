@@ -323,3 +323,30 @@ def test_a_minibatch_of_the_whole_rollout_is_the_rollout_itself():
     assert torch.allclose(whole, copy, rtol=1e-6, atol=1e-7)
     assert torch.allclose(mb.normalized_advantages()[perm], shuffled.normalized_advantages(), atol=1e-6)
     learner.envs.close()
+
+
+@pytest.mark.parametrize("freq", [-1, 4])
+def test_gsde_holds_each_envs_noise_matrix_for_sde_sample_freq_steps(freq):
+    """With ``use_sde``, a rollout's action noise is z(s_t) (σ ⊙ E) with one matrix E per env, the
+    same for every step of the rollout (``sde_sample_freq=-1``) or drawn anew every 4 steps: the
+    rollout's steps reproduce from the last matrices exactly where those were held."""
+    from advantage.nets.squashed_gaussian import sde_noise
+
+    cfg = configure(
+        ppo.PPOConfig, env="Pendulum-v1", num_envs=3, num_steps=16, batch_size=16, hidden_sizes=(8,),
+        use_sde=True, sde_sample_freq=freq, log_std_init=-1.0, eval_episodes=0,
+    )  # fmt: skip
+    learner = ppo.build(cfg)
+    rollout, _ = collect_rollout(learner, learner.rollout)
+    net = learner.agent.net
+    with torch.no_grad():
+        out, _ = net(rollout.obs.reshape(48, -1))
+    mean, latent = out[:, :1], out[:, 1:]
+    held = learner.exploration.repeat(16, 1, 1)  # [T·N, L, A]: each env's last matrix at every step
+    replayed = (mean + sde_noise(latent, net.dist.log_std, held)).reshape(16, 3, 1)
+    same = torch.isclose(replayed, rollout.actions, atol=1e-5).all(-1).all(-1)
+    assert same.tolist() == ([True] * 16 if freq == -1 else [False] * 12 + [True] * 4)
+    with pytest.raises(UsageError, match="use_sde explores Box actions"):
+        ppo.build(configure(ppo.PPOConfig, env="CartPole-v1", use_sde=True))
+    with pytest.raises(UsageError, match="sde_sample_freq must be a positive step count or -1"):
+        configure(ppo.PPOConfig, env="Pendulum-v1", use_sde=True, sde_sample_freq=0)

@@ -121,6 +121,17 @@ ALGO_ARGS = {  # env first, then the algorithm's own settings
         "--set=hidden_sizes=[]",
     ],
     "ppo:lstm": ["CartPole-v1", *SMALL_LSTM],
+    # gSDE: its σ matrix, and noise matrices drawn anew within a rollout, every 48 steps of 128
+    "ppo:sde": [
+        "Pendulum-v1",
+        *NORMALIZE,
+        "--set=use_sde=true",
+        "--set=sde_sample_freq=48",
+        "--set=num_envs=2",
+        "--set=num_steps=128",
+        "--set=batch_size=64",
+        "--set=epochs=2",
+    ],
     "ppo:transformer": [  # its key-value cache carried the same way
         "CartPole-v1",
         *SMALL_LSTM[1:],

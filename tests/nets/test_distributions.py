@@ -11,6 +11,7 @@ import torch
 from torch.distributions import Categorical as TorchCategorical
 from torch.distributions import Independent, Normal, kl_divergence
 
+from advantage.core.rows import Rows
 from advantage.errors import UsageError
 from advantage.nets.distributions import Categorical, DiagGaussian, MultiCategorical, distribution_for
 
@@ -238,6 +239,80 @@ def test_distribution_for_unsupported_spaces(space, pattern):
     with pytest.raises(UsageError, match=pattern) as info:
         distribution_for(space, "myalgo")
     assert "myalgo" in str(info.value)
+
+
+# ---------------------------------------------------------------------------------------
+# gSDE: DiagGaussian on the policy's last hidden features
+# ---------------------------------------------------------------------------------------
+
+
+def _gsde(seed: int, batch: int = 32, dim: int = 2, latent: int = 5):
+    g = _gen(seed)
+    dist = DiagGaussian(dim, log_std_init=-1.0, latent_dim=latent)
+    with torch.no_grad():
+        dist.log_std.add_(torch.randn(latent, dim, generator=g) * 0.5)
+    mean = torch.randn(batch, dim, generator=g)
+    z = torch.randn(batch, latent, generator=g).requires_grad_()
+    return dist, mean, z
+
+
+def test_gsde_is_the_gaussian_of_eq_5_with_sigma_learned_and_the_features_detached():
+    """σ_j(s)² = Σ_i z_i² σ_ij² + ε: log π, entropy and KL are that diagonal Gaussian's (against
+    torch.distributions); σ gets a gradient from log π, the features z none (only μ trains them)."""
+    dist, mean, z = _gsde(0)
+    params = dist.params(torch.cat([mean, z], -1))
+    std = (z.detach().square() @ dist.log_std.detach().exp().square() + 1e-6).sqrt()
+    torch.testing.assert_close(params[:, :2], mean)
+    torch.testing.assert_close(params[:, 2:].exp(), std)
+    actions = mean + torch.randn(mean.shape, generator=_gen(1))
+    reference = Independent(Normal(mean, std), 1)
+    torch.testing.assert_close(
+        dist.log_prob(params, actions), reference.log_prob(actions), atol=ATOL, rtol=1e-6
+    )
+    torch.testing.assert_close(dist.entropy(params), reference.entropy(), atol=ATOL, rtol=0)
+    dist.log_prob(params, actions).sum().backward()
+    assert not z.grad.any() and dist.log_std.grad.abs().sum() > 0
+
+
+def test_gsde_samples_mu_plus_z_sigma_e_with_each_rows_own_held_matrix():
+    """a = μ + z (σ ⊙ E_row) for the held matrices (``rows``: a rank's or a half's rows of them),
+    the log-probability of what was sampled; a fresh draw without held matrices; held matrices
+    for another batch are an error."""
+    dist, mean, z = _gsde(2, batch=6)
+    out = torch.cat([mean, z.detach()], -1)
+    params = dist.params(out)
+    held = dist.exploration_matrices(10, _gen(3))
+    assert held.shape == (10, 5, 2)
+    sigma = dist.log_std.detach().exp()
+    want = mean + torch.einsum("bl,bld->bd", z.detach(), sigma * held[4:10])
+    actions, log_prob = dist.sample_sde(params, out, None, Rows(4, 10), held)
+    torch.testing.assert_close(actions, want)
+    torch.testing.assert_close(log_prob, dist.log_prob(params, actions))
+    again, _ = dist.sample_sde(params, out, None, Rows(4, 10), held)
+    assert torch.equal(again, actions)  # held: the same state gives the same action
+    whole, _ = dist.sample_sde(params, out, None, None, held[:6])
+    torch.testing.assert_close(whole, mean + torch.einsum("bl,bld->bd", z.detach(), sigma * held[:6]))
+    fresh, _ = dist.sample_sde(params, out, _gen(3), None, None)
+    drawn = dist.exploration_matrices(6, _gen(3))
+    torch.testing.assert_close(fresh, mean + torch.einsum("bl,bld->bd", z.detach(), sigma * drawn))
+    with pytest.raises(ValueError, match="noise matrices for 10 rows, not 6"):
+        dist.sample_sde(params, out, None, None, held)
+
+
+def test_gsde_noise_has_the_state_dependent_variance():
+    """Over many draws of E, Var[a_j | s] = Σ_i z_i² σ_ij² (eq. 5): what log π assumes."""
+    dist, mean, z = _gsde(4, batch=1)
+    z = z.detach().expand(20000, -1)
+    out = torch.cat([mean.expand(20000, -1), z], -1)
+    actions, _ = dist.sample_sde(dist.params(out), out, _gen(5))
+    variance = (z[0].square() @ dist.log_std.detach().exp().square()).squeeze()
+    torch.testing.assert_close(actions.var(0), variance, rtol=0.05, atol=0)
+
+
+def test_gsde_needs_box_actions():
+    with pytest.raises(UsageError, match="use_sde explores Box actions"):
+        distribution_for(gym.spaces.Discrete(3), "ppo", sde_latent=8)
+    assert distribution_for(gym.spaces.Box(-1, 1, (2,)), "ppo", -2.0, 8).log_std.shape == (8, 2)
 
 
 @pytest.mark.parametrize("kind", ["categorical", "multi", "gaussian"])

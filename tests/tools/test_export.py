@@ -67,8 +67,11 @@ def test_an_mlp_with_relu_and_normalization_folded_in(tmp_path, layer_norm):
     np.testing.assert_allclose(value, want, atol=TOLERANCE)
 
 
-def test_a_gaussian_policy_is_its_mean_clipped_to_the_bounds(tmp_path):
-    learner = ppo.build(configure(ppo.PPOConfig, env="Pendulum-v1", num_envs=2, log_std_init=-1.0))
+@pytest.mark.parametrize("use_sde", [False, True])
+def test_a_gaussian_policy_is_its_mean_clipped_to_the_bounds(tmp_path, use_sde):
+    learner = ppo.build(
+        configure(ppo.PPOConfig, env="Pendulum-v1", num_envs=2, log_std_init=-1.0, use_sde=use_sde)
+    )
     with torch.no_grad():  # push the means far outside [-2, 2]
         learner.agent.net.body.biases[-1][0].fill_(5.0)
     worst, agent, onnx = exported(tmp_path, "ppo", learner)

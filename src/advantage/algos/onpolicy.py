@@ -68,7 +68,11 @@ class ActorCriticConfig:
     net: NetPart = part(NetPart)
     curiosity: CuriosityPart = part(CuriosityPart)
     agents: AgentsPart = part(AgentsPart)
-    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions)")
+    log_std_init: float = hp(0.0, "initial log σ of the Gaussian policy (Box actions; gSDE's σ matrix)")
+    use_sde: bool = hp(
+        False, "gSDE (Box actions): exploration noise linear in the policy's last hidden features"
+    )
+    sde_sample_freq: int = hp(-1, "gSDE: env steps between new noise matrices; -1: one per collection")
     seq_len: int = hp(
         0,
         "with memory: train on sequences of this many steps (0: the longest that divides num_steps "
@@ -89,6 +93,12 @@ class ActorCriticConfig:
                 f"sync_frac and min_rollout are fractions in (0, 1], got {self.sync_frac} and "
                 f"{self.min_rollout}"
             )
+        if self.sde_sample_freq == 0 or self.sde_sample_freq < -1:
+            raise UsageError(
+                f"sde_sample_freq must be a positive step count or -1, got {self.sde_sample_freq}"
+            )
+        if self.use_sde and not self.net.hidden_sizes:
+            raise UsageError("use_sde needs a hidden layer (its noise is linear in the last one's features)")
         steps = self.rollout_steps
         if self.seq_len < 0 or (steps and self.seq_len and steps % self.seq_len):
             raise UsageError(
@@ -250,7 +260,8 @@ def build_agent(
     """The agent for ``cfg`` with freshly initialized weights (seeded by ``cfg.run.seed``); a rank of an
     NCCL job puts it on its own GPU."""
     layout = ObsLayout(observation_space)
-    dist = distribution_for(action_space, algo, cfg.log_std_init)
+    sde_latent = cfg.net.hidden_sizes[-1] if cfg.use_sde else 0
+    dist = distribution_for(action_space, algo, cfg.log_std_init, sde_latent)
     masked = masks_actions(layout, cfg.task.action_mask, action_space, algo)
     torch.manual_seed(cfg.run.seed)
     front = build_front(layout, cfg.net, towers=2, masked=masked)
@@ -297,6 +308,7 @@ class Learner:
     curiosity: curiosity.Curiosity | None = None  # the intrinsic reward's networks and statistics
     critic_optim: FlatOptimizer | None = None  # REINFORCE's learned baseline: the critic's own Adam
     opponents: OpponentPool | None = None  # self-play: the learner's snapshots its envs play against
+    exploration: Tensor | None = None  # gSDE: the noise matrices E [rows, L, A] of the collection under way
 
     @property
     def local_envs(self) -> int:
@@ -549,6 +561,26 @@ def start_iteration(learner: Learner) -> float:
     return max(1.0 - (learner.iteration - 1) / iterations, 1.0 - learner.step / cfg.run.total_steps)
 
 
+def explore(learner: Learner, rows: int) -> Callable[[int], None] | None:
+    """gSDE (``use_sde``): draw the noise matrices E of a collection's ``rows`` (every rank's, where
+    DD-PPO spreads them) into ``learner.exploration``; returns the policy's ``begin_step``, which
+    draws them anew every ``sde_sample_freq`` steps (None: held for the whole collection, as
+    SB3's PPO does by default). Drawn at each collection's start from the learner's generator, E
+    is never in a checkpoint: a resumed run draws the same ones."""
+    cfg = learner.cfg
+    if not cfg.use_sde:
+        return None
+    dist = learner.agent.net.dist
+
+    def draw() -> None:
+        learner.exploration = dist.exploration_matrices(rows, learner.generator)
+
+    draw()
+    if cfg.sde_sample_freq < 0:
+        return None
+    return lambda t: draw() if t and t % cfg.sde_sample_freq == 0 else None
+
+
 def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, EpisodeStats]:
     """COLLECT: fill ``rollout`` with the current policy, without autograd bookkeeping; returns the
     rows filled (all of them, unless DD-PPO's preemption cut this rank's rollout short) and the
@@ -566,7 +598,11 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
 
     def act(obs: Tree, recurrence: Recurrence | None = None, envs_rows: slice | None = None) -> tuple:
         out = agent.net.act(
-            obs, learner.generator, recurrence=recurrence, rows=Rows.within(rows, envs_rows, envs)
+            obs,
+            learner.generator,
+            recurrence=recurrence,
+            rows=Rows.within(rows, envs_rows, envs),
+            exploration=learner.exploration,
         )
         return out if unwhiten is None else (out[0], out[1], unwhiten(out[2]), out[3])
 
@@ -578,7 +614,8 @@ def collect_rollout(learner: Learner, rollout: Rollout) -> tuple[Rollout, Episod
         )
 
     with torch.inference_mode():  # the rollout holds V itself, never the whitened value a critic learns
-        policy = Policy(act, agent.to_env, value, agent.prepare, agent.device, learner.carry)
+        begin_step = explore(learner, rows.total if rows is not None else envs)
+        policy = Policy(act, agent.to_env, value, agent.prepare, agent.device, learner.carry, begin_step)
         learner.obs, episodes, steps = collect(
             learner.envs, policy, rollout, learner.obs, learner.reward_scale, keep_going
         )

@@ -20,6 +20,13 @@ et al. 2020): GAE(λ), per-minibatch advantage normalization, optionally clipped
 loss, entropy bonus, orthogonal init, global gradient-norm clipping, linear learning-rate
 (and clip-range) annealing, target-KL early stopping, observation normalization and
 reward scaling.
+
+For Box actions, ``use_sde`` explores by gSDE (Raffin, Kober & Stulp 2021, sec. 3; as in every
+on-policy algorithm here): the action noise z(s) (σ ⊙ E) is linear in the policy's last hidden
+features, with one noise matrix E per env held for the rollout (``sde_sample_freq``: drawn anew
+every so many steps), so that exploration is smooth in time where white noise averages out
+(MountainCarContinuous). The loss is unchanged: π(a|s) is the Gaussian N(μ(s), σ(s)²) with
+σ_j(s)² = Σ_i z_i² σ_ij² (:mod:`advantage.nets.distributions`).
 """
 
 from __future__ import annotations

@@ -42,6 +42,7 @@ from advantage.algos.onpolicy import (
     ActorCriticConfig,
     Learner,
     build_learner,
+    explore,
     fit_critic,
     learner_checkpoint,
     restore_learner,
@@ -110,12 +111,16 @@ def train(cfg: ReinforceConfig, run: Run | None = None, learner: Learner | None 
         while learner.step < cfg.run.total_steps and not run.stop_requested:
             learner.iteration += 1
             with torch.no_grad():  # COLLECT: m whole episodes from π_θ (no inference tensors: they train)
+                begin_step = explore(learner, learner.local_envs)
                 policy = Policy(
-                    lambda obs, recurrence=None: agent.net.act(obs, learner.generator, recurrence=recurrence),
+                    lambda obs, recurrence=None: agent.net.act(
+                        obs, learner.generator, recurrence=recurrence, exploration=learner.exploration
+                    ),
                     agent.to_env,
                     prepare=agent.prepare,
                     device=agent.device,
                     carry=learner.carry,
+                    begin_step=begin_step,
                 )
                 learner.obs, episodes, finished, steps = collect_episodes(
                     learner.envs, policy, cfg.episodes_per_update, learner.obs, learner.reward_scale

@@ -184,7 +184,8 @@ class Policy:
     ``carry``; ``value`` is V alone (:func:`collect` bootstraps with it); ``to_env`` turns sampled
     actions into what the envs take (for Box: a clipped NumPy copy); ``prepare`` turns the envs'
     observations into the policy's input, updating the normalizer's statistics (if any) with every
-    observation the envs return (the caller folds in the first reset's).
+    observation the envs return (the caller folds in the first reset's); ``begin_step(t)`` is called
+    before the policy acts at step t of a collection (gSDE draws its noise matrices anew there).
     """
 
     act: ActFn
@@ -193,6 +194,7 @@ class Policy:
     prepare: PrepareFn | None = None
     device: torch.device | None = None
     carry: Carry | None = None
+    begin_step: Callable[[int], None] | None = None
 
 
 def collect(
@@ -227,6 +229,7 @@ def collect(
     from, the finished episodes, the steps collected).
     """
     act, value, to_env, carry = policy.act, policy.value, policy.to_env, policy.carry
+    begin_step = policy.begin_step
     device = policy.device or torch.device("cpu")
     prepare = policy.prepare or _as_is
     # The rollout lives on the CPU, where the envs' data is: writing through NumPy views
@@ -314,6 +317,8 @@ def collect(
     if halves:
         # two halves in turn: each acts while the other steps (an asynchronous WorkerVecEnv)
         for t in range(rollout.num_steps):
+            if begin_step is not None:
+                begin_step(t)
             for h, part in enumerate(halves):
                 if t > 0:
                     store(t - 1, part, envs.recv(h))
@@ -325,6 +330,8 @@ def collect(
             store(steps - 1, part, envs.recv(h))
     else:
         for t in range(rollout.num_steps):
+            if begin_step is not None:
+                begin_step(t)
             store(t, everyone, envs.step(act_on(t, everyone)))
             if keep_going is not None and not keep_going(t + 1):
                 steps = t + 1
@@ -384,6 +391,8 @@ def collect_episodes(
     seen = prepare(obs, False)
     while len(kept) < episodes:
         t = len(seen_steps)
+        if policy.begin_step is not None:
+            policy.begin_step(t)
         seen_steps.append(tree.to_tensor(seen))
         if carry is None:
             actions, _, _, _ = act(tree.to_device(seen_steps[-1], device))

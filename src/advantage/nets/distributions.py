@@ -14,6 +14,13 @@ Box(d)             mean ‖ log_std, P = 2d  [B, d] float32       float32 (uncli
 
 Box actions are stored and scored unclipped; only the copy sent to the environment is
 clipped to the bounds, so log-probabilities stay those of the actions really sampled.
+
+With gSDE (``DiagGaussian(d, latent_dim=L)``, generalized state-dependent exploration; Raffin,
+Kober & Stulp 2021, arXiv:2005.05719, sec. 3) the network's output is the mean beside its last
+hidden features z(s) ``[B, d + L]``, and the parameters are still mean ‖ log σ(s), with
+σ_j(s)² = Σ_i z_i² σ_ij² (eq. 5): every log-probability, entropy and KL is the diagonal
+Gaussian's. Only sampling differs: a = μ(s) + z(s) (σ ⊙ E), with noise matrices E held by the
+caller for many steps (:meth:`DiagGaussian.sample_sde`).
 """
 
 from __future__ import annotations
@@ -28,14 +35,19 @@ from torch.nn import functional as F
 
 from advantage.core.rows import Rows
 from advantage.errors import UsageError
+from advantage.nets.squashed_gaussian import SDE_EPS, sde_noise
 
 _LOG_2PI = math.log(2 * math.pi)
+
+
+def _like(x: Tensor, generator: torch.Generator | None) -> dict:
+    return {"generator": generator, "device": x.device, "dtype": x.dtype}
 
 
 def _noise(draw, like: Tensor, generator: torch.Generator | None, rows: Rows | None) -> Tensor:
     """``draw`` (torch.rand or torch.randn) shaped like ``like``; with ``rows``, this rank's rows of
     the noise drawn for the whole batch over all ranks (see :mod:`advantage.distributed`)."""
-    kwargs = {"generator": generator, "device": like.device, "dtype": like.dtype}
+    kwargs = _like(like, generator)
     return draw(like.shape, **kwargs) if rows is None else rows.draw(draw, like.shape, **kwargs)
 
 
@@ -45,7 +57,8 @@ class Categorical(nn.Module):
     def __init__(self, n: int):
         super().__init__()
         self.n = n
-        self.out_dim = n  # network outputs per state
+        self.out_dim = n  # network outputs per state (of its head)
+        self.latent_dim = 0  # hidden features the distribution reads beside them (gSDE's)
         self.param_dim = n  # distribution parameters per state
         self.action_shape: tuple[int, ...] = ()
         self.action_dtype = torch.int64
@@ -87,6 +100,7 @@ class MultiCategorical(nn.Module):
         super().__init__()
         self.nvec = [int(n) for n in nvec]
         self.out_dim = sum(self.nvec)
+        self.latent_dim = 0
         self.param_dim = self.out_dim
         self.action_shape = (len(self.nvec),)
         self.action_dtype = torch.int64
@@ -129,19 +143,30 @@ class MultiCategorical(nn.Module):
 
 
 class DiagGaussian(nn.Module):
-    """N(μ_θ(s), diag σ²) with a state-independent, learned log σ (Schulman et al. 2015)."""
+    """N(μ_θ(s), diag σ²) with a state-independent, learned log σ (Schulman et al. 2015); with
+    ``latent_dim`` L > 0, gSDE's state-dependent σ(s) from a learned log σ ``[L, d]`` (see the
+    module docstring)."""
 
-    def __init__(self, dim: int, log_std_init: float = 0.0):
+    def __init__(self, dim: int, log_std_init: float = 0.0, latent_dim: int = 0):
         super().__init__()
         self.dim = dim
         self.out_dim = dim
+        self.latent_dim = latent_dim
         self.param_dim = 2 * dim
         self.action_shape = (dim,)
         self.action_dtype = torch.float32
-        self.log_std = nn.Parameter(torch.full((dim,), float(log_std_init)))
+        shape = (latent_dim, dim) if latent_dim else (dim,)
+        self.log_std = nn.Parameter(torch.full(shape, float(log_std_init)))
 
     def params(self, out: Tensor) -> Tensor:
-        return torch.cat((out, self.log_std.expand_as(out)), -1)
+        """mean ‖ log σ. gSDE: ``out`` is the mean ‖ z(s), and log σ_j(s) = ½ log(Σ_i z_i² σ_ij² +
+        ε), with z detached (SB3's ``learn_features=False``): the policy's features learn from the
+        mean alone, σ from every log-probability."""
+        if not self.latent_dim:
+            return torch.cat((out, self.log_std.expand_as(out)), -1)
+        mean, latent = out[..., : self.dim], out[..., self.dim :].detach()
+        variance = latent.square() @ self.log_std.exp().square() + SDE_EPS
+        return torch.cat((mean, 0.5 * variance.log()), -1)
 
     def log_prob(self, params: Tensor, actions: Tensor) -> Tensor:
         mean, log_std = params.chunk(2, -1)
@@ -160,6 +185,35 @@ class DiagGaussian(nn.Module):
         noise = _noise(torch.randn, mean, generator, rows)
         log_prob = -(0.5 * noise.square() + log_std).sum(-1) - 0.5 * self.dim * _LOG_2PI
         return mean + noise * log_std.exp(), log_prob
+
+    def sample_sde(
+        self,
+        params: Tensor,
+        out: Tensor,
+        generator: torch.Generator | None,
+        rows: Rows | None = None,
+        exploration: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """gSDE's a = μ(s) + z(s) (σ ⊙ E) for ``out`` = μ ‖ z ``[B, d + L]``, and log π(a): E are the
+        rows' noise matrices of ``exploration`` (:meth:`exploration_matrices` for every row of the
+        batch, over all ranks: ``rows`` says which are these), or without it a fresh E per row."""
+        latent = out[..., self.dim :].detach()
+        b = latent.shape[0]
+        if exploration is None:
+            shape = (b, *self.log_std.shape)
+            like = _like(self.log_std, generator)
+            eps = torch.randn(shape, **like) if rows is None else rows.draw(torch.randn, shape, **like)
+        else:
+            start, total = (0, b) if rows is None else (rows.start, rows.total)
+            if exploration.shape[0] != total:
+                raise ValueError(f"gSDE has noise matrices for {exploration.shape[0]} rows, not {total}")
+            eps = exploration[start : start + b]
+        actions = out[..., : self.dim] + sde_noise(latent, self.log_std, eps)
+        return actions, self.log_prob(params, actions)
+
+    def exploration_matrices(self, n: int, generator: torch.Generator | None) -> Tensor:
+        """n gSDE noise matrices E ~ N(0, I) ``[n, L, d]``, one per row (env, or agent of an env)."""
+        return torch.randn((n, *self.log_std.shape), **_like(self.log_std, generator))
 
     def mode(self, params: Tensor) -> Tensor:
         return params[..., : self.dim]
@@ -193,8 +247,15 @@ def valid_mask(dist: Distribution, mask: Tensor) -> bool:
     return all(bool(part.any(-1).all()) for part in parts)
 
 
-def distribution_for(space: gym.Space, algo: str, log_std_init: float = 0.0) -> Distribution:
-    """The distribution for an action space, or a UsageError naming what is supported."""
+def distribution_for(
+    space: gym.Space, algo: str, log_std_init: float = 0.0, sde_latent: int = 0
+) -> Distribution:
+    """The distribution for an action space, or a UsageError naming what is supported.
+    ``sde_latent``: gSDE's on the policy's last hidden features, of this width (Box actions only)."""
+    if sde_latent and not isinstance(space, gym.spaces.Box):
+        raise UsageError(
+            f"use_sde explores Box actions, and this env's are {type(space).__name__}; turn use_sde off"
+        )
     if isinstance(space, gym.spaces.Discrete):
         if space.start != 0:
             raise UsageError(f"{algo} needs Discrete actions starting at 0, got start={space.start}")
@@ -208,7 +269,7 @@ def distribution_for(space: gym.Space, algo: str, log_std_init: float = 0.0) -> 
             raise UsageError(
                 f"{algo} needs 1-D Box actions, got shape {space.shape}; flatten the action space"
             )
-        return DiagGaussian(space.shape[0], log_std_init)
+        return DiagGaussian(space.shape[0], log_std_init, sde_latent)
     raise UsageError(
         f"{algo} cannot handle {type(space).__name__} actions ({space}); "
         "it supports Discrete, MultiDiscrete and Box"

@@ -259,11 +259,15 @@ class ActorCritic(nn.Module):
                 self.body.weights[-1][tower, :, used:].zero_()
                 self.body.biases[-1][tower, :, used:].zero_()
 
-    def _heads(self, h: Tensor, obs: Any) -> tuple[Tensor, Tensor]:
+    def _heads(self, h: Tensor, obs: Any, latent: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """The towers' outputs ``[2G, B, width]`` → (actor out [B, K], value [B] or [B, heads]): with
-        groups, each row's own group's towers (every row runs every group's, one batched op a layer)."""
+        groups, each row's own group's towers (every row runs every group's, one batched op a layer).
+        gSDE: ``latent``, the towers' last hidden features ``[2G, B, H]``, and the actor's own go
+        beside its head (out ``[B, K + H]``)."""
         actor, critic = self.own_towers(h, obs)
         out = actor if self.width == self.dist.out_dim else actor[:, : self.dist.out_dim]
+        if latent is not None:
+            out = torch.cat((out, self.own_towers(latent, obs)[0]), -1)
         return self.mask(out, obs), critic[:, 0] if self.value_heads == 1 else critic[:, : self.value_heads]
 
     def own_towers(self, h: Tensor, obs: Any) -> tuple[Tensor, Tensor]:
@@ -287,7 +291,11 @@ class ActorCritic(nn.Module):
         return self.front.memory.initial(n, self.body.weights[0].device)
 
     def forward(self, obs: Any, recurrence: Recurrence | None = None) -> tuple[Tensor, Tensor]:
-        return self._heads(self.body(obs if self.plain else self.front(obs, recurrence)), obs)
+        x = obs if self.plain else self.front(obs, recurrence)
+        if self.dist.latent_dim:  # gSDE reads the last hidden features too
+            h, latent = self.body.features(x)
+            return self._heads(h, obs, latent)
+        return self._heads(self.body(x), obs)
 
     def policy_out(self, obs: Any, recurrence: Recurrence | None = None) -> Tensor:
         """The actor alone, ``[B, K]``: what π depends on, at about half the cost of :meth:`forward`.
@@ -295,7 +303,7 @@ class ActorCritic(nn.Module):
         NPG/TRPO differentiate the surrogate and the KL (twice) through it; autograd
         still reaches the full stacked weights, with zero gradient in the critic's slice.
         """
-        if self.groups > 1:  # each row's own actor tower
+        if self.groups > 1 or self.dist.latent_dim:  # each row's own actor tower; gSDE's features
             return self.forward(obs, recurrence)[0]
         out = self.body.tower(0, obs if self.plain else self.front.one(0, obs, recurrence))
         return self.mask(out if self.width == self.dist.out_dim else out[:, : self.dist.out_dim], obs)
@@ -333,11 +341,13 @@ class ActorCritic(nn.Module):
         deterministic: bool = False,
         recurrence: Recurrence | None = None,
         rows: Rows | None = None,
+        exploration: Tensor | None = None,
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Sample a ~ π(·|s). Returns (actions, log_probs [B], values [B] (or [B, heads]), params
         [B, P]); a recurrent network leaves its state after the step in ``recurrence.final``.
         ``rows``: the batch is this rank's share of one spread over several (DD-PPO); the noise is
-        drawn for all of it."""
+        drawn for all of it. ``exploration``: gSDE's noise matrices, held by the caller (see
+        :meth:`DiagGaussian.sample_sde`)."""
         if self.masked and not valid_mask(self.dist, obs[MASK_KEY]):
             raise TrainingError(
                 "the env's action_mask leaves no valid action in some observation; every observation "
@@ -348,7 +358,10 @@ class ActorCritic(nn.Module):
         if deterministic:
             actions = self.dist.mode(params)
             return actions, self.dist.log_prob(params, actions), value, params
-        actions, log_prob = self.dist.sample(params, generator, rows)
+        if self.dist.latent_dim:
+            actions, log_prob = self.dist.sample_sde(params, out, generator, rows, exploration)
+        else:
+            actions, log_prob = self.dist.sample(params, generator, rows)
         return actions, log_prob, value, params
 
 

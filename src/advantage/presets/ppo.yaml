@@ -197,9 +197,8 @@ BipedalWalker-v3:
   anneal_lr: false
   clip_range: 0.18
   total_steps: 5000000
-# rl-zoo's tuned MountainCarContinuous uses gSDE (state-dependent exploration), which advantage's
-# SAC has (use_sde) and its PPO does not; its other settings, a minibatch of the whole 8-step
-# rollout, and a wide initial σ (log_std_init 0) in place of gSDE's exploration.
+# rl-zoo's tuned MountainCarContinuous: gSDE (state-dependent exploration, its σ matrix at
+# log −3.29, one noise matrix per 8-step rollout) and a minibatch of the whole rollout.
 MountainCarContinuous-v0:
   norm_obs: true
   norm_reward: true
@@ -216,4 +215,6 @@ MountainCarContinuous-v0:
   max_grad_norm: 5.0
   vf_coef: 0.19
   ortho_init: false
+  use_sde: true
+  log_std_init: -3.29
   total_steps: 20000

@@ -151,7 +151,7 @@ class _ActorCritic(nn.Module):
             towers += [torch.zeros_like(towers[0])] * (2 * net.groups - len(towers))  # no critic input
             actor, critic = net.own_towers(torch.stack(towers), obs)
             out = net.mask(actor[:, : dist.out_dim], obs)
-        outputs = [self.clip(dist.mode(dist.params(out))), out]
+        outputs = [self.clip(_mode(dist, out)), out]
         if self.value:
             if net.groups == 1:
                 critic = net.body.plain(1, x if x.dim() == 2 else x[1])
@@ -159,6 +159,13 @@ class _ActorCritic(nn.Module):
         if state_out is not None:
             outputs.append(state_out)
         return tuple(outputs)
+
+
+def _mode(dist: Any, out: Tensor) -> Tensor:
+    """The deterministic action of the actor's head output ``out``: the distribution's mode. gSDE's
+    is its mean, the head's output itself (its σ(s), from features the export leaves out, is
+    exploration's only)."""
+    return out if dist.latent_dim else dist.mode(dist.params(out))
 
 
 class _OnePolicy(nn.Module):
@@ -182,7 +189,7 @@ class _OnePolicy(nn.Module):
         obs = self.observations(inputs)
         out = self.body.plain(0, self.front.one(0, obs))[:, : self.dist.out_dim]
         out = mask_logits(out, obs[MASK_KEY]) if self.masked else out
-        outputs = [self.clip(self.dist.mode(self.dist.params(out))), out]
+        outputs = [self.clip(_mode(self.dist, out)), out]
         if self.value:
             outputs.append(self.body.plain(1, self.front.one(1, obs))[:, 0])
         return tuple(outputs)
