@@ -26,10 +26,10 @@ runs:
     env: MountainCarContinuous-v0
     reference: {score: "88.3 ± 2.6", source: "rl-zoo, gSDE"}
     note: >-
-      the preset fails on seeds 1 and 2 (it reaches the flag on seed 0 only): rl-zoo's setting
-      explores by gSDE, which advantage's PPO lacks, and a wide initial σ in its place does not
-      find the flag reliably in 20k steps. Not fixed yet: the lever left is gSDE for PPO (SAC has
-      it, and its preset reaches 94 on every seed, presets-box2d).
+      the preset explores by gSDE, as rl-zoo's does, since 2100a6a. Before, with white Gaussian
+      noise (log σ 0) in its place, it reached the flag on seed 0 only (92.9, -26.2, -72.3 on
+      seeds 0-2, in git history). Over 8 seeds it fails on some as SB3's PPO at the same setting
+      does (suite gsde-mountaincar).
   sac-pendulum:
     algo: sac
     env: Pendulum-v1
