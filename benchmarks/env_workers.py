@@ -41,6 +41,7 @@ from sidebyside import cpu_model  # noqa: E402
 ENVS = {  # env-bound tasks: a step costs more than a small policy's forward pass
     "BipedalWalker-v3": {},
     "BabyAI-GoToLocal-v0": {},
+    "BabyAI-GoToObjMaze-v0": {},  # nine rooms: a step costs ~2x GoToLocal's
     "advantage/PointNav-v0": {"size": "small"},
 }
 # vector steps before the clock starts: PointNav's processes each generate the 500 floor plans

@@ -2,7 +2,7 @@
 
 Each (algorithm, seed) runs ``advantage train ALGO ENV --seed S --quiet`` with the preset (1M
 steps, or ``--steps N`` for a shorter check) in a temporary run folder; its ``progress.csv``,
-``learning_curve.png`` and ``eval.json`` (10 deterministic episodes) are copied to
+``learning_curve.svg`` and ``eval.json`` (10 deterministic episodes) are copied to
 ``benchmarks/results/<env>/`` (``ALGO-sS``, or ``ALGO-sS-Nk`` for a ``--steps`` run). One plot
 per run length of that environment's runs is drawn: ``presets.png`` (1M, with the published
 1M-step references) or ``presets-Nk.png``.
@@ -81,7 +81,7 @@ def run(env: str, algo: str, seed: int, steps: int | None) -> dict:
         subprocess.run([*command, "--quiet", "--run-dir", str(folder)], check=True)
         seconds = time.perf_counter() - start
         shutil.copy(folder / "progress.csv", out / f"{name}.csv")
-        shutil.copy(folder / "learning_curve.png", out / f"{name}.png")
+        shutil.copy(folder / "learning_curve.svg", out / f"{name}.svg")
         result = json.loads((folder / "eval.json").read_text())
     result |= {
         "algo": algo,

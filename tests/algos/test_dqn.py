@@ -285,4 +285,4 @@ def test_progress_csv_gains_the_loss_columns_when_training_starts(tmp_path):
     # rows every log_every steps and at each checkpoint (every 300: a tenth of the run)
     assert [int(r["step"]) for r in rows] == sorted({*range(500, 3001, 500), *range(300, 3001, 300)})
     assert rows[0]["loss"] == "" and rows[-1]["loss"] != "" and float(rows[-1]["q_mean"]) != 0
-    assert (run_dir / "learning_curve.png").is_file()
+    assert (run_dir / "learning_curve.svg").is_file()

@@ -242,7 +242,7 @@ def test_run_folder_contents(tmp_path):
     assert len(rows) == 1 + 8  # one row per iteration
     assert (tmp_path / "checkpoints" / "latest.safetensors").is_file()
     assert (tmp_path / "checkpoints" / "best.safetensors").is_file()
-    assert (tmp_path / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "learning_curve.svg").read_text().startswith("<svg ")
     assert len(list(tmp_path.glob("events.out.tfevents.*"))) == 1
     lr = [float(r.split(",")[header.index("learning_rate")]) for r in rows[1:]]
     assert lr[0] == 3e-4 and math.isclose(lr[-1], 3e-4 / 8)  # linear annealing

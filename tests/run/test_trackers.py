@@ -59,7 +59,7 @@ def test_mlflow_gets_every_row_the_config_the_evaluation_and_the_figure_and_a_re
     assert {a.path for a in client.list_artifacts(run_id)} >= {
         "config.json",
         "eval.json",
-        "learning_curve.png",
+        "learning_curve.svg",
     }
 
 

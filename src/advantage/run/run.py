@@ -3,7 +3,7 @@
 An algorithm calls ``run.log`` once per iteration and ``run.maybe_checkpoint`` after it;
 everything else lives here: the run folder (``config.json``, ``progress.csv``, a
 TensorBoard event file, ``checkpoints/latest.safetensors`` and ``best.safetensors``,
-``learning_curve.png``, ``evaluations.csv``), the live progress bar, the window of recent
+``learning_curve.svg``, ``evaluations.csv``), the live progress bar, the window of recent
 episode returns, the callbacks (:mod:`advantage.run.callbacks`, called at the end of each
 ``log``), and Ctrl-C handling (the first Ctrl-C, or SIGTERM, finishes the iteration,
 checkpoints and stops; a second one stops at once).
@@ -344,7 +344,7 @@ class Run:
             self.checkpoint(step, payload)
 
         plot_learning_curve(
-            self.folder / "progress.csv", self.folder / "learning_curve.png", self.description
+            self.folder / "progress.csv", self.folder / "learning_curve.svg", self.description
         )
 
 

@@ -101,7 +101,7 @@ class Tracker:
         """Log the final evaluation and the learning curve (where the run has them), end the run."""
         if not self.started:
             return
-        figure = self.folder / "learning_curve.png" if self.folder is not None else None
+        figure = self.folder / "learning_curve.svg" if self.folder is not None else None
         if figure is not None and not figure.is_file():
             figure = None
         self._guarded("end", self.end, evaluation, figure)
@@ -136,7 +136,7 @@ class WandbTracker(Tracker):
         if evaluation is not None:
             self.run.summary.update({f"eval_{k}": v for k, v in scalars(evaluation).items()})
         if figure is not None:
-            self.run.log({"learning_curve": wandb.Image(str(figure))})
+            self.run.log({"learning_curve": wandb.Html(figure.read_text())})  # an SVG: W&B shows it as HTML
         self.run.finish()
 
 

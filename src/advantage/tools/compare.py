@@ -22,7 +22,6 @@ from advantage import algos
 from advantage.core.parts import flat, keys
 from advantage.errors import UsageError
 from advantage.run.config import BOOKKEEPING
-from advantage.run.plot import pyplot
 
 X_AXES = ("steps", "frames", "time")
 BANDS = ("bootstrap", "t", "minmax")
@@ -185,7 +184,11 @@ def compare(
         groups.setdefault(group_key(c), []).append(c)
     members = list(groups.values())
     names = labels_of(members)
-    plt = pyplot()
+    import matplotlib  # start-up time: only when the comparison is drawn
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # start-up time: only when the comparison is drawn
+
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=150)
     atari = all(c.atari for c in curves)
     scale, unit = _x_scale(x, atari, max(c.x[-1] for c in curves))
