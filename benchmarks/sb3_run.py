@@ -3,8 +3,8 @@
 ``python -m benchmarks.sb3_run ALGO ENV --seed S --steps N --eval-episodes E --run-dir DIR
 [--set KEY=VALUE]...`` trains SB3's ``ALGO("MlpPolicy", ENV)`` with its own defaults (and the
 ``--set`` keyword arguments; ``normalize=true``, as rl-baselines3-zoo's hyperparameter files say
-it, wraps the env in a ``VecNormalize`` of observations and rewards, whose frozen statistics the
-evaluation reads), one torch thread, and writes into DIR:
+it, wraps the env in a ``VecNormalize`` of observations and rewards, the rewards scaled with the
+algorithm's γ as rl-zoo scales them, whose frozen statistics the evaluation reads), one torch thread, and writes into DIR:
 
 - ``progress.csv``: one row per finished training episode (step, episodes, return);
 - ``config.json``: the algorithm and SB3's keyword arguments;
@@ -64,7 +64,9 @@ def main(argv: list[str] | None = None) -> int:
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import VecNormalize
 
-        env = VecNormalize(make_vec_env(args.env, n_envs=1, seed=args.seed))
+        # rl-zoo's exp_manager scales rewards by the discounted return of the algorithm's own γ
+        gamma = kwargs.get("gamma", 0.99)
+        env = VecNormalize(make_vec_env(args.env, n_envs=1, seed=args.seed), gamma=gamma)
     model = getattr(stable_baselines3, args.algo.upper())(
         "MlpPolicy", env, seed=args.seed, device="cpu", **kwargs
     )
