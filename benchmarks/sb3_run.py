@@ -60,12 +60,12 @@ def main(argv: list[str] | None = None) -> int:
 
     normalize = bool(kwargs.pop("normalize", False))
     env: Any = args.env
+    gamma = kwargs.get("gamma", 0.99)
     if normalize:
         from stable_baselines3.common.env_util import make_vec_env
         from stable_baselines3.common.vec_env import VecNormalize
 
         # rl-zoo's exp_manager scales rewards by the discounted return of the algorithm's own γ
-        gamma = kwargs.get("gamma", 0.99)
         env = VecNormalize(make_vec_env(args.env, n_envs=1, seed=args.seed), gamma=gamma)
     model = getattr(stable_baselines3, args.algo.upper())(
         "MlpPolicy", env, seed=args.seed, device="cpu", **kwargs
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         writer.writerow(["step", "episodes", "return"])
         writer.writerows(rows)
     config = {"algo": f"sb3-{args.algo}", "config": {"env": args.env, "seed": args.seed, **kwargs}}
-    config["config"] |= {"normalize": True} if normalize else {}
+    config["config"] |= {"normalize": True, "normalize_gamma": gamma} if normalize else {}
     (args.run_dir / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
     summary = {
         "steps": int(model.num_timesteps),
