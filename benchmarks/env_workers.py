@@ -139,19 +139,24 @@ def main() -> None:
                 runs[env][way].append(json.loads(out.stdout.strip().splitlines()[-1]))
                 print(f"{env} {way}: {runs[env][way][-1]:,.0f} steps/s", flush=True)
     medians = {e: {w: statistics.median(v) for w, v in ways.items()} for e, ways in runs.items()}
-    if args.only and args.out.exists():  # the other envs' figures stay as they were
+    load = os.getloadavg()[0]
+    here = {"cpu": cpu_model(), "date": time.strftime("%Y-%m-%d"), "load_average_1min": load}
+    measured = {e: here for e in envs}
+    if args.only and args.out.exists():  # the other envs' figures stay as they were, with when and where
         earlier = json.loads(args.out.read_text())
         medians = earlier["median_steps_per_s"] | medians
         runs = earlier["runs"] | runs
+        measured = earlier["measured"] | measured
     summary = {
         "cpu": cpu_model(),
         "cores": len(os.sched_getaffinity(0)),
-        "load_average_1min": os.getloadavg()[0],
+        "load_average_1min": load,
         "envs": args.envs,
         "steps": args.steps,
         "repeats": args.repeats,
         "warm_up": {e: WARM_UP.get(e, WARM_UP_STEPS) for e in medians},
         "median_steps_per_s": medians,
+        "measured": measured,  # each env's row: the CPU, day and load of the invocation that took it
         "runs": runs,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,8 @@
 [--set KEY=VALUE]...`` trains SB3's ``ALGO("MlpPolicy", ENV)`` with its own defaults (and the
 ``--set`` keyword arguments; ``normalize=true``, as rl-baselines3-zoo's hyperparameter files say
 it, wraps the env in a ``VecNormalize`` of observations and rewards, the rewards scaled with the
-algorithm's γ as rl-zoo scales them, whose frozen statistics the evaluation reads), one torch thread, and writes into DIR:
+algorithm's γ as rl-zoo scales them, whose frozen statistics the evaluation reads), one torch
+thread, and writes into DIR:
 
 - ``progress.csv``: one row per finished training episode (step, episodes, return);
 - ``config.json``: the algorithm and SB3's keyword arguments;

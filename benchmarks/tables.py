@@ -108,23 +108,25 @@ def workers_stepping(file: str = "stepping.json") -> str:
     peers = [w for w in ways if w not in ours and w != "in-process"]
     warm = ", ".join(f"{env} {steps:,}" for env, steps in data["warm_up"].items())
     lines = [
-        f"{data['cpu']}, {data['cores']} cores, {data['envs']} envs, {data['steps']:,} vector steps of "
-        f"random actions after a warm-up ({warm}), median of {data['repeats']} "
-        f"(`results/workers/{file}`); load average {data['load_average_1min']:.1f} at the end.",
+        f"{data['cores']} cores, {data['envs']} envs, {data['steps']:,} vector steps of random actions "
+        f"after a warm-up ({warm}), median of {data['repeats']} (`results/workers/{file}`); each row "
+        "measured in one invocation, on the CPU and day it names, with the load average at its end.",
         "",
         "| env | "
         + " | ".join(ways)
         + " | "
         + " | ".join(f"{w} / in-process" for w in ours)
         + "".join(f" | {w} / best peer" for w in ours)
-        + " |",
-        "|---|" + "---:|" * (len(ways) + 2 * len(ours)),
+        + " | measured |",
+        "|---|" + "---:|" * (len(ways) + 2 * len(ours)) + "---|",
     ]
     for env, row in medians.items():
         cells = [f"{row[w]:,.0f}" for w in ways]
         cells += [f"{row[w] / row['in-process']:.2f}×" for w in ours]
         best = max((row[p] for p in peers), default=None)
         cells += [f"{row[w] / best:.2f}×" if best else "—" for w in ours]
+        where = data["measured"][env]
+        cells.append(f"{where['cpu']}, {where['date']}, load {where['load_average_1min']:.1f}")
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
