@@ -35,7 +35,7 @@ def learning_curves(suite: Suite) -> str | None:
     panels = []
     for run in suite.runs:
         for file, column in run.curves:
-            seeds = {s: suite.results(run, s) / file for s in suite.seeds}
+            seeds = {s: suite.results(run, s) / file for s in suite.seeds_of(run)}
             curves = {s: curve(p, column) for s, p in seeds.items() if p.is_file()}
             curves = {s: c for s, c in curves.items() if c}
             if curves:

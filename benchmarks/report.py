@@ -52,7 +52,7 @@ def seed_scores(suite: Suite) -> dict[str, dict[int, dict]]:
     out: dict[str, dict[int, dict]] = {}
     for run in suite.runs:
         out[run.name] = {}
-        for seed in suite.seeds:
+        for seed in suite.seeds_of(run):
             folder = suite.results(run, seed)
             if not folder.exists():
                 continue
@@ -96,8 +96,9 @@ def table(suite: Suite) -> str:
         reference = run.reference or {}
         published = f"{reference['score']} ({reference['source']})" if reference else "—"
         if not done:
+            seeds = len(suite.seeds_of(run))
             lines.append(
-                f"| {run.name} | {run.algo} | {run.env} | — | 0/{len(suite.seeds)} | not run yet | — | — "
+                f"| {run.name} | {run.algo} | {run.env} | — | 0/{seeds} | not run yet | — | — "
                 f"| {published} | — |"
             )
             continue
@@ -109,7 +110,7 @@ def table(suite: Suite) -> str:
         shown = run.name if run.score == "mean" else f"{run.name} ({run.score})"
         lines.append(
             f"| {shown} | {run.algo} | {run.env} | {'/'.join(f'{s:,}' for s in steps)} "
-            f"| {len(done)}/{len(suite.seeds)} | {cells} | {float(np.median(per_seed)):.{digits}f} "
+            f"| {len(done)}/{len(suite.seeds_of(run))} | {cells} | {float(np.median(per_seed)):.{digits}f} "
             f"| {aggregate.iqm(per_seed):.{digits}f} [{low:.{digits}f}, {high:.{digits}f}] | {published} "
             f"| {float(np.median([done[s]['eval']['train_seconds'] for s in done])):.0f} |"
         )

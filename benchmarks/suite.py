@@ -16,6 +16,7 @@ A suite is ``benchmarks/suites/SUITE.yaml``::
         score: win             # optional: eval.json's key to score by (mean), or train (the
                                # last logged training return, for a published curve of it)
         note: what was checked where a run falls short   # optional, printed under the table
+        seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]   # optional: this run's own seeds (the suite's otherwise)
       sb3-ppo-cartpole:
         lib: sb3               # Stable-Baselines3's own defaults (benchmarks/sb3_run.py); steps needed
         algo: ppo
@@ -83,6 +84,7 @@ RUN_FIELDS = {
     "against",
     "score",
     "curve",
+    "seeds",
 }
 OPTIONAL_KEPT = ("evaluations.csv",)  # kept where a run writes it (eval_every)
 LIBS = ("advantage", "sb3")
@@ -106,6 +108,7 @@ class Run:
     # each seed's score: a key of eval.json (the mean return, or a metric: win), or TRAIN
     score: str = "mean"
     curve: str = "progress.csv:ep_return_mean"  # the figure's curves: FILE:COLUMN of kept files, comma-joined
+    seeds: tuple[int, ...] = ()  # this run's own seeds; () the suite's
 
     @property
     def curves(self) -> list[tuple[str, str]]:
@@ -123,6 +126,10 @@ class Suite:
 
     def results(self, run: Run, seed: int) -> Path:
         return RESULTS / self.name / run.name / f"s{seed}"
+
+    def seeds_of(self, run: Run) -> tuple[int, ...]:
+        """The seeds ``run`` is measured at: its own, or the suite's."""
+        return run.seeds or self.seeds
 
 
 def names() -> list[str]:
@@ -158,6 +165,7 @@ def load(name: str) -> Suite:
                 spec.get("against", ""),
                 str(spec.get("score", "mean")),
                 str(spec.get("curve", "progress.csv:ep_return_mean")),
+                tuple(spec.get("seeds") or ()),
             )
         )
         kept = ("progress.csv", *OPTIONAL_KEPT)
@@ -240,7 +248,7 @@ def run_suite(
         raise SystemExit(f"suite {name} has no run {', '.join(missing)}")
     pending = []
     for run in chosen:
-        for seed in seeds if seeds is not None else suite.seeds:
+        for seed in seeds if seeds is not None else suite.seeds_of(run):
             if (suite.results(run, seed) / "eval.json").is_file():
                 print(f"{run.name} s{seed}: committed, skipped")
             else:
@@ -313,7 +321,7 @@ def status(name: str, runs_dir: Path = RUNS) -> list[str]:
     """Where suite ``name`` stands, a line each: how many (run, seed) are kept of the manifest's,
     then each one not kept that is training here, stopped here, carried, or still to run."""
     suite = load(name)
-    pairs = [(run, seed) for run in suite.runs for seed in suite.seeds]
+    pairs = [(run, seed) for run in suite.runs for seed in suite.seeds_of(run)]
     kept = sum((suite.results(run, seed) / "eval.json").is_file() for run, seed in pairs)
     lines = [f"{name}: {kept} of {len(pairs)} kept"]
     for run, seed in pairs:
@@ -339,7 +347,7 @@ def carry(name: str, runs_dir: Path = RUNS) -> list[Path]:
     suite = load(name)
     out = []
     for run in suite.runs:
-        for seed in suite.seeds:
+        for seed in suite.seeds_of(run):
             folder = runs_dir / name / f"{run.name}-s{seed}"
             if not (folder / "config.json").is_file() or (suite.results(run, seed) / "eval.json").is_file():
                 continue

@@ -120,6 +120,20 @@ def test_a_suite_keeps_each_seed_as_results_and_never_trains_it_again(tiny_suite
     assert sb3[1:4] == ["-m", "benchmarks.sb3_run", "ppo"] and sb3[sb3.index("--steps") + 1] == "3000"
 
 
+def test_a_run_may_have_seeds_of_its_own(tiny_suite):
+    """A run's ``seeds`` replace the suite's for it alone: what it trains, counts and reports."""
+    (tiny_suite / "suites" / "mixed.yaml").write_text(
+        "description: one run at more seeds\nseeds: [0]\neval_episodes: 2\nruns:\n"
+        "  q-few: {algo: q-learning, env: FrozenLake-v1, steps: 200}\n"
+        "  q-many: {algo: q-learning, env: FrozenLake-v1, steps: 200, seeds: [0, 1, 2]}\n"
+    )
+    mixed = suite.load("mixed")
+    assert [mixed.seeds_of(r) for r in mixed.runs] == [(0,), (0, 1, 2)]
+    assert suite.status("mixed", tiny_suite / "runs")[0] == "mixed: 0 of 4 kept"
+    assert suite.run_suite("mixed", None, ["q-many"], tiny_suite / "runs", jobs=2) == 3
+    assert "| q-many | q-learning | FrozenLake-v1 | 200 | 3/3 |" in report.table(mixed)
+
+
 def test_a_stopped_run_travels_in_the_repository_and_resumes_elsewhere(tiny_suite, monkeypatch, capsys):
     """``carry`` copies a begun, unfinished run folder (not one still training) into the carry
     folder; a run whose own folder is gone resumes from it, and its carried copy goes once its
