@@ -148,7 +148,7 @@ def main() -> None:
         runs = earlier["runs"] | runs
         measured = earlier["measured"] | measured
     summary = {
-        "cpu": cpu_model(),
+        "cpu": here["cpu"],
         "cores": len(os.sched_getaffinity(0)),
         "load_average_1min": load,
         "envs": args.envs,

@@ -26,8 +26,7 @@ def curve(path: Path, metric: str = "ep_return_mean") -> list[tuple[float, float
     evenly to ``POINTS`` (the last row kept)."""
     with path.open(newline="") as f:
         rows = [(float(row["step"]), float(row[metric])) for row in csv.DictReader(f) if row.get(metric)]
-    every = max(1, -(-len(rows) // POINTS))
-    return rows[::every] + ([rows[-1]] if rows and (len(rows) - 1) % every else [])
+    return plot.thin(rows, POINTS)
 
 
 def learning_curves(suite: Suite) -> str | None:

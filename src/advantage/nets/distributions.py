@@ -40,15 +40,15 @@ from advantage.nets.squashed_gaussian import SDE_EPS, sde_noise
 _LOG_2PI = math.log(2 * math.pi)
 
 
-def _like(x: Tensor, generator: torch.Generator | None) -> dict:
-    return {"generator": generator, "device": x.device, "dtype": x.dtype}
-
-
-def _noise(draw, like: Tensor, generator: torch.Generator | None, rows: Rows | None) -> Tensor:
-    """``draw`` (torch.rand or torch.randn) shaped like ``like``; with ``rows``, this rank's rows of
-    the noise drawn for the whole batch over all ranks (see :mod:`advantage.distributed`)."""
-    kwargs = _like(like, generator)
-    return draw(like.shape, **kwargs) if rows is None else rows.draw(draw, like.shape, **kwargs)
+def _noise(
+    draw, like: Tensor, generator: torch.Generator | None, rows: Rows | None, shape: tuple | None = None
+) -> Tensor:
+    """``draw`` (torch.rand or torch.randn) shaped like ``like`` (or ``shape``, on its device and in
+    its dtype); with ``rows``, this rank's rows of the noise drawn for the whole batch over all
+    ranks (see :mod:`advantage.distributed`)."""
+    kwargs = {"generator": generator, "device": like.device, "dtype": like.dtype}
+    shape = like.shape if shape is None else shape
+    return draw(shape, **kwargs) if rows is None else rows.draw(draw, shape, **kwargs)
 
 
 class Categorical(nn.Module):
@@ -200,9 +200,7 @@ class DiagGaussian(nn.Module):
         latent = out[..., self.dim :].detach()
         b = latent.shape[0]
         if exploration is None:
-            shape = (b, *self.log_std.shape)
-            like = _like(self.log_std, generator)
-            eps = torch.randn(shape, **like) if rows is None else rows.draw(torch.randn, shape, **like)
+            eps = _noise(torch.randn, self.log_std, generator, rows, (b, *self.log_std.shape))
         else:
             start, total = (0, b) if rows is None else (rows.start, rows.total)
             if exploration.shape[0] != total:
@@ -213,7 +211,7 @@ class DiagGaussian(nn.Module):
 
     def exploration_matrices(self, n: int, generator: torch.Generator | None) -> Tensor:
         """n gSDE noise matrices E ~ N(0, I) ``[n, L, d]``, one per row (env, or agent of an env)."""
-        return torch.randn((n, *self.log_std.shape), **_like(self.log_std, generator))
+        return _noise(torch.randn, self.log_std, generator, None, (n, *self.log_std.shape))
 
     def mode(self, params: Tensor) -> Tensor:
         return params[..., : self.dim]

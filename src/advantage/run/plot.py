@@ -33,6 +33,12 @@ def read_curve(csv_path: Path) -> tuple[list[int], list[float], list[float]]:
     return steps, means, stds
 
 
+def thin(items: Sequence, most: int = POINTS) -> list:
+    """At most about ``most`` of ``items``, evenly spaced, the last one always kept."""
+    every = max(1, -(-len(items) // most))
+    return list(items[::every]) + ([items[-1]] if items and (len(items) - 1) % every else [])
+
+
 def number(x: float) -> str:
     """A tick's label: 3 significant digits, k and M for thousands and millions."""
     if abs(x) >= 1e6:
@@ -114,9 +120,7 @@ def svg(width: int, height: int, title: str, body: Sequence[str]) -> str:
 def plot_learning_curve(csv_path: Path, svg_path: Path, title: str) -> None:
     """Recent mean episode return ± std against environment steps, as ``svg_path``."""
     steps, means, stds = read_curve(csv_path) if csv_path.exists() else ([], [], [])
-    every = max(1, -(-len(steps) // POINTS))
-    kept = [*range(0, len(steps), every), *([len(steps) - 1] if (len(steps) - 1) % every else [])]
-    steps, means, stds = ([v[i] for i in kept] for v in (steps, means, stds))
+    steps, means, stds = (thin(v) for v in (steps, means, stds))
     w, h = WIDTH - LEFT - RIGHT, HEIGHT - TOP - BOTTOM
     middle = LEFT + w / 2
     body = [
